@@ -19,6 +19,15 @@ is one independent job (:func:`solve_box`):
 Each sub-box has its own ``P(theta)``: theta never changes in time, so no
 continuity between boxes is needed.
 
+Region-of-attraction mode (``CoverConfig(roa_step=S)``, ``certify cover --roa-step S``):
+every box LMI also carries the ROA constraints of :class:`certify.pdlf.RoaTarget` for the
+step ``S`` (faces of the validity region at the box's worst ``P_s``, ``kappa``; initial error
+of the step from rest at both ends of ``kappa``), and a box is *certified* only if, besides
+the exact PDLF verification, the exact sufficient test :func:`certify.roa.pdlf_box_bound`
+``.ok(S)`` holds - the test :func:`certify.roa.analyze` applies to the finished file. Boxes
+that fail are split (rule ``roa``: the dimension whose halving most improves the ROA
+bound of the box's own P, docs/roa.md Sec. 8).
+
 Determinism: the tree is a function of the box results only; children of box
 ``(level, i)`` are ``(level + 1, 2 i)`` (lower half) and ``(level + 1, 2 i + 1)``;
 results are ordered by box id, never by completion order, so the tree does not
@@ -65,18 +74,26 @@ from . import pdlf as _pdlf
 from .sector import PRESETS, Region
 
 __all__ = ["CoverConfig", "CoverCertificate", "CoverBox", "run_cover", "solve_box", "load_cover",
-           "plot_coverage", "reproduce_coverage", "KIND", "RULES", "STATUS_CODES", "config_from_toml"]
+           "plot_coverage", "reproduce_coverage", "reproduce_roa_coverage", "roa_target", "KIND", "RULES",
+           "STATUS_CODES", "config_from_toml", "ROA_P_COORDS"]
 
 KIND = "pdlf-cover"
-#: Split rules (docs/pdlf.md compares them).
-RULES = ("lyapunov", "widest")
+#: Split rules (docs/pdlf.md compares them; ``roa`` only with ``roa_step``, docs/roa.md Sec. 8).
+RULES = ("lyapunov", "widest", "roa")
+#: Coordinates P(phi) is affine in by default in ROA mode (measured: docs/roa.md Sec. 8).
+ROA_P_COORDS = {"physical": ("sqrtPs", "beta", "k", "minv", "ksp"), "paper": ("k", "minv", "ksp")}
+#: Weight of the condition bound tau in the ROA objective gamma + reg tau (scaled coordinates).
+DEFAULT_ROA_REG = 1e-5
 #: Box status codes stored in ``box_status``.
 STATUS_CODES = {"pending": 0, "certified": 1, "refuted": 2, "split": 3, "undecided": 4, "unverified": 5}
 _CODE_STATUS = {v: k for k, v in STATUS_CODES.items()}
 _NAMES = _hp.UNCERTAIN
 _WITNESS_LEN = 13   # theta (6), sector vertex index, s (2), eig re, eig im, exact flag, spectral abscissa
 _INFO_FIELDS = ("n_solves", "solve_seconds", "verify_seconds", "split_dim", "tau", "iterations",
-                "decay_bound", "wall_seconds", "min_eig_P", "max_lyapunov_eig", "eps")
+                "decay_bound", "wall_seconds", "min_eig_P", "max_lyapunov_eig", "eps", "roa_gamma",
+                "roa_max_step")
+#: Number of ``box_info`` columns of files written before the ROA fields existed (still readable).
+_INFO_FIELDS_V1 = 11
 
 
 # ---------------------------------------------------------------------------
@@ -114,6 +131,12 @@ class CoverConfig:
         centre is violated most; ``"widest"``: the widest in normalized terms.
     max_level : int
         Depth limit of the tree (safety; boxes at it are undecided).
+    roa_step : float or None
+        Region-of-attraction target [m] (> 0): every certified box must also certify the step
+        ``roa_step`` from rest exactly (:func:`certify.roa.pdlf_box_bound`); None (default): no
+        ROA constraints (then the ROA fields are not part of :meth:`to_dict` / :meth:`key`).
+    roa_reg : float
+        Weight of the condition bound in the ROA objective ``gamma + roa_reg tau``.
     base : dict
         Fixed parameters (:class:`hsim.params.Params` fields; default nominal).
     controller : dict
@@ -132,12 +155,29 @@ class CoverConfig:
     min_width: float = 1.0 / 32.0
     rule: str = "lyapunov"
     max_level: int = 40
+    roa_step: float | None = None
+    roa_reg: float = DEFAULT_ROA_REG
     base: dict = field(default_factory=dict)
     controller: dict = field(default_factory=dict)
 
     @classmethod
     def make(cls, ranges="table3", **kw) -> "CoverConfig":
-        """Validated configuration; ``ranges`` as for :func:`hsim.params.ranges`."""
+        """Validated configuration; ``ranges`` as for :func:`hsim.params.ranges`.
+
+        With ``roa_step`` the defaults of the options not given change to ``p_coords =``
+        :data:`ROA_P_COORDS`, ``decay_steps = 0`` and ``rule = "roa"``.
+        """
+        if kw.get("roa_step") is not None:
+            kw["roa_step"] = float(kw["roa_step"])
+            if kw.get("p_coords") is None:
+                kw["p_coords"] = ROA_P_COORDS.get(kw.get("preset", "physical"), ())
+            if kw.get("decay_steps") is None:
+                kw["decay_steps"] = 0
+            if kw.get("rule") is None:
+                kw["rule"] = "roa"
+        for key in ("decay_steps", "rule", "roa_step"):
+            if key in kw and kw[key] is None:
+                del kw[key]
         base = _hp.nominal()
         if isinstance(ranges, (str, Path)) and str(ranges) not in _hp.RANGE_SETS:
             # a TOML run file: its [params] are the fixed parameters (as hsim.params.load_config)
@@ -175,6 +215,20 @@ class CoverConfig:
             raise ValueError(f"`eps` must be finite and > 0, got {self.eps!r}")
         if not (isinstance(self.max_level, int) and 0 <= self.max_level <= 60):
             raise ValueError(f"`max_level` must be an integer in [0, 60], got {self.max_level!r}")
+        if self.roa_step is not None:
+            S = self.roa_step
+            if isinstance(S, bool) or not isinstance(S, (int, float)) or not (math.isfinite(S) and S > 0.0):
+                raise ValueError(f"`roa_step` must be a finite step > 0 [m], got {S!r}")
+            lo, hi = self.xp
+            kmax = max(abs(self.ranges["k"][0]), abs(self.ranges["k"][1])) / self.params().A
+            if not (hi - S > 0.0 and S - lo > 0.0 and self.pl_frac * self.ranges["Ps"][0] - kmax * S > 0.0):
+                raise ValueError(f"`roa_step` = {S!r} [m] puts the equilibrium (x_p = S, P_L = k S / A) on or "
+                                 f"outside the validity region x_p in [{lo!r}, {hi!r}] m, |P_L| <= "
+                                 f"{self.pl_frac:.6g} P_s for some parameter of the box")
+            if not (math.isfinite(self.roa_reg) and self.roa_reg >= 0.0):
+                raise ValueError(f"`roa_reg` must be finite and >= 0, got {self.roa_reg!r}")
+        elif self.rule == "roa":
+            raise ValueError("`rule` = 'roa' needs `roa_step` (a region-of-attraction target [m])")
         coords = _pdlf.PHYSICAL_COORDS if self.preset == "physical" else _pdlf.PAPER_COORDS
         if self.p_coords is not None:
             bad = [c for c in self.p_coords if c not in coords]
@@ -187,6 +241,8 @@ class CoverConfig:
         d["ranges"] = {k: [float(v[0]), float(v[1])] for k, v in self.ranges.items()}
         d["xp"] = [float(self.xp[0]), float(self.xp[1])]
         d["p_coords"] = None if self.p_coords is None else list(self.p_coords)
+        if self.roa_step is None:       # keep the keys of configurations without ROA target unchanged
+            del d["roa_step"], d["roa_reg"]
         return d
 
     @classmethod
@@ -232,8 +288,8 @@ def config_from_toml(path) -> dict:
 
     ``[ranges]`` (as :func:`hsim.params.load_config`), ``[params]`` (fixed parameters)
     and ``[run]`` with any of: preset, xp, pl_frac, p_coords, slack, decay_rate,
-    decay_steps, eps, min_width, rule, max_level, and the run options out, workers,
-    time_budget, plot.
+    decay_steps, eps, min_width, rule, max_level, roa_step, roa_reg, and the run options
+    out, workers, time_budget, plot.
     """
     path = Path(path)
     params, box = _hp.load_config(path)
@@ -241,7 +297,7 @@ def config_from_toml(path) -> dict:
         data = tomllib.load(fh)
     run = dict(data.get("run", {}))
     allowed = {"preset", "xp", "pl_frac", "p_coords", "slack", "decay_rate", "decay_steps", "eps", "min_width",
-               "rule", "max_level", "out", "workers", "time_budget", "plot"}
+               "rule", "max_level", "roa_step", "roa_reg", "out", "workers", "time_budget", "plot"}
     bad = set(run) - allowed
     if bad:
         raise ValueError(f"{path}: unknown [run] key(s) {sorted(bad)}; expected {sorted(allowed)}")
@@ -307,7 +363,108 @@ def _splittable(theta_box, cfg, model):
     return out, wn
 
 
-def choose_split(theta_box: Mapping, cfg: CoverConfig, model) -> int:
+# ---------------------------------------------------------------------------
+# region-of-attraction target of a box
+# ---------------------------------------------------------------------------
+def _roa_faces(theta_box: Mapping, cfg: CoverConfig, model, S: float):
+    """Worst-case face offsets over the box for the step S: ``(b_xp, b_PL, kappas)`` (floats).
+
+    The same faces as :func:`certify.roa.pdlf_box_bound`: ``x_p <= hi`` (``hi - S``),
+    ``x_p >= lo`` (``S - lo``), ``P_L <= f P_s`` (``f P_s,min - kappa S``) and
+    ``P_L >= -f P_s`` (``f P_s,min + kappa S``) at both ends of ``kappa = k / A``.
+    """
+    A = model.base.A
+    kaps = sorted({float(theta_box["k"][0]) / A, float(theta_box["k"][1]) / A})
+    lo, hi = cfg.xp
+    fps = cfg.pl_frac * float(theta_box["Ps"][0])
+    b_xp = min(hi - S, S - lo)
+    b_pl = min(min(fps - kk * S, fps + kk * S) for kk in kaps)
+    return b_xp, b_pl, kaps
+
+
+def roa_target(theta_box: Mapping, cfg: CoverConfig, model=None, step: float | None = None) -> "_pdlf.RoaTarget":
+    """The ROA constraints of one box for the step ``step`` (default ``cfg.roa_step``) [m].
+
+    Faces ``e_1`` (x_p) and ``e_3`` (P_L) with their smallest offsets over the box
+    (:func:`_roa_faces`: ``P_s,min`` of the box, both ends of kappa) and the initial errors
+    ``e0 = -S [1, 0, kappa, 0, ...]`` of the step from rest at both ends of kappa: the data
+    :func:`certify.roa.pdlf_box_bound` bounds over the box, so that ``gamma <= 1`` in the LMI
+    means (to solver accuracy) that its sufficient conditions hold.
+    """
+    model = _model_of(cfg) if model is None else model
+    S = float(cfg.roa_step if step is None else step)
+    n = model.n
+    b_xp, b_pl, kaps = _roa_faces(theta_box, cfg, model, S)
+    e1, e3 = np.zeros(n), np.zeros(n)
+    e1[0], e3[2] = 1.0, 1.0
+    e0 = []
+    for kk in kaps:
+        e = np.zeros(n)
+        e[0], e[2] = -S, -kk * S
+        e0.append(e)
+    return _pdlf.RoaTarget(faces=((e1, b_xp), (e3, b_pl)), e0=tuple(e0), reg=float(cfg.roa_reg), step=S)
+
+
+def _roa_bound(P0, Pk, theta_box, cfg: CoverConfig, model):
+    """Exact :func:`certify.roa.pdlf_box_bound` of a box's P (the test :func:`certify.roa.analyze` applies)."""
+    from . import roa as _roa
+
+    return _roa.pdlf_box_bound(P0, Pk, theta_box, region=cfg.region(), A=model.base.A, Pr=model.base.Pr)
+
+
+def _roa_step_float(P0, Pk, theta_box, cfg: CoverConfig, model) -> float:
+    """Float estimate of the largest step the box bound of :func:`certify.roa.pdlf_box_bound`
+    certifies for this P on ``theta_box`` (split scores only; never a decision)."""
+    coords = [c for c in model.coords if c in Pk and np.any(Pk[c] != 0.0)]
+    phi = _pdlf.phi_box(theta_box, model)
+    A = model.base.A
+    kaps = sorted({float(theta_box["k"][0]) / A, float(theta_box["k"][1]) / A})
+    W, q = -math.inf, {0: -math.inf, 2: -math.inf}
+    for bits in range(2 ** len(coords)):
+        P = np.array(P0, dtype=np.float64)
+        for j, c in enumerate(coords):
+            P = P + phi[c][(bits >> j) & 1] * Pk[c]
+        d = np.sqrt(np.abs(np.diag(P))) + 1e-300
+        Pn = P / d[:, None] / d[None, :]
+        try:
+            Qn = np.linalg.inv(0.5 * (Pn + Pn.T))
+        except np.linalg.LinAlgError:
+            return 0.0
+        if np.linalg.eigvalsh(0.5 * (Pn + Pn.T))[0] <= 0.0:
+            return 0.0
+        for i in (0, 2):
+            q[i] = max(q[i], Qn[i, i] / d[i] ** 2)
+        for kk in kaps:
+            W = max(W, P[0, 0] + 2.0 * kk * P[0, 2] + kk * kk * P[2, 2])
+    lo, hi = cfg.xp
+    fps = cfg.pl_frac * float(theta_box["Ps"][0])
+    best = math.inf
+    for kk in kaps:
+        for i, b0, b1 in ((0, hi, -1.0), (0, -lo, 1.0), (2, fps, -kk), (2, fps, kk)):
+            r = math.sqrt(max(W * q[i], 0.0))
+            if r - b1 > 0.0:
+                best = min(best, b0 / (r - b1))
+            if b1 < 0.0:
+                best = min(best, b0 / -b1)
+    return best if math.isfinite(best) else 0.0
+
+
+def _roa_split_scores(theta_box, cfg, model, cand, result) -> dict:
+    """Per candidate dimension: the float ROA step of the box's P on the worse of its two halves."""
+    scores = {}
+    for n in cand:
+        lo, hi = theta_box[n]
+        mid = 0.5 * (lo + hi)
+        worst = math.inf
+        for half in ((lo, mid), (mid, hi)):
+            tb = dict(theta_box)
+            tb[n] = half
+            worst = min(worst, _roa_step_float(result["P0"], result["Pk"], tb, cfg, model))
+        scores[n] = worst
+    return scores
+
+
+def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | None = None) -> int:
     """Index (in :data:`hsim.params.UNCERTAIN`) of the dimension to halve, or -1 if none.
 
     ``widest``: the largest width relative to the root box. ``lyapunov``: a common P of
@@ -315,11 +472,22 @@ def choose_split(theta_box: Mapping, cfg: CoverConfig, model) -> int:
     for every splittable dimension the frozen matrices with that dimension at its lower
     and upper end (others at the centre) are formed, and the dimension whose ends give
     the largest ``lambda_max(At^T Q + Q At)`` (the centre certificate violated most)
-    is chosen. Ties go to the first dimension in UNCERTAIN order.
+    is chosen. ``roa`` (ROA mode): with the box's own P (``result["P0"]``, ``["Pk"]``, the
+    solution that failed the ROA target), the float estimate of the box bound of
+    :func:`certify.roa.pdlf_box_bound` is evaluated on both halves of every splittable
+    dimension; the dimension whose worse half has the largest certified step is chosen if
+    it improves on the whole box by more than 1e-4 (relative), otherwise (or without a P)
+    the ``lyapunov`` rule decides. Ties go to the first dimension in UNCERTAIN order.
     """
     cand, wn = _splittable(theta_box, cfg, model)
     if not cand:
         return -1
+    if cfg.rule == "roa" and result is not None and result.get("P0") is not None and cfg.roa_step is not None:
+        base_step = _roa_step_float(result["P0"], result["Pk"], theta_box, cfg, model)
+        scores = _roa_split_scores(theta_box, cfg, model, cand, result)
+        best = max(cand, key=lambda n: (scores[n], -_NAMES.index(n)))
+        if scores[best] > base_step * (1.0 + 1e-4):
+            return _NAMES.index(best)
     if cfg.rule == "widest":
         best = max(cand, key=lambda n: (wn[n], -_NAMES.index(n)))
         return _NAMES.index(best)
@@ -386,17 +554,38 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
     out["phi"] = phi
     opts = {"max_threads": int(threads)}
     info = out["info"]
+    target = roa_target(theta_box, cfg, model) if cfg.roa_step is not None else None
 
     def attempt(alpha):
         r = _pdlf.solve_pdlf(model, phi, p_coords=cfg.p_coords, slack=cfg.slack, decay_rate=alpha, eps=cfg.eps,
-                             solver_opts=opts, post_decay=True)
+                             solver_opts=opts, post_decay=True, roa=target)
         info["n_solves"] += 1
         info["solve_seconds"] += r.solver_seconds
         info["verify_seconds"] += r.verify_seconds
+        if target is not None and r.P0 is not None:
+            info.setdefault("roa_gamma", r.gamma)
+            r.roa_ok = False
+            if r.certified:
+                # the exact ROA decision: the same sufficient test certify.roa.analyze applies
+                t1 = time.perf_counter()
+                try:
+                    bb = _roa_bound(r.P0, r.Pk, theta_box, cfg, model)
+                except ValueError as exc:
+                    r.reason = f"ROA bound: {exc}"
+                else:
+                    r.roa_ok = bb.ok(cfg.roa_step)
+                    r.roa_max_step = bb.max_step(1)
+                    if not r.roa_ok:
+                        r.reason = (f"step {cfg.roa_step!r} m not certified by the exact ROA box bound (largest "
+                                    f"certified step of this P: {r.roa_max_step!r} m, solver gamma {r.gamma:.6g})")
+                info["verify_seconds"] += time.perf_counter() - t1
         return r
 
+    def good(r):
+        return r.certified and (target is None or getattr(r, "roa_ok", False))
+
     r = attempt(cfg.decay_rate)
-    if r.certified:
+    if good(r):
         best = r
         if cfg.decay_steps > 0:
             lo, hi = best.decay_rate, _decay_bound(theta_box, model)
@@ -406,12 +595,15 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
                     break
                 mid = 0.5 * (lo + hi)
                 rm = attempt(mid)
-                if rm.certified:
+                if good(rm):
                     best, lo = rm, max(mid, rm.decay_rate)
                 else:
                     hi = mid
         out.update(status="certified", P0=best.P0, Pk=best.Pk, Mk=best.Mk, decay_rate=float(best.decay_rate),
                    merged=[list(p) for p in best.scaling["merged"]])
+        if target is not None:
+            info["roa_gamma"] = float(best.gamma)
+            info["roa_max_step"] = float(best.roa_max_step)
         info["tau"] = float(best.tau)
         info["iterations"] = int(best.iterations or -1)
         # margins (float estimates of the exactly verified matrices, reporting only)
@@ -421,10 +613,13 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
     else:
         out["reason"] = r.reason
         info["iterations"] = int(r.iterations or -1)
+        if target is not None and hasattr(r, "roa_max_step"):
+            info["roa_max_step"] = float(r.roa_max_step)
         if level >= cfg.max_level:
             out["status"] = "undecided"
         else:
-            d = choose_split(theta_box, cfg, model)
+            sol = {"P0": r.P0, "Pk": r.Pk} if (target is not None and r.P0 is not None) else None
+            d = choose_split(theta_box, cfg, model, sol)
             out["split_dim"] = d
             out["status"] = "split" if d >= 0 else "undecided"
     info["wall_seconds"] = time.perf_counter() - t0
@@ -588,6 +783,11 @@ class CoverCertificate:
         shapes = {"box_id": (nb, 2), "box_status": (nb,), "box_theta": (nb, 6, 2), "box_phi": (nb, nc, 2),
                   "box_decay": (nb,), "box_merged": (nb, nc), "box_witness": (nb, _WITNESS_LEN),
                   "box_info": (nb, len(_INFO_FIELDS))}
+        info_arr = np.asarray(self.box_info)
+        if info_arr.ndim == 2 and info_arr.shape[0] == nb and _INFO_FIELDS_V1 <= info_arr.shape[1] < len(_INFO_FIELDS):
+            # a file written before the ROA fields existed: the missing columns are NaN
+            pad = np.full((nb, len(_INFO_FIELDS) - info_arr.shape[1]), np.nan)
+            self.box_info = np.concatenate([info_arr, pad], axis=1)
         for name, shp in shapes.items():
             a = np.asarray(getattr(self, name))
             if a.shape != shp:
@@ -747,7 +947,7 @@ class CoverCertificate:
         return {"kind": self.kind, "status": self.status, "coverage": self.coverage, "preset": self.preset,
                 "counts": self.counts, "ranges": {k: list(v) for k, v in self.ranges.items()},
                 "sector": self.sector, "decay_rate_min": self.decay_rate, "reason": self.reason,
-                "complete": bool(self.extra.get("complete", False))}
+                "complete": bool(self.extra.get("complete", False)), "roa_step": self.config.roa_step}
 
 
 # ---------------------------------------------------------------------------
@@ -816,6 +1016,17 @@ def _verify_cover(cert: CoverCertificate):
                         max_eig = max(max_eig, ver.max_vertex_eig)
                     else:
                         why = ver.reason
+            if not why and cert.config.roa_step is not None:
+                # ROA mode: the box claims the step roa_step; re-decide it exactly (certify.roa)
+                counts["roa_checked"] = counts.get("roa_checked", 0) + 1
+                try:
+                    ok_roa = _roa_bound(b.P0, b.Pk, b.bounds, cert.config, model).ok(cert.config.roa_step)
+                except ValueError as exc:
+                    why = f"ROA bound: {exc}"
+                else:
+                    if not ok_roa:
+                        why = (f"the step roa_step = {cert.config.roa_step!r} m is not certified by the exact ROA "
+                               f"box bound (certify.roa.pdlf_box_bound)")
             if why:
                 b.status = "unverified"
                 b.reason = why
@@ -1230,6 +1441,67 @@ def reproduce_coverage(out, *, ranges_spec="table3", preset: str = "physical", w
             else {k: list(v) for k, v in cfg.ranges.items()}, "workers": scheduler or workers,
             "time_budget": time_budget, "reason": cert.reason, "restarted": restarted,
             "p_coords": list(cfg.p_coords), "resumed_boxes": res.resumed}
+
+
+def reproduce_roa_coverage(out, ranges_spec="table4", step: float = 0.0105, *, workers: int = 2,
+                           time_budget: float | None = 120.0, progress: bool = False, scheduler: str | None = None,
+                           plot=None, **config) -> dict:
+    """ROA-targeted coverage (``CoverConfig(roa_step=step)``), confirmed by :func:`certify.roa.analyze`.
+
+    Runs (or resumes) the coverage of ``ranges_spec`` in which every box must certify the step
+    ``step`` [m] from rest, then loads the file (exact PDLF and ROA re-verification) and runs the
+    exact ROA analysis on it. The step is *certified* only if the loaded file is ``certified``
+    with coverage 1 and ``analyze(file).ok(step)`` holds with ``proof`` True.
+
+    Parameters
+    ----------
+    out : path
+        Coverage file (an existing file for another configuration is replaced).
+    ranges_spec : str, path or mapping
+        Covered box (default Table 4).
+    step : float
+        Target step [m]; default 10.5 mm (Table 4: 3 boxes, 3 LMI solves, ~40-60 s on 2 workers).
+    workers, time_budget, progress, scheduler
+        As for :func:`run_cover`.
+    plot : path, optional
+        Coverage map PNG.
+    **config
+        Further :class:`CoverConfig` fields (ROA defaults: ``p_coords =`` :data:`ROA_P_COORDS`,
+        ``decay_steps = 0``, ``rule = "roa"``).
+
+    Returns
+    -------
+    dict
+        ``out``, ``status`` (of the loaded file), ``coverage``, ``step``, ``certified`` (the
+        step is proven for the whole box), ``max_step`` (:meth:`certify.roa.RoaAnalysis.max_step`,
+        exact, rounded down), ``proof``, ``reasons``, ``seconds``, ``boxes`` (certified),
+        ``counts``, ``lmi_solves``, ``complete``, ``restarted``, ``config``.
+    """
+    from . import roa as _roa
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    cfg = CoverConfig.make(ranges_spec, roa_step=step, **config)
+    restarted = False
+    kw = dict(workers=workers, scheduler=scheduler, time_budget=time_budget, progress=progress, plot=plot)
+    try:
+        res = run_cover(cfg, out, **kw)
+    except ValueError as exc:
+        if "different configuration" not in str(exc):
+            raise
+        restarted = True
+        res = run_cover(cfg, out, restart=True, **kw)
+    cert = load_cover(out)
+    an = _roa.analyze(cert)
+    ok = bool(an.proof and an.ok(step))
+    return {"out": str(out), "status": cert.status, "coverage": cert.coverage, "step": float(step),
+            "certified": ok, "max_step": an.max_step(1) if an.boxes else 0.0, "proof": bool(an.proof),
+            "reasons": list(an.reasons), "seconds": time.perf_counter() - t0, "run_seconds": res.seconds,
+            "boxes": cert.counts["certified"], "counts": cert.counts, "lmi_solves": cert.counts["lmi_solves"],
+            "complete": res.complete, "restarted": restarted, "reason": cert.reason,
+            "ranges": str(ranges_spec) if not isinstance(ranges_spec, Mapping)
+            else {k: list(v) for k, v in cfg.ranges.items()},
+            "config": cfg.to_dict(), "workers": scheduler or workers, "time_budget": time_budget}
 
 
 # ---------------------------------------------------------------------------

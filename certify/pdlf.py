@@ -95,7 +95,7 @@ from .sector import PAPER_EQ61, PRESETS, Region, z2_stationary_point
 __all__ = [
     "PolyModel", "SectorBox", "qft_poly_model", "sector_box", "phi_of_theta", "phi_box",
     "PDLFResult", "PDLFVerification", "solve_pdlf", "verify_pdlf", "frozen_vertices",
-    "is_psd_exact", "hurwitz_exact", "COORDS", "DEFAULT_EPS", "SECTOR_PAD",
+    "is_psd_exact", "hurwitz_exact", "COORDS", "DEFAULT_EPS", "SECTOR_PAD", "RoaTarget",
 ]
 
 #: Strictness margin of every LMI in scaled coordinates (Q(v) >= I, ||At|| ~ 1).
@@ -632,13 +632,14 @@ def _basis(n):
 
 
 class _Builder:
-    """Rows ``s = b - A x`` in PSD cones; variables are symmetric matrices and scalars."""
+    """Rows ``s = b - A x`` in PSD cones (and scalar non-negative rows); variables are symmetric
+    matrices and scalars."""
 
     def __init__(self, n):
         self.B = _basis(n)
         self.n, self.m = n, self.B.m
         self.nvar = 0
-        self.rows = []          # list of (dict col_offset -> dense block (m, m) or (m,1)), b vector
+        self.rows = []          # list of (blocks [(col_offset, dense (rows, k) block)], b vector, kind)
         self.nrows = 0
 
     def matrix_var(self):
@@ -653,14 +654,22 @@ class _Builder:
 
     def lmi(self, blocks, const):
         """Constraint ``const + sum_blocks (block @ x_var) >= 0``; blocks: [(offset, (m, k) array)]."""
-        self.rows.append((blocks, self.B.svec(const)))
+        self.rows.append((blocks, self.B.svec(const), "psd"))
         self.nrows += self.m
 
+    def nonneg(self, blocks, const: float):
+        """Scalar constraint ``const + sum_blocks (block @ x_var) >= 0``; blocks: [(offset, (1, k) array)]."""
+        self.rows.append(([(off, np.asarray(blk, dtype=np.float64).reshape(1, -1)) for off, blk in blocks],
+                          np.array([float(const)]), "nn"))
+        self.nrows += 1
+
     def assemble(self):
+        """``(A, b, cones)``: ``cones`` is the number of PSD cones if every row block is one, else a
+        list of ``("psd", n)`` / ``("nn", k)`` in row order (consecutive scalar rows merged)."""
         ri, ci, vals, b = [], [], [], []
         r0 = 0
-        m = self.m
-        for blocks, bvec in self.rows:
+        spec = []
+        for blocks, bvec, kind in self.rows:
             for off, blk in blocks:
                 blk = np.asarray(blk)
                 nz = np.nonzero(blk)
@@ -668,10 +677,15 @@ class _Builder:
                 ci.append(nz[1] + off)
                 vals.append(-blk[nz])
             b.append(bvec)
-            r0 += m
+            r0 += len(bvec)
+            if kind == "nn" and spec and spec[-1][0] == "nn":
+                spec[-1] = ("nn", spec[-1][1] + 1)
+            else:
+                spec.append(("psd", self.n) if kind == "psd" else ("nn", 1))
         A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(ri), np.concatenate(ci))),
                           shape=(r0, self.nvar))
-        return A, np.concatenate(b), len(self.rows)
+        cones = len(self.rows) if all(k == "psd" for _, _, k in self.rows) else spec
+        return A, np.concatenate(b), cones
 
 
 _CLARABEL_STATUS = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate",
@@ -692,7 +706,11 @@ def _clarabel_solve(A, b, c, ncones, n, opts):
         else:
             setattr(settings, key, val)
     Pq = sp.csc_matrix((A.shape[1], A.shape[1]))
-    cones = [clarabel.PSDTriangleConeT(n)] * ncones
+    if isinstance(ncones, (int, np.integer)):
+        cones = [clarabel.PSDTriangleConeT(n)] * int(ncones)
+    else:
+        cones = [clarabel.PSDTriangleConeT(k) if kind == "psd" else clarabel.NonnegativeConeT(k)
+                 for kind, k in ncones]
     try:
         sol = clarabel.DefaultSolver(Pq, c, A, b, cones, settings).solve()
     except (RuntimeError, ValueError, ArithmeticError) as exc:
@@ -843,10 +861,61 @@ class PDLFResult:
     tau: float = float("nan")
     verification: PDLFVerification | None = None
     solver_seconds: float = 0.0
+    gamma: float = float("nan")
 
     @property
     def certified(self) -> bool:
         return self.status == "certified"
+
+
+@dataclass(frozen=True)
+class RoaTarget:
+    """Region-of-attraction constraints for :func:`solve_pdlf` (SI error coordinates).
+
+    With ``V = e^T P(phi) e`` the solver imposes, at every corner ``v`` of the coordinates P
+    depends on, ``P(v) >= c_k c_k^T / b_k^2`` for every face (Schur complement of
+    ``[[b_k^2, c_k^T], [c_k, P(v)]] >= 0``: ``{V <= 1}`` lies in ``c_k^T e <= b_k``) and
+    ``e0_j^T P(v) e0_j <= gamma`` for every listed initial error, and minimizes
+    ``gamma + reg tau``. So ``gamma <= 1`` means (to solver accuracy) that every ``e0_j`` lies
+    in ``{V <= 1}`` inside the faces at every corner. The exact decision is made elsewhere
+    (:func:`certify.roa.pdlf_box_bound`).
+
+    Attributes
+    ----------
+    faces : tuple of (c, b)
+        ``c`` an (n,) vector, ``b > 0`` the worst-case face offset over the box [m or Pa].
+    e0 : tuple of (n,) vectors
+        Initial errors [SI], e.g. ``-x_pd [1, 0, kappa, 0, ...]`` at both ends of kappa.
+    gamma_max : float or None
+        If given, also impose ``gamma <= gamma_max`` (default: gamma is only minimized).
+    reg : float
+        Weight of ``tau`` (``Q(v) <= tau I``, scaled) in the objective (bounds the condition number).
+    step : float
+        The design step [m] (recorded only).
+    """
+
+    faces: tuple
+    e0: tuple
+    gamma_max: float | None = None
+    reg: float = 1e-5
+    step: float = float("nan")
+
+    def check(self, n: int) -> None:
+        if not self.faces or not self.e0:
+            raise ValueError("RoaTarget: `faces` and `e0` must be non-empty")
+        for c, b in self.faces:
+            c = np.asarray(c, dtype=np.float64)
+            if c.shape != (n,) or not np.all(np.isfinite(c)) or not np.any(c != 0.0):
+                raise ValueError(f"RoaTarget: face normal must be a finite non-zero ({n},) vector, got {c!r}")
+            if not (math.isfinite(b) and b > 0.0):
+                raise ValueError(f"RoaTarget: face offset must be finite and > 0 [m or Pa], got {b!r} "
+                                 f"(the equilibrium is on or outside the validity region)")
+        for e in self.e0:
+            e = np.asarray(e, dtype=np.float64)
+            if e.shape != (n,) or not np.all(np.isfinite(e)):
+                raise ValueError(f"RoaTarget: initial error must be a finite ({n},) vector, got {e!r}")
+        if not (math.isfinite(self.reg) and self.reg >= 0.0):
+            raise ValueError(f"RoaTarget: `reg` must be finite and >= 0, got {self.reg!r}")
 
 
 # ---------------------------------------------------------------------------
@@ -920,7 +989,7 @@ def _scaling(A_stack, opts):
 
 def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "free", decay_rate: float = 0.0,
                eps: float = DEFAULT_EPS, solver_opts=None, verify: bool = True, post_decay: bool = True,
-               merge: bool = True, lyap_scaling: bool = True):
+               merge: bool = True, lyap_scaling: bool = True, roa: "RoaTarget | None" = None):
     """Search a PDLF on a phi box and verify it exactly.
 
     Parameters
@@ -949,11 +1018,20 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
         Use the product structure of :func:`merge_pairs` (fewer corner LMIs).
     lyap_scaling : bool
         Refine the state scaling with a common P at the box centre.
+    roa : RoaTarget, optional
+        Region-of-attraction constraints (docs/roa.md Sec. 8): at every corner ``v`` of the
+        P coordinates ``P(v) >= c_k c_k^T / b_k^2`` (``{V <= 1}`` inside the faces) and
+        ``e0_j^T P(v) e0_j <= gamma``; the objective becomes ``gamma + reg tau`` and the
+        normalization ``Q(v) >= I`` becomes ``Q(v) >= eps I`` (the ROA constraints fix the
+        scale of P). The solver's ``gamma`` is returned in :attr:`PDLFResult.gamma`; the
+        exact ROA decision is :func:`certify.roa.pdlf_box_bound` on the result.
 
     Returns
     -------
     PDLFResult
     """
+    if roa is not None and not isinstance(roa, RoaTarget):
+        raise ValueError(f"`roa` must be a RoaTarget or None, got {type(roa).__name__}")
     if slack not in _SLACK:
         raise ValueError(f"`slack` must be one of {_SLACK}, got {slack!r}")
     eps = float(eps)
@@ -1001,18 +1079,40 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
     qv = {c: bld.matrix_var() for c in pc}
     mv = {c: bld.matrix_var() for c in pc} if slack == "free" else {}
     tau = bld.scalar_var()
+    gam = bld.scalar_var() if roa is not None else None
     alpha_t = math.ldexp(float(decay_rate), -sc.k)
     Mfix = 2.0 * eps if slack == "plain" else 0.0
 
     def tvals(v):
         return [0.0 if rad[c] == 0 else (v[c] - cen[c]) / rad[c] for c in pc]
 
-    # (1) I <= Q(v) <= tau I at the corners of the P coordinates
+    # ROA data in scaled coordinates: P = D^-1 Q D^-1 / sigma (sigma a power of two), so that
+    # P >= c c^T / b^2  <=>  Q >= ch ch^T with ch = sqrt(sigma) D c / b, and
+    # e0^T P e0 = eh^T Q eh with eh = D^-1 e0 / sqrt(sigma)
+    sigma = 1.0
+    if roa is not None:
+        roa.check(n)
+        dc = [np.asarray(c, dtype=np.float64) * sc.s for c, _ in roa.faces]
+        sigma = math.ldexp(1.0, int(round(math.log2(min(b * b / float(v @ v) for v, (_, b) in zip(dc, roa.faces))))))
+        ch = [math.sqrt(sigma) * v / b for v, (_, b) in zip(dc, roa.faces)]
+        eh = [np.asarray(e, dtype=np.float64) / sc.s / math.sqrt(sigma) for e in roa.e0]
+        g_e = [np.einsum("ij,qij->q", np.outer(e, e), B.E)[None, :] for e in eh]
+    qlow = eps if roa is not None else 1.0
+    # (1) qlow I <= Q(v) <= tau I at the corners of the P coordinates (qlow = 1, or eps with the ROA
+    #     constraints, which fix the scale); ROA: Q(v) >= ch ch^T, gamma >= eh^T Q(v) eh
     for v in _points(list(pc), fs, [], fixed):
         tv = tvals(v)
-        bld.lmi([(q0, B.S_id)] + [(qv[c], t * B.S_id) for c, t in zip(pc, tv)], -np.eye(n))
+        pos = [(q0, B.S_id)] + [(qv[c], t * B.S_id) for c, t in zip(pc, tv)]
+        bld.lmi(pos, -qlow * np.eye(n))
         bld.lmi([(q0, -B.S_id)] + [(qv[c], -t * B.S_id) for c, t in zip(pc, tv)] + [(tau, B.s_I[:, None])],
                 np.zeros((n, n)))
+        if roa is not None:
+            for h in ch:
+                bld.lmi(pos, -np.outer(h, h))
+            for g in g_e:
+                bld.nonneg([(gam, np.ones((1, 1))), (q0, -g)] + [(qv[c], -t * g) for c, t in zip(pc, tv)], 0.0)
+    if roa is not None and roa.gamma_max is not None:
+        bld.nonneg([(gam, -np.ones((1, 1)))], float(roa.gamma_max))
     # (2) corner Lyapunov LMIs: -(At^T Q + Q At + 2 alpha Q + sum M) - eps I >= 0
     lyap = B.lyap(At) + (2.0 * alpha_t) * B.S_id
     constM = -(eps + len(pc) * Mfix) * np.eye(n)
@@ -1037,20 +1137,28 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
             bld.lmi([(mv[c], B.S_id)], -eps * np.eye(n))
     A, b, ncones = bld.assemble()
     cvec = np.zeros(bld.nvar)
-    cvec[tau] = 1.0
+    if roa is None:
+        cvec[tau] = 1.0
+    else:
+        cvec[gam] = 1.0
+        cvec[tau] = float(roa.reg)
     t0 = time.perf_counter()
     st, x, info = _clarabel_solve(A, b, cvec, ncones, n, opts)
     t_solve = time.perf_counter() - t0
+    n_cones = ncones if isinstance(ncones, int) else sum(1 for kind, _ in ncones if kind == "psd")
     scaling = {"state_exponents": [int(v) for v in sc.e], "time_exponent": int(sc.k),
-               "n_cones": int(ncones), "n_vars": int(bld.nvar), "n_mc": int(n_mc),
+               "n_cones": int(n_cones), "n_vars": int(bld.nvar), "n_mc": int(n_mc),
                "merged": [list(p) for p in merged], "thin": sorted(thin)}
+    if roa is not None:
+        scaling["roa_sigma_exponent"] = int(round(math.log2(sigma)))
+    gamv = float("nan")
 
     def res(status, reason, P0=None, Pk=None, Mk=None, dr=float("nan"), ver=None, vsec=0.0, tauv=float("nan")):
         return PDLFResult(status=status, reason=reason, P0=P0, Pk=Pk or {}, Mk=Mk or {}, decay_rate=dr,
                           phi_box={c: fb[c] for c in model.coords}, eps=eps, p_coords=pc, slack=slack,
                           scaling=scaling, n_solves=1, solve_seconds=time.perf_counter() - t_start,
                           verify_seconds=vsec, solver_status=st, iterations=info.get("iterations"), tau=tauv,
-                          verification=ver, solver_seconds=t_solve)
+                          verification=ver, solver_seconds=t_solve, gamma=gamv)
 
     if x is None or not np.all(np.isfinite(x)) or st not in ("optimal", "optimal_inaccurate"):
         why = f"solver returned {st}" + (f": {info['error']}" if "error" in info else "")
@@ -1065,13 +1173,15 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
     P0t = Q0.copy()
     for c in pc:
         P0t = P0t - (cen[c] / rad[c]) * Q[c]
-    P0 = _mirror(sc.P_si(P0t))
+    P0 = _mirror(sc.P_si(P0t) / sigma)
     Pk = {c: np.zeros((n, n)) for c in model.coords}
     Mk = {c: np.zeros((n, n)) for c in model.coords}
     for c in pc:
-        Pk[c] = _mirror(sc.P_si(Q[c] / rad[c]))
-        Mk[c] = _mirror(sc.L_si(Mt[c] / (rad[c] * rad[c])))
+        Pk[c] = _mirror(sc.P_si(Q[c] / rad[c]) / sigma)
+        Mk[c] = _mirror(sc.L_si(Mt[c] / (rad[c] * rad[c])) / sigma)
     tauv = float(x[tau])
+    if roa is not None:
+        gamv = float(x[gam])
     if not verify:
         return res("unverified", "not verified (verify=False)", P0, Pk, Mk, tauv=tauv)
     t1 = time.perf_counter()

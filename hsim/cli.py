@@ -61,8 +61,19 @@ def cmd_simulate(args):
 def cmd_reproduce(args):
     from .reproduce import reproduce
     log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
+    roa_cover = None
+    if args.roa_cover is not None:
+        roa_cover = {}
+        for item in args.roa_cover:
+            if item == "none":
+                continue
+            name, sep, val = item.partition("=")
+            if not sep or name not in ("table3", "table4"):
+                raise ValueError(f"--roa-cover takes RANGES=STEP with RANGES table3 or table4 and STEP in m, "
+                                 f"or 'none'; got {item!r}")
+            roa_cover[name] = float(val)
     summary = reproduce(args.out_dir, n=args.n, seed=args.seed, workers=args.workers, cover_budget=args.cover_budget,
-                        progress=not args.no_progress, log=log)
+                        progress=not args.no_progress, log=log, roa_cover=roa_cover)
     v = summary["mc_table3"]["verdicts"]
     _emit(args, summary, f"report: {Path(args.out_dir) / 'report.md'} ({summary['timings_s']['total']:.0f} s); "
                          f"Monte Carlo verdicts {v}")
@@ -159,6 +170,9 @@ def build_parser():
     p.add_argument("--seed", type=int, default=1, help="Monte Carlo seed (default 1)")
     p.add_argument("--workers", type=int, default=2, help="Dask workers for the coverage run (default 2)")
     p.add_argument("--cover-budget", type=float, default=240.0, help="time budget of the coverage run [s]")
+    p.add_argument("--roa-cover", action="append", default=None, metavar="RANGES=STEP",
+                   help="ROA-targeted coverage to run, e.g. table4=0.0105 (repeatable; default table4=0.0105 "
+                        "and table3=0.006; 'none' runs none)")
     p.add_argument("--no-progress", action="store_true")
     _add_common(p)
     p.set_defaults(func=cmd_reproduce)

@@ -47,8 +47,12 @@ def _fmt(v, spec=".4g"):
 
 
 def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, cover_budget=240.0, fresh=False,
-              progress=True, log=print) -> dict:
-    """Run the main job; returns a summary dict (also written as ``<out>/summary.json``)."""
+              progress=True, log=print, roa_cover=None) -> dict:
+    """Run the main job; returns a summary dict (also written as ``<out>/summary.json``).
+
+    ``roa_cover``: mapping range-set name -> design step [m] of the ROA-targeted coverages
+    (default :data:`ROA_COVER_STEPS`; ``{}`` runs none).
+    """
     import certify
     from certify.lmi import certify_cqlf
     from certify.tsmodel import qft_vertices
@@ -141,7 +145,8 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, cover_budget=2
 
     # 5. region of attraction: which steps are proven to converge (reduced model), not just sampled
     t0 = time.perf_counter()
-    roa = _roa_summary(out, certs, cover_info, log)
+    roa = _roa_summary(out, certs, cover_info, log, workers=workers, progress=progress,
+                       roa_cover=ROA_COVER_STEPS if roa_cover is None else roa_cover)
     timings["roa"] = time.perf_counter() - t0
 
     timings["total"] = time.perf_counter() - t_start
@@ -154,9 +159,16 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, cover_budget=2
     return summary
 
 
-def _roa_summary(out, certs, cover_info, log) -> list[dict]:
-    """Largest certified step (exact, reduced model) for the certificates of this run and an ROA-designed P."""
+#: Design steps [m] of the ROA-targeted coverages of the main job (docs/roa.md Sec. 8: the largest
+#: steps measured to be certified by a few boxes, so that the stage stays within about 3 minutes).
+ROA_COVER_STEPS = {"table4": 0.0105, "table3": 0.006}
+
+
+def _roa_summary(out, certs, cover_info, log, *, workers=2, progress=False, roa_cover=None) -> list[dict]:
+    """Largest certified step (exact, reduced model) for the certificates of this run, an ROA-designed P
+    at the nominal point and ROA-targeted coverages of Table 4 and Table 3."""
     import certify
+    from certify.cover import reproduce_roa_coverage
     from certify.roa import analyze, design_roa, nominal_ranges
     rows = []
     items = [(name, path) for name, (path, c) in certs.items() if c.status == "certified"]
@@ -166,6 +178,14 @@ def _roa_summary(out, certs, cover_info, log) -> list[dict]:
     dpath = out / "cert" / "roa_nominal_designed.h5"
     certify.save(design.certificate, dpath)
     items.append(("nominal point, P designed for the largest step (Boyd et al. 1994, Sec. 5.2)", dpath))
+    for rs, step in (roa_cover or {}).items():
+        path = out / "cover" / f"{rs}_roa.h5"
+        info = reproduce_roa_coverage(path, rs, step, workers=workers, time_budget=300.0, progress=progress)
+        log(f"[reproduce] ROA-targeted coverage of {rs} for {1e3 * step:g} mm: {info['status']}, step certified: "
+            f"{info['certified']} ({info['boxes']} boxes, {info['lmi_solves']} LMI solves, {info['seconds']:.1f} s)")
+        items.append((f"{rs.replace('table', 'Table ')} coverage, P(theta) designed for {1e3 * step:g} mm "
+                      "(docs/roa.md Sec. 8)",
+                      path))
     for name, path in items:
         a = analyze(path)
         rep = a.report(0.02)

@@ -13,9 +13,17 @@ Measured: one feasibility solve (cvxpy after the first compile, and the direct C
 backend), the decay-rate bisection, and the exact verification of 64 8 x 8 vertices.
 Results go to ``runs/bench/bench_lmi.json`` and ``runs/bench/bench_lmi.md``.
 
+Section ``--corners`` (separate run): the decay-rate bisection at every one of the 64
+corners of the Table 3 box (frozen parameters: ``certify.tsmodel.qft_vertices`` with
+degenerate ranges, 64 vertices of which 4 are distinct, physical preset) and on case
+study 1 (``certify.cases.alleyne_vertices()``), for both backends: status, decay rate,
+alpha_bound, number of ``optimal_inaccurate`` and error levels. Results go to
+``runs/bench/bench_lmi_corners.json`` / ``.md``.
+
 Usage::
 
     .venv/bin/python scripts/bench_lmi.py [--repeats 5] [--out runs/bench]
+    .venv/bin/python scripts/bench_lmi.py --corners [--jobs 2] [--out runs/bench] [--tag after]
 """
 from __future__ import annotations
 
@@ -109,14 +117,113 @@ def find_shrink(ranges, steps, backend):
     return lo, hist
 
 
+# ---------------------------------------------------------------------------
+# --corners: Table 3 corners and case study 1
+# ---------------------------------------------------------------------------
+def table3_corners():
+    """The 64 corners of Table 3 as ``[(label, {name: value})]`` (label: l/h per parameter)."""
+    from hsim import params
+
+    t3 = params.ranges("table3")
+    names = list(t3)
+    out = []
+    for bits in itertools.product((0, 1), repeat=len(names)):
+        pt = {n: t3[n][b] for n, b in zip(names, bits)}
+        out.append(("".join("lh"[b] for b in bits), pt))
+    return names, out
+
+
+def corner_vertices(point):
+    from certify.tsmodel import qft_vertices as ts_qft
+
+    return ts_qft({n: (v, v) for n, v in point.items()}, preset="physical").vertices
+
+
+def _summarize(res, seconds):
+    lv = res.levels
+    return {"status": res.status, "decay_rate": float(res.decay_rate), "alpha_bound": float(res.alpha_bound),
+            "n_solves": res.n_solves, "seconds": seconds,
+            "n_inaccurate": sum("inaccurate" in lv_["solver_status"] for lv_ in lv),
+            "n_error": sum(lv_["solver_status"].startswith("solver_error") for lv_ in lv),
+            "n_unverified_optimal": sum(lv_["solver_status"] == "optimal" and lv_["verified"] is False for lv_ in lv),
+            "scaling": res.scaling}
+
+
+def _corner_job(job):
+    label, point, backend = job
+    V = corner_vertices(point) if point is not None else None
+    if V is None:
+        from certify.cases import alleyne_vertices
+        V = alleyne_vertices().vertices
+    t0 = time.perf_counter()
+    res = solve_cqlf(V, backend=backend)
+    return label, backend, _summarize(res, time.perf_counter() - t0)
+
+
+def corners_main(args, out):
+    names, corners = table3_corners()
+    jobs = [(lab, pt, be) for be in ("cvxpy", "clarabel") for lab, pt in corners]
+    jobs += [("case1", None, be) for be in ("cvxpy", "clarabel")]
+    t0 = time.perf_counter()
+    if args.jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(args.jobs) as ex:
+            rows = list(ex.map(_corner_job, jobs))
+    else:
+        rows = [_corner_job(j) for j in jobs]
+    wall = time.perf_counter() - t0
+    rep = {"names": names, "points": {lab: pt for lab, pt in corners}, "wall_seconds": wall, "jobs": args.jobs,
+           "results": {}}
+    for lab, be, summ in rows:
+        rep["results"].setdefault(lab, {})[be] = summ
+    tag = f"_{args.tag}" if args.tag else ""
+    (out / f"bench_lmi_corners{tag}.json").write_text(json.dumps(rep, indent=2, default=float))
+    md = render_corners_md(rep)
+    (out / f"bench_lmi_corners{tag}.md").write_text(md)
+    print(md)
+
+
+def render_corners_md(rep):
+    res = rep["results"]
+    labs = [lab for lab in res if lab != "case1"]
+    lines = ["# CQLF decay rate at the 64 Table 3 corners and case study 1 (scripts/bench_lmi.py --corners)", "",
+             f"Corner label: l/h (lower/upper end) for {', '.join(rep['names'])}. Wall time {rep['wall_seconds']:.0f} s "
+             f"with {rep['jobs']} process(es).", ""]
+    lines += ["| backend | certified | decay rate min / median / max [1/s] | decay / bound min / median | "
+              "inaccurate levels | error levels | solves | seconds per corner (median) |", "|---|---|---|---|---|---|---|---|"]
+    for be in ("cvxpy", "clarabel"):
+        rows = [res[lab][be] for lab in labs]
+        dr = [r["decay_rate"] if r["status"] == "certified" else 0.0 for r in rows]
+        frac = [d / r["alpha_bound"] for d, r in zip(dr, rows)]
+        lines.append(f"| {be} | {sum(r['status'] == 'certified' for r in rows)}/{len(rows)} | "
+                     f"{min(dr):.3f} / {statistics.median(dr):.3f} / {max(dr):.3f} | "
+                     f"{min(frac):.3f} / {statistics.median(frac):.3f} | {sum(r['n_inaccurate'] for r in rows)} | "
+                     f"{sum(r['n_error'] for r in rows)} | {sum(r['n_solves'] for r in rows)} | "
+                     f"{statistics.median(r['seconds'] for r in rows):.2f} |")
+    lines += ["", "| corner | alpha_bound [1/s] | cvxpy status | cvxpy decay [1/s] | inacc/err | "
+              "clarabel status | clarabel decay [1/s] | inacc/err |", "|---|---|---|---|---|---|---|---|"]
+    for lab in labs + ["case1"]:
+        a, b = res[lab]["cvxpy"], res[lab]["clarabel"]
+        lines.append(f"| {lab} | {a['alpha_bound']:.4f} | {a['status']} | {a['decay_rate']:.4f} | "
+                     f"{a['n_inaccurate']}/{a['n_error']} | {b['status']} | {b['decay_rate']:.4f} | "
+                     f"{b['n_inaccurate']}/{b['n_error']} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5, help="repeated solves / verifications per timing")
     ap.add_argument("--shrink-steps", type=int, default=8, help="bisection steps for the table4 shrink factor")
     ap.add_argument("--out", default=str(ROOT / "runs" / "bench"), help="output directory")
+    ap.add_argument("--corners", action="store_true", help="run only the Table 3 corner / case 1 section")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes for --corners")
+    ap.add_argument("--tag", default="", help="suffix of the --corners output files")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.corners:
+        corners_main(args, out)
+        return
 
     report = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
                           "cpus": os.cpu_count(), "loadavg_start": os.getloadavg()}}

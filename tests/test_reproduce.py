@@ -6,7 +6,8 @@ from hsim.cli import main
 
 def test_reproduce_end_to_end(tmp_path, capsys):
     out = tmp_path / "paper"
-    rc = main(["reproduce", "--out-dir", str(out), "--n", "30", "--seed", "1", "--no-progress", "--json"])
+    rc = main(["reproduce", "--out-dir", str(out), "--n", "30", "--seed", "1", "--no-progress", "--json",
+               "--roa-cover", "table3=0.005"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["mc_table3"]["n_trajectories"] == (64 + 30) * 3
@@ -18,6 +19,9 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     assert summary["certificates"]["qft_table4_physical"]["status"] != "certified"
     # the paper-preset certificate covers no physical state
     assert summary["mc_table4_paper_cert"]["verdicts"]["left-region"] == summary["mc_table4_paper_cert"]["n_trajectories"]
+    # the ROA-targeted Table 3 coverage proves its design step exactly; the Fig. 2 steps are not proven
+    row = next(r for r in summary["roa"] if r["certificate"].startswith("Table 3 coverage, P(theta) designed"))
+    assert row["proof"] and row["max_step_m"] >= 0.005 and not any(row["fig2_steps"].values())
     report = (out / "report.md").read_text()
     for heading in ("## Verdict", "## Audit of the paper", "## Certificates", "## Coverage of Table 3",
                     "## Monte Carlo over Table 3", "## Region of attraction", "## Figures"):

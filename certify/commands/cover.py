@@ -43,7 +43,14 @@ def register(subparsers) -> None:
                    help="comma-separated coordinates P is affine in, among sqrtPs,beta,k,d,minv,ksp "
                         "(default: beta,minv,k; paper: minv,k; \"\" = a common P)")
     p.add_argument("--slack", choices=("free", "plain"), default=None, help="convexity relaxation (default free)")
-    p.add_argument("--rule", choices=("lyapunov", "widest"), default=None, help="split rule (default lyapunov)")
+    p.add_argument("--rule", choices=("lyapunov", "widest", "roa"), default=None,
+                   help="split rule (default lyapunov; with --roa-step: roa)")
+    p.add_argument("--roa-step", type=float, default=None, metavar="X_PD",
+                   help="region-of-attraction target [m]: every certified box must also prove, exactly, "
+                        "convergence of the step X_PD from rest (docs/roa.md Sec. 8); changes the defaults to "
+                        "--decay-steps 0, --rule roa, --p-coords sqrtPs,beta,k,minv,ksp")
+    p.add_argument("--roa-reg", type=float, default=None,
+                   help="weight of the condition bound in the ROA objective (default 1e-5)")
     p.add_argument("--eps", type=float, default=None, help="LMI margin in scaled coordinates (default 1e-5)")
     p.add_argument("--xp", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="validity region x_p interval [m] (default -0.05 0.05)")
@@ -83,13 +90,15 @@ def _settings(args) -> tuple[dict, dict]:
     cli = {"preset": args.preset, "min_width": args.min_width, "decay_rate": args.decay_rate,
            "decay_steps": args.decay_steps, "p_coords": args.p_coords, "slack": args.slack, "rule": args.rule,
            "eps": args.eps, "xp": tuple(args.xp) if args.xp else None, "pl_frac": args.pl_frac,
-           "max_level": args.max_level}
+           "max_level": args.max_level, "roa_step": args.roa_step, "roa_reg": args.roa_reg}
     for key, val in cli.items():
         if val is not None:
             cfg[key] = val
     for key, val in _DEFAULTS.items():
         if key in ("workers", "time_budget"):
             continue
+        if cfg.get("roa_step") is not None and key in ("decay_steps", "rule"):
+            continue        # CoverConfig.make chooses the ROA defaults
         if key not in cfg and val is not None:
             cfg[key] = val
     for key, val in (("out", args.out), ("workers", args.workers), ("time_budget", args.time_budget),
@@ -102,7 +111,9 @@ def _settings(args) -> tuple[dict, dict]:
         raise ValueError(f"`--workers` must be >= 0, got {run['workers']!r}")
     if "out" not in run:
         stem = Path(str(cfg["ranges"])).stem if not isinstance(cfg["ranges"], dict) else "ranges"
-        run["out"] = f"runs/cover/{stem}{'' if cfg.get('preset', 'physical') == 'physical' else '_' + cfg['preset']}.h5"
+        roa = "" if cfg.get("roa_step") is None else f"_roa{1e3 * float(cfg['roa_step']):g}mm"
+        run["out"] = (f"runs/cover/{stem}{'' if cfg.get('preset', 'physical') == 'physical' else '_' + cfg['preset']}"
+                      f"{roa}.h5")
     if "plot" not in run:
         run["plot"] = str(Path(run["out"]).with_suffix(".png"))
     return cfg, run
@@ -136,6 +147,14 @@ def cmd_cover(args) -> int:
             + (f"; min certified decay rate {min(decays):.4g} 1/s" if decays else "")
             + f"\nstatus {cert.status}{': ' + cert.reason if cert.reason else ''}; wrote {res.path}"
             + ("" if args.no_plot else f", {run['plot']}"))
+    if cfg.roa_step is not None:
+        from certify.roa import analyze
+        an = analyze(cert)
+        out["roa"] = {"step": cfg.roa_step, "certified": bool(an.proof and an.ok(cfg.roa_step)),
+                      "max_step": an.max_step(1) if an.boxes else 0.0, "proof": bool(an.proof)}
+        text += (f"\nregion of attraction: step {1e3 * cfg.roa_step:g} mm "
+                 f"{'certified' if out['roa']['certified'] else 'NOT certified'} over the box "
+                 f"(largest certified step {1e3 * out['roa']['max_step']:.4g} mm, exact; proof: {an.proof})")
     emit(args, out, text)
     return 0 if (cert.status == "certified" and cert.coverage == 1.0) else 1
 

@@ -1,0 +1,129 @@
+"""Region-of-attraction-targeted coverage (``CoverConfig(roa_step=...)``, docs/roa.md Sec. 8).
+
+Both sides of the boundary: a box certified for a step S proves S exactly
+(``certify.roa.analyze``), a file whose recorded step is raised past what its P proves
+fails re-verification, and a step beyond the frozen-point bound of the box (16.85 mm at
+the nominal point, docs/roa.md Sec. 5) is not certified.
+"""
+import json
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+import certify
+from certify import cover, pdlf
+from certify.cli import main as cli_main
+from certify.roa import analyze
+
+SMALL = {"beta": (689e6 * 0.98, 689e6 * 1.02), "m": (12.3 * 0.98, 12.3 * 1.02)}
+STEP = 0.008
+
+
+@pytest.fixture(scope="module")
+def roa_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cover_roa") / "small_roa.h5"
+    cfg = cover.CoverConfig.make(SMALL, roa_step=STEP, min_width=1 / 8)
+    res = cover.run_cover(cfg, out, workers=0, progress=False)
+    return out, res, cfg
+
+
+def test_roa_defaults_and_validation():
+    cfg = cover.CoverConfig.make(SMALL, roa_step=STEP)
+    assert cfg.rule == "roa" and cfg.decay_steps == 0 and cfg.p_coords == cover.ROA_P_COORDS["physical"]
+    assert "roa_step" not in cover.CoverConfig.make(SMALL).to_dict()   # old configuration keys unchanged
+    with pytest.raises(ValueError, match=r"`roa_step` = 0.06 \[m\] puts the equilibrium"):
+        cover.CoverConfig.make(SMALL, roa_step=0.06)                  # x_p = 0.06 outside |x_p| <= 0.05
+    with pytest.raises(ValueError, match="`roa_step` must be a finite step > 0"):
+        cover.CoverConfig.make(SMALL, roa_step=float("nan"))
+    with pytest.raises(ValueError, match="needs `roa_step`"):
+        cover.CoverConfig.make(SMALL, rule="roa")
+    n = 8
+    with pytest.raises(ValueError, match="face offset must be finite and > 0"):
+        pdlf.RoaTarget(faces=((np.eye(n)[0], -1.0),), e0=(np.ones(n),)).check(n)
+    with pytest.raises(ValueError, match="initial error must be a finite"):
+        pdlf.RoaTarget(faces=((np.eye(n)[0], 1.0),), e0=(np.full(n, np.nan),)).check(n)
+
+
+def test_roa_cover_proves_its_step_exactly(roa_run):
+    out, res, cfg = roa_run
+    cert = certify.load(out)                 # exact PDLF + ROA re-verification of every box
+    assert cert.status == "certified" and cert.coverage == 1.0
+    an = analyze(cert)
+    assert an.proof and an.ok(STEP)
+    # the ROA-designed P certifies far more than the stability-only P of the same box (2.7 mm at
+    # the nominal point, docs/roa.md Sec. 5) and less than the frozen-point bound 16.85 mm
+    assert STEP <= an.max_step(1) < 0.01685
+    assert not an.ok(1.01 * an.max_step(1) + 1e-6)
+
+
+def test_raised_step_in_file_fails_verification(roa_run, tmp_path):
+    out, _, _ = roa_run
+    big = analyze(certify.load(out)).max_step(1) * 1.05
+    p = tmp_path / "raised.h5"
+    shutil.copy(out, p)
+    with h5py.File(p, "r+") as f:
+        extra = json.loads(f.attrs["extra"])
+        extra["config"]["roa_step"] = big
+        f.attrs["extra"] = json.dumps(extra)
+    c = certify.load(p)
+    assert c.status == "unverified" and c.coverage < 1.0
+    assert any("not certified by the exact ROA box bound" in (b.reason or "") for b in c.nodes)
+
+
+def test_step_beyond_frozen_bound_is_not_certified(tmp_path):
+    # 20 mm exceeds the best frozen-point step at the nominal point (16.85 mm): never certified
+    cfg = cover.CoverConfig.make(SMALL, roa_step=0.02, max_level=0)
+    out = tmp_path / "too_big.h5"
+    cover.run_cover(cfg, out, workers=0, progress=False)
+    c = certify.load(out)
+    assert c.coverage == 0.0 and c.counts["certified"] == 0 and c.counts["undecided"] == 1
+    assert c.status != "certified"
+
+
+def test_cli_roa_step(roa_run, tmp_path, capsys):
+    out, _, _ = roa_run
+    dst = tmp_path / "cli.h5"
+    shutil.copy(out, dst)
+    toml = tmp_path / "s.toml"
+    toml.write_text("[ranges]\n" + "".join(f"{k} = [{v[0]!r}, {v[1]!r}]\n" for k, v in SMALL.items())
+                    + "[run]\nmin_width = 0.125\n")
+    rc = cli_main(["cover", "--config", str(toml), "--roa-step", str(STEP), "--out", str(dst), "--workers", "0",
+                   "--no-plot", "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert rc == 0 and d["roa"]["certified"] and d["resumed_boxes"] == d["counts"]["nodes"]
+    assert cli_main(["roa", str(dst), "--x-pd", str(STEP), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["certified"] is True
+
+
+def test_monte_carlo_inside_roa_cover_stays_inside_and_V_decreases(roa_run):
+    """Reduced-model trajectories of certified steps stay in {V_theta <= c*} and in the region."""
+    from certify.roa import check_trajectory
+    from hsim.simulate import simulate_batch
+
+    out, _, cfg = roa_run
+    cert = certify.load(out)
+    an = analyze(cert)
+    rtol = 1e-8
+    seed = 20261215
+    rng = np.random.default_rng(seed)
+    N = 8
+    samples = {n: rng.uniform(lo, hi, N) for n, (lo, hi) in SMALL.items()}
+    s_max = an.max_step(1)
+    steps = s_max * rng.uniform(0.3, 1.0, N)
+    steps[0] = s_max                                      # the boundary step itself
+    res = simulate_batch(samples, steps, t_end=1.0, model="reduced", rtol=rtol)
+    base = cfg.params()
+    for i in range(N):
+        th = {n: float(samples[n][i]) for n in samples}
+        assert an.ok(steps[i])
+        full = {n: getattr(base, n) for n in cert.ranges} | th
+        tr = res.trajectory(i)
+        assert tr.status == "success"
+        chk = check_trajectory(cert.P(full), tr, x_pd=steps[i], k=full["k"], A=base.A, region=cfg.region(),
+                               Ps=full["Ps"], c_star=an.c_star(steps[i]))
+        assert chk["inside_region"], (i, th)
+        assert chk["max_V_over_c"] <= 1.0 + 10 * rtol       # V(e0) <= v0 bound <= c* (exact), then V decreases
+        assert chk["max_rel_increase"] <= 10 * rtol, (i, chk["max_rel_increase"])
+        assert chk["V"][-1] < 1e-3 * chk["V"][0]
