@@ -369,17 +369,18 @@ def _splittable(theta_box, cfg, model):
 def _roa_faces(theta_box: Mapping, cfg: CoverConfig, model, S: float):
     """Worst-case face offsets over the box for the step S: ``(b_xp, b_PL, kappas)`` (floats).
 
-    The same faces as :func:`certify.roa.pdlf_box_bound`: ``x_p <= hi`` (``hi - S``),
-    ``x_p >= lo`` (``S - lo``), ``P_L <= f P_s`` (``f P_s,min - kappa S``) and
-    ``P_L >= -f P_s`` (``f P_s,min + kappa S``) at both ends of ``kappa = k / A``.
+    The faces of :func:`certify.roa.pdlf_box_bound` (``certify.roa._faces``: offset
+    ``b0 + b1 S`` at ``P_s,min`` of the box), minimized over both ends of ``kappa = k / A``.
     """
+    from . import roa as _roa
+
     A = model.base.A
     kaps = sorted({float(theta_box["k"][0]) / A, float(theta_box["k"][1]) / A})
-    lo, hi = cfg.xp
-    fps = cfg.pl_frac * float(theta_box["Ps"][0])
-    b_xp = min(hi - S, S - lo)
-    b_pl = min(min(fps - kk * S, fps + kk * S) for kk in kaps)
-    return b_xp, b_pl, kaps
+    off = {_roa.STATE_XP: math.inf, _roa.STATE_PL: math.inf}
+    for kk in kaps:
+        for _, i, b0, b1 in _roa._faces(cfg.region(), Fraction(float(theta_box["Ps"][0])), Fraction(kk)):
+            off[i] = min(off[i], float(b0 + b1 * Fraction(S)))
+    return off[_roa.STATE_XP], off[_roa.STATE_PL], kaps
 
 
 def roa_target(theta_box: Mapping, cfg: CoverConfig, model=None, step: float | None = None) -> "_pdlf.RoaTarget":
@@ -557,36 +558,33 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
     target = roa_target(theta_box, cfg, model) if cfg.roa_step is not None else None
 
     def attempt(alpha):
+        """``(result, ok, roa_max_step, reason)``: ``ok`` = certified and, in ROA mode, the step
+        proven by the exact box bound (the test :func:`certify.roa.analyze` applies)."""
         r = _pdlf.solve_pdlf(model, phi, p_coords=cfg.p_coords, slack=cfg.slack, decay_rate=alpha, eps=cfg.eps,
                              solver_opts=opts, post_decay=True, roa=target)
         info["n_solves"] += 1
         info["solve_seconds"] += r.solver_seconds
         info["verify_seconds"] += r.verify_seconds
-        if target is not None and r.P0 is not None:
-            info.setdefault("roa_gamma", r.gamma)
-            r.roa_ok = False
-            if r.certified:
-                # the exact ROA decision: the same sufficient test certify.roa.analyze applies
-                t1 = time.perf_counter()
-                try:
-                    bb = _roa_bound(r.P0, r.Pk, theta_box, cfg, model)
-                except ValueError as exc:
-                    r.reason = f"ROA bound: {exc}"
-                else:
-                    r.roa_ok = bb.ok(cfg.roa_step)
-                    r.roa_max_step = bb.max_step(1)
-                    if not r.roa_ok:
-                        r.reason = (f"step {cfg.roa_step!r} m not certified by the exact ROA box bound (largest "
-                                    f"certified step of this P: {r.roa_max_step!r} m, solver gamma {r.gamma:.6g})")
-                info["verify_seconds"] += time.perf_counter() - t1
-        return r
+        if target is None or r.P0 is None:
+            return r, r.certified, None, r.reason
+        info.setdefault("roa_gamma", r.gamma)
+        if not r.certified:
+            return r, False, None, r.reason
+        t1 = time.perf_counter()
+        try:
+            bb = _roa_bound(r.P0, r.Pk, theta_box, cfg, model)
+        except ValueError as exc:
+            ok, step, why = False, None, f"ROA bound: {exc}"
+        else:
+            ok, step = bb.ok(cfg.roa_step), bb.max_step(1)
+            why = "" if ok else (f"step {cfg.roa_step!r} m not certified by the exact ROA box bound (largest "
+                                 f"certified step of this P: {step!r} m, solver gamma {r.gamma:.6g})")
+        info["verify_seconds"] += time.perf_counter() - t1
+        return r, ok, step, why
 
-    def good(r):
-        return r.certified and (target is None or getattr(r, "roa_ok", False))
-
-    r = attempt(cfg.decay_rate)
-    if good(r):
-        best = r
+    r, ok, step, why = attempt(cfg.decay_rate)
+    if ok:
+        best, best_step = r, step
         if cfg.decay_steps > 0:
             lo, hi = best.decay_rate, _decay_bound(theta_box, model)
             info["decay_bound"] = hi
@@ -594,16 +592,16 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
                 if not hi > lo:
                     break
                 mid = 0.5 * (lo + hi)
-                rm = attempt(mid)
-                if good(rm):
-                    best, lo = rm, max(mid, rm.decay_rate)
+                rm, okm, stepm, _ = attempt(mid)
+                if okm:
+                    best, best_step, lo = rm, stepm, max(mid, rm.decay_rate)
                 else:
                     hi = mid
         out.update(status="certified", P0=best.P0, Pk=best.Pk, Mk=best.Mk, decay_rate=float(best.decay_rate),
                    merged=[list(p) for p in best.scaling["merged"]])
         if target is not None:
             info["roa_gamma"] = float(best.gamma)
-            info["roa_max_step"] = float(best.roa_max_step)
+            info["roa_max_step"] = float(best_step)
         info["tau"] = float(best.tau)
         info["iterations"] = int(best.iterations or -1)
         # margins (float estimates of the exactly verified matrices, reporting only)
@@ -611,10 +609,10 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
         info["max_lyapunov_eig"] = float(best.verification.max_vertex_eig)
         info["eps"] = float(best.eps)
     else:
-        out["reason"] = r.reason
+        out["reason"] = why
         info["iterations"] = int(r.iterations or -1)
-        if target is not None and hasattr(r, "roa_max_step"):
-            info["roa_max_step"] = float(r.roa_max_step)
+        if step is not None:
+            info["roa_max_step"] = float(step)
         if level >= cfg.max_level:
             out["status"] = "undecided"
         else:
@@ -1391,6 +1389,17 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
                     workers=scheduler or workers, resumed=resumed, levels=levels)
 
 
+def _run_or_replace(cfg: CoverConfig, out: Path, **kw):
+    """:func:`run_cover`, resuming ``out``; a file of another configuration is replaced.
+    Returns ``(result, restarted)``."""
+    try:
+        return run_cover(cfg, out, **kw), False
+    except ValueError as exc:
+        if "different configuration" not in str(exc):
+            raise
+        return run_cover(cfg, out, restart=True, **kw), True
+
+
 def reproduce_coverage(out, *, ranges_spec="table3", preset: str = "physical", workers: int = 2,
                        time_budget: float | None = 240.0, progress: bool = True, maps_dir=None,
                        scheduler: str | None = None, **config) -> dict:
@@ -1422,16 +1431,8 @@ def reproduce_coverage(out, *, ranges_spec="table3", preset: str = "physical", w
     cfg = CoverConfig.make(ranges_spec, preset=preset, **config)
     maps_dir = out.parent if maps_dir is None else Path(maps_dir)
     plot = maps_dir / f"{out.stem}_map.png"
-    restarted = False
-    try:
-        res = run_cover(cfg, out, workers=workers, scheduler=scheduler, time_budget=time_budget, progress=progress,
-                        plot=plot)
-    except ValueError as exc:
-        if "different configuration" not in str(exc):
-            raise
-        restarted = True
-        res = run_cover(cfg, out, workers=workers, scheduler=scheduler, time_budget=time_budget, progress=progress,
-                        plot=plot, restart=True)
+    res, restarted = _run_or_replace(cfg, out, workers=workers, scheduler=scheduler, time_budget=time_budget,
+                                     progress=progress, plot=plot)
     cert = load_cover(out)
     decays = [b.decay_rate for b in cert.boxes if b.status == "certified"]
     return {"out": str(out), "status": cert.status, "coverage": cert.coverage, "counts": cert.counts,
@@ -1482,15 +1483,8 @@ def reproduce_roa_coverage(out, ranges_spec="table4", step: float = 0.0105, *, w
     t0 = time.perf_counter()
     out = Path(out)
     cfg = CoverConfig.make(ranges_spec, roa_step=step, **config)
-    restarted = False
-    kw = dict(workers=workers, scheduler=scheduler, time_budget=time_budget, progress=progress, plot=plot)
-    try:
-        res = run_cover(cfg, out, **kw)
-    except ValueError as exc:
-        if "different configuration" not in str(exc):
-            raise
-        restarted = True
-        res = run_cover(cfg, out, restart=True, **kw)
+    res, restarted = _run_or_replace(cfg, out, workers=workers, scheduler=scheduler, time_budget=time_budget,
+                                     progress=progress, plot=plot)
     cert = load_cover(out)
     an = _roa.analyze(cert)
     ok = bool(an.proof and an.ok(step))

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -68,10 +69,14 @@ def cmd_reproduce(args):
             if item == "none":
                 continue
             name, sep, val = item.partition("=")
-            if not sep or name not in ("table3", "table4"):
-                raise ValueError(f"--roa-cover takes RANGES=STEP with RANGES table3 or table4 and STEP in m, "
-                                 f"or 'none'; got {item!r}")
-            roa_cover[name] = float(val)
+            try:
+                step = float(val)
+            except ValueError:
+                step = math.nan
+            if not sep or name not in ("table3", "table4") or not (math.isfinite(step) and step > 0.0):
+                raise ValueError(f"--roa-cover takes RANGES=STEP with RANGES table3 or table4 and STEP a finite "
+                                 f"step > 0 [m], or 'none'; got {item!r}")
+            roa_cover[name] = step
     summary = reproduce(args.out_dir, n=args.n, seed=args.seed, workers=args.workers, cover_budget=args.cover_budget,
                         progress=not args.no_progress, log=log, roa_cover=roa_cover)
     v = summary["mc_table3"]["verdicts"]

@@ -670,17 +670,21 @@ def run(cfg: MCConfig, out_dir, *, certificates: CertificateSet | None = None, s
         bar = tqdm(total=M, initial=M - sum(min(cfg.chunk, M - i * cfg.chunk) for i in todo), unit="traj",
                    desc="mc", dynamic_ncols=True)
     n_done_now = 0
+
+    def finished(i, a, b, res):
+        nonlocal n_done_now
+        _write_chunk(_chunk_path(out_dir, i), i, a, b, res)
+        n_done_now += b - a
+        if bar is not None:
+            bar.update(b - a)
+        if on_chunk is not None:
+            on_chunk(i)
+
     try:
         if scheduler is None:
             for i in todo:
                 a, b = i * cfg.chunk, min(M, (i + 1) * cfg.chunk)
-                res = _run_chunk(cfg, des, a, b, certs)
-                _write_chunk(_chunk_path(out_dir, i), i, a, b, res)
-                n_done_now += b - a
-                if bar is not None:
-                    bar.update(b - a)
-                if on_chunk is not None:
-                    on_chunk(i)
+                finished(i, a, b, _run_chunk(cfg, des, a, b, certs))
         else:
             from dask.distributed import Client, as_completed
             with Client(scheduler) as client:
@@ -693,13 +697,7 @@ def run(cfg: MCConfig, out_dir, *, certificates: CertificateSet | None = None, s
                                         pure=False)
                     futs[fut] = (i, a, b)
                 for fut in as_completed(futs):
-                    i, a, b = futs[fut]
-                    _write_chunk(_chunk_path(out_dir, i), i, a, b, fut.result())
-                    n_done_now += b - a
-                    if bar is not None:
-                        bar.update(b - a)
-                    if on_chunk is not None:
-                        on_chunk(i)
+                    finished(*futs[fut], fut.result())
     finally:
         if bar is not None:
             bar.close()

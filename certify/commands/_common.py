@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import json
 
-from hsim.io import json_default
+from hsim.io import json_default, plain
 
 
 def emit(args, result: dict, text: str) -> None:
-    """One JSON object on stdout with --json, else the human-readable text."""
+    """One JSON object on stdout with --json (strict JSON: non-finite floats become null), else the text."""
     if getattr(args, "json", False):
-        print(json.dumps(result, default=json_default))
+        print(json.dumps(plain(result, finite_only=True), default=json_default))
     else:
         print(text)
 

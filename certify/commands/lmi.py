@@ -37,15 +37,6 @@ def _num(x):
     return x if math.isfinite(x) else None
 
 
-def _clean(o):
-    """Recursively replace non-finite floats by None so that the JSON output is strict JSON."""
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, (float, np.floating)):
-        return _num(o)
-    return o
 
 
 def _fmt(x, digits=6):
@@ -191,7 +182,7 @@ def cmd_lmi(args):
     else:
         lines.append(f"  reason: {cert.reason}")
     lines.append(f"  {res['n_solves']} solve(s), {seconds:.2f} s; wrote {out}")
-    emit(args, _clean(res), "\n".join(lines))
+    emit(args, res, "\n".join(lines))
     return 0 if cert.certified else 1
 
 
@@ -262,7 +253,7 @@ def cmd_verify(args):
     else:
         text.append(f"  not certified: {res['reason'] or '(no reason recorded)'}")
         text.append(f"  min eig P {_fmt(res['min_eig_P'])}, max eig(A^T P + P A) {_fmt(res['max_vertex_eig'])}")
-    emit(args, _clean(res), "\n".join(text))
+    emit(args, res, "\n".join(text))
     return 0 if res["certified"] else 1
 
 
@@ -308,7 +299,7 @@ def cmd_show(args):
     for k, M in matrices.items():
         lines.append(f"{k} =")
         lines.append(_matrix_text(M))
-    emit(args, _clean(res), "\n".join(lines))
+    emit(args, res, "\n".join(lines))
     return 0
 
 

@@ -22,23 +22,6 @@ from ._common import add_json, emit
 __all__ = ["register"]
 
 
-def _num(x):
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def _clean(o):
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, float):
-        return _num(o)
-    return o
-
-
 def _g(x, d=6):
     return "n/a" if x is None or not math.isfinite(float(x)) else f"{float(x):.{d}g}"
 
@@ -93,7 +76,7 @@ def _roa(args) -> int:
                (t["max_rel_increase"] > 1e-6 or not t["inside_region"])]
         text += (f"\nplot: {args.plot} ({len(rep['plot']['trajectories'])} reduced-model trajectories, seed "
                  f"{args.seed}; certified ones with V increasing or leaving the region: {len(bad)})")
-    emit(args, _clean(rep), text)
+    emit(args, rep, text)
     return 0 if rep["certified"] else 1
 
 
@@ -136,7 +119,7 @@ def _design(args) -> int:
     if d.certificate is None:
         text = (f"no P passed the exact verification ({len(d.solves)} solves); last solver status "
                 f"{d.solves[-1]['solver_status'] if d.solves else 'n/a'}")
-        emit(args, _clean(res), text)
+        emit(args, res, text)
         return 1
     d.certificate.extra["command"] = {"ranges": args.ranges, "rel_width": args.rel_width, "x_lim": args.x_lim,
                                       "pl_frac": args.pl_frac, "preset": args.preset, "x_pd": args.x_pd}
@@ -149,7 +132,7 @@ def _design(args) -> int:
     text = (f"saved {out}: exactly verified common P ({len(d.solves)} SDP solves, {d.seconds:.1f} s), "
             f"largest certified step {d.max_step:.6g} m{tgt}"
             + ("" if rep["proof"] else "\nNOT A PROOF: " + "; ".join(rep["reasons"])))
-    emit(args, _clean(res), text)
+    emit(args, res, text)
     return 0 if (d.certified and rep["proof"]) else 1
 
 
