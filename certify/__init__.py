@@ -20,7 +20,6 @@ from .lmi import certify_cqlf, solve_cqlf
 from .sector import Region, sector_bounds
 from .tsmodel import VertexModel, qft_vertices
 from .roa import analyze as analyze_roa, design_roa
-from . import cover as _cover  # noqa: F401  (registers the "pdlf-cover" certificate kind for load())
 
 __all__ = ["Certificate", "load", "save", "verify_cqlf", "certify_cqlf", "solve_cqlf", "Region",
            "sector_bounds", "VertexModel", "qft_vertices", "analyze_roa", "design_roa"]

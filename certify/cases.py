@@ -35,6 +35,7 @@ All values SI (Pa, m, kg, s, V).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -128,7 +129,14 @@ _HAPTIC_NAMES = ("C", "ks", "ms", "d", "A", "cd", "rho", "tau", "w", "ksp", "mm"
                  "Kp1", "Kp2", "Kp3", "Kp4")
 
 
-def _eval_table(table, params, h_s, h_c) -> np.ndarray:
+def _eval_table(table, params, h_s, h_c, *, balls: bool = False) -> np.ndarray:
+    """The matrix of an expression table; float64, or balls (object array) with ``balls=True``
+    (parameters as :func:`certify.rigorous.ball`, h_s and h_c balls)."""
+    if balls:
+        from .rigorous import ball, bsqrt
+        ns = {name: ball(getattr(params, name)) for name in _HAPTIC_NAMES}
+        ns.update(h_s=h_s, h_c=h_c, sqrt=bsqrt)
+        return np.array([[ball(eval(expr, {"__builtins__": {}}, ns)) for expr in row] for row in table], dtype=object)
     ns = {name: float(getattr(params, name)) for name in _HAPTIC_NAMES}
     ns.update(h_s=float(h_s), h_c=float(h_c), sqrt=math.sqrt)
     return np.array([[float(eval(expr, {"__builtins__": {}}, ns)) for expr in row] for row in table])
@@ -158,6 +166,11 @@ def _root(Ps, s, x):
     return orifice_sqrt(float(Ps) - float(s) * float(x), 0.0)[0]
 
 
+def _sqrt_points(ps_values):
+    """Polygon vertices ``(P_s, a, sgn)`` with ``x = a f P_s`` (candidates of :func:`_sqrt_extremes`)."""
+    return [(Ps, a, s) for Ps in ps_values for a in (-1.0, 1.0) for s in (1.0, -1.0)]
+
+
 def _sqrt_extremes(ps_values, f):
     """max/min of sqrt(P_s - sgn * x) over the polygon |x| <= f P_s, P_s in ps_values, both signs.
 
@@ -165,10 +178,9 @@ def _sqrt_extremes(ps_values, f):
     extremes are at the polygon vertices.
     """
     cands = []
-    for Ps in ps_values:
-        for x in (-f * Ps, f * Ps):
-            for s in (1.0, -1.0):
-                cands.append((_root(Ps, s, x), {"Ps": Ps, "x": x, "sgn": s}))
+    for Ps, a, s in _sqrt_points(ps_values):
+        x = a * f * Ps
+        cands.append((_root(Ps, s, x), {"Ps": Ps, "x": x, "sgn": s}))
     vmax = max(c[0] for c in cands)
     vmin = min(c[0] for c in cands)
     if not vmin > 0.0:
@@ -218,7 +230,8 @@ def alleyne_vertices(*, printed: bool = False, params=CASE1) -> VertexModel:
     return VertexModel(vertices=np.array(verts), state_names=("e1", "e2"), model="alleyne",
                        ranges={"Ps": (params.Ps, params.Ps)}, sector=sector,
                        preset="paper" if printed else "physical", labels=[{"t": "t1"}, {"t": "t2"}],
-                       premises=prem, base=params, vertex_values=[{"t": t1}, {"t": t2}])
+                       premises=prem, base=params, vertex_values=[{"t": t1}, {"t": t2}],
+                       recipe={"builder": "alleyne", "printed": bool(printed), "params": dataclasses.asdict(params)})
 
 
 def _alleyne_g1(x1, x2, params):
@@ -431,7 +444,10 @@ def haptic_vertices(*, printed: bool = False, Ps_range=None, sectors: str | None
     return VertexModel(vertices=np.array(verts), state_names=HAPTIC_STATES, model="haptic",
                        ranges={"Ps": tuple(sec["Ps_range"])}, sector=sector,
                        preset="paper" if printed else "physical", labels=labels, premises=premises,
-                       base=params, notes=notes, vertex_values=values)
+                       base=params, notes=notes, vertex_values=values,
+                       recipe={"builder": "haptic", "printed": bool(printed),
+                               "Ps_range": None if Ps_range is None else [float(v) for v in Ps_range],
+                               "sectors": sectors, "params": dataclasses.asdict(params)})
 
 
 def haptic_memberships(x, model: VertexModel, *, Ps: float | None = None) -> np.ndarray:
@@ -554,3 +570,70 @@ def haptic_checks(params=CASE2) -> list[dict]:
          "note": f"43b (Kp1 ks F_h/D) is x3ss = ks x1ss/A, labelled x2ss (x2ss = 0); 43c is x5ss, labelled "
                  f"x3ss (per unit F_h: x1ss = {x_eq[0]:.4g} m, x3ss = {x_eq[2]:.4g} Pa, x5ss = {x_eq[4]:.4g} m)"},
     ]
+
+
+# ---------------------------------------------------------------------------
+# rigorous enclosures (ball arithmetic) and rebuilding from a recipe
+
+def _sqrt_extremes_balls(ps_values, f):
+    """Balls containing the max and min of :func:`_sqrt_extremes` (same candidates, ball arithmetic)."""
+    from .rigorous import ball, bsqrt
+
+    fb = ball(f)
+    vals = [bsqrt(ball(Ps) - s * (a * fb * ball(Ps)), "P_s - sgn x") for Ps, a, s in _sqrt_points(ps_values)]
+    hi, lo = vals[0], vals[0]
+    for v in vals[1:]:
+        hi, lo = hi.max(v), lo.min(v)
+    return hi, lo
+
+
+def enclosure(model: VertexModel) -> np.ndarray:
+    """Balls containing the exact vertex matrices of an ``"alleyne"`` or ``"haptic"`` model.
+
+    The same formulas as :func:`alleyne_vertices` / :func:`haptic_vertices` in ball
+    arithmetic (:mod:`certify.rigorous`); the derived haptic matrix is evaluated from
+    :data:`DERIVED_HAPTIC` (the expression form of the matrix :func:`haptic_rhs` gives;
+    tests/test_cases.py checks they agree).
+    """
+    from .rigorous import ball, precision
+
+    r = model.recipe
+    p = model.base
+    with precision():
+        if model.model == "alleyne":
+            if r["printed"]:
+                t1, t2, k1 = (ball(PRINTED_ALLEYNE[k]) for k in ("t1", "t2", "k1"))
+            else:
+                rmax, rmin = _sqrt_extremes_balls([p.Ps], p.pl_frac)
+                g = ball(p.gamma)
+                t1, t2 = g * rmax, g * rmin
+                k1 = abs(t1).max(abs(t2))
+            k2 = ball(p.k2)
+            return np.array([[[-k1, t], [ball(0), -k2]] for t in (t1, t2)], dtype=object)
+        if model.model == "haptic":
+            sec = model.sector
+            if sec["sectors"] == "printed":
+                hs = (ball(sec["h_s1"]), ball(sec["h_s2"]))
+                hc = (ball(sec["h_c1"]), ball(sec["h_c2"]))
+            else:
+                rng = (p.Ps, p.Ps) if r["Ps_range"] is None else tuple(r["Ps_range"])
+                hs = _sqrt_extremes_balls([rng[0]] if rng[0] == rng[1] else [rng[0], rng[1]], p.pl_frac)
+                hc = _sqrt_extremes_balls([p.Ps], p.pl_frac)
+            table = PRINTED_EQ49 if r["printed"] else DERIVED_HAPTIC
+            return np.array([_eval_table(table, p, hs[i], hc[j], balls=True) for i in (0, 1) for j in (0, 1)],
+                            dtype=object)
+    raise ValueError(f"cases.enclosure: model must be 'alleyne' or 'haptic', got {model.model!r}")
+
+
+def rebuild(recipe: dict) -> VertexModel:
+    """The model of an ``"alleyne"`` or ``"haptic"`` recipe (:attr:`VertexModel.recipe`)."""
+    from hsim.params import AlleyneParams, HapticParams
+
+    b = recipe.get("builder")
+    if b == "alleyne":
+        return alleyne_vertices(printed=bool(recipe["printed"]), params=AlleyneParams(**recipe["params"]))
+    if b == "haptic":
+        ps = recipe["Ps_range"]
+        return haptic_vertices(printed=bool(recipe["printed"]), Ps_range=None if ps is None else tuple(ps),
+                               sectors=recipe["sectors"], params=HapticParams(**recipe["params"]))
+    raise ValueError(f"cases.rebuild: unknown builder {b!r}")

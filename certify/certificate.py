@@ -51,15 +51,22 @@ import numpy as np
 
 from .exact import Verification, verify_cqlf
 
-__all__ = ["Certificate", "save", "load", "register_kind", "package_version", "STATUSES"]
+__all__ = ["Certificate", "save", "load", "register_kind", "package_version", "STATUSES", "loop_mismatch"]
 
-#: Allowed values of ``Certificate.status``.
-STATUSES = ("certified", "infeasible", "unverified")
+#: Allowed values of ``Certificate.status``: ``certified`` (the whole claimed set is proven),
+#: ``partial`` (a coverage file: the certified boxes are proven, the rest of the box is not),
+#: ``infeasible`` (the LMI has no solution), ``unverified`` (no proof, with the reason).
+STATUSES = ("certified", "partial", "infeasible", "unverified")
+
+#: Statuses whose claim :func:`load` re-verifies.
+CLAIMS = ("certified", "partial")
 
 #: Attributes every certificate file carries (all kinds).
 _COMMON_ATTRS = ("kind", "status", "state_names", "model", "ranges", "sector", "preset", "decay_rate", "eps",
                  "min_eig_P", "max_vertex_eig", "version", "reason", "extra")
-_JSON_ATTRS = ("state_names", "ranges", "sector", "extra")
+_JSON_ATTRS = ("state_names", "ranges", "sector", "extra", "recipe")
+#: Attributes that may be absent (files of an older format): read as empty.
+_OPTIONAL_ATTRS = ("recipe",)
 _FLOAT_ATTRS = ("decay_rate", "eps", "min_eig_P", "max_vertex_eig")
 
 
@@ -110,6 +117,10 @@ class Certificate:
         Why the certificate is not certified (empty if it is).
     extra : dict
         Further JSON-serializable attributes (solver settings, timings, scaling...).
+    recipe : dict
+        What the vertices were built from (:attr:`certify.tsmodel.VertexModel.recipe`:
+        builder, ranges, preset, region, fixed parameters ``base``, ``controller``);
+        :func:`load` rebuilds the model from it and compares (:mod:`certify.rebuild`).
     verification : Verification or None
         Result of the exact check (recomputed by :func:`load`; not stored).
     """
@@ -130,12 +141,63 @@ class Certificate:
     version: str = field(default_factory=package_version)
     reason: str = ""
     extra: dict = field(default_factory=dict)
+    recipe: dict = field(default_factory=dict)
     verification: Verification | None = None
 
     @property
     def certified(self) -> bool:
         """True iff ``status == "certified"``."""
         return self.status == "certified"
+
+    def scope(self) -> dict:
+        """What the certificate proves, stated with its set: ``claim`` (one sentence), ``parameters``
+        ("constant or time-varying" for a common P), ``model``, ``region``, ``set`` (the box)."""
+        b = self.recipe.get("builder")
+        rate = self.decay_rate if math.isfinite(self.decay_rate) else 0.0
+        reg = self.sector.get("region") if isinstance(self.sector, dict) else None
+        model = {"qft": "reduced model (Eq. 11) of the QFT position loop, exact T-S form (Eqs. 58-66)",
+                 "single-rod": "open-loop single-rod actuator, T-S form (Eqs. 25-30)",
+                 "alleyne": "case study 1 (Alleyne & Liu, Eq. 36)",
+                 "haptic": "case study 2 (haptic loop, Eqs. 40-49)"}.get(b, f"unknown model {self.model!r}")
+        claim = (f"V(e) = e^T P e with dV/dt <= -2 alpha V, alpha = {rate:.6g} 1/s, along the {model} with the "
+                 f"recorded fixed parameters and controller, for every parameter vector in the box (constant or "
+                 f"time-varying: one P for every vertex), while the state stays in the validity region {reg}")
+        if self.preset == "paper":
+            claim += ("; NOTE: the paper preset's printed sector values do not bound the physical z1, z2, so this "
+                      "is a claim about that T-S model, not about the actuator")
+        if self.status != "certified":
+            claim = f"nothing is proven (status {self.status!r})"
+        return {"claim": claim, "parameters": "constant or time-varying", "model": model, "region": reg,
+                "set": {k: list(v) for k, v in self.ranges.items()}, "status": self.status}
+
+    # -- the loop the certificate is about (recorded data; checked against the rebuilt model on load) --
+    @property
+    def base(self):
+        """Fixed parameters (:class:`hsim.params.Params`) the vertices were built from (``recipe["base"]``),
+        or None if the recipe has none (case studies, files without a recipe)."""
+        rec = self.recipe.get("base") if self.recipe.get("builder") in ("qft", "single-rod") else None
+        if not isinstance(rec, dict):
+            return None
+        from hsim.params import Params
+        return Params(**rec)
+
+    @property
+    def controller(self):
+        """The controller (:class:`hsim.controller.Controller`) of the loop (``recipe["controller"]``), or None."""
+        rec = self.recipe.get("controller")
+        if not isinstance(rec, dict):
+            return None
+        from hsim.controller import Controller
+        return Controller.from_ss(rec["A"], rec["B"], rec["C"], rec["D"], name=rec.get("name", "controller"))
+
+    @property
+    def region(self):
+        """The validity region (:class:`certify.sector.Region`), or None if not recorded."""
+        reg = self.sector.get("region") if isinstance(self.sector, dict) else None
+        if not isinstance(reg, dict):
+            return None
+        from .sector import Region
+        return Region(tuple(reg["xp"]), reg["pl_frac"])
 
 
 # ---------------------------------------------------------------------------
@@ -165,7 +227,8 @@ def register_kind(kind: str, *, datasets: tuple, verify: Callable[[Certificate],
     verify : callable
         ``verify(cert) -> Verification``: exact re-verification of the stored claim.
         :func:`load` keeps ``status = "certified"`` only if the returned object has
-        ``ok`` and ``decay_rate_verified`` true.
+        ``ok`` and ``decay_rate_verified`` true and ``complete is True`` (the proof covers
+        the whole claimed set); with ``complete`` false the status becomes ``partial``.
     cls : type, optional
         Class instantiated by :func:`load` with the datasets and the common
         attributes as keyword arguments (default :class:`Certificate`; a subclass can
@@ -176,15 +239,32 @@ def register_kind(kind: str, *, datasets: tuple, verify: Callable[[Certificate],
     _KINDS[kind] = _Kind(tuple(datasets), verify, cls)
 
 
+def _failed(reason: str, n: int = 0, r: int = 0) -> Verification:
+    return Verification(ok=False, reason=reason, min_eig_P=float("nan"), max_vertex_eig=float("nan"),
+                        worst_vertex=-1, vertex_ok=[False] * r, n=n, n_vertices=r)
+
+
 def _verify_cqlf(cert: Certificate) -> Verification:
+    """Rebuild the vertex model from the recipe, compare, and verify exactly with the rounding radius."""
+    from .rebuild import check
+
+    _, radius, why = check(cert)
+    if why:
+        return _failed(why)
     rate = cert.decay_rate if math.isfinite(cert.decay_rate) else 0.0
-    return verify_cqlf(cert.P, cert.vertices, decay_rate=max(rate, 0.0), symmetrize=False)
+    return verify_cqlf(cert.P, cert.vertices, decay_rate=max(rate, 0.0), symmetrize=False, radius=radius)
 
 
 register_kind("cqlf", datasets=("P", "vertices"), verify=_verify_cqlf)
 
+#: Kinds defined outside this module: kind -> module that registers it (imported on first use).
+_KIND_MODULES = {"pdlf-cover": "certify.cover"}
+
 
 def _kind(kind):
+    if kind not in _KINDS and kind in _KIND_MODULES:
+        import importlib
+        importlib.import_module(_KIND_MODULES[kind])
     if kind not in _KINDS:
         raise ValueError(f"unknown certificate kind {kind!r}; registered kinds: {sorted(_KINDS)}")
     return _KINDS[kind]
@@ -197,7 +277,7 @@ def _attrs_of(cert: Certificate) -> dict:
     if cert.status not in STATUSES:
         raise ValueError(f"`status` must be one of {STATUSES}, got {cert.status!r}")
     out = {}
-    for name in _COMMON_ATTRS:
+    for name in _COMMON_ATTRS + _OPTIONAL_ATTRS:
         val = getattr(cert, name)
         if name in _JSON_ATTRS:
             try:
@@ -263,6 +343,27 @@ def _read_attr(f, name, path):
     return str(val)
 
 
+def _refuse_unsafe_h5(group, path, prefix="") -> None:
+    """Refuse what makes an untrusted HDF5 file read other files: soft / external links,
+    datasets with external storage, virtual datasets (ValueError naming the object)."""
+    for name in group:
+        where = f"{prefix}/{name}"
+        link = group.get(name, getlink=True)
+        if not isinstance(link, h5py.HardLink):
+            raise ValueError(f"certificate {path}: `{where}` is a {type(link).__name__}; certificate files must not "
+                             "contain soft or external links")
+        obj = group[name]
+        if isinstance(obj, h5py.Group):
+            _refuse_unsafe_h5(obj, path, where)
+        elif isinstance(obj, h5py.Dataset):
+            if obj.external:
+                raise ValueError(f"certificate {path}: dataset `{where}` is stored in external file(s) "
+                                 f"{[e[0] for e in obj.external]}; certificate files must hold their data")
+            if obj.is_virtual:
+                raise ValueError(f"certificate {path}: dataset `{where}` is a virtual dataset; certificate files "
+                                 "must hold their data")
+
+
 def load(path) -> Certificate:
     """Read a certificate file and re-verify its claim exactly.
 
@@ -284,7 +385,9 @@ def load(path) -> Certificate:
     ------
     ValueError
         If datasets or attributes are missing (the message names them), the kind
-        or status is unknown, or a JSON attribute is malformed.
+        or status is unknown, a JSON attribute is malformed, or the file contains soft
+        or external links, externally stored or virtual datasets (an untrusted file must
+        not make the reader open other files).
     FileNotFoundError
         If `path` does not exist.
     """
@@ -292,6 +395,7 @@ def load(path) -> Certificate:
     if not path.exists():
         raise FileNotFoundError(f"certificate file not found: {path}")
     with h5py.File(path, "r") as f:
+        _refuse_unsafe_h5(f, path)
         missing_attrs = [a for a in _COMMON_ATTRS if a not in f.attrs]
         if "kind" in missing_attrs:
             raise ValueError(f"certificate {path} is missing attribute(s) {missing_attrs}")
@@ -307,15 +411,18 @@ def load(path) -> Certificate:
             raise ValueError(f"certificate {path} is missing {' and '.join(parts)}")
         data = {d: np.array(f[d], dtype=np.float64) for d in spec.datasets}
         attrs = {a: _read_attr(f, a, path) for a in _COMMON_ATTRS}
+        for a in _OPTIONAL_ATTRS:
+            attrs[a] = _read_attr(f, a, path) if a in f.attrs else {}
     if attrs["status"] not in STATUSES:
         raise ValueError(f"certificate {path}: `status` must be one of {STATUSES}, got {attrs['status']!r}")
     if not isinstance(attrs["state_names"], list):
         raise ValueError(f"certificate {path}: `state_names` must be a JSON list, got {attrs['state_names']!r}")
-    for name in ("ranges", "sector", "extra"):
+    for name in ("ranges", "sector", "extra", "recipe"):
         if not isinstance(attrs[name], dict):
             raise ValueError(f"certificate {path}: `{name}` must be a JSON object, got {type(attrs[name]).__name__}")
     cert = spec.cls(**data, **attrs)
-    if cert.status == "certified":
+    if cert.status in CLAIMS:
+        claimed = cert.status
         try:
             ver = spec.verify(cert)
         except ValueError as exc:
@@ -325,11 +432,67 @@ def load(path) -> Certificate:
             why = ver.reason
         if ver is not None and ver.ok and ver.decay_rate_verified:
             cert.verification = ver
+            # a partial claim is never upgraded; a "certified" claim whose scope is incomplete is partial
+            cert.status = "certified" if claimed == "certified" and ver.complete is True else "partial"
         else:
             cert.status = "unverified"
-            cert.reason = f"file claims 'certified' but exact re-verification failed: {why}"
+            cert.reason = f"file claims {claimed!r} but exact re-verification failed: {why}"
             cert.verification = ver
         if ver is not None:
             cert.min_eig_P = float(ver.min_eig_P)
             cert.max_vertex_eig = float(ver.max_vertex_eig)
     return cert
+
+
+#: ``model`` attribute of the certificates about the QFT position loop (Eqs. 58-66).
+QFT_LOOP_MODELS = ("qft", "qft-pdlf")
+
+
+def loop_mismatch(cert, base, controller) -> list[str]:
+    """Why `cert` does not describe the closed loop (`base`, `controller`); empty if it does.
+
+    A certificate of the QFT loop records the fixed parameters and the controller its
+    model was built from (and :func:`load` checks them against the rebuilt model). It
+    applies to a simulated loop only if the loop has the same controller (A, B, C, D
+    bit for bit) and the same fixed parameters (every :class:`hsim.params.Params`
+    field that is not one of the uncertain parameters of
+    :data:`hsim.params.UNCERTAIN`; the uncertain ones are looked up per sample
+    against the certificate's ranges).
+
+    Parameters
+    ----------
+    cert : Certificate or coverage certificate
+    base : hsim.params.Params
+    controller : hsim.controller.Controller
+
+    Returns
+    -------
+    list of str
+        One message per difference (field, certificate value, loop value).
+    """
+    from hsim.params import UNCERTAIN
+
+    out = []
+    model = getattr(cert, "model", "")
+    if model not in QFT_LOOP_MODELS:
+        return [f"certificate model {model!r} is not the QFT position loop (one of {QFT_LOOP_MODELS})"]
+    cb = getattr(cert, "base", None)
+    cc = getattr(cert, "controller", None)
+    if cb is None:
+        out.append("certificate does not record its fixed parameters (`base`)")
+    else:
+        for name, val in cb.to_dict().items():
+            if name in UNCERTAIN:
+                continue
+            mine = getattr(base, name)
+            if not (val == mine):
+                out.append(f"fixed parameter `{name}`: certificate {val!r}, loop {mine!r}")
+    if cc is None:
+        out.append("certificate does not record its controller")
+    else:
+        for name in ("A", "B", "C", "D"):
+            a, b = np.asarray(getattr(cc, name)), np.asarray(getattr(controller, name))
+            if a.shape != b.shape or not np.array_equal(a, b):
+                out.append(f"controller `{name}`: certificate {a.tolist()}, loop {b.tolist()}")
+                break
+    return out

@@ -52,10 +52,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import time
 import tomllib
 from collections.abc import Mapping
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -67,7 +67,8 @@ from hsim import params as _hp
 from hsim.controller import Controller
 from hsim.controller import qft as _qft
 
-from hsim.io import atomic_path, plain as _plain
+from hsim.io import atomic_path, plain as _plain, remove_stale_temps
+from hsim.parallel import local_client
 
 from . import certificate as _certificate
 from . import pdlf as _pdlf
@@ -289,7 +290,7 @@ def config_from_toml(path) -> dict:
     ``[ranges]`` (as :func:`hsim.params.load_config`), ``[params]`` (fixed parameters)
     and ``[run]`` with any of: preset, xp, pl_frac, p_coords, slack, decay_rate,
     decay_steps, eps, min_width, rule, max_level, roa_step, roa_reg, and the run options
-    out, workers, time_budget, plot.
+    out, workers, time_budget, max_boxes, plot.
     """
     path = Path(path)
     params, box = _hp.load_config(path)
@@ -297,7 +298,7 @@ def config_from_toml(path) -> dict:
         data = tomllib.load(fh)
     run = dict(data.get("run", {}))
     allowed = {"preset", "xp", "pl_frac", "p_coords", "slack", "decay_rate", "decay_steps", "eps", "min_width",
-               "rule", "max_level", "roa_step", "roa_reg", "out", "workers", "time_budget", "plot"}
+               "rule", "max_level", "roa_step", "roa_reg", "out", "workers", "time_budget", "max_boxes", "plot"}
     bad = set(run) - allowed
     if bad:
         raise ValueError(f"{path}: unknown [run] key(s) {sorted(bad)}; expected {sorted(allowed)}")
@@ -755,6 +756,7 @@ class CoverCertificate:
     version: str
     reason: str
     extra: dict
+    recipe: dict = field(default_factory=dict)
 
     _DATASETS = ("box_id", "box_status", "box_theta", "box_phi", "box_P0", "box_Pk", "box_Mk", "box_decay",
                  "box_merged", "box_witness", "box_info", "model_terms")
@@ -763,10 +765,17 @@ class CoverCertificate:
         self.verification = None
         self.verified = False
         ex = self.extra
-        for key in ("config", "coords", "svars", "monomials"):
+        for key in ("coords", "svars", "monomials"):
             if key not in ex:
                 raise ValueError(f"pdlf-cover certificate: `extra` lacks `{key}`")
-        self.config = CoverConfig.from_dict(ex["config"])
+        if not isinstance(self.recipe, dict) or self.recipe.get("builder") != "qft-pdlf" or \
+                not isinstance(self.recipe.get("config"), dict):
+            raise ValueError("pdlf-cover certificate: `recipe` must be {'builder': 'qft-pdlf', 'config': {...}}, "
+                             f"got {self.recipe!r:.200}")
+        try:
+            self.config = CoverConfig.from_dict(self.recipe["config"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"pdlf-cover certificate: malformed `recipe.config` ({exc})") from None
         self.coords = tuple(ex["coords"])
         self.ranges = {k: (float(v[0]), float(v[1])) for k, v in self.ranges.items()}
         self.coverage_claimed = float(ex.get("coverage", float("nan")) or 0.0)
@@ -917,6 +926,8 @@ class CoverCertificate:
             raise ValueError(f"theta = {th} is not in a certified box ({st}: {rng})")
         if not self.verified:
             raise ValueError("certificate boxes were not re-verified (load it with certify.load)")
+        if self.status not in ("certified", "partial"):
+            raise ValueError(f"the coverage file is {self.status!r} ({self.reason}): no P(theta) is proven")
         phi = _pdlf.phi_of_theta(th, self.model_obj)
         out = np.array(b.P0, dtype=np.float64)
         for c in self.coords:
@@ -941,6 +952,26 @@ class CoverCertificate:
         """The 4 frozen T-S vertex matrices at theta, (4, 8, 8), in the order (g1,h1), (g1,h2), (g2,h1), (g2,h2)."""
         return _pdlf.frozen_vertices(self._theta(theta), self.model_obj)
 
+    def scope(self) -> dict:
+        """What the file proves (see :meth:`certify.certificate.Certificate.scope`): constant parameters
+        only, over the exactly verified boxes."""
+        reg = self.region.to_dict()
+        S = self.config.roa_step
+        claim = (f"V(e) = e^T P(theta) e decreases along the reduced model (Eq. 11) of the QFT position loop "
+                 f"(exact T-S form, Eqs. 58-66) with the recorded fixed parameters and controller, for every "
+                 f"CONSTANT parameter vector theta in the certified boxes (volume fraction {self.coverage:.6g} of "
+                 f"the box), while the state stays in the validity region {reg}; time-varying parameters are NOT "
+                 f"covered")
+        if S is not None:
+            claim += f"; every certified box also proves that the step x_pd = {S:g} m from rest converges"
+        if self.preset == "paper":
+            claim += "; NOTE: paper preset (printed sector values, not bounds of the physics)"
+        if self.status not in ("certified", "partial"):
+            claim = f"nothing is proven (status {self.status!r})"
+        return {"claim": claim, "parameters": "constant", "model": "reduced (Eq. 11)", "region": reg,
+                "set": "certified boxes" if self.status == "partial" else {k: list(v) for k, v in self.ranges.items()},
+                "coverage": float(self.coverage), "status": self.status}
+
     def summary(self) -> dict:
         return {"kind": self.kind, "status": self.status, "coverage": self.coverage, "preset": self.preset,
                 "counts": self.counts, "ranges": {k: list(v) for k, v in self.ranges.items()},
@@ -958,11 +989,11 @@ def _verify_cover(cert: CoverCertificate):
 
     counts = {"boxes_checked": 0, "witnesses_checked": 0}
 
-    def result(ok, reason):
+    def result(ok, reason, complete=False):
         return _pdlf.PDLFVerification(ok=ok, reason=reason, decay_rate=0.0, decay_rate_verified=ok,
                                       min_eig_P=min_eig if math.isfinite(min_eig) else float("nan"),
                                       max_vertex_eig=max_eig if math.isfinite(max_eig) else float("nan"),
-                                      counts=counts, seconds=time.perf_counter() - t0)
+                                      counts=counts, seconds=time.perf_counter() - t0, complete=complete)
 
     min_eig, max_eig = math.inf, -math.inf
     try:
@@ -987,6 +1018,15 @@ def _verify_cover(cert: CoverCertificate):
     root = cert.ranges
     if {k: tuple(v) for k, v in cert.config.ranges.items()} != root:
         return result(False, "stored `ranges` differ from the configuration's ranges")
+    # rounding: the float sector intervals must contain the exact ranges, and the float coefficients
+    # carry proven error bounds that every exact check covers (certify.rigorous)
+    why_sector = _pdlf.rigor_reason(model)
+    if why_sector:
+        return result(False, why_sector)
+    try:
+        radius = _pdlf.term_radius(model)
+    except ValueError as exc:
+        return result(False, f"cannot enclose the model coefficients: {exc}")
     cert_boxes = []
     for b in cert.boxes:
         if b.claimed_status == "certified":
@@ -1002,7 +1042,8 @@ def _verify_cover(cert: CoverCertificate):
             if not why:
                 dr = b.decay_rate if math.isfinite(b.decay_rate) and b.decay_rate >= 0 else 0.0
                 try:
-                    ver = _pdlf.verify_pdlf(model, b.phi_bounds, b.P0, b.Pk, b.Mk, decay_rate=dr, merged=b.merged)
+                    ver = _pdlf.verify_pdlf(model, b.phi_bounds, b.P0, b.Pk, b.Mk, decay_rate=dr, merged=b.merged,
+                                            term_radius=radius)
                 except ValueError as exc:
                     why = str(exc)
                 else:
@@ -1056,14 +1097,20 @@ def _verify_cover(cert: CoverCertificate):
                 fails.append(f"boxes {cert_boxes[i].id} and {cert_boxes[j].id} overlap")
                 overlap = True
                 break
-    cert.coverage = 0.0 if overlap else float(sum((_box_volume_exact(b.bounds, root) for b in cert_boxes),
-                                                  Fraction(0)))
+    exact_cov = Fraction(0) if overlap else sum((_box_volume_exact(b.bounds, root) for b in cert_boxes), Fraction(0))
+    cert.coverage = float(exact_cov)
     cert.verified = True
     if fails:
         return result(False, "; ".join(fails[:3]) + (f" (+{len(fails) - 3} more)" if len(fails) > 3 else ""))
     if not cert_boxes:
         return result(False, "no box is certified")
-    return result(True, "")
+    complete = exact_cov == 1
+    if not complete:
+        c = {st: sum(1 for b in cert.boxes if b.status == st) for st in ("certified", "refuted", "undecided", "pending")}
+        cert.reason = (f"partial: exactly verified boxes cover a volume fraction {float(cert.coverage):.6g} of the "
+                       f"ranges ({c['certified']} certified, {c['refuted']} refuted, {c['undecided']} undecided, "
+                       f"{c['pending']} pending); the claim holds for theta in the certified boxes only")
+    return result(True, "", complete)
 
 
 _certificate.register_kind(KIND, datasets=CoverCertificate._DATASETS, verify=_verify_cover, cls=CoverCertificate)
@@ -1123,7 +1170,7 @@ def _pack(cfg: CoverConfig, model, nodes: list, meta: dict) -> CoverCertificate:
     ds["model_terms"] = np.array([model.terms[m] for m in model.terms])
     n_cert = sum(1 for nd in nodes if nd.get("status") == "certified")
     counts = {s: sum(1 for nd in nodes if nd.get("status", "pending") == s) for s in STATUS_CODES}
-    extra = {"config": cfg.to_dict(), "config_key": cfg.key(), "coords": list(model.coords),
+    extra = {"config_key": cfg.key(), "coords": list(model.coords),
              "svars": list(model.svars), "monomials": [list(m) for m in model.terms],
              "coordinates": {c: {"theta": _pdlf.COORDS[c][0], "unit": _pdlf.COORDS[c][1],
                                  "definition": _pdlf.COORDS[c][2]} for c in model.coords},
@@ -1131,12 +1178,12 @@ def _pack(cfg: CoverConfig, model, nodes: list, meta: dict) -> CoverCertificate:
              "coverage": float(vol_cert), "counts": counts,
              "lmi_solves": int(sum((nd.get("info") or {}).get("n_solves", 0) for nd in nodes)), **meta}
     sector = model.sector.to_dict()
-    attrs = dict(kind=KIND, status="certified" if n_cert else "unverified",
+    attrs = dict(kind=KIND, status=("certified" if vol_cert == 1 else "partial") if n_cert else "unverified",
                  state_names=list(model.state_names), model="qft-pdlf", ranges={k: list(v) for k, v in cfg.ranges.items()},
                  sector=sector, preset=cfg.preset, decay_rate=float(min(decays)) if decays else float("nan"),
                  eps=float(cfg.eps), min_eig_P=float("nan"), max_vertex_eig=float("nan"),
                  version=_certificate.package_version(), reason="" if n_cert else "no box certified yet",
-                 extra=_plain(extra))
+                 extra=_plain(extra), recipe={"builder": "qft-pdlf", "config": _plain(cfg.to_dict())})
     return CoverCertificate(**ds, **attrs)
 
 
@@ -1154,26 +1201,8 @@ def write_cover(cert: CoverCertificate, path) -> Path:
     return path
 
 
-def _remove_stale_partials(path: Path) -> None:
-    """Delete temporary files of this target left by a killed writer (its pid no longer exists)."""
-    # temporary names of hsim.io.atomic_path: ".<name>.<pid>.<random>.tmp" (nested: "..<name>.<pid>...")
-    for f in list(path.parent.glob(f".{path.name}.*.tmp")) + list(path.parent.glob(f"..{path.name}.*.tmp")):
-        parts = f.name.lstrip(".")[len(path.name) + 1:].split(".")
-        try:
-            pid = int(parts[0])
-        except (ValueError, IndexError):
-            continue
-        if pid == os.getpid():
-            continue
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            try:
-                f.unlink()
-            except FileNotFoundError:
-                pass
-        except PermissionError:
-            continue
+class ConfigMismatch(ValueError):
+    """An existing coverage file was written for another configuration."""
 
 
 def _read_nodes(path, cfg: CoverConfig) -> list:
@@ -1182,7 +1211,7 @@ def _read_nodes(path, cfg: CoverConfig) -> list:
         key = f.attrs.get("config_key", "")
         key = key.decode() if isinstance(key, bytes) else str(key)
     if key != cfg.key():
-        raise ValueError(f"{path} was written for a different configuration (config_key {key[:12]}... != "
+        raise ConfigMismatch(f"{path} was written for a different configuration (config_key {key[:12]}... != "
                          f"{cfg.key()[:12]}...); use --restart to overwrite it or choose another --out")
     cert = _certificate.load(path)
     if not isinstance(cert, CoverCertificate):
@@ -1220,16 +1249,27 @@ class CoverRun:
     workers: int | str
     resumed: int
     levels: int
+    stopped_by: str = ""
 
     def to_dict(self) -> dict:
         return {"path": str(self.path), "coverage": self.coverage, "counts": self.counts,
                 "lmi_solves": self.lmi_solves, "seconds": self.seconds, "complete": self.complete,
-                "workers": self.workers, "resumed_boxes": self.resumed, "levels": self.levels}
+                "workers": self.workers, "resumed_boxes": self.resumed, "levels": self.levels,
+                "stopped_by": self.stopped_by}
+
+
+def incomplete_note(stopped_by: str) -> str:
+    """What a report says about a coverage stage that a budget stopped ("" if none did)."""
+    if stopped_by == "time":
+        return "incomplete: stopped by its time budget; rerun to resume"
+    if stopped_by == "boxes":
+        return "incomplete: stopped by its box budget (--max-boxes); raise it and rerun to resume"
+    return ""
 
 
 def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None = None,
-              time_budget: float | None = None, progress: bool = True, restart: bool = False,
-              plot=None, write_interval: float = 2.0, client=None) -> CoverRun:
+              time_budget: float | None = None, max_boxes: int | None = None, progress: bool = True,
+              restart: bool = False, plot=None, write_interval: float = 2.0, client=None) -> CoverRun:
     """Cover ``cfg.ranges`` with certified boxes, writing ``out`` after every batch.
 
     Parameters
@@ -1239,13 +1279,18 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
         HDF5 coverage file; if it exists and was written for the same configuration,
         its finished boxes are kept and skipped (resume).
     workers : int
-        Local Dask workers (``LocalCluster(n_workers=workers, threads_per_worker=1,
-        processes=True, host="127.0.0.1", dashboard_address=None)``); 0 runs in-process.
+        Local Dask workers (:func:`hsim.parallel.local_client`: one thread each, no dashboard,
+        an orderly shutdown); 0 runs in-process.
     scheduler : str, optional
         Address of an existing Dask scheduler (then ``workers`` is ignored).
     time_budget : float, optional
         Seconds after which no further box is started; unfinished boxes stay *pending*
-        (reported, resumable).
+        (reported, resumable). The result then depends on the machine's speed: prefer
+        ``max_boxes``.
+    max_boxes : int, optional
+        Count budget: at most this many box solves in the file (resumed ones included).
+        Boxes are solved level by level in box-id order, so the result does not depend
+        on the machine's speed or the number of workers.
     progress : bool
         tqdm progress bar on stderr.
     restart : bool
@@ -1257,11 +1302,16 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
     """
     t_start = time.perf_counter()
     out = Path(out)
+    if max_boxes is not None and (isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1):
+        raise ValueError(f"`max_boxes` must be an integer >= 1 (box solves), got {max_boxes!r}")
+    if time_budget is not None and not (isinstance(time_budget, (int, float)) and math.isfinite(time_budget)
+                                        and time_budget > 0):
+        raise ValueError(f"`time_budget` must be a finite number of seconds > 0, got {time_budget!r}")
     model = _model_of(cfg)
     nodes: dict = {}
     resumed = 0
     if out.parent.exists():
-        _remove_stale_partials(out)
+        remove_stale_temps(out)
     if out.exists() and not restart:
         for rec in _read_nodes(out, cfg):
             nodes[(rec["level"], rec["index"])] = rec
@@ -1277,12 +1327,13 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
                 if k2 not in nodes:
                     nodes[k2] = dict(ch, status="pending")
     cfgd = cfg.to_dict()
-    meta = {"workers": scheduler or workers, "time_budget": time_budget}
+    meta = {"workers": scheduler or workers, "time_budget": time_budget, "max_boxes": max_boxes}
     last_write = [0.0]
+    stopped = [""]
 
     def write(final=False):
         m = dict(meta, complete=final and not any(nd["status"] == "pending" for nd in nodes.values()),
-                 wall_seconds=time.perf_counter() - t_start)
+                 wall_seconds=time.perf_counter() - t_start, stopped_by=stopped[0])
         write_cover(_pack(cfg, model, list(nodes.values()), m), out)
         last_write[0] = time.perf_counter()
 
@@ -1307,34 +1358,34 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
                     bar.total += 1
                     bar.refresh()
 
-    own_cluster = None
+    stack = ExitStack()
     cl = client
     levels = 0
     budget_hit = False
     try:
         has_work = any(nd["status"] == "pending" for nd in nodes.values())
         if (workers or scheduler) and cl is None and has_work:
-            from distributed import Client, LocalCluster
-            if scheduler:
-                cl = Client(scheduler)
-            else:
-                own_cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                           host="127.0.0.1", dashboard_address=None)
-                cl = Client(own_cluster)
+            cl = stack.enter_context(local_client(workers, scheduler=scheduler))
         write()
         while True:
             pending = sorted(k for k, nd in nodes.items() if nd["status"] == "pending")
             if not pending:
                 break
             if time_budget is not None and time.perf_counter() - t_start >= time_budget:
-                budget_hit = True
+                budget_hit, stopped[0] = True, "time"
                 break
+            if max_boxes is not None:
+                left_boxes = max_boxes - sum(1 for nd in nodes.values() if nd["status"] != "pending")
+                if left_boxes <= 0:
+                    budget_hit, stopped[0] = True, "boxes"
+                    break
+                pending = pending[:left_boxes]
             levels += 1
             batch_results = []
             if cl is None:
                 for k in pending:
                     if time_budget is not None and time.perf_counter() - t_start >= time_budget:
-                        budget_hit = True
+                        budget_hit, stopped[0] = True, "time"
                         break
                     nd = nodes[k]
                     r = solve_box(cfgd, nd["level"], nd["index"], nd["theta"], threads=0)
@@ -1351,7 +1402,7 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
                 while not_done:
                     left = None if time_budget is None else time_budget - (time.perf_counter() - t_start)
                     if left is not None and left <= 0.0:
-                        budget_hit = True
+                        budget_hit, stopped[0] = True, "time"
                         for f2 in not_done:
                             f2.cancel()
                         break
@@ -1372,21 +1423,19 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
             write()
             if budget_hit:
                 break
+        if not stopped[0] and max_boxes is not None and any(nd["status"] == "pending" for nd in nodes.values()):
+            stopped[0] = "boxes"
         write(final=True)
     finally:
         if bar is not None:
             bar.close()
-        if own_cluster is not None:
-            cl.close()
-            own_cluster.close()
-        elif cl is not None and client is None:
-            cl.close()
+        stack.close()
     cert = load_cover(out)
     if plot:
         plot_coverage(cert, plot)
     return CoverRun(path=out, coverage=cert.coverage, counts=cert.counts, lmi_solves=cert.counts["lmi_solves"],
                     seconds=time.perf_counter() - t_start, complete=bool(cert.extra.get("complete")),
-                    workers=scheduler or workers, resumed=resumed, levels=levels)
+                    workers=scheduler or workers, resumed=resumed, levels=levels, stopped_by=stopped[0])
 
 
 def _run_or_replace(cfg: CoverConfig, out: Path, **kw):
@@ -1394,15 +1443,13 @@ def _run_or_replace(cfg: CoverConfig, out: Path, **kw):
     Returns ``(result, restarted)``."""
     try:
         return run_cover(cfg, out, **kw), False
-    except ValueError as exc:
-        if "different configuration" not in str(exc):
-            raise
+    except ConfigMismatch:
         return run_cover(cfg, out, restart=True, **kw), True
 
 
 def reproduce_coverage(out, *, ranges_spec="table3", preset: str = "physical", workers: int = 2,
-                       time_budget: float | None = 240.0, progress: bool = True, maps_dir=None,
-                       scheduler: str | None = None, **config) -> dict:
+                       time_budget: float | None = None, max_boxes: int | None = 64, progress: bool = True,
+                       maps_dir=None, scheduler: str | None = None, **config) -> dict:
     """The coverage run of the main job (``hsim reproduce``): run (or resume) and summarize.
 
     Parameters
@@ -1413,8 +1460,8 @@ def reproduce_coverage(out, *, ranges_spec="table3", preset: str = "physical", w
     ranges_spec : str, path or mapping
         Covered box (default Table 3).
     preset : {"physical", "paper"}
-    workers, time_budget, progress, scheduler
-        As for :func:`run_cover` (``time_budget`` in seconds, None: none).
+    workers, time_budget, max_boxes, progress, scheduler
+        As for :func:`run_cover` (``time_budget`` in seconds, None: none; ``max_boxes`` a count).
     maps_dir : path, optional
         Directory of the coverage map PNG (``<stem>_map.png``); default next to ``out``.
     **config
@@ -1432,7 +1479,7 @@ def reproduce_coverage(out, *, ranges_spec="table3", preset: str = "physical", w
     maps_dir = out.parent if maps_dir is None else Path(maps_dir)
     plot = maps_dir / f"{out.stem}_map.png"
     res, restarted = _run_or_replace(cfg, out, workers=workers, scheduler=scheduler, time_budget=time_budget,
-                                     progress=progress, plot=plot)
+                                     max_boxes=max_boxes, progress=progress, plot=plot)
     cert = load_cover(out)
     decays = [b.decay_rate for b in cert.boxes if b.status == "certified"]
     return {"out": str(out), "status": cert.status, "coverage": cert.coverage, "counts": cert.counts,
@@ -1440,13 +1487,14 @@ def reproduce_coverage(out, *, ranges_spec="table3", preset: str = "physical", w
             "decay_rate_min": min(decays) if decays else None, "decay_rate_max": max(decays) if decays else None,
             "maps": [str(plot)], "preset": preset, "ranges": str(ranges_spec) if not isinstance(ranges_spec, Mapping)
             else {k: list(v) for k, v in cfg.ranges.items()}, "workers": scheduler or workers,
-            "time_budget": time_budget, "reason": cert.reason, "restarted": restarted,
-            "p_coords": list(cfg.p_coords), "resumed_boxes": res.resumed}
+            "time_budget": time_budget, "max_boxes": max_boxes, "stopped_by": res.stopped_by,
+            "incomplete": incomplete_note(res.stopped_by), "reason": cert.reason, "restarted": restarted,
+            "p_coords": list(cfg.p_coords), "resumed_boxes": res.resumed, "scope": cert.scope()}
 
 
 def reproduce_roa_coverage(out, ranges_spec="table4", step: float = 0.0105, *, workers: int = 2,
-                           time_budget: float | None = 120.0, progress: bool = False, scheduler: str | None = None,
-                           plot=None, **config) -> dict:
+                           time_budget: float | None = None, max_boxes: int | None = 64, progress: bool = False,
+                           scheduler: str | None = None, plot=None, **config) -> dict:
     """ROA-targeted coverage (``CoverConfig(roa_step=step)``), confirmed by :func:`certify.roa.analyze`.
 
     Runs (or resumes) the coverage of ``ranges_spec`` in which every box must certify the step
@@ -1462,7 +1510,7 @@ def reproduce_roa_coverage(out, ranges_spec="table4", step: float = 0.0105, *, w
         Covered box (default Table 4).
     step : float
         Target step [m]; default 10.5 mm (Table 4: 3 boxes, 3 LMI solves, ~40-60 s on 2 workers).
-    workers, time_budget, progress, scheduler
+    workers, time_budget, max_boxes, progress, scheduler
         As for :func:`run_cover`.
     plot : path, optional
         Coverage map PNG.
@@ -1484,7 +1532,7 @@ def reproduce_roa_coverage(out, ranges_spec="table4", step: float = 0.0105, *, w
     out = Path(out)
     cfg = CoverConfig.make(ranges_spec, roa_step=step, **config)
     res, restarted = _run_or_replace(cfg, out, workers=workers, scheduler=scheduler, time_budget=time_budget,
-                                     progress=progress, plot=plot)
+                                     max_boxes=max_boxes, progress=progress, plot=plot)
     cert = load_cover(out)
     an = _roa.analyze(cert)
     ok = bool(an.proof and an.ok(step))
@@ -1495,7 +1543,8 @@ def reproduce_roa_coverage(out, ranges_spec="table4", step: float = 0.0105, *, w
             "complete": res.complete, "restarted": restarted, "reason": cert.reason,
             "ranges": str(ranges_spec) if not isinstance(ranges_spec, Mapping)
             else {k: list(v) for k, v in cfg.ranges.items()},
-            "config": cfg.to_dict(), "workers": scheduler or workers, "time_budget": time_budget}
+            "config": cfg.to_dict(), "workers": scheduler or workers, "time_budget": time_budget,
+            "max_boxes": max_boxes, "stopped_by": res.stopped_by, "incomplete": incomplete_note(res.stopped_by)}
 
 
 # ---------------------------------------------------------------------------

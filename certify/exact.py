@@ -61,6 +61,7 @@ import numpy as np
 import scipy.linalg
 
 __all__ = [
+    "rounding_margins",
     "to_fraction_matrix",
     "symmetrize_exact",
     "is_positive_definite_exact",
@@ -350,6 +351,10 @@ class Verification:
         State dimension.
     n_vertices : int
         Number of vertices r.
+    complete : bool
+        True: the proof covers the whole claimed set (a common P covers its whole box).
+    rounding_margin : bool
+        True if the tests carried the exact margins of a vertex radius (:func:`rounding_margins`).
     """
 
     ok: bool
@@ -364,6 +369,8 @@ class Verification:
     symmetrized: bool = False
     n: int = 0
     n_vertices: int = 0
+    complete: bool = True
+    rounding_margin: bool = False
 
     def to_dict(self) -> dict:
         """JSON-serializable summary."""
@@ -373,6 +380,7 @@ class Verification:
             "vertex_ok": [bool(v) for v in self.vertex_ok], "decay_rate": float(self.decay_rate),
             "decay_rate_verified": bool(self.decay_rate_verified), "seconds": float(self.seconds),
             "symmetrized": bool(self.symmetrized), "n": int(self.n), "n_vertices": int(self.n_vertices),
+            "complete": bool(self.complete), "rounding_margin": bool(self.rounding_margin),
         }
 
 
@@ -438,7 +446,79 @@ def _vertex_label(p):
     return f"vertex {p} (rho = {p + 1})"
 
 
-def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True):
+def rounding_margins(P, radius, M_float=None, *, exp_scale: int = 0):
+    r"""Exact diagonal margins that cover every perturbation of the vertices within `radius`.
+
+    For ``|A_true - A| <= R`` entrywise, ``E = dA^T P + P dA`` satisfies ``|E| <= B``
+    entrywise with ``B = R^T |P| + |P| R`` (symmetric, nonnegative), and for every
+    diagonal ``D = diag(d) > 0``, ``x^T E x <= sum_ij B_ij |x_i| |x_j|
+    <= sum_i x_i^2 sum_j B_ij d_j / d_i`` (from ``2|ab| <= a^2 d_j/d_i + b^2 d_i/d_j``).
+    So ``A_true^T P + P A_true <= A^T P + P A + diag(m)`` with
+    ``m_i = sum_j B_ij d_j / d_i``: if ``-(A^T P + P A + 2 alpha P) - diag(m) > 0``
+    exactly, the true vertex satisfies the LMI too. ``d_i`` are powers of two near
+    ``|M_ii|^(-1/2)`` (``M`` the float Lyapunov matrix; any positive choice is valid,
+    this one keeps the margin relative to each state's scale).
+
+    Parameters
+    ----------
+    P : (n, n) float array (exactly symmetric)
+    radius : (n, n) float array, ``>= 0``
+    M_float : (n, n) float array, optional
+        Float estimate of ``A^T P + P A`` (chooses ``d``); default ``d = 1``.
+
+    Returns
+    -------
+    list of Fraction
+        ``m_i`` (exact).
+    """
+    R = np.asarray(radius, dtype=np.float64)
+    n = R.shape[0]
+    if R.shape != (n, n) or not np.all(np.isfinite(R)) or np.any(R < 0):
+        raise ValueError(f"`radius` must be a finite nonnegative ({n}, {n}) array")
+    if not np.any(R):
+        return [Fraction(0)] * n
+    Pa, ep = _to_int_matrix(np.abs(np.asarray(P, dtype=np.float64)))
+    Ri, er = _to_int_matrix(R)
+    return margins_int(Pa, -ep, Ri, -er, M_float)
+
+
+def _pow2(e: int) -> Fraction:
+    return Fraction(1 << e) if e >= 0 else Fraction(1, 1 << -e)
+
+
+def margins_int(Pa, pexp: int, Ri, rexp: int, M_float=None) -> list:
+    """:func:`rounding_margins` on exact data: ``|P| = Pa 2^pexp``, ``R = Ri 2^rexp`` (object int arrays >= 0)."""
+    n = Pa.shape[0]
+    Bi = Ri.T.dot(Pa) + Pa.dot(Ri)            # B = Bi 2^(pexp + rexp), exact integers
+    if M_float is None:
+        k = [0] * n
+    else:
+        dg = np.abs(np.diag(np.asarray(M_float, dtype=np.float64)))
+        k = [int(-round(0.5 * math.log2(v))) if v > 0 and math.isfinite(v) else 0 for v in dg]
+    kmin = min(k)
+    out = []
+    for i in range(n):
+        S = sum(int(Bi[i, j]) << (k[j] - kmin) for j in range(n))
+        out.append(S * _pow2(kmin - k[i] + pexp + rexp))
+    return out
+
+
+def subtract_diagonal(N, e: int, m):
+    """``(N2, den)``: the integer matrix ``N2 = den (N - diag(m) 2^-e)``, i.e. ``den 2^-e (N 2^e - diag(m))``.
+
+    ``N`` is an object array of Python ints, ``m`` a list of nonnegative Fractions with
+    power-of-two denominators (as :func:`margins_int` returns); ``den`` is a power of two.
+    ``N2`` has the definiteness of ``N 2^e - diag(m)``.
+    """
+    mm = [x * _pow2(-e) for x in m]               # N - diag(m 2^-e), then clear the denominators
+    den = max(x.denominator for x in mm)
+    out = N * den
+    for i, x in enumerate(mm):
+        out[i, i] -= x.numerator * (den // x.denominator)
+    return out, den
+
+
+def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True, radius=None):
     """Verify a common quadratic Lyapunov function exactly (Eq. 32).
 
     Checks, in exact rational arithmetic on the given float64 data,
@@ -463,6 +543,12 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True):
         flag ``symmetrized`` of the result records whether that changed `P`. If
         False, a `P` that is not exactly symmetric fails (use this to re-check a
         stored certificate, where the stored matrix is the claim).
+    radius : array_like, shape (r, n, n), optional
+        Entrywise bound ``|A_true - A_rho| <= radius[rho]`` of the difference between
+        the stored vertices and the exact ones (from :mod:`certify.rigorous`). With it,
+        every test is made with the exact margin of :func:`rounding_margins`, so a
+        pass proves the LMIs for every matrix within the radius. Default: none (the
+        stored vertices are the claim).
 
     Returns
     -------
@@ -496,6 +582,15 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True):
     Pi, ep = _to_int_matrix(Ps)
     Ai, ea = _to_int_matrix(V)
     ai, eal = _dyadic(alpha)
+    margins = None
+    if radius is not None:
+        Rad = np.asarray(radius, dtype=np.float64)
+        if Rad.shape != V.shape or not np.all(np.isfinite(Rad)) or np.any(Rad < 0):
+            raise ValueError(f"`radius` must be a finite nonnegative array of shape {V.shape}, got shape {Rad.shape}")
+        if np.any(Rad):
+            S_f = np.einsum("pji,jk->pik", V, Ps)
+            S_f = S_f + np.swapaxes(S_f, 1, 2)
+            margins = [rounding_margins(Ps, Rad[p], S_f[p]) if np.any(Rad[p]) else None for p in range(r)]
 
     minors = _bareiss_minors(Pi.tolist())
     if len(minors) < n or minors[-1] <= 0:
@@ -518,9 +613,19 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True):
         Sym = PA + PA.T
         if with_decay:
             N = -((Sym << eal) + decay_term) if eal else -(Sym + decay_term)
+            e_n = scale_exp
         else:
             N = -Sym
+            e_n = plain_exp
+        if margins is not None and margins[p] is not None:
+            # N = 2^e_n (-(M + ...)): test N 2^-e_n - diag(m), scaled back to integers
+            N, pivot_den[p] = subtract_diagonal(N, -e_n, margins[p])
         return _bareiss_minors(N.tolist())
+
+    pivot_den = {}
+
+    def pivots(m, p, e):
+        return [x / pivot_den.get(p, 1) for x in _pivots_from_minors(m, e)]
 
     def is_pd(minors_):
         return len(minors_) == n and minors_[-1] > 0
@@ -537,7 +642,7 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True):
             if not is_pd(m):
                 decay_fail.append(p)
                 if not decay_reason:
-                    piv = _pivots_from_minors(m, scale_exp)
+                    piv = pivots(m, p, scale_exp)
                     decay_reason = (f"{_vertex_label(p)}: A^T P + P A + 2*alpha*P with alpha = {alpha!r} [1/s] "
                                     f"is not negative definite ({_fmt_pivot(piv)})")
         decay_ok = not decay_fail
@@ -553,7 +658,7 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True):
             vertex_ok[p] = False
             if first_bad < 0:
                 first_bad = p
-                piv = _pivots_from_minors(m, plain_exp)
+                piv = pivots(m, p, plain_exp)
                 first_reason = f"{_vertex_label(p)}: A^T P + P A is not negative definite ({_fmt_pivot(piv)})"
 
     ok = first_bad < 0
@@ -563,4 +668,4 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True):
         ok=ok, reason=reason, min_eig_P=min_eig, max_vertex_eig=float(lam_max.max()),
         worst_vertex=first_bad if not ok else int(np.argmax(lam_max)), vertex_ok=vertex_ok, decay_rate=alpha,
         decay_rate_verified=bool(ok and decay_ok), seconds=time.perf_counter() - t0,
-        symmetrized=asym, n=n, n_vertices=r)
+        symmetrized=asym, n=n, n_vertices=r, rounding_margin=margins is not None)

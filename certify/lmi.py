@@ -404,7 +404,7 @@ def _validate_vertices(vertices):
 
 
 def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFAULT_BISECTION_TOL,
-               max_bisection=DEFAULT_MAX_BISECTION, solver_opts=None, backend="cvxpy"):
+               max_bisection=DEFAULT_MAX_BISECTION, solver_opts=None, backend="cvxpy", radius=None):
     """Find and exactly verify a common quadratic Lyapunov function (Eq. 32).
 
     Parameters
@@ -417,6 +417,9 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
     decay_rate : None or float, optional
         ``None`` (default): maximize the decay rate by bisection on ``[0, alpha_bound]``.
         A float ``alpha >= 0`` [1/s]: solve one feasibility problem at that rate.
+    radius : array_like, shape (r, n, n), optional
+        Rounding bound of the vertices (:func:`certify.rebuild.vertex_radius`): every exact
+        check carries its margin (:func:`certify.exact.verify_cqlf`).
     bisection_tol : float, optional
         Relative tolerance: bisection stops when ``hi - lo <= bisection_tol * alpha_bound``.
         Default 1e-2 (about 7 solves; near the optimum each solve needs 40-50
@@ -501,7 +504,7 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
         elif P_si is None:
             why = f"solver returned optimal but no finite P at alpha={alpha_si:g}"
         else:
-            ver = verify_cqlf(P_si, V, decay_rate=alpha_si, symmetrize=False)
+            ver = verify_cqlf(P_si, V, decay_rate=alpha_si, symmetrize=False, radius=radius)
             ok = ver.ok and ver.decay_rate_verified
             why = "" if ok else f"P failed exact verification at alpha={alpha_si:g}: {ver.reason}"
         levels.append({"alpha": alpha_si, "solver_status": status, "verified": (ok if ver is not None else None),
@@ -587,7 +590,13 @@ def certify_cqlf(model, **opts):
     if len(names) != n:
         raise ValueError(f"`model.state_names` must have {n} entries to match the vertices, got {len(names)}")
     ranges = {str(k): [float(v[0]), float(v[1])] for k, v in dict(model.ranges).items()}
-    res = solve_cqlf(V, **opts)
+    recipe = dict(getattr(model, "recipe", None) or {})
+    if not recipe:
+        raise ValueError("`model` has no `recipe`: a certificate must say which physics its vertices are "
+                         "(build the model with certify.tsmodel / certify.cases, or use solve_cqlf for bare matrices)")
+    from .rebuild import vertex_radius
+
+    res = solve_cqlf(V, radius=vertex_radius(model), **opts)
     ver = res.verification
     P = res.P if res.P is not None else np.full((n, n), np.nan)
     extra = {
@@ -599,15 +608,10 @@ def certify_cqlf(model, **opts):
         "levels": res.levels,
         "backend": res.backend,
     }
-    # the fixed parameters and the controller the vertices were built from (consumers check them)
-    if getattr(model, "base", None) is not None and hasattr(model.base, "to_dict"):
-        extra["base"] = model.base.to_dict()
-    if getattr(model, "controller", None) is not None and hasattr(model.controller, "to_dict"):
-        extra["controller"] = model.controller.to_dict()
     return Certificate(
         P=P, vertices=V, kind="cqlf", status=res.status, state_names=names, model=str(model.model),
         ranges=ranges, sector=_plain(dict(model.sector)), preset=str(model.preset),
         decay_rate=float(res.decay_rate), eps=float(res.eps),
         min_eig_P=float(ver.min_eig_P) if ver is not None else float("nan"),
         max_vertex_eig=float(ver.max_vertex_eig) if ver is not None else float("nan"),
-        reason=res.reason, extra=_plain(extra), verification=ver)
+        reason=res.reason, extra=_plain(extra), recipe=_plain(recipe), verification=ver)

@@ -88,9 +88,10 @@ from hsim.models import STATE_NAMES as _state_names
 from hsim.valve import z1 as _z1
 from hsim.valve import z2 as _z2
 
-from .exact import _bareiss_minors, _lambda_min_pd
+from .exact import _bareiss_minors, _lambda_min_pd, margins_int, subtract_diagonal
 from .lmi import DEFAULT_SOLVER_OPTS, scale_vertices
-from .sector import PAPER_EQ61, PRESETS, Region, z2_stationary_point
+from .sector import PAPER_EQ61, PRESETS, Region, _z1_ball, _z2_ball, z2_stationary_point
+from .tsmodel import qft_terms, qft_terms_enclosure
 
 __all__ = [
     "PolyModel", "SectorBox", "qft_poly_model", "sector_box", "phi_of_theta", "phi_box",
@@ -310,7 +311,12 @@ def sector_box(preset: str = "physical", region: Region = Region(), *, base=None
     (< 1e-14 relative) by two orders of magnitude. ``u_max = f P_s,min / (P_s,min - P_r)``
     (the largest ``|P_L|/(P_s - P_r)`` allowed by ``|P_L| <= f P_s`` for ``P_s >= ps_min``).
 
-    Paper preset: the printed Eq. 61 values for ``g = z1`` and ``h = z2``.
+    Paper preset: the printed Eq. 61 values for ``g = z1`` and ``h = z2``, padded outward
+    by the same :data:`SECTOR_PAD`, so that the interval holds both the printed decimal
+    and its binary64 value.
+
+    :func:`check_sector_box` proves, in ball arithmetic, that the padded intervals contain
+    the exact ranges (the pad is an engineering margin; the proof does not rely on it).
 
     Raises
     ------
@@ -325,7 +331,8 @@ def sector_box(preset: str = "physical", region: Region = Region(), *, base=None
     region.check(base)
     if preset == "paper":
         P = PAPER_EQ61
-        return SectorBox(("g", "h"), (P["g2"], P["h2"]), (P["g1"], P["h1"]), "paper", region)
+        return SectorBox(("g", "h"), (_pad_down(P["g2"]), _pad_down(P["h2"])), (_pad_up(P["g1"]), _pad_up(P["h1"])),
+                         "paper", region)
     if base.p_lam != 0.0:
         raise ValueError(f"`p_lam` must be 0 [Pa] for the factorization z1 = sqrt(Ps - Pr) s1, got {base.p_lam!r}")
     ps_min = base.Ps if ps_min is None else float(ps_min)
@@ -352,6 +359,77 @@ def sector_box(preset: str = "physical", region: Region = Region(), *, base=None
                      (_pad_up(max(cands)), _pad_up(max(s2v))), "physical", region, u_max)
 
 
+def check_sector_box(sbox: SectorBox, *, base=None, ps_min=None) -> str:
+    """Prove that the float sector intervals contain the exact ranges; the reason if not ("" if proven).
+
+    The exact ranges are enclosed in ball arithmetic (:mod:`certify.rigorous`) over the
+    same candidates as :func:`sector_box` (physical: z1 at ``u = +-u_max`` with
+    ``u_max = f P_s,min / (P_s,min - P_r)`` and both signs, z2 at the ends of
+    ``region.xp`` and the stationary point; paper: the printed Eq. 61 numbers read as
+    both decimals and binary64 values); each float end must bound its ball exactly.
+    """
+    from .rigorous import ball, ball_params, lower_fraction, precision, upper_fraction
+
+    base = _hp.nominal() if base is None else base
+    with precision():
+        if sbox.preset == "paper":
+            P = PAPER_EQ61
+            rng = [(ball(P["g2"]), ball(P["g1"])), (ball(P["h2"]), ball(P["h1"]))]
+        else:
+            ps_min = base.Ps if ps_min is None else float(ps_min)
+            bb = ball_params(base)
+            unit = ball_params(base)
+            unit.Pr, unit.p_lam = ball(0), ball(0)
+            pm = ball(ps_min)
+            u_max = ball(sbox.region.pl_frac) * pm / (pm - bb.Pr)
+            s1 = [_z1_ball(unit, a * u_max, sg, ball(1)) for a in (-1, 1) for sg in (1.0, -1.0)]
+            lo, hi = sbox.region.xp
+            xs = [ball(lo), ball(hi)]
+            if lo < z2_stationary_point(base) < hi:
+                xs.append(z2_stationary_point(bb))
+            s2 = [_z2_ball(bb, x, ball(1)) for x in xs]
+            rng = []
+            for vals in (s1, s2):
+                a, b = vals[0], vals[0]
+                for v in vals[1:]:
+                    a, b = a.min(v), b.max(v)
+                rng.append((a, b))
+    for k, name in enumerate(sbox.names):
+        if not (Fraction(sbox.lo[k]) <= lower_fraction(rng[k][0]) and Fraction(sbox.hi[k]) >= upper_fraction(rng[k][1])):
+            return (f"sector interval of `{name}` [{sbox.lo[k]!r}, {sbox.hi[k]!r}] does not contain the exact range "
+                    f"[{rng[k][0]}, {rng[k][1]}] (ball arithmetic)")
+    return ""
+
+
+def rigor_reason(model: "PolyModel") -> str:
+    """:func:`check_sector_box` for the model's sector (cached on the model): "" if proven."""
+    if "_rigor_reason" not in model.__dict__:
+        model._rigor_reason = check_sector_box(model.sector, base=model.base, ps_min=model.ps_min)
+    return model._rigor_reason
+
+
+def term_radius(model: "PolyModel") -> dict:
+    """Per monomial, a float bound ``R >= |C_exact - C|`` of the rounding in the stored coefficients.
+
+    The exact coefficients are enclosed by :func:`certify.tsmodel.qft_terms_enclosure`
+    from the recorded parameters and controller (:mod:`certify.rigorous`). Cached on the model.
+    """
+    if "_term_radius" not in model.__dict__:
+        model._term_radius = _term_radius(model)
+    return model._term_radius
+
+
+def _term_radius(model: "PolyModel") -> dict:
+    from .rigorous import radius_matrix
+
+    raw = qft_terms(model.base, model.controller)
+    inv = {_rename(S, model.preset): S for S in raw}
+    if set(inv) != set(model.terms) or any(not np.array_equal(raw[inv[m]], model.terms[m]) for m in model.terms):
+        raise ValueError("model coefficients differ from those of certify.tsmodel.qft_terms")
+    enc = qft_terms_enclosure(model.base, model.controller, raw)
+    return {mono: radius_matrix(enc[inv[mono]], model.terms[mono]) for mono in model.terms}
+
+
 @dataclass(eq=False)
 class PolyModel:
     """``A(phi, s) = sum_mono C_mono prod_{v in mono} v``: exact multi-affine matrix polynomial.
@@ -372,6 +450,8 @@ class PolyModel:
     base : hsim.params.Params
     controller : hsim.controller.Controller
     preset : str
+    ps_min : float
+        Smallest supply pressure of the box the sector was built for [Pa].
     """
 
     coords: tuple
@@ -382,6 +462,7 @@ class PolyModel:
     base: object
     controller: object
     preset: str
+    ps_min: float = float("nan")
 
     @property
     def n(self) -> int:
@@ -449,9 +530,25 @@ class PolyModel:
                 "monomials": [list(m) for m in self.terms], "sector": self.sector.to_dict()}
 
 
+#: Premise symbol of Eq. 60 -> its variables in the multi-affine model (g = sqrt(Ps - Pr) s1, h = beta s2).
+_RENAME = {"physical": {"g": ("sqrtPs", "s1"), "h": ("beta", "s2"), "k": ("k",), "d": ("d",), "m": ("minv",),
+                        "ksp": ("ksp",)},
+           "paper": {"g": ("g",), "h": ("h",), "k": ("k",), "d": ("d",), "m": ("minv",), "ksp": ("ksp",)}}
+
+
+def _rename(S, preset) -> tuple:
+    """A monomial of :func:`certify.tsmodel.qft_terms` in the variables of the preset, in variable order."""
+    order = (PHYSICAL_COORDS + ("s1", "s2")) if preset == "physical" else (PAPER_COORDS + ("g", "h"))
+    vs = {v for sym in S for v in _RENAME[preset][sym]}
+    return tuple(v for v in order if v in vs)
+
+
 def qft_poly_model(preset: str = "physical", region: Region = Region(), *, base=None, controller=None,
                    ranges="table3") -> PolyModel:
     """The QFT closed loop (Eq. 66, error coordinates of Eq. 64) as a multi-affine :class:`PolyModel`.
+
+    The coefficients are those of :func:`certify.tsmodel.qft_terms` (the one source of
+    Eq. 66) with ``g = sqrt(P_s - P_r) s1`` and ``h = beta s2`` (physical preset).
 
     Parameters
     ----------
@@ -467,7 +564,7 @@ def qft_poly_model(preset: str = "physical", region: Region = Region(), *, base=
     """
     base = _hp.nominal() if base is None else base
     ctrl = _qft() if controller is None else controller
-    Ac, Bc, Cc = (np.asarray(ctrl.A, float), np.asarray(ctrl.B, float).ravel(), np.asarray(ctrl.C, float).ravel())
+    Ac = np.asarray(ctrl.A, float)
     Dc = float(np.asarray(ctrl.D, float).ravel()[0])
     nc = Ac.shape[0]
     if np.linalg.matrix_rank(Ac) < nc:
@@ -476,38 +573,13 @@ def qft_poly_model(preset: str = "physical", region: Region = Region(), *, base=
         raise ValueError(f"controller `D` must be 0 (strictly proper, as Eq. 53), got {Dc!r}")
     box = _hp.ranges(ranges, base=base)
     sbox = sector_box(preset, region, base=base, ps_min=box["Ps"][0])
-    n = 5 + nc
-    A1, wv = base.A1, base.omega_v
-
-    def E(entries):
-        M = np.zeros((n, n))
-        for (i, j), v in entries.items():
-            M[i, j] = v
-        return M
-
-    const = np.zeros((n, n))
-    const[0, 1] = 1.0
-    const[3, 4] = 1.0
-    const[4, 3] = -wv * wv
-    const[4, 4] = -2.0 * base.xi_v * wv
-    const[5:, 0] = -Bc
-    const[5:, 5:] = Ac
-    kspC = np.zeros((n, n))
-    kspC[4, 5:] = (wv * wv) * Cc
-    terms = {(): const, ("k", "minv"): E({(1, 0): -1.0}), ("d", "minv"): E({(1, 1): -1.0}),
-             ("minv",): E({(1, 2): A1}), ("ksp",): kspC}
-    if preset == "physical":
-        coords = PHYSICAL_COORDS
-        svars = ("s1", "s2")
-        terms[("beta", "s2")] = E({(2, 1): -A1})
-        terms[("sqrtPs", "beta", "s1", "s2")] = E({(2, 3): 1.0})
-    else:
-        coords = PAPER_COORDS
-        svars = ("g", "h")
-        terms[("h",)] = E({(2, 1): -A1})
-        terms[("g", "h")] = E({(2, 3): 1.0})
+    coords, svars = (PHYSICAL_COORDS, ("s1", "s2")) if preset == "physical" else (PAPER_COORDS, ("g", "h"))
+    raw = {_rename(S, preset): C for S, C in qft_terms(base, ctrl).items()}
+    first = [(), ("k", "minv"), ("d", "minv"), ("minv",), ("ksp",)]      # the order of the file format
+    terms = {m: raw[m] for m in first if m in raw}
+    terms.update({m: C for m, C in raw.items() if m not in terms})
     return PolyModel(coords=coords, svars=svars, terms=terms, state_names=_state_names("reduced", nc),
-                     sector=sbox, base=base, controller=ctrl, preset=preset)
+                     sector=sbox, base=base, controller=ctrl, preset=preset, ps_min=float(box["Ps"][0]))
 
 
 # ---------------------------------------------------------------------------
@@ -534,13 +606,24 @@ def phi_of_theta(theta: Mapping, model: PolyModel) -> dict:
     return out
 
 
+def _hull(x) -> tuple:
+    """Exact rationals ``(lo, hi)`` holding the binary value of the float x and its shortest decimal repr."""
+    b, d = Fraction(float(x)), Fraction(repr(float(x)))
+    return min(b, d), max(b, d)
+
+
 def _contains_exact(coord, plo, phi_hi, tlo, thi, Pr) -> bool:
-    """Exact check that the phi interval ``[plo, phi_hi]`` contains phi([tlo, thi])."""
+    """Exact check that the phi interval ``[plo, phi_hi]`` contains phi([tlo, thi]).
+
+    The theta ends (and ``Pr``) are read both as binary64 values and as their shortest
+    decimals (:func:`_hull`), like the parameters of :mod:`certify.rigorous`.
+    """
     F = Fraction
-    a, b, x, y = F(plo), F(phi_hi), F(tlo), F(thi)
+    a, b = F(plo), F(phi_hi)
+    x, y = _hull(tlo)[0], _hull(thi)[1]
     if coord == "sqrtPs":
-        pr = F(Pr)
-        return a >= 0 and a * a <= x - pr and b * b >= y - pr and a <= b
+        pr_lo, pr_hi = _hull(Pr)
+        return a >= 0 and a * a <= x - pr_hi and b * b >= y - pr_lo and a <= b
     if coord == "minv":
         return x > 0 and a * y <= 1 and b * x >= 1 and a <= b
     return a <= x and b >= y and a <= b
@@ -802,7 +885,8 @@ class PDLFVerification:
     failing condition. ``min_eig_P`` / ``max_vertex_eig`` are float estimates for
     reporting (smallest eigenvalue of P over the corners, largest eigenvalue of the
     corner Lyapunov expressions). ``counts`` gives the number of matrices checked per
-    condition type.
+    condition type. ``complete``: whether the proof covers the whole claimed set (one box:
+    True; a coverage file: every box of the partition certified, set by its verifier).
     """
 
     ok: bool
@@ -813,12 +897,13 @@ class PDLFVerification:
     max_vertex_eig: float = float("nan")
     counts: dict = field(default_factory=dict)
     seconds: float = 0.0
+    complete: bool = True
 
     def to_dict(self) -> dict:
         return {"ok": bool(self.ok), "reason": self.reason, "decay_rate": float(self.decay_rate),
                 "decay_rate_verified": bool(self.decay_rate_verified), "min_eig_P": float(self.min_eig_P),
                 "max_vertex_eig": float(self.max_vertex_eig), "counts": dict(self.counts),
-                "seconds": float(self.seconds)}
+                "seconds": float(self.seconds), "complete": bool(self.complete)}
 
 
 @dataclass
@@ -1189,9 +1274,13 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
     if post_decay:
         # eps I <= -(L + 2 alpha Q + sum M) and Q <= tau I imply a further eps / (2 tau) (scaled)
         dr_try = float(decay_rate) + 0.5 * math.ldexp(eps / (2.0 * max(tauv, 1.0)), sc.k)
-    ver = verify_pdlf(model, fb, P0, Pk, Mk, decay_rate=dr_try, merged=merged)
+    why = rigor_reason(model)
+    if why:
+        return res("unverified", f"exact verification failed: {why}", P0, Pk, Mk, tauv=tauv)
+    rad = term_radius(model)
+    ver = verify_pdlf(model, fb, P0, Pk, Mk, decay_rate=dr_try, merged=merged, term_radius=rad)
     if not ver.decay_rate_verified and dr_try != decay_rate:
-        ver = verify_pdlf(model, fb, P0, Pk, Mk, decay_rate=float(decay_rate), merged=merged)
+        ver = verify_pdlf(model, fb, P0, Pk, Mk, decay_rate=float(decay_rate), merged=merged, term_radius=rad)
     vsec = time.perf_counter() - t1
     if ver.ok and ver.decay_rate_verified:
         return res("certified", "", P0, Pk, Mk, ver.decay_rate, ver, vsec, tauv)
@@ -1210,7 +1299,7 @@ DEFAULT_P_COORDS = {"physical": ("beta", "minv", "k"), "paper": ("minv", "k")}
 # exact verification
 # ---------------------------------------------------------------------------
 def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *, decay_rate: float = 0.0,
-                merged=None, float_diagnostics: bool = True) -> PDLFVerification:
+                merged=None, float_diagnostics: bool = True, term_radius: Mapping | None = None) -> PDLFVerification:
     """Exact rational verification of the PDLF conditions 1-3 (module docstring) on a phi box.
 
     Every float64 input (``P0``, ``Pk``, ``Mk``, the box ends, the decay rate, the model
@@ -1234,6 +1323,13 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
         against the rule of :func:`merge_pairs` (P independent of the coordinate, the
         pair co-occurring in every monomial, positive intervals) and rejected otherwise.
         Default: all four combinations are checked.
+    term_radius : mapping monomial -> (n, n) float array, optional
+        Bounds ``|C_exact - C|`` of the model coefficients (:func:`term_radius`). With
+        them the true model is ``A + dA`` with ``|dA(v)| <= sum R_mono prod |v|`` at every
+        corner (multi-affine, like A), and every condition is tested with the exact
+        margins of :func:`certify.exact.margins_int`: (2) ``-(L) - diag(m) > 0``, (3)
+        ``a_k + M_k - diag(m) >= 0`` (``a_k`` built from ``dA/dphi_k``, whose error is
+        bounded the same way), so a pass proves the conditions for the exact model.
 
     Returns
     -------
@@ -1308,6 +1404,37 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
             parts.append((N * m, eN + e))
         return _dadd(parts)
 
+    Rterms = []
+    if term_radius is not None:
+        for mono, R in term_radius.items():
+            R = np.asarray(R, dtype=np.float64)
+            if R.shape != (n, n) or not np.all(np.isfinite(R)) or np.any(R < 0):
+                return fail(f"term radius of {mono} must be a finite nonnegative ({n}, {n}) array")
+            if mono not in model.terms:
+                return fail(f"term radius given for {mono}, which is not a monomial of the model")
+            if np.any(R):
+                Rterms.append((tuple(mono), R))
+
+    def radius_at(v, terms):
+        """Exact (N, e) bound ``sum_mono R_mono prod_{x in mono} |v_x|`` of |dA| at the point v."""
+        parts = []
+        for mono, R in terms:
+            m, e = 1, 0
+            for x in mono:
+                mv, ev = _dy(abs(v[x]))
+                m, e = m * mv, e + ev
+            N, eR = _dmat(R)
+            parts.append((N * m, eR + e))
+        return _dadd(parts) if parts else None
+
+    def d_terms(terms, var):
+        """Radius terms of dA/d var: a list (not summed in floats, which could round down)."""
+        return [(tuple(x for x in mono if x != var), R) for mono, R in terms if var in mono]
+
+    def margin(Pn, pe, rad, Mf):
+        RN, re = rad
+        return margins_int(np.vectorize(abs, otypes=[object])(Pn), pe, RN, re, Mf)
+
     # (1) P(v) > 0 at the corners of the coordinates P depends on
     min_eig = math.inf
     for v in _points(list(pc), fb, []):
@@ -1331,7 +1458,13 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
             parts.append(S)
         Ln, le = _dadd(parts)
         counts["lyapunov_corners"] += 1
-        if not _pd_int(-Ln)[0]:
+        rad = radius_at(v, Rterms)
+        if rad is not None and np.any(rad[0] != 0):
+            Lneg, _ = subtract_diagonal(-Ln, le, margin(Pn, pe, rad, _to_float(Ln, le)))
+            counts["rounding_margins"] = counts.get("rounding_margins", 0) + 1
+        else:
+            Lneg = -Ln
+        if not _pd_int(Lneg)[0]:
             return fail(f"A^T P + P A + 2 alpha P + sum delta_k M_k is not negative definite at the "
                         f"corner {v} (alpha = {alpha!r} 1/s)")
         if float_diagnostics:
@@ -1341,6 +1474,7 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
         counts["slack"] += 1
         if not _psd_int(Mke[c][0]):
             return fail(f"slack M[{c}] is not positive semidefinite")
+    dR = {c: d_terms(Rterms, c) for c in pc}
     for c in pc:
         dterms = model.derivative(c)
         dn = [v for v in _corner_names(model, (), dterms) if v != c]
@@ -1351,8 +1485,12 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
             parts = [(PG + PG.T, pe + ge)]
             if c in Mke:
                 parts.append(Mke[c])
-            Cn, _ = _dadd(parts)
+            Cn, ce = _dadd(parts)
             counts["convexity"] += 1
+            rad = radius_at(v, dR.get(c, []))
+            if rad is not None and np.any(rad[0] != 0):
+                Cn, _ = subtract_diagonal(Cn, ce, margin(Pn, pe, rad, _to_float(Cn, ce)))
+                counts["rounding_margins"] = counts.get("rounding_margins", 0) + 1
             if not _psd_int(Cn):
                 return fail(f"convexity along `{c}` fails: A_k^T P_k + P_k A_k + M_k is not positive "
                             f"semidefinite at {v}")

@@ -621,25 +621,23 @@ def _ordered(ranges) -> dict:
     return {n: (float(r[n][0]), float(r[n][1])) for n in names}
 
 
-def _base_of(extra, base):
+def _base_of(cert, base):
+    """The fixed parameters: given, else recorded in the certificate; a certificate without them fails closed."""
     if base is not None:
         return base, "given"
-    rec = (extra or {}).get("base")
+    rec = getattr(cert, "base", None)
     if isinstance(rec, _hp.Params):
         return rec, "recorded in the certificate"
-    if isinstance(rec, dict):
-        return _hp.Params(**rec), "recorded in the certificate"
-    return _hp.nominal(), "nominal (the certificate does not record its base parameters)"
+    raise ValueError("roa: the certificate records no fixed parameters (`base`); pass base=")
 
 
-def _controller_of(extra, controller):
+def _controller_of(cert, controller):
     if controller is not None:
         return controller, "given"
-    rec = (extra or {}).get("controller")
-    if isinstance(rec, dict):
-        return (_Controller.from_ss(rec["A"], rec["B"], rec["C"], rec["D"], name=rec.get("name", "controller")),
-                "recorded in the certificate")
-    return _qft(), "hsim.controller.qft (the certificate does not record its controller)"
+    rec = getattr(cert, "controller", None)
+    if isinstance(rec, _Controller):
+        return rec, "recorded in the certificate"
+    raise ValueError("roa: the certificate records no controller; pass controller=")
 
 
 @dataclass
@@ -768,6 +766,7 @@ class RoaAnalysis:
             "region": self.region.to_dict(),
             "ranges": {k: [float(v[0]), float(v[1])] for k, v in self.ranges.items()},
             "coverage": self.coverage,
+            "over_certified_boxes_only": bool(self.coverage < 1.0),
             "n_boxes": len(self.boxes),
             "decay_rate": self.decay_rate,
             "notes": list(self.notes),
@@ -775,33 +774,20 @@ class RoaAnalysis:
         return out
 
 
-def _rebuild_check(cert, region, base, controller):
-    """Rebuild the vertices from the recorded box/region/preset and compare bit for bit."""
-    from .tsmodel import qft_vertices
+def _rebuild_check(cert, base, controller):
+    """The model check of :func:`certify.rebuild.check` (the vertices are what the recipe builds) and,
+    for a given base / controller, that they are the recorded ones."""
+    from .certificate import loop_mismatch
+    from .rebuild import check
 
-    try:
-        model = qft_vertices(cert.ranges, preset=cert.preset, region=region, base=base, controller=controller)
-    except ValueError as exc:
-        return False, f"the T-S model cannot be rebuilt from the recorded data: {exc}"
-    V = np.asarray(cert.vertices, dtype=np.float64)
-    if V.shape != model.vertices.shape or not np.array_equal(V, model.vertices):
-        return False, ("the stored vertices differ from qft_vertices(ranges, preset, region, base, controller) "
-                       "rebuilt from the recorded data")
-    return True, "vertices rebuilt from the recorded box, region, preset, base and controller match bit for bit"
-
-
-def _load_any(path):
-    """certify.certificate.load after importing the optional kinds (pdlf-cover) so they are registered."""
-    import importlib
-
-    for mod in ("certify.cover", "certify.pdlf"):
-        try:
-            importlib.import_module(mod)
-        except ImportError:
-            pass
-    from .certificate import load
-
-    return load(path)
+    _, _, why = check(cert)
+    if why:
+        return False, why
+    diff = loop_mismatch(cert, base, controller)
+    if diff:
+        return False, "the given loop differs from the certificate's: " + "; ".join(diff)
+    return True, ("vertices rebuilt from the recorded recipe (box, region, preset, base, controller) match bit for "
+                  "bit")
 
 
 def analyze(cert, *, base=None, controller=None) -> RoaAnalysis:
@@ -832,19 +818,20 @@ def analyze(cert, *, base=None, controller=None) -> RoaAnalysis:
     source = ""
     if isinstance(cert, (str, bytes)) or hasattr(cert, "__fspath__"):
         source = str(cert)
-        cert = _load_any(cert)
+        from .certificate import load
+        cert = load(cert)
     kind = getattr(cert, "kind", None)
     if kind == "pdlf-cover" or hasattr(cert, "boxes"):
         return _analyze_cover(cert, base=base, source=source)
     if kind != "cqlf":
         raise ValueError(f"roa: certificate kind must be 'cqlf' or 'pdlf-cover', got {kind!r}")
-    if getattr(cert, "model", "qft") != "qft":
+    if cert.model != "qft":
         raise ValueError(f"roa: only the QFT loop (model 'qft') has the Eq. 64 geometry, got model {cert.model!r}")
     reasons, notes = [], []
     region = _region_of(cert.sector)
-    base, how = _base_of(cert.extra, base)
+    base, how = _base_of(cert, base)
     notes.append(f"base parameters: {how} (A = {base.A!r} m^2)")
-    ctrl, how_c = _controller_of(cert.extra, controller)
+    ctrl, how_c = _controller_of(cert, controller)
     notes.append(f"controller: {how_c}")
     ranges = _ordered(cert.ranges)
     if cert.status != "certified":
@@ -852,7 +839,7 @@ def analyze(cert, *, base=None, controller=None) -> RoaAnalysis:
                        + (f" ({cert.reason})" if cert.reason else ""))
     if cert.preset != "physical":
         reasons.append(f"preset {cert.preset!r}: " + _PAPER_REASON)
-    ok_model, msg = _rebuild_check(cert, region, base, ctrl)
+    ok_model, msg = _rebuild_check(cert, base, ctrl)
     notes.append("model check: " + msg)
     if not ok_model:
         reasons.append("model check failed: " + msg)
@@ -874,20 +861,20 @@ def _analyze_cover(cover, *, base=None, source=""):
     reasons, notes = [], []
     reg = getattr(cover, "region", None)
     region = _region_of(reg if isinstance(reg, Region) else cover.sector)
-    base, how = _base_of({"base": getattr(cover, "base", None)}, base)
+    base, how = _base_of(cover, base)
     notes.append(f"base parameters: {how} (A = {base.A!r} m^2, P_r = {base.Pr!r} Pa)")
     ranges = _ordered(cover.ranges)
-    preset = str(getattr(cover, "preset", "physical"))
-    status = getattr(cover, "status", "certified")
-    if status != "certified":
-        reasons.append(f"coverage certificate status is {status!r}")
+    preset = str(cover.preset)
+    if cover.status != "certified":
+        reasons.append(f"coverage certificate status is {cover.status!r}" + (f" ({cover.reason})" if cover.reason
+                                                                               else ""))
     if preset != "physical":
         reasons.append(f"preset {preset!r}: " + _PAPER_REASON)
-    coverage = float(getattr(cover, "coverage", 1.0))
+    coverage = float(cover.coverage)
     boxes, skipped = [], 0
     P_of = getattr(cover, "P", None)
     for i, box in enumerate(cover.boxes):
-        if getattr(box, "status", "certified") != "certified":
+        if box.status != "certified":
             skipped += 1
             continue
         bounds = {n: tuple(map(float, box.bounds.get(n, ranges[n]))) for n in _hp.UNCERTAIN}
@@ -1095,6 +1082,8 @@ def design_roa(ranges="table4", *, region: Region = Region(), preset: str = "phy
     base = _hp.nominal() if base is None else base
     ctrl = _qft() if controller is None else controller
     model = qft_vertices(ranges, preset=preset, region=region, base=base, controller=ctrl)
+    from .rebuild import vertex_radius
+    radius = vertex_radius(model)
     box = {k: (float(a), float(b)) for k, (a, b) in model.ranges.items()}
     eps_list = (float(eps),) if np.ndim(eps) == 0 else tuple(float(e) for e in eps)
     if not eps_list or any(not (math.isfinite(e) and e > 0.0) for e in eps_list):
@@ -1151,7 +1140,7 @@ def design_roa(ranges="table4", *, region: Region = Region(), preset: str = "phy
             Ph = np.triu(Ph) + np.triu(Ph, 1).T
             P = Ph / d[:, None] / d[None, :] / sigma           # exact: powers of two
             row["gamma"] = float(max(np.trace(Ej @ Ph) for Ej in E))
-            ver = verify_cqlf(P, V, symmetrize=False)
+            ver = verify_cqlf(P, V, symmetrize=False, radius=radius)
             row["verified"] = bool(ver.ok)
             if not ver.ok:
                 row["error"] = ver.reason
@@ -1182,7 +1171,7 @@ def design_roa(ranges="table4", *, region: Region = Region(), preset: str = "phy
         for f in (0.9, 0.5, 0.1):
             if rate_est <= 0.0:
                 break
-            v = verify_cqlf(P, V, decay_rate=f * rate_est, symmetrize=False)
+            v = verify_cqlf(P, V, decay_rate=f * rate_est, symmetrize=False, radius=radius)
             if v.ok and v.decay_rate_verified:
                 rate, ver = f * rate_est, v
                 break
@@ -1194,14 +1183,13 @@ def design_roa(ranges="table4", *, region: Region = Region(), preset: str = "phy
                "quadratic_bound": ubound, "target": x_pd, "reg": reg, "n_solves": len(solves),
                "scaling": {"state_exponents": [int(x) for x in e], "time_exponent": int(k)},
                "formulation": "P form of Boyd et al. 1994 Sec. 5.2 (equivalent to the Q = P^-1 form)"}
-        extra = {"purpose": "roa", "roa": roa, "base": base.to_dict(), "controller": ctrl.to_dict(),
-                 "solver_settings": {"solver": "CLARABEL", "backend": "cvxpy", **opts}}
+        extra = {"purpose": "roa", "roa": roa, "solver_settings": {"solver": "CLARABEL", "backend": "cvxpy", **opts}}
         cert = Certificate(P=P, vertices=V, kind="cqlf", status="certified", state_names=list(model.state_names),
                            model="qft", ranges={kk: [a, b] for kk, (a, b) in box.items()},
                            sector=_jsonable(dict(model.sector)), preset=preset, decay_rate=float(rate),
                            eps=float(best["row"]["eps"]), min_eig_P=float(ver.min_eig_P),
                            max_vertex_eig=float(ver.max_vertex_eig), reason="", extra=_jsonable(extra),
-                           verification=ver)
+                           recipe=_jsonable(dict(model.recipe)), verification=ver)
         an = analyze(cert, base=base, controller=ctrl)
     return RoaDesign(certificate=cert, analysis=an, max_step=an.max_step(1) if an else 0.0, target=x_pd,
                      solves=solves, model=model, seconds=time.perf_counter() - t_start)

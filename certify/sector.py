@@ -347,24 +347,32 @@ def _extremes(cands):
             vmin, tuple(p for v, p in cands if v == vmin))
 
 
+def _z1_points(ps_range):
+    """Candidate points of the z1 extremes: ``(P_s, s, sgn x_v)`` with ``P_L = s f P_s`` (polygon vertices)."""
+    return [(Ps, s, sg) for Ps in _unique(ps_range) for s in (-1.0, 1.0) for sg in (1.0, -1.0)]
+
+
 def _z1_candidates(base, ps_range, f):
     cands = []
-    for Ps in _unique(ps_range):
-        for PL in (-f * Ps, f * Ps):
-            for sg in (1.0, -1.0):
-                cands.append((_z1_value(base, PL, sg, Ps), {"Ps": Ps, "PL": PL, "sgn_xv": sg}))
+    for Ps, s, sg in _z1_points(ps_range):
+        PL = s * f * Ps
+        cands.append((_z1_value(base, PL, sg, Ps), {"Ps": Ps, "PL": PL, "sgn_xv": sg}))
     return cands
 
 
-def _z2_candidates(base, beta_range, xp_range):
+def _z2_points(base, xp_range):
+    """Candidate x_p of the z2 extremes: the interval ends and, if inside, the stationary point (None)."""
     lo, hi = xp_range
-    xs = [lo, hi]
     xstar = z2_stationary_point(base)
-    if lo < xstar < hi:
-        xs.append(xstar)
+    return [lo, hi] + ([None] if lo < xstar < hi else [])
+
+
+def _z2_candidates(base, beta_range, xp_range):
+    xstar = z2_stationary_point(base)
     cands = []
     for beta in _unique(beta_range):
-        for x in xs:
+        for x in _z2_points(base, xp_range):
+            x = xstar if x is None else x
             cands.append((_z2_value(base, x, beta), {"beta": beta, "xp": x}))
     return cands
 
@@ -597,3 +605,88 @@ def compare_presets(ranges="table4", region: Region = Region(), *, base=None) ->
     return {"ranges": {k: [v[0], v[1]] for k, v in phys.ranges.items()},
             "physical": phys.to_dict(), "paper": paper.to_dict(), "ratio": ratio, "rel_diff": rel,
             "paper_is_sector": contains, "eq61": e61, "eq21": e21, "findings": findings}
+
+
+# ---------------------------------------------------------------------------
+# Rigorous enclosure of the sector bounds (ball arithmetic)
+
+def _z1_ball(bb, PL, sg: float, Ps):
+    """Ball enclosure of :func:`hsim.valve.z1` (value) at a point with a known sign of x_v.
+
+    The pressure drop is :func:`hsim.valve.z1_arg` itself (its Python source, run on
+    balls); the square root and the coefficient ``K_v w / sqrt(1 + alpha^3)`` are the
+    formula of :func:`hsim.valve.z1` in ball arithmetic (tests/test_rigorous.py checks
+    that the two agree).
+    """
+    from .rigorous import bsqrt
+
+    arg = _z1_arg_py(PL, sg, Ps, bb.Pr, bb.alpha)
+    c = bb.Kv * bb.w / bsqrt(1 + bb.alpha ** 3, "1 + alpha^3")
+    if bb.p_lam > 0:
+        return c * arg / bsqrt(bsqrt(arg * arg + bb.p_lam * bb.p_lam, "dp^2 + p_lam^2"), "sqrt(dp^2 + p_lam^2)")
+    return c * bsqrt(arg, f"the orifice pressure drop at P_s = {float(Ps.mid())!r} Pa, sgn(x_v) = {sg:+.0f}")
+
+
+def _z1_arg_py(PL, sg, Ps, Pr, alpha):
+    from hsim.valve import z1_arg
+
+    return z1_arg.py_func(PL, sg, Ps, Pr, alpha)
+
+
+def _z2_ball(bb, xp, beta):
+    """Ball enclosure of :func:`hsim.valve.z2` (its Python source run on balls)."""
+    from hsim.valve import z2
+
+    return z2.py_func(xp, beta, bb.V01, bb.V02, bb.A1, bb.A2)[0]
+
+
+def _bmax(vals):
+    out = vals[0]
+    for v in vals[1:]:
+        out = out.max(v)
+    return out
+
+
+def _bmin(vals):
+    out = vals[0]
+    for v in vals[1:]:
+        out = out.min(v)
+    return out
+
+
+def sector_enclosure(ranges, region: Region = Region(), *, base=None, preset: str = "physical") -> dict:
+    """Balls containing the sector bounds g1, g2, h1, h2 of :func:`sector_bounds`, computed rigorously.
+
+    The same extremum analysis as :func:`sector_bounds` (the same candidate points:
+    polygon vertices for z1, interval ends and the stationary point for z2) evaluated in
+    ball arithmetic (:mod:`certify.rigorous`) from the recorded parameters, so each
+    returned ball contains the exact extreme over the candidates, i.e. the exact sector
+    bound; the ``paper`` preset gives balls of the printed Eq. 61 values.
+
+    Returns
+    -------
+    dict
+        ``{"g1", "g2", "h1", "h2"}`` -> ``flint.arb`` [m^2/s, Pa/m^3].
+
+    Raises
+    ------
+    ValueError
+        As :func:`sector_bounds`, and a square-root argument that is not certainly positive.
+    """
+    from .rigorous import ball, ball_params, precision
+
+    if preset not in PRESETS:
+        raise ValueError(f"`preset` must be one of {PRESETS}, got {preset!r}")
+    base = _hp.nominal() if base is None else base
+    box = _hp.ranges(ranges, base=base)
+    region.check(base)
+    with precision():
+        if preset == "paper":
+            return {k: ball(v) for k, v in PAPER_EQ61.items()}
+        bb = ball_params(base)
+        f = ball(region.pl_frac)
+        g = [_z1_ball(bb, s * f * ball(Ps), sg, ball(Ps)) for Ps, s, sg in _z1_points(box["Ps"])]
+        xstar = z2_stationary_point(bb)        # the same formula, in balls
+        xs = [xstar if x is None else ball(x) for x in _z2_points(base, region.xp)]
+        h = [_z2_ball(bb, x, ball(beta)) for beta in _unique(box["beta"]) for x in xs]
+        return {"g1": _bmax(g), "g2": _bmin(g), "h1": _bmax(h), "h2": _bmin(h)}

@@ -82,6 +82,9 @@ class VertexModel:
     region : certify.sector.Region or None
     notes : tuple of str
         Findings / caveats recorded while building the model.
+    recipe : dict
+        Plain (JSON) data from which :func:`certify.rebuild.rebuild` rebuilds exactly this
+        model: ``{"builder": ..., <the builder's arguments>}``. Recorded in certificates.
     """
 
     vertices: np.ndarray
@@ -98,6 +101,7 @@ class VertexModel:
     region: Region | None = None
     notes: tuple = ()
     vertex_values: list = field(default_factory=list)
+    recipe: dict = field(default_factory=dict)
 
     def __post_init__(self):
         v = np.array(self.vertices, dtype=np.float64)
@@ -185,6 +189,10 @@ def _vertex_values_record(premises, vals):
     return rec
 
 
+def _plain_box(box) -> dict:
+    return {str(k): [float(v[0]), float(v[1])] for k, v in dict(box).items()}
+
+
 def _sector_dict(sb):
     d = sb.to_dict()
     d.pop("ranges", None)
@@ -193,6 +201,28 @@ def _sector_dict(sb):
 
 # ---------------------------------------------------------------------------
 # single-rod actuator, Eqs. 25-30
+
+def _single_rod_matrix(val, base, dtype):
+    """Eq. 26 at one vertex: ``(A, B)`` from the premise coordinates ``val`` (floats, or balls with
+    ``dtype=object`` and a ball-valued ``base``: :func:`enclosure`)."""
+    k = val.get("k", base.k)
+    g, h = val["g"], val["h"]
+    A1, m, d = base.A1, base.m, base.d
+    wv = base.omega_v
+    A = np.zeros((5, 5), dtype=dtype)
+    A[0, 1] = 1.0
+    A[1, 0] = -k / m
+    A[1, 1] = -d / m
+    A[1, 2] = A1 / m
+    A[2, 1] = -A1 * h
+    A[2, 3] = h * g
+    A[3, 4] = 1.0
+    A[4, 3] = -wv * wv
+    A[4, 4] = -2.0 * base.xi_v * wv
+    B = np.zeros((5, 1), dtype=dtype)
+    B[4, 0] = base.ksp * wv * wv
+    return A, B
+
 
 def single_rod_vertices(base=None, *, ranges=None, region: Region = Region(), preset: str = "physical") -> VertexModel:
     """Open-loop T-S model of the single-rod actuator (Eqs. 25-26, or 29 with uncertain k).
@@ -232,24 +262,9 @@ def single_rod_vertices(base=None, *, ranges=None, region: Region = Region(), pr
     sb = sector_bounds(box, region, base=base, preset=preset)
     symbols = ("g", "h", "k") if "k" in ranges else ("g", "h")
     premises = _premise_list(symbols, sb, box)
-    A1, m, d = base.A1, base.m, base.d
-    wv = base.omega_v
     verts, inputs, labels, values = [], [], [], []
     for lab, val in _enumerate(premises):
-        k = val.get("k", base.k)
-        g, h = val["g"], val["h"]
-        A = np.zeros((5, 5))
-        A[0, 1] = 1.0
-        A[1, 0] = -k / m
-        A[1, 1] = -d / m
-        A[1, 2] = A1 / m
-        A[2, 1] = -A1 * h
-        A[2, 3] = h * g
-        A[3, 4] = 1.0
-        A[4, 3] = -wv * wv
-        A[4, 4] = -2.0 * base.xi_v * wv
-        B = np.zeros((5, 1))
-        B[4, 0] = base.ksp * wv * wv
+        A, B = _single_rod_matrix(val, base, np.float64)
         verts.append(A)
         inputs.append(B)
         labels.append(lab)
@@ -257,7 +272,9 @@ def single_rod_vertices(base=None, *, ranges=None, region: Region = Region(), pr
     return VertexModel(
         vertices=np.array(verts), state_names=_state_names("reduced", 0), model="single-rod",
         ranges=box, sector=_sector_dict(sb), preset=preset, labels=labels, premises=premises,
-        inputs=np.array(inputs), base=base, region=region, notes=tuple(sb.notes), vertex_values=values)
+        inputs=np.array(inputs), base=base, region=region, notes=tuple(sb.notes), vertex_values=values,
+        recipe={"builder": "single-rod", "ranges": _plain_box(ranges), "preset": preset,
+                "region": region.to_dict(), "base": base.to_dict()})
 
 
 # ---------------------------------------------------------------------------
@@ -281,6 +298,40 @@ def equilibrium(x_pd: float, k: float, A: float, nc: int = 3) -> np.ndarray:
     x[0] = x_pd
     x[2] = k * x_pd / A
     return x
+
+
+def _qft_consts(base, ctrl_mats, dtype) -> dict:
+    """The vertex-independent data of Eq. 66: ``A1``, ``omega_v``, ``xi_v`` and the controller."""
+    Ac, Bc, Cc, Dc = ctrl_mats
+    return {"A1": base.A1, "wv": base.omega_v, "xi_v": base.xi_v, "Ac": Ac, "Bc": Bc, "Cc": Cc, "Dc": Dc,
+            "n": 5 + Ac.shape[0], "dtype": dtype}
+
+
+def _qft_matrix(val, c) -> np.ndarray:
+    """Eq. 66 at one vertex: ``A_rho`` from the premise coordinates ``val`` (g, h, k, d, minv, ksp).
+
+    The one place the closed-loop matrix is written; floats for :func:`qft_vertices`,
+    balls (``dtype=object``) for :func:`enclosure`.
+    """
+    g, h, k, d, minv, ksp = (val[s] for s in QFT_PREMISES)
+    A1, wv = c["A1"], c["wv"]
+    n = c["n"]
+    A = np.zeros((n, n), dtype=c["dtype"])
+    A[0, 1] = 1.0
+    A[1, 0] = -k * minv
+    A[1, 1] = -d * minv
+    A[1, 2] = A1 * minv
+    A[2, 1] = -A1 * h
+    A[2, 3] = h * g
+    A[3, 4] = 1.0
+    gain = ksp * wv * wv
+    A[4, 0] = -gain * c["Dc"]
+    A[4, 3] = -wv * wv
+    A[4, 4] = -2.0 * c["xi_v"] * wv
+    A[4, 5:] = gain * c["Cc"]
+    A[5:, 0] = -c["Bc"]
+    A[5:, 5:] = c["Ac"]
+    return A
 
 
 def qft_vertices(ranges="table4", *, preset: str = "physical", region: Region = Region(), base=None,
@@ -336,34 +387,18 @@ def qft_vertices(ranges="table4", *, preset: str = "physical", region: Region = 
     box = _hp.ranges(ranges, base=base)
     sb = sector_bounds(box, region, base=base, preset=preset)
     premises = _premise_list(QFT_PREMISES, sb, box)
-    A1 = base.A1
-    wv = base.omega_v
-    n = 5 + nc
+    consts = _qft_consts(base, (Ac, Bc, Cc, Dc), np.float64)
     verts, labels, values = [], [], []
     for lab, val in _enumerate(premises):
-        g, h, k, d, minv, ksp = (val[s] for s in QFT_PREMISES)
-        A = np.zeros((n, n))
-        A[0, 1] = 1.0
-        A[1, 0] = -k * minv
-        A[1, 1] = -d * minv
-        A[1, 2] = A1 * minv
-        A[2, 1] = -A1 * h
-        A[2, 3] = h * g
-        A[3, 4] = 1.0
-        gain = ksp * wv * wv
-        A[4, 0] = -gain * Dc
-        A[4, 3] = -wv * wv
-        A[4, 4] = -2.0 * base.xi_v * wv
-        A[4, 5:] = gain * Cc
-        A[5:, 0] = -Bc
-        A[5:, 5:] = Ac
-        verts.append(A)
+        verts.append(_qft_matrix(val, consts))
         labels.append(lab)
         values.append(_vertex_values_record(premises, val))
     return VertexModel(
         vertices=np.array(verts), state_names=_state_names("reduced", nc), model="qft", ranges=box,
         sector=_sector_dict(sb), preset=preset, labels=labels, premises=premises, base=base,
-        controller=ctrl, region=region, notes=tuple(sb.notes), vertex_values=values)
+        controller=ctrl, region=region, notes=tuple(sb.notes), vertex_values=values,
+        recipe={"builder": "qft", "ranges": _plain_box(box), "preset": preset, "region": region.to_dict(),
+                "base": base.to_dict(), "controller": ctrl.to_dict()})
 
 
 def _theta_value(theta, name, model):
@@ -448,3 +483,140 @@ def memberships(x, theta, *, x_pd, model: VertexModel) -> np.ndarray:
 def vertex_eigs(model: VertexModel) -> np.ndarray:
     """Spectral abscissa ``max Re(eig(A_rho))`` [1/s] of every vertex (numpy), shape (r,)."""
     return np.array([np.max(np.linalg.eigvals(A).real) for A in model.vertices])
+
+
+# ---------------------------------------------------------------------------
+# rigorous enclosure of the vertex matrices
+
+def _premise_balls(model: VertexModel, sb: dict) -> list:
+    """Per premise (rho order) the balls of its coordinates at vertex 1 and 2 (as ``Premise.coordinates``)."""
+    from .rigorous import ball
+
+    out = []
+    for sym, prem in model.premises:
+        if sym in ("g", "h"):
+            pair = (sb[f"{sym}1"], sb[f"{sym}2"])
+        else:
+            hi, lo = ball(prem.hi), ball(prem.lo)
+            pair = (1 / hi, 1 / lo) if prem.reciprocal else (hi, lo)
+        out.append((sym, pair))
+    return out
+
+
+def enclosure(model: VertexModel) -> np.ndarray:
+    """Balls containing the exact vertex matrices of a ``"qft"`` or ``"single-rod"`` model.
+
+    The same formulas as :func:`qft_vertices` / :func:`single_rod_vertices`
+    (:func:`_qft_matrix`, :func:`_single_rod_matrix`) evaluated in ball arithmetic
+    (:mod:`certify.rigorous`) from the recorded parameters, with the sector bounds of
+    :func:`certify.sector.sector_enclosure`.
+
+    Returns
+    -------
+    (r, n, n) ndarray of ``flint.arb`` (object dtype), in rho order.
+    """
+    from .rigorous import ball, ball_array, ball_params, precision
+    from .sector import sector_enclosure
+
+    if model.model not in ("qft", "single-rod"):
+        raise ValueError(f"tsmodel.enclosure: model must be 'qft' or 'single-rod', got {model.model!r}")
+    with precision():
+        sb = sector_enclosure(model.ranges, model.region, base=model.base, preset=model.preset)
+        bb = ball_params(model.base)
+        prem = _premise_balls(model, sb)
+        if model.model == "qft":
+            ctrl = model.controller
+            mats = (ball_array(ctrl.A), ball_array(np.asarray(ctrl.B, float).ravel()),
+                    ball_array(np.asarray(ctrl.C, float).ravel()), ball(float(np.asarray(ctrl.D).ravel()[0])))
+            consts = _qft_consts(bb, mats, object)
+        out = []
+        for idx in itertools.product((0, 1), repeat=len(prem)):
+            val = {sym: pair[i] for (sym, pair), i in zip(prem, idx)}
+            out.append(_qft_matrix(val, consts) if model.model == "qft" else _single_rod_matrix(val, bb, object)[0])
+    return np.array(out, dtype=object)
+
+
+def rebuild(recipe: dict) -> VertexModel:
+    """The model of a ``"qft"`` or ``"single-rod"`` recipe (:attr:`VertexModel.recipe`)."""
+    from hsim.controller import Controller
+
+    r = dict(recipe)
+    builder = r.get("builder")
+    base = _hp.Params(**r["base"])
+    region = Region(tuple(r["region"]["xp"]), r["region"]["pl_frac"])
+    box = {k: (float(v[0]), float(v[1])) for k, v in r["ranges"].items()}
+    if builder == "qft":
+        c = r["controller"]
+        ctrl = Controller.from_ss(c["A"], c["B"], c["C"], c["D"], name=c.get("name", "controller"))
+        return qft_vertices(box, preset=r["preset"], region=region, base=base, controller=ctrl)
+    if builder == "single-rod":
+        return single_rod_vertices(base, ranges=box, region=region, preset=r["preset"])
+    raise ValueError(f"tsmodel.rebuild: unknown builder {builder!r}")
+
+
+# ---------------------------------------------------------------------------
+# Eq. 66 as a multi-affine polynomial in the premise coordinates
+
+def _controller_mats(ctrl, balls: bool = False):
+    from .rigorous import ball, ball_array
+
+    A, B, C, D = (np.asarray(ctrl.A, float), np.asarray(ctrl.B, float).ravel(), np.asarray(ctrl.C, float).ravel(),
+                  float(np.asarray(ctrl.D, float).ravel()[0]))
+    if balls:
+        return ball_array(A), ball_array(B), ball_array(C), ball(D)
+    return A, B, C, D
+
+
+def _subsets():
+    """All subsets of :data:`QFT_PREMISES` as tuples in premise order, by bit mask."""
+    return [tuple(s for b, s in enumerate(QFT_PREMISES) if mask >> b & 1) for mask in range(1 << len(QFT_PREMISES))]
+
+
+def qft_terms(base, controller) -> dict:
+    """The coefficients of Eq. 66 as a multi-affine polynomial in ``(g, h, k, d, minv, ksp)``.
+
+    ``A = sum_S C_S prod_{s in S} s``, read off :func:`_qft_matrix` (the one source of
+    the closed-loop matrix) at the 0/1 indicator points of the premise coordinates.
+    Every entry of Eq. 66 is a single monomial ``c prod_{s in M} s``; this is checked
+    exactly: the entry must equal ``c`` (bit for bit) at every indicator point of a
+    superset of M and 0 elsewhere, so ``C_M = c`` is exact.
+
+    Returns
+    -------
+    dict
+        ``S -> (n, n) float64`` for the monomials S (tuples in :data:`QFT_PREMISES`
+        order) with a non-zero coefficient, ordered by bit mask.
+    """
+    consts = _qft_consts(base, _controller_mats(controller), np.float64)
+    subsets = _subsets()
+    vals = np.array([_qft_matrix({s: 1.0 if s in S else 0.0 for s in QFT_PREMISES}, consts) for S in subsets])
+    nz = vals != 0.0
+    out = {}
+    for i, j in zip(*np.nonzero(nz.any(axis=0))):
+        masks = np.flatnonzero(nz[:, i, j])
+        M = int(masks[np.argmin([bin(m).count("1") for m in masks])])
+        sup = [m for m in range(len(subsets)) if m & M == M]
+        if sorted(sup) != sorted(masks.tolist()) or np.any(vals[sup, i, j] != vals[M, i, j]):
+            raise ValueError(f"qft_terms: entry ({i}, {j}) of Eq. 66 is not a single monomial")
+        out.setdefault(M, np.zeros(vals.shape[1:]))[i, j] = vals[M, i, j]
+    return {subsets[m]: out[m] for m in sorted(out)}
+
+
+def qft_terms_enclosure(base, controller, terms: dict) -> dict:
+    """Balls of the exact coefficients of :func:`qft_terms` (same monomials, structural zeros exact).
+
+    Since every entry is a single monomial, the coefficient of S at an entry owned by S is
+    :func:`_qft_matrix` at the indicator point of S, evaluated in ball arithmetic.
+    """
+    from .rigorous import ball_params, precision
+
+    out = {}
+    with precision():
+        consts = _qft_consts(ball_params(base), _controller_mats(controller, balls=True), object)
+        for S, C in terms.items():
+            A = _qft_matrix({s: 1 if s in S else 0 for s in QFT_PREMISES}, consts)
+            E = np.zeros(C.shape, dtype=object)
+            nz = C != 0.0
+            E[nz] = A[nz]
+            out[S] = E
+    return out

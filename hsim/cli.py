@@ -1,4 +1,12 @@
-"""The ``hsim`` command line. Every command accepts ``--json`` (one JSON object on stdout)."""
+"""The ``hsim`` command line. Every command accepts ``--json`` (one JSON object on stdout).
+
+Exit codes: 0 success; 1 ran but not certified / trajectories failed (``simulate``: the
+integration did not succeed; ``mc``: some trajectories failed to integrate); 2 bad input
+(``ValueError``; an unreadable, missing or unwritable file or directory, ``OSError``, with
+the path in the message; ``MemoryError``); 3 a certificate was contradicted (``mc``,
+``reproduce``); 130 interrupted (``--json``: ``{"status": "interrupted", ...}`` on stdout,
+the resume hint on stderr).
+"""
 from __future__ import annotations
 
 import argparse
@@ -10,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import json_default
+from .io import check_output, json_default, same_path
 
 __all__ = ["main"]
 
@@ -34,9 +42,27 @@ def _add_common(p):
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
+def _check_outputs(args, inputs):
+    """hsim simulate: --out / --plot must not be an input or each other; existing files need --force."""
+    outs = [(o, getattr(args, o.lstrip("-").replace("-", "_"))) for o in ("--out", "--plot")]
+    outs = [(o, v) for o, v in outs if v]
+    for o, v in outs:
+        check_output(v, inputs, force=args.force, option=o)
+    if len(outs) == 2 and same_path(outs[0][1], outs[1][1]):
+        raise ValueError(f"`--out` and `--plot` are the same file {outs[0][1]!r}; give two different paths")
+
+
+def _nonneg_int(option, value, unit, minimum=0):
+    if isinstance(value, bool) or int(value) != value or value < minimum:
+        raise ValueError(f"`{option}` must be an integer >= {minimum} [{unit}], got {value!r}")
+    return int(value)
+
+
 def cmd_simulate(args):
     from .plots import plot_step
     from .simulate import simulate
+    _check_outputs(args, [args.config] if args.config else [])
+    _nonneg_int("--n-eval", args.n_eval, "output points", 2)
     params = _params_from(args)
     t0 = time.perf_counter()
     t_eval = np.linspace(0.0, args.t_end, args.n_eval)
@@ -59,8 +85,25 @@ def cmd_simulate(args):
     return 0 if traj.success else 1
 
 
+def _check_reproduce_args(args):
+    """Everything ``reproduce`` takes from the command line, checked before it starts (it runs for minutes)."""
+    _nonneg_int("--n", args.n, "Monte Carlo samples")
+    _nonneg_int("--seed", args.seed, "-")
+    _nonneg_int("--workers", args.workers, "Dask worker processes; 0: in-process")
+    if args.cover_budget is not None and not (math.isfinite(args.cover_budget) and args.cover_budget > 0):
+        raise ValueError(f"`--cover-budget` must be a positive finite time [s], got {args.cover_budget!r}")
+    if isinstance(args.max_boxes, bool) or not isinstance(args.max_boxes, int) or args.max_boxes < 1:
+        raise ValueError(f"`--max-boxes` must be an integer >= 1 (box solves per coverage stage), got "
+                         f"{args.max_boxes!r}")
+    out = Path(args.out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"`--out-dir` {args.out_dir!r} exists and is not a directory")
+
+
 def cmd_reproduce(args):
-    from .reproduce import reproduce
+    _check_reproduce_args(args)
+    args.interrupt_message = (f"the main job did not finish ({args.out_dir}); run the same command again (the "
+                              "coverage runs resume, the other stages are recomputed)")
     log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
     roa_cover = None
     if args.roa_cover is not None:
@@ -77,8 +120,9 @@ def cmd_reproduce(args):
                 raise ValueError(f"--roa-cover takes RANGES=STEP with RANGES table3 or table4 and STEP a finite "
                                  f"step > 0 [m], or 'none'; got {item!r}")
             roa_cover[name] = step
-    summary = reproduce(args.out_dir, n=args.n, seed=args.seed, workers=args.workers, cover_budget=args.cover_budget,
-                        progress=not args.no_progress, log=log, roa_cover=roa_cover)
+    from .reproduce import reproduce
+    summary = reproduce(args.out_dir, n=args.n, seed=args.seed, workers=args.workers, max_boxes=args.max_boxes,
+                        cover_budget=args.cover_budget, progress=not args.no_progress, log=log, roa_cover=roa_cover)
     v = summary["mc_table3"]["verdicts"]
     _emit(args, summary, f"report: {Path(args.out_dir) / 'report.md'} ({summary['timings_s']['total']:.0f} s); "
                          f"Monte Carlo verdicts {v}")
@@ -88,28 +132,48 @@ def cmd_reproduce(args):
     return 0
 
 
+def _mc_box(args, base, overrides):
+    """The box of --ranges with --param applied: a parameter the box varies cannot be overridden."""
+    from .params import UNCERTAIN, UNITS
+    from .params import ranges as get_ranges
+    box = dict(get_ranges(args.ranges, base=base))
+    for name in overrides:
+        if name not in UNCERTAIN:
+            continue
+        lo, hi = box[name]
+        v = getattr(base, name)
+        if hi > lo:
+            raise ValueError(f"--param {name}={v!r} [{UNITS[name]}] overrides a parameter the box {args.ranges!r} "
+                             f"varies over [{lo!r}, {hi!r}]: an uncertain parameter is sampled from its range, not "
+                             f"fixed; drop --param {name} or give `{name}` one value in a run configuration")
+        box[name] = (v, v)      # a fixed side of the box is the base value
+    return box
+
+
 def cmd_mc(args):
     from . import montecarlo as mc
     from .params import apply_overrides, load_config, nominal, parse_overrides
-    from .params import ranges as get_ranges
     base = nominal()
     if str(args.ranges).endswith(".toml"):
         base, _ = load_config(args.ranges)   # a run configuration's [params] are the base point
-    base = apply_overrides(base, parse_overrides(args.param))
-    box = get_ranges(args.ranges, base=base)
+    overrides = parse_overrides(args.param)
+    base = apply_overrides(base, overrides)
+    box = _mc_box(args, base, overrides)
+    _nonneg_int("--workers", args.workers, "Dask worker processes; 0: numba threads here")
     cfg = mc.MCConfig(ranges=box, n=args.n, seed=args.seed, method=args.method, steps=tuple(args.steps),
                       t_end=args.t_end, n_eval=args.n_eval, rtol=args.rtol, chunk=args.chunk, store=args.store,
-                      range_spec=str(args.ranges), base=base)
+                      range_spec=str(args.ranges), base=base, max_steps=args.max_steps)
     certs = mc.CertificateSet.from_paths(args.cert)
     if not args.cert and not args.json:
         print("note: no --cert given: every trajectory is 'uncertified' (simulation and metrics only)",
               file=sys.stderr)
-    try:
-        summary = mc.run(cfg, args.out, certificates=certs, scheduler=args.scheduler, progress=not args.no_progress)
-    except KeyboardInterrupt:
-        print(f"interrupted: finished chunks are kept; run the same command again to resume ({args.out})",
-              file=sys.stderr)
-        return 130
+    args.interrupt_message = f"finished chunks are kept; run the same command again to resume ({args.out})"
+    args.interrupt_info = {"out": args.out}
+    summary = mc.run(cfg, args.out, certificates=certs, scheduler=args.scheduler, workers=args.workers or None,
+                     progress=not args.no_progress, force=args.force)
+    args.interrupt_message = (f"the run is complete ({summary['out']})" + (
+        f"; the figures under {args.plots} may be incomplete: run the same command again to redraw them"
+        if args.plots else ""))
     if args.plots:
         from . import plots
         res = mc.load_results(summary["out"])
@@ -127,6 +191,12 @@ def cmd_mc(args):
         print(f"VIOLATION: {v['violation']} trajectories contradict their certificate (Vdot >= 0 inside the "
               f"validity region); see verdict == 3 in {summary['out']}", file=sys.stderr)
         return 3
+    if summary["n_failed"]:
+        why = ", ".join(f"{k} {n}" for k, n in summary["failed"].items())
+        print(f"FAILED: {summary['n_failed']} of {summary['n_trajectories']} trajectories did not reach t_end = "
+              f"{cfg.t_end!r} s because the integration failed ({why}); see `status` in {summary['out']} "
+              f"(max steps {cfg.max_steps}, rtol {cfg.rtol!r})", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -144,8 +214,9 @@ def build_parser():
     p.add_argument("--model", choices=("full", "reduced"), default="full")
     p.add_argument("--rtol", type=float, default=1e-6)
     p.add_argument("--atol", type=float, default=None, help="scalar absolute tolerance (default: per-state scales)")
-    p.add_argument("--out", help="HDF5 output file")
-    p.add_argument("--plot", help="PNG/PDF plot file")
+    p.add_argument("--out", help="HDF5 output file (an existing file needs --force)")
+    p.add_argument("--plot", help="PNG/PDF plot file (an existing file needs --force)")
+    p.add_argument("--force", action="store_true", help="overwrite existing --out / --plot files")
     _add_common(p)
     p.set_defaults(func=cmd_simulate)
 
@@ -157,13 +228,20 @@ def build_parser():
     p.add_argument("--steps", type=float, nargs="+", default=[0.02, 0.03, 0.04], help="steps x_pd [m]")
     p.add_argument("--t-end", type=float, default=1.0)
     p.add_argument("--n-eval", type=int, default=1001)
-    p.add_argument("--rtol", type=float, default=1e-6)
+    p.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance, in [100 eps, 0.1) (default 1e-6)")
+    p.add_argument("--max-steps", type=int, default=200_000, help="integrator step limit per trajectory")
     p.add_argument("--chunk", type=int, default=1024, help="trajectories per chunk")
     p.add_argument("--store", type=int, default=40, help="random samples whose decimated trajectories are stored")
     p.add_argument("--cert", action="append", default=[], help="certificate file (repeatable)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="override a fixed parameter")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: run here on numba threads)")
-    p.add_argument("--out", default="runs/mc/mc.h5", help="output HDF5 (work files in <out>.parts/) or directory")
+    p.add_argument("--workers", type=int, default=0,
+                   help="local Dask worker processes (default 0: run here on numba threads)")
+    p.add_argument("--out", default="runs/mc/mc.h5",
+                   help="output HDF5 (work files in <out>.parts/) or directory; the same configuration resumes, "
+                        "another one is refused unless --force")
+    p.add_argument("--force", action="store_true",
+                   help="discard an existing result / work files of another configuration in --out")
     p.add_argument("--plots", default=None, help="directory for the figures (PNG and PDF)")
     p.add_argument("--no-progress", action="store_true")
     _add_common(p)
@@ -174,7 +252,11 @@ def build_parser():
     p.add_argument("--n", type=int, default=2000, help="Monte Carlo parameter samples over Table 3 (default 2000)")
     p.add_argument("--seed", type=int, default=1, help="Monte Carlo seed (default 1)")
     p.add_argument("--workers", type=int, default=2, help="Dask workers for the coverage run (default 2)")
-    p.add_argument("--cover-budget", type=float, default=240.0, help="time budget of the coverage run [s]")
+    p.add_argument("--max-boxes", type=int, default=64,
+                   help="count budget of each coverage stage [box solves] (default 64; the stages need 1-6)")
+    p.add_argument("--cover-budget", type=float, default=None,
+                   help="optional time budget of each coverage stage [s] (default none: the answer then does not "
+                        "depend on the machine's speed; a stage it stops is reported as incomplete)")
     p.add_argument("--roa-cover", action="append", default=None, metavar="RANGES=STEP",
                    help="ROA-targeted coverage to run, e.g. table4=0.0105 (repeatable; default table4=0.0105 "
                         "and table3=0.006; 'none' runs none)")
@@ -184,16 +266,36 @@ def build_parser():
     return ap
 
 
+def _error_message(exc: BaseException) -> str:
+    """The message of a bad-input exception, with the path of an OSError if it does not name it."""
+    if isinstance(exc, MemoryError):
+        return (f"not enough memory for this run ({exc or 'MemoryError'}); reduce --n, --chunk or --n-eval")
+    msg = str(exc)
+    if isinstance(exc, OSError):
+        for fn in (exc.filename, getattr(exc, "filename2", None)):
+            if fn is not None and str(fn) not in msg:
+                msg += f": {fn}"
+    return msg
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as exc:
+    except (ValueError, OSError, MemoryError) as exc:
+        msg = _error_message(exc)
         if getattr(args, "json", False):
-            print(json.dumps({"error": str(exc)}))
+            print(json.dumps({"error": msg}))
         else:
-            print(f"error: {exc}", file=sys.stderr)
+            print(f"error: {msg}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        msg = getattr(args, "interrupt_message", None) or "the command did not finish"
+        print(f"interrupted: {msg}", file=sys.stderr)
+        if getattr(args, "json", False):
+            print(json.dumps({"status": "interrupted", "command": args.command, "message": msg,
+                              **(getattr(args, "interrupt_info", None) or {})}, default=json_default))
+        return 130
 
 
 if __name__ == "__main__":

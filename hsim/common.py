@@ -7,7 +7,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["SUCCESS", "STEP_UNDERFLOW", "MAX_STEPS", "GUARD_STOP", "NONFINITE", "MESSAGES",
-           "STATS_FIELDS"]
+           "STATS_FIELDS", "MAX_RTOL", "MIN_RTOL", "validate_rtol", "validate_tolerances"]
 
 # status codes returned by the kernels (never exceptions inside numba)
 SUCCESS = 0
@@ -112,16 +112,33 @@ def lu_solve(W, piv, b):
                 b[i] -= W[i, j] * bj
 
 
-def validate_tolerances(rtol, atol, n):
-    """rtol scalar > 0, atol scalar or (n,) >= 0, as float / contiguous float64 array."""
+#: Upper bound (exclusive) on ``rtol`` for the actuator simulations (``simulate``, ``simulate_batch``,
+#: Monte Carlo): a relative error of 10 % or more is not a tolerance. The generic :func:`hsim.solve.solve`
+#: has no upper bound (its fixed-step mode uses rtol = atol = 1e6).
+MAX_RTOL = 0.1
+#: Lower bound on ``rtol``: 100 machine epsilons (the error estimate is meaningless below).
+MIN_RTOL = 100 * float(np.finfo(float).eps)
+
+
+def validate_rtol(rtol, *, upper: float | None = None) -> float:
+    """``rtol`` as a float: finite, >= :data:`MIN_RTOL` and, if ``upper`` is given, < ``upper`` [-]."""
     try:
         rtol = float(rtol)
     except (TypeError, ValueError):
         raise ValueError(f"`rtol` must be a positive number, got {rtol!r}") from None
     if not (math.isfinite(rtol) and rtol > 0.0):
         raise ValueError(f"`rtol` must be a positive finite number, got {rtol!r}")
-    if rtol < 100 * np.finfo(float).eps:
-        raise ValueError(f"`rtol` must be >= {100 * np.finfo(float).eps:.3g} (100 machine epsilons), got {rtol!r}")
+    if rtol < MIN_RTOL:
+        raise ValueError(f"`rtol` must be >= {MIN_RTOL:.3g} (100 machine epsilons), got {rtol!r}")
+    if upper is not None and not rtol < upper:
+        raise ValueError(f"`rtol` must be < {upper:g} [-] (a relative error of {100 * upper:g} % or more is not "
+                         f"a tolerance), got {rtol!r}")
+    return rtol
+
+
+def validate_tolerances(rtol, atol, n):
+    """rtol scalar > 0, atol scalar or (n,) >= 0, as float / contiguous float64 array."""
+    rtol = validate_rtol(rtol)
     atol = np.asarray(atol, dtype=float)
     if atol.ndim == 0:
         atol = np.full(n, float(atol))

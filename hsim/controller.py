@@ -1,7 +1,8 @@
 """Linear position controllers, realized in state space.
 
 The controller acts on the tracking error ``e = x_pd - x_p`` [m] and outputs the
-valve voltage ``u_v = C_c x_c + D_c e`` [V], with ``x_c' = A_c x_c + B_c e``.
+valve voltage ``u_v = C_c x_c + D_c e`` [V], with ``x_c' = A_c x_c + B_c e``. A static
+gain (``u_v = D_c e``) is the realization with no state (``nc = 0``: A_c is 0 x 0).
 
 :func:`qft` is the QFT controller of Eq. 53 (Karpenko & Sepehri 2008),
 
@@ -30,7 +31,10 @@ def _as_matrix(name, value, shape=None):
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"controller `{name}` must be a real array, got {value!r}") from None
-    if arr.ndim == 1:
+    if arr.size == 0 and name in ("A", "B", "C"):
+        # no state (a static gain): [] or any empty array is the 0 x 0 / 0 x 1 / 1 x 0 matrix
+        arr = np.zeros({"A": (0, 0), "B": (0, 1), "C": (1, 0)}[name])
+    elif arr.ndim == 1:
         arr = arr[None, :] if name == "C" else arr[:, None] if name == "B" else arr
     arr = np.atleast_2d(arr)
     if shape is not None and arr.shape != shape:
@@ -77,8 +81,10 @@ class Controller:
     def from_tf(cls, num, den, name="controller") -> "Controller":
         """Controller from a proper transfer function (descending powers of s).
 
-        Raises ``ValueError`` for a non-proper transfer function (deg num > deg den),
-        a zero leading denominator coefficient or non-finite coefficients.
+        A denominator of degree 0 is a static gain ``num[0] / den[0]`` [V/m], realized
+        with no state. Raises ``ValueError`` for a non-proper transfer function
+        (deg num > deg den), a zero leading denominator coefficient or non-finite
+        coefficients.
         """
         num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
         den = np.atleast_1d(np.asarray(den, dtype=float))
@@ -93,8 +99,8 @@ class Controller:
                 f"transfer function must be proper: numerator degree {num.size - 1} exceeds "
                 f"denominator degree {den.size - 1}")
         if den.size == 1:
-            # static gain: a zero-order controller is not supported by the state layout
-            raise ValueError("controller must have at least one state (denominator degree >= 1)")
+            # static gain: no controller state, u_v = D_c e
+            return cls.from_ss(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), num[0] / den[0], name)
         import scipy.signal  # imported here: scipy.signal costs ~1 s of import time
         A, B, C, D = scipy.signal.tf2ss(num, den)
         return cls.from_ss(A, B, C, D, name)
@@ -109,6 +115,8 @@ class Controller:
 
     def tf(self):
         """(num, den) of the realization, descending powers of s."""
+        if self.order == 0:
+            return np.array([float(self.D[0, 0])]), np.array([1.0])
         import scipy.signal
         num, den = scipy.signal.ss2tf(self.A, self.B, self.C, self.D)
         return np.asarray(num[0]), np.asarray(den)

@@ -30,12 +30,23 @@ kernel that also computes, at every output point:
 Results stream to one HDF5 file per chunk (written atomically) under
 ``<out>/chunks``; the consolidated ``<out>/mc.h5`` is assembled chunk by chunk at
 the end (flat memory). An interrupted run keeps every finished chunk and the same
-command resumes it.
+command resumes it. The work directory is locked while a run uses it
+(:func:`hsim.io.work_lock`), and ``run.json``, every chunk and the consolidated
+file carry the run's *fingerprint* (SHA-256 of the canonical configuration, the
+certificates and the code version), so a resume never mixes two runs.
+
+Certificates are only used for the loop they describe: :meth:`CertificateSet.check_loop`
+refuses a certificate whose recorded controller or fixed parameters differ from
+the simulated loop (:func:`certify.certificate.loop_mismatch`). Without
+certificates any proper controller can be simulated (any number of states,
+a static gain included).
 """
 from __future__ import annotations
 
 import dataclasses
+import errno
 import functools
+import hashlib
 import json
 import math
 import time
@@ -48,18 +59,18 @@ import numpy as np
 from numba import njit, prange, types
 
 from . import models as _m
-from .common import GUARD_STOP, NOT_RUN, STATS_FIELDS, SUCCESS
+from .common import GUARD_STOP, MAX_RTOL, NOT_RUN, STATS_FIELDS, SUCCESS, validate_rtol
 from .controller import Controller, qft
-from .io import atomic_h5, code_version
+from .io import atomic_h5, code_version, same_path, work_lock, write_text_atomic
 from .lyapunov import (EXIT_NAMES, MODEL_FULL, MODEL_REDUCED, lyapunov_point, region_exit, row_magnitudes,
                        v_tolerance, vdot_tolerance)
 from .metrics import step_metrics
-from .params import UNCERTAIN, Params, nominal
+from .params import UNCERTAIN, UNITS, Params, nominal
 from .rosenbrock import GUARD_T, JAC_T, RHS_T, integrate
 from .simulate import default_atol, pack_batch, validate_samples
 
 __all__ = ["MCConfig", "Envelope", "design", "sample", "box_corners", "run", "simulate_checked",
-           "VERDICTS", "METRICS", "CertificateSet", "falsify"]
+           "VERDICTS", "METRICS", "CertificateSet", "falsify", "fingerprint"]
 
 VERDICTS = ("decreasing", "left-region", "uncertified", "violation", "failed")
 V_DECREASING, V_LEFT, V_UNCERT, V_VIOLATION, V_FAILED = range(5)
@@ -170,8 +181,16 @@ class MCConfig:
 
     ``n`` random parameter samples (plus the box corners if ``corners``), each
     crossed with every step of ``steps`` [m]; ``t_end`` [s]; ``n_eval`` output
-    points; ``chunk`` trajectories per chunk; ``store`` random samples (besides
-    the corners) whose decimated trajectories (every ``decimate``-th point) are kept.
+    points; ``rtol`` [-] in [100 eps, 0.1) as for :func:`hsim.simulate`; ``chunk``
+    trajectories per chunk; ``store`` random samples (besides the corners) whose
+    decimated trajectories (every ``decimate``-th point) are kept; ``controller``
+    the loop's controller (default Eq. 53); ``max_steps`` the integrator's step
+    limit per trajectory.
+
+    ``ranges`` maps every name of :data:`hsim.params.UNCERTAIN` to ``(lo, hi)``; a
+    degenerate side (``lo == hi``) is a fixed parameter and must equal its value
+    in ``base`` (one value simulated and recorded). Every field is validated here,
+    so a bad configuration fails before :func:`run` writes anything.
     """
 
     ranges: dict
@@ -190,19 +209,59 @@ class MCConfig:
     range_spec: str = "table3"
     envelope: Envelope = field(default_factory=Envelope)
     base: Params = field(default_factory=nominal)
+    controller: Controller = field(default_factory=qft)
+    max_steps: int = 200_000
 
     def __post_init__(self):
         if self.model not in ("full", "reduced"):
             raise ValueError(f"`model` must be 'full' or 'reduced', got {self.model!r}")
+        if not isinstance(self.base, Params):
+            raise ValueError(f"`base` must be a hsim.params.Params, got {type(self.base).__name__}")
+        if not isinstance(self.controller, Controller):
+            raise ValueError(f"`controller` must be a hsim.controller.Controller, got {type(self.controller).__name__}")
         if self.base.alpha != 1.0:
             raise ValueError(f"the Lyapunov check needs a double-rod actuator: `alpha` must be 1 [-], got {self.base.alpha!r}")
-        for name, v, rule in (("chunk", self.chunk, 1), ("n_eval", self.n_eval, 2), ("decimate", self.decimate, 1)):
-            if int(v) != v or v < rule:
+        for name, rule in (("n", 0), ("seed", 0), ("chunk", 1), ("n_eval", 2), ("decimate", 1), ("store", 0),
+                           ("max_steps", 1)):
+            v = getattr(self, name)
+            try:
+                ok = not isinstance(v, bool) and int(v) == v and v >= rule
+            except (TypeError, ValueError, OverflowError):
+                ok = False
+            if not ok:
                 raise ValueError(f"`{name}` must be an integer >= {rule}, got {v!r}")
+            object.__setattr__(self, name, int(v))   # plain int: JSON and the fingerprint
+        if self.method not in ("sobol", "lhs", "uniform"):
+            raise ValueError(f"`method` must be one of 'sobol', 'lhs', 'uniform', got {self.method!r}")
+        if not isinstance(self.corners, (bool, np.bool_)):
+            raise ValueError(f"`corners` must be True or False, got {self.corners!r}")
+        object.__setattr__(self, "corners", bool(self.corners))
+        if self.n == 0 and not self.corners:
+            raise ValueError("`n` must be >= 1 when `corners` is False: the ensemble would be empty")
+        object.__setattr__(self, "rtol", validate_rtol(self.rtol, upper=MAX_RTOL))
+        self._check_ranges()
         if not self.steps or any(not (abs(s) > 0 and abs(s) < 0.5 * self.base.L) for s in self.steps):
             raise ValueError(f"`steps` must be non-zero and inside the stroke [m], got {self.steps!r}")
         if not (self.t_end > 0 and math.isfinite(self.t_end)):
             raise ValueError(f"`t_end` must be a positive finite time [s], got {self.t_end!r}")
+
+    def _check_ranges(self):
+        if not hasattr(self.ranges, "keys") or set(self.ranges) != set(UNCERTAIN):
+            got = sorted(self.ranges) if hasattr(self.ranges, "keys") else self.ranges
+            raise ValueError(f"`ranges` must map each of {', '.join(UNCERTAIN)} to [lo, hi], got {got!r}")
+        for name in UNCERTAIN:
+            try:
+                lo, hi = (float(v) for v in self.ranges[name])
+            except (TypeError, ValueError):
+                raise ValueError(f"range of `{name}` must be a pair [lo, hi] [{UNITS[name]}], "
+                                 f"got {self.ranges[name]!r}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"range of `{name}` must be finite with lo <= hi [{UNITS[name]}], got [{lo!r}, {hi!r}]")
+            v = getattr(self.base, name)
+            if lo == hi and lo != v:
+                raise ValueError(f"range of `{name}` is the single value {lo!r} [{UNITS[name]}] but the base value is "
+                                 f"{v!r}: a fixed parameter must be simulated and recorded with one value (set it "
+                                 "in the base, or give it a range)")
 
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -210,6 +269,7 @@ class MCConfig:
         d["steps"] = list(self.steps)
         d["envelope"] = self.envelope.to_dict()
         d["base"] = self.base.to_dict()
+        d["controller"] = self.controller.to_dict()
         return d
 
 
@@ -252,36 +312,105 @@ def design(cfg: MCConfig) -> Design:
 
 # ---- certificates -------------------------------------------------------------------
 
+def _cert_digest(cert, path) -> str:
+    """SHA-256 of the certificate file (or, for one only in memory, of its arrays and claim)."""
+    h = hashlib.sha256()
+    if path is not None and Path(path).is_file():
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        return h.hexdigest()
+    for name in sorted(vars(cert)):
+        v = getattr(cert, name)
+        if isinstance(v, np.ndarray):
+            h.update(name.encode() + np.ascontiguousarray(v).tobytes())
+    h.update(json.dumps({"ranges": {k: list(v) for k, v in cert.ranges.items()}, "kind": cert.kind,
+                         "status": cert.status}, sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
 class CertificateSet:
     """Certificates used for the check, in priority order (coverage certificates first).
 
     Each must be a loaded certificate (``certify.load``) with status "certified" for
-    the QFT loop. A CQLF certificate applies to theta inside its ``ranges``; a
-    coverage certificate (kind "pdlf-cover") to theta inside one of its certified
-    boxes. :meth:`arrays` returns, per trajectory, P (8, 8), the region and sector
+    the QFT loop (a coverage file may be "partial"). A CQLF certificate applies to theta
+    inside its ``ranges``; a coverage certificate (kind "pdlf-cover") to theta inside one
+    of its certified boxes (other samples are "uncertified"). :meth:`arrays` returns, per trajectory, P (8, 8), the region and sector
     fields :data:`SECT_FIELDS`, and the index of the certificate (-1: none).
     """
 
     def __init__(self, certs=(), paths=()):
-        self.certs = sorted(list(certs), key=lambda c: 0 if getattr(c, "kind", "") == "pdlf-cover" else 1)
-        self.paths = [str(p) for p in paths]
-        for c in self.certs:
-            if c.status != "certified":
-                raise ValueError(f"certificate {getattr(c, 'path', '?')} has status {c.status!r}, not 'certified'"
-                                 f" ({getattr(c, 'reason', '')}); it cannot be used for the Lyapunov check")
+        certs, paths = list(certs), [str(p) for p in paths]
+        paths += [None] * (len(certs) - len(paths))
+        # stable sort of (certificate, path) pairs: a path always stays with its certificate
+        order = sorted(range(len(certs)), key=lambda i: 0 if getattr(certs[i], "kind", "") == "pdlf-cover" else 1)
+        self.certs = [certs[i] for i in order]
+        self.paths = [paths[i] for i in order]
+        self._checked = None
+        for c, p in zip(self.certs, self.paths):
+            # a partial coverage file is proven for its certified boxes (only those are looked up)
+            usable = c.status == "certified" or (c.kind == "pdlf-cover" and c.status == "partial")
+            if not usable:
+                raise ValueError(f"certificate {p or '?'} has status {c.status!r}, not 'certified'"
+                                 f" ({c.reason}); it cannot be used for the Lyapunov check")
 
     @classmethod
     def from_paths(cls, paths):
+        """Load (and exactly re-verify) the certificate files; an unreadable file raises ``ValueError``
+        naming it (a missing one ``FileNotFoundError``)."""
         import certify
         paths = [Path(p) for p in paths]
-        return cls([certify.load(p) for p in paths], paths)
+        certs = []
+        for p in paths:
+            if p.is_dir():
+                raise ValueError(f"certificate {str(p)!r} is a directory, not a certificate file")
+            try:
+                certs.append(certify.load(p))
+            except FileNotFoundError:
+                raise FileNotFoundError(errno.ENOENT, "certificate file not found", str(p)) from None
+            except OSError as exc:        # h5py: not an HDF5 file, truncated, unreadable
+                raise ValueError(f"certificate {str(p)!r} cannot be read as an HDF5 certificate file: {exc}") from None
+        return cls(certs, paths)
+
+    def check_loop(self, base: Params, controller: Controller) -> None:
+        """Refuse certificates that do not describe the simulated loop (``ValueError`` naming what differs).
+
+        A certificate claims something about one closed loop: its recorded controller
+        (A, B, C, D bit for bit) and fixed parameters must be those simulated
+        (:func:`certify.certificate.loop_mismatch`), it must be about the QFT
+        position loop and record its validity region; the check is written for the
+        8-state T-S loop (3 controller states). No certificates: nothing to check.
+        """
+        if not self.certs:
+            return
+        key = (json.dumps(base.to_dict(), sort_keys=True), controller.packed().tobytes())
+        if self._checked == key:
+            return
+        if controller.order != 3:
+            raise ValueError(f"the Lyapunov check is written for the 8-state T-S loop: with certificates the "
+                             f"controller must have 3 states, got {controller.order}")
+        from certify.certificate import loop_mismatch
+        problems = []
+        for c, p in zip(self.certs, self.paths):
+            why = list(loop_mismatch(c, base, controller))
+            sector = getattr(c, "sector", None)
+            if not (isinstance(sector, dict) and isinstance(sector.get("region"), dict)):
+                why.append("certificate does not record its validity region")
+            if why:
+                problems.append(f"certificate {p or '(in memory)'}: " + "; ".join(why))
+        if problems:
+            raise ValueError("certificate(s) do not describe the simulated loop (controller "
+                             f"{controller.name!r}, {controller.order} states): " + " | ".join(problems)
+                             + "; a certificate is only evidence for the loop it was computed for")
+        self._checked = key
 
     def describe(self) -> list[dict]:
         out = []
         for i, c in enumerate(self.certs):
-            out.append({"index": i, "path": self.paths[i] if i < len(self.paths) else None, "kind": c.kind,
+            out.append({"index": i, "path": self.paths[i], "kind": c.kind,
                         "preset": getattr(c, "preset", None), "ranges": {k: list(v) for k, v in c.ranges.items()},
-                        "decay_rate": float(getattr(c, "decay_rate", float("nan")) or float("nan"))})
+                        "decay_rate": float(getattr(c, "decay_rate", float("nan")) or float("nan")),
+                        "sha256": _cert_digest(c, self.paths[i])})
         return out
 
     def arrays(self, samples: dict, n: int, base: Params):
@@ -317,7 +446,7 @@ class CertificateSet:
         certified box containing it, as ``box_of`` does on shared faces; one sample per
         chunk is compared against the scalar API (they must agree exactly).
         """
-        if not c.certified:
+        if c.status not in ("certified", "partial"):
             return
         reg = c.sector["region"]
         phi = {"sqrtPs": np.sqrt(theta["Ps"] - c.base.Pr), "beta": theta["beta"], "k": theta["k"],
@@ -523,21 +652,31 @@ def _mc_kernel(rhs, jac, guard, model, Y0, Pp, t_eval, rtol, atol, max_steps, Pm
 def simulate_checked(samples, x_pd, *, certificates: CertificateSet | None = None, t_end=1.0, n_eval=1001,
                      rtol=1e-6, model="full", base: Params | None = None, controller: Controller | None = None,
                      envelope: Envelope | None = None, decimate=5, max_steps=200_000) -> dict:
-    """Simulate N trajectories and check them (one kernel call); returns a dict of per-trajectory arrays."""
+    """Simulate N trajectories and check them (one kernel call); returns a dict of per-trajectory arrays.
+
+    ``controller`` (default Eq. 53) may be any proper controller, a static gain included,
+    when no certificate is given. Certificates must describe the simulated loop
+    (:meth:`CertificateSet.check_loop`: same controller, same fixed parameters, 3
+    controller states), else ``ValueError``. ``rtol`` [-] follows the rules of
+    :func:`hsim.simulate` (in [100 eps, 0.1)). A trajectory whose integration failed
+    has the verdict ``failed`` unless a violation was found before the failure or it
+    left the validity region first.
+    """
     base = nominal() if base is None else base
     controller = qft() if controller is None else controller
-    if controller.order != 3:
-        raise ValueError(f"the Lyapunov check is written for the 8-state T-S loop: the controller must have 3 states, "
-                         f"got {controller.order}")
+    if not isinstance(controller, Controller):
+        raise ValueError(f"`controller` must be a hsim.controller.Controller, got {type(controller).__name__}")
+    certificates = CertificateSet() if certificates is None else certificates
+    certificates.check_loop(base, controller)
+    rtol = validate_rtol(rtol, upper=MAX_RTOL)
     samples, n = validate_samples(samples, base)
     x_pd = np.broadcast_to(np.asarray(x_pd, float), (n,)).copy()
     t_eval = np.linspace(0.0, float(t_end), int(n_eval))
     atol = default_atol(model, controller, rtol)
     P = pack_batch(samples, n, x_pd, base, controller)
-    Y0 = np.tile(_m.initial_state(model, base, 3), (n, 1))
+    Y0 = np.tile(_m.initial_state(model, base, controller.order), (n, 1))
     if model == "full" and "Ps" in samples:
         Y0[:, 2] = Y0[:, 3] = 0.5 * (samples["Ps"] + base.Pr)
-    certificates = CertificateSet() if certificates is None else certificates
     Pm, sect, cid = certificates.arrays(samples, n, base)
     env_lo, env_hi = (envelope or Envelope()).bounds(t_eval)
     rhs, jac, guard = _m.MODELS[model]
@@ -552,10 +691,19 @@ def simulate_checked(samples, x_pd, *, certificates: CertificateSet | None = Non
                int(max_steps), Pm, cid, sect, env_lo, env_hi, int(decimate), out["status"], out["n_out"],
                out["t_last"], out["stats"], out["counters"], out["metrics"], out["verdict"], out["exit_time"],
                out["exit_code"], out["dec"])
+    # an integration failure is reported as such also where no certificate applies (not as 'uncertified')
+    out["verdict"][(cid < 0) & _integration_failed(out["status"])] = V_FAILED
     out["cert_id"] = cid
     out["x_pd"] = x_pd
     out["t_dec"] = t_eval[::int(decimate)][:n_dec]
     return out
+
+
+def _integration_failed(status) -> np.ndarray:
+    """True where the integration did not reach t_end for a numerical reason (step-size underflow, max steps,
+    non-finite start, not run); leaving the stroke (GUARD_STOP) is a physical outcome, not a failure."""
+    status = np.asarray(status)
+    return (status != SUCCESS) & (status != GUARD_STOP)
 
 
 # ---- chunked, resumable runs -------------------------------------------------------------
@@ -571,18 +719,20 @@ def _chunk_path(out_dir: Path, i: int) -> Path:
 def _run_chunk(cfg: MCConfig, des: Design, a: int, b: int, certs: CertificateSet) -> dict:
     samples, x_pd = des.rows(a, b)
     res = simulate_checked(samples, x_pd, certificates=certs, t_end=cfg.t_end, n_eval=cfg.n_eval, rtol=cfg.rtol,
-                           model=cfg.model, base=cfg.base, envelope=cfg.envelope, decimate=cfg.decimate)
+                           model=cfg.model, base=cfg.base, controller=cfg.controller, envelope=cfg.envelope,
+                           decimate=cfg.decimate, max_steps=cfg.max_steps)
     keep = des.store[a:b]
     res["stored_index"] = np.flatnonzero(keep) + a
     res["dec"] = res["dec"][keep]
     return res
 
 
-def _write_chunk(path: Path, i: int, a: int, b: int, res: dict) -> None:
+def _write_chunk(path: Path, i: int, a: int, b: int, res: dict, fp: str) -> None:
+    """One chunk file (atomic), with its rows and the run's fingerprint ``fp``."""
     with atomic_h5(path) as fh:
         for k in _PER_TRAJ + ("stored_index", "dec"):
             fh.create_dataset(k, data=res[k])
-        fh.attrs.update({"chunk": i, "start": a, "stop": b})
+        fh.attrs.update({"chunk": i, "start": a, "stop": b, "fingerprint": fp})
 
 
 def _chunk_task(cfg_dict, rows, certs_arrays):
@@ -604,6 +754,12 @@ class _FixedCertificates:
     def __init__(self, Pm, sect, cid):
         self._arrays = (Pm, sect, cid)
 
+    def check_loop(self, base, controller):
+        """The certificates were checked against the loop before the arrays were resolved (in :func:`run`)."""
+        if np.any(self._arrays[2] >= 0) and controller.order != 3:
+            raise ValueError(f"the Lyapunov check is written for the 8-state T-S loop: with certificates the "
+                             f"controller must have 3 states, got {controller.order}")
+
     def arrays(self, samples, n, base):
         return self._arrays
 
@@ -614,19 +770,25 @@ def _config_from_dict(d) -> MCConfig:
     d["steps"] = tuple(d["steps"])
     d["envelope"] = Envelope(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["envelope"].items()})
     d["base"] = Params(**d["base"])
+    c = d["controller"]
+    d["controller"] = Controller.from_ss(c["A"], c["B"], c["C"], c["D"], name=c.get("name", "controller"))
     return MCConfig(**d)
 
 
 def _summary(verdict, status, metrics, n_traj, seconds) -> dict:
+    """Verdict and status counts; ``n_failed`` / ``failed`` count the integration failures by status."""
     from .simulate import STATUS_NAMES
     counts = {name: int(np.sum(verdict == i)) for i, name in enumerate(VERDICTS)}
     st = {STATUS_NAMES[int(s)]: int(c) for s, c in zip(*np.unique(status, return_counts=True))}
-    return {"verdicts": counts, "status": st, "envelope_fraction": float(np.mean(metrics[:, 14])) if n_traj else None,
+    bad = _integration_failed(status)
+    failed = {STATUS_NAMES[int(s)]: int(c) for s, c in zip(*np.unique(np.asarray(status)[bad], return_counts=True))}
+    return {"verdicts": counts, "status": st, "n_failed": int(bad.sum()), "failed": failed,
+            "envelope_fraction": float(np.mean(metrics[:, 14])) if n_traj else None,
             "trajectories_per_s": n_traj / seconds if seconds > 0 else None, "seconds": seconds}
 
 
-def run(cfg: MCConfig, out_dir, *, certificates: CertificateSet | None = None, scheduler=None, progress=True,
-        on_chunk=None) -> dict:
+def run(cfg: MCConfig, out_dir, *, certificates: CertificateSet | None = None, scheduler=None, workers=None,
+        progress=True, on_chunk=None, force=False) -> dict:
     """Run (or resume) an ensemble under ``out_dir``; returns the summary written into ``mc.h5``.
 
     Parameters
@@ -634,35 +796,180 @@ def run(cfg: MCConfig, out_dir, *, certificates: CertificateSet | None = None, s
     cfg : MCConfig
     out_dir : path
         A file ``X.h5`` (work files in ``X.parts/``) or a directory ``D`` (``D/mc.h5``,
-        work files in ``D``): ``run.json`` (configuration) and ``chunks/``. An existing
-        ``run.json`` must hold the same configuration (else ``ValueError``), and its
-        finished chunks are reused.
+        work files in ``D``): ``run.json`` (configuration and fingerprint), ``lock``
+        (while running) and ``chunks/``. An existing ``run.json`` of the same
+        configuration is resumed (its finished chunks are reused); one of another
+        configuration raises ``ValueError`` unless ``force``.
     certificates : CertificateSet, optional
+        Must describe the simulated loop (:meth:`CertificateSet.check_loop`).
     scheduler : str, optional
-        Address of a Dask scheduler; chunks then run on its workers. Default: the
-        chunks run here on numba threads.
+        Address of a Dask scheduler; chunks then run on its workers.
+    workers : int, optional
+        Run the chunks on a local Dask cluster of this many worker processes
+        (:func:`hsim.parallel.local_client`); default (None or 0): here, on numba threads.
     on_chunk : callable(i), optional
         Called after each finished chunk (tests use it to interrupt a run).
+    force : bool
+        Discard the work files and the result of another configuration (and chunk files
+        of another run) instead of refusing them.
+
+    Raises
+    ------
+    ValueError
+        Before anything is written: certificates that do not describe the loop, an output
+        that is one of the inputs (a certificate or the range file), an existing result of
+        another configuration without ``force``, a work directory locked by a live process
+        (the message names its PID). While resuming: a chunk file of another run (named).
     """
     out_dir, final = _paths(out_dir)
     certs = CertificateSet() if certificates is None else certificates
+    certs.check_loop(cfg.base, cfg.controller)
+    if workers is not None and (isinstance(workers, bool) or int(workers) != workers or workers < 0):
+        raise ValueError(f"`workers` must be an integer >= 0 (0: no Dask), got {workers!r}")
     meta = {"config": cfg.to_dict(), "certificates": certs.describe(), "version": code_version()}
-    run_json = out_dir / "run.json"
+    meta = json.loads(json.dumps(meta))          # canonical JSON types (what run.json holds)
+    fp = fingerprint(meta)
+    meta["fingerprint"] = fp
+    # -- everything is checked before the first side effect --
+    inputs = [p for p in certs.paths if p is not None]
+    if Path(str(cfg.range_spec)).is_file():
+        inputs.append(str(cfg.range_spec))
+    for src in inputs:
+        for mine in (final, out_dir / "run.json"):
+            if same_path(mine, src):
+                raise ValueError(f"output {str(mine)!r} is the input file {str(src)!r}; an output must not overwrite "
+                                 "an input: choose another --out")
+        if Path(src).resolve().parent == (out_dir / "chunks").resolve():
+            raise ValueError(f"input file {str(src)!r} lies in the chunk directory of --out {str(out_dir)!r}; "
+                             "choose another --out")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"work directory {str(out_dir)!r} of --out exists and is not a directory; choose another "
+                         "--out or remove it")
+    if final.is_dir():
+        raise ValueError(f"result file {str(final)!r} of --out is a directory; choose another --out")
+    why = _work_mismatch(out_dir, meta)
+    if why and not force:
+        raise ValueError(f"{out_dir} holds a run with a different configuration or certificates ({why}); use "
+                         f"--force to discard it, another --out, or delete {out_dir}")
+    replace_final = False
+    if final.exists():
+        why = _result_mismatch(final, fp)
+        if why and not force:
+            raise ValueError(f"{final} already exists and {why}; use --force to overwrite it, or choose another --out")
+        replace_final = bool(why)
     out_dir.mkdir(parents=True, exist_ok=True)
-    if run_json.exists():
+    with work_lock(out_dir):
+        if replace_final and final.exists():
+            final.unlink()
+        _prepare_work_dir(out_dir, meta, force)
+        return _run_locked(cfg, certs, out_dir, final, meta, scheduler, workers, progress, on_chunk, force)
+
+
+def fingerprint(meta: dict) -> str:
+    """SHA-256 (hex) of the canonical JSON of a run's configuration, certificates and code version."""
+    core = {k: meta[k] for k in ("config", "certificates", "version")}
+    return hashlib.sha256(json.dumps(core, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def _result_mismatch(final: Path, fp: str) -> str:
+    """Why an existing file is not the consolidated result of the run with fingerprint ``fp`` ('' if it is)."""
+    try:
+        with h5py.File(final, "r") as fh:
+            got = fh.attrs.get("fingerprint")
+    except OSError:
+        return "is not an hsim mc result (not a readable HDF5 file)"
+    if got is None:
+        return "is not the result of an hsim mc run of this configuration (no run fingerprint)"
+    got = got.decode() if isinstance(got, bytes) else str(got)
+    if got != fp:
+        return f"holds the result of another configuration (fingerprint {got[:12]}..., this run {fp[:12]}...)"
+    return ""
+
+
+def _work_mismatch(out_dir: Path, meta: dict) -> str:
+    """Why ``<out_dir>/run.json`` is not this run's ('' if it is or if there is none)."""
+    run_json = out_dir / "run.json"
+    if not run_json.is_file():
+        return ""
+    try:
         old = json.loads(run_json.read_text())
-        if old.get("config") != json.loads(json.dumps(meta["config"])) or \
-                old.get("certificates") != json.loads(json.dumps(meta["certificates"])):
-            raise ValueError(f"{out_dir} holds a run with a different configuration or certificates; "
-                             f"use another --out or delete {out_dir}")
-    else:
-        tmp = run_json.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(meta, indent=1))
-        tmp.replace(run_json)
+    except (ValueError, UnicodeDecodeError):
+        return f"{run_json} is not readable JSON"
+    if not isinstance(old, dict):
+        return f"{run_json} is not a run description"
+    if old.get("fingerprint") == meta["fingerprint"]:
+        return ""
+    what = [k for k in ("config", "certificates", "version")      # compared as JSON text: NaN == NaN
+            if json.dumps(old.get(k), sort_keys=True) != json.dumps(meta[k], sort_keys=True)]
+    return f"{', '.join(what)} differ" if what else "no run fingerprint recorded"
+
+
+def _prepare_work_dir(out_dir: Path, meta: dict, force: bool) -> None:
+    """Check (or write) ``run.json``; with ``force`` discard the work files of another configuration."""
+    run_json = out_dir / "run.json"
+    why = _work_mismatch(out_dir, meta)
+    if why:
+        if not force:
+            raise ValueError(f"{out_dir} holds a run with a different configuration or certificates ({why}); use "
+                             f"--force to discard it, another --out, or delete {out_dir}")
+        _discard_work(out_dir)
+    if not run_json.exists():
+        write_text_atomic(run_json, json.dumps(meta, indent=1))
+
+
+def _chunk_files(out_dir: Path) -> dict:
+    """index -> path of the chunk files present."""
+    out = {}
+    d = out_dir / "chunks"
+    if d.is_dir():
+        for f in d.glob("chunk_*.h5"):
+            try:
+                out[int(f.stem.split("_", 1)[1])] = f
+            except ValueError:
+                continue
+    return out
+
+
+def _discard_work(out_dir: Path) -> None:
+    """Remove this module's work files (run.json, chunk files); nothing else in the directory."""
+    for f in _chunk_files(out_dir).values():
+        f.unlink(missing_ok=True)
+    (out_dir / "run.json").unlink(missing_ok=True)
+
+
+def _chunk_problem(path: Path, fp: str, a: int, b: int) -> str:
+    """Why a chunk file cannot be reused by the run with fingerprint ``fp`` for rows [a, b) ('' if it can)."""
+    try:
+        with h5py.File(path, "r") as ch:
+            got, start, stop = ch.attrs.get("fingerprint"), ch.attrs.get("start"), ch.attrs.get("stop")
+    except OSError as exc:
+        return f"cannot be read ({exc})"
+    got = got.decode() if isinstance(got, bytes) else (None if got is None else str(got))
+    if got != fp:
+        return (f"belongs to another run (fingerprint {str(got)[:12]}..., this run {fp[:12]}...)" if got else
+                "records no run fingerprint")
+    if start is None or (int(start), int(stop)) != (a, b):
+        return f"holds rows [{start}, {stop}), expected [{a}, {b})"
+    return ""
+
+
+def _run_locked(cfg, certs, out_dir, final, meta, scheduler, workers, progress, on_chunk, force) -> dict:
+    fp = meta["fingerprint"]
     des = design(cfg)
     M = len(des)
     nchunks = (M + cfg.chunk - 1) // cfg.chunk
-    todo = [i for i in range(nchunks) if not _chunk_path(out_dir, i).exists()]
+    done = set()
+    for i, path in sorted(_chunk_files(out_dir).items()):
+        a, b = i * cfg.chunk, min(M, (i + 1) * cfg.chunk)
+        why = f"is not one of the {nchunks} chunks of this run" if i >= nchunks else _chunk_problem(path, fp, a, b)
+        if not why:
+            done.add(i)
+        elif force:
+            path.unlink()
+        else:
+            raise ValueError(f"chunk file {path} {why}; it is never mixed into this run: delete it or use --force "
+                             "to recompute it")
+    todo = [i for i in range(nchunks) if i not in done]
     t0 = time.perf_counter()
     bar = None
     if progress:
@@ -673,7 +980,7 @@ def run(cfg: MCConfig, out_dir, *, certificates: CertificateSet | None = None, s
 
     def finished(i, a, b, res):
         nonlocal n_done_now
-        _write_chunk(_chunk_path(out_dir, i), i, a, b, res)
+        _write_chunk(_chunk_path(out_dir, i), i, a, b, res, fp)
         n_done_now += b - a
         if bar is not None:
             bar.update(b - a)
@@ -681,13 +988,15 @@ def run(cfg: MCConfig, out_dir, *, certificates: CertificateSet | None = None, s
             on_chunk(i)
 
     try:
-        if scheduler is None:
+        if scheduler is None and not workers:
             for i in todo:
                 a, b = i * cfg.chunk, min(M, (i + 1) * cfg.chunk)
                 finished(i, a, b, _run_chunk(cfg, des, a, b, certs))
-        else:
-            from dask.distributed import Client, as_completed
-            with Client(scheduler) as client:
+        elif todo:
+            from dask.distributed import as_completed
+
+            from .parallel import local_client
+            with local_client(workers, scheduler=scheduler) as client:
                 futs = {}
                 for i in todo:
                     a, b = i * cfg.chunk, min(M, (i + 1) * cfg.chunk)
@@ -727,9 +1036,15 @@ def _consolidate(cfg, des, out_dir, final, nchunks, meta, n_done_now, seconds) -
         fh.create_dataset("sample_id", data=des.sample_id)
         dsets = {}
         stored_idx, n_dec = [], None
+        fp = meta["fingerprint"]
         for i in range(nchunks):
-            with h5py.File(_chunk_path(out_dir, i), "r") as ch:
-                a, b = int(ch.attrs["start"]), int(ch.attrs["stop"])
+            path = _chunk_path(out_dir, i)
+            a, b = i * cfg.chunk, min(M, (i + 1) * cfg.chunk)
+            why = _chunk_problem(path, fp, a, b) if path.exists() else "is missing"
+            if why:
+                raise ValueError(f"chunk file {path} {why}; it is never mixed into this run: delete it or use --force "
+                                 "to recompute it")
+            with h5py.File(path, "r") as ch:
                 for k in _PER_TRAJ:
                     data = ch[k][()]
                     if k not in dsets:
@@ -761,6 +1076,7 @@ def _consolidate(cfg, des, out_dir, final, nchunks, meta, n_done_now, seconds) -
         summary.pop("seconds")
         fh.attrs["summary"] = json.dumps(summary)
         fh.attrs["run"] = json.dumps(meta)
+        fh.attrs["fingerprint"] = fp
         fh.attrs["seed"] = cfg.seed
         fh.attrs["version"] = code_version()
     summary["out"] = str(final)
@@ -780,14 +1096,36 @@ def load_results(path) -> dict:
 
 # ---- falsification independent of the integrator ----------------------------------------
 
-def falsify(cert, n: int, *, seed: int, model: str = "reduced", base: Params | None = None, x_pd=0.02) -> dict:
+def falsify(cert, n: int, *, seed: int, model: str = "reduced", base: Params | None = None,
+            controller: Controller | None = None, x_pd=0.02) -> dict:
     """Sample states inside the validity region and parameters inside the certificate's box; check Vdot < 0.
 
-    Uses the nonlinear vector field directly (no integration). Returns counts and
-    the worst point. A point with Vdot above its rounding bound is a violation.
+    Uses the nonlinear vector field directly (no integration) of the loop the
+    certificate records: its fixed parameters ``cert.base`` and controller
+    ``cert.controller`` (``base`` / ``controller``, if given, must be that loop:
+    :func:`certify.certificate.loop_mismatch`, else ``ValueError``). Returns counts
+    and the worst point. A point with Vdot above its rounding bound is a violation.
+
+    States: x_p uniform in the region's x_p interval [m], v_p in +-0.5 m/s, P_L in
+    +-f (P_s - P_r) [Pa], x_v in +-0.3 mm, v_v in +-0.05 m/s, each controller state
+    uniform in +-50 times its peak response to a 1 mm error step (the response to a
+    50 mm error, the region's half width).
     """
+    from certify.certificate import loop_mismatch
+
     from .lyapunov import lyapunov_point as _lp, region_exit as _re
-    base = nominal() if base is None else base
+    from .simulate import _controller_scales
+    if model not in ("full", "reduced"):
+        raise ValueError(f"`model` must be 'full' or 'reduced', got {model!r}")
+    cb, cc = getattr(cert, "base", None), getattr(cert, "controller", None)
+    base = cb if base is None else base
+    controller = cc if controller is None else controller
+    if base is None or controller is None:
+        raise ValueError("the certificate does not record its fixed parameters (`base`) or its controller: "
+                         "the loop to falsify is unknown")
+    diffs = loop_mismatch(cert, base, controller)
+    if diffs:
+        raise ValueError("the certificate does not describe this loop: " + "; ".join(diffs))
     rng = np.random.default_rng(int(seed))
     box = {k: tuple(v) for k, v in cert.ranges.items()}
     th = sample(box, n, method="uniform", seed=int(seed))
@@ -795,14 +1133,15 @@ def falsify(cert, n: int, *, seed: int, model: str = "reduced", base: Params | N
     xlo, xhi, f = reg["xp"][0], reg["xp"][1], reg["pl_frac"]
     n_viol, worst, n_checked = 0, -np.inf, 0
     mid = MODEL_REDUCED if model == "reduced" else MODEL_FULL
-    e, xa, ed, mg = (np.empty(8) for _ in range(4))
+    nc = controller.order
+    cscale = 50.0 * _controller_scales(controller.A.tobytes(), controller.B.tobytes(), nc)
+    e, xa, ed, mg = (np.empty(5 + nc) for _ in range(4))
     for i in range(n):
         theta = {k: float(th[k][i]) for k in UNCERTAIN}
         params = dataclasses.replace(base, **theta)
-        c = qft()
-        p = _m.pack(params, c, x_pd)
+        p = _m.pack(params, controller, x_pd)
         ps = params.Ps - params.Pr
-        x = np.empty(8 if mid == MODEL_REDUCED else 9)
+        x = np.empty(5 + nc if mid == MODEL_REDUCED else 6 + nc)
         x[0] = rng.uniform(xlo, xhi)
         x[1] = rng.uniform(-0.5, 0.5)
         if mid == MODEL_REDUCED:
@@ -814,7 +1153,7 @@ def falsify(cert, n: int, *, seed: int, model: str = "reduced", base: Params | N
             off = 4
         x[off] = rng.uniform(-3e-4, 3e-4)
         x[off + 1] = rng.uniform(-0.05, 0.05)
-        x[off + 2:] = rng.uniform(-1, 1, 3) * np.array([2e-4, 3e-6, 2e-7])
+        x[off + 2:] = rng.uniform(-1, 1, nc) * cscale
         P = cert.P(theta) if cert.kind == "pdlf-cover" else cert.P
         sb = cert.sector_bounds(theta) if cert.kind == "pdlf-cover" else cert.sector
         if _re(x, p, mid, xlo, xhi, f, sb["g1"], sb["g2"], sb["h1"], sb["h2"]) != 0:

@@ -46,10 +46,20 @@ def _fmt(v, spec=".4g"):
         return str(v)
 
 
-def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, cover_budget=240.0, fresh=False,
-              progress=True, log=print, roa_cover=None) -> dict:
+#: Count budget of every coverage stage of the main job [box solves]. The stages need 1 (Table 3),
+#: 2 (Table 4 at 10.5 mm) and 6 (Table 3 at 6 mm) boxes (docs/roa.md Sec. 8); the budget only guards
+#: against a configuration that partitions without end. A count, not a time: the main job gives the
+#: same answer on a slow or loaded machine.
+MAX_BOXES = 64
+
+
+def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_BOXES, cover_budget=None,
+              fresh=False, progress=True, log=print, roa_cover=None) -> dict:
     """Run the main job; returns a summary dict (also written as ``<out>/summary.json``).
 
+    ``max_boxes``: count budget of each coverage stage (box solves, :data:`MAX_BOXES`).
+    ``cover_budget``: optional time budget of each coverage stage [s] (default None: none); a stage
+    it stops is reported as "incomplete: stopped by its time budget; rerun to resume".
     ``roa_cover``: mapping range-set name -> design step [m] of the ROA-targeted coverages
     (default :data:`ROA_COVER_STEPS`; ``{}`` runs none).
     """
@@ -66,7 +76,8 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, cover_budget=2
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    timings, summary = {}, {"seed": seed, "n": n, "version": code_version()}
+    timings = {}
+    summary = {"seed": seed, "n": n, "version": code_version(), "max_boxes": max_boxes, "cover_budget_s": cover_budget}
 
     # 1. audit
     t0 = time.perf_counter()
@@ -94,23 +105,19 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, cover_budget=2
 
     # 3. coverage of Table 3
     t0 = time.perf_counter()
-    cover_info = None
-    try:
-        from certify import cover as _cover
-    except ImportError:
-        _cover = None
-    if _cover is not None and hasattr(_cover, "reproduce_coverage"):
-        cover_path = out / "cover" / "table3.h5"
-        cover_info = _cover.reproduce_coverage(cover_path, ranges_spec="table3", preset="physical", workers=workers,
-                                               time_budget=cover_budget, progress=progress,
-                                               maps_dir=out / "cover")
-        log(f"[reproduce] coverage of Table 3: {cover_info.get('coverage')} ({time.perf_counter() - t0:.1f} s)")
+    from certify import cover as _cover
+    cover_path = out / "cover" / "table3.h5"
+    cover_info = _cover.reproduce_coverage(cover_path, ranges_spec="table3", preset="physical", workers=workers,
+                                           time_budget=cover_budget, max_boxes=max_boxes, progress=progress,
+                                           maps_dir=out / "cover")
+    log(f"[reproduce] coverage of Table 3: {cover_info['status']}, volume fraction {cover_info['coverage']:.6g}"
+        f"{'; ' + cover_info['incomplete'] if cover_info['incomplete'] else ''} ({time.perf_counter() - t0:.1f} s)")
     timings["coverage"] = time.perf_counter() - t0
 
     # 4. Monte Carlo over Table 3 with the physical certificates
     t0 = time.perf_counter()
     use = []
-    if cover_info is not None and cover_info.get("status") == "certified":
+    if cover_info["status"] == "certified":
         use.append(Path(cover_info["out"]))
     use += [p for name, (p, c) in certs.items() if c.status == "certified" and c.preset == "physical"]
     certset = mc.CertificateSet.from_paths(use)
@@ -146,14 +153,16 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, cover_budget=2
     # 5. region of attraction: which steps are proven to converge (reduced model), not just sampled
     t0 = time.perf_counter()
     roa = _roa_summary(out, certs, cover_info, log, workers=workers, progress=progress,
-                       roa_cover=ROA_COVER_STEPS if roa_cover is None else roa_cover)
+                       roa_cover=ROA_COVER_STEPS if roa_cover is None else roa_cover, max_boxes=max_boxes,
+                       time_budget=cover_budget)
     timings["roa"] = time.perf_counter() - t0
 
     timings["total"] = time.perf_counter() - t_start
     summary.update({"timings_s": timings, "mc_table3": s3, "mc_table4_paper_cert": s4, "figures": figs, "roa": roa,
                     "certificates": {k: {"path": str(p), "status": c.status, "decay_rate": c.decay_rate,
                                          "reason": c.reason, "preset": c.preset} for k, (p, c) in certs.items()},
-                    "coverage": cover_info})
+                    "coverage": cover_info, "mc_config": {"rtol": cfg.rtol, "t_end": cfg.t_end, "n_eval": cfg.n_eval,
+                                                          "steps": list(cfg.steps), "method": cfg.method}})
     _write_report(out, summary, findings, certs, cover_info, res, range_box_volume_fraction)
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     return summary
@@ -164,35 +173,41 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, cover_budget=2
 ROA_COVER_STEPS = {"table4": 0.0105, "table3": 0.006}
 
 
-def _roa_summary(out, certs, cover_info, log, *, workers=2, progress=False, roa_cover=None) -> list[dict]:
+def _roa_summary(out, certs, cover_info, log, *, workers=2, progress=False, roa_cover=None, max_boxes=MAX_BOXES,
+                 time_budget=None) -> list[dict]:
     """Largest certified step (exact, reduced model) for the certificates of this run, an ROA-designed P
     at the nominal point and ROA-targeted coverages of Table 4 and Table 3."""
     import certify
     from certify.cover import reproduce_roa_coverage
     from certify.roa import analyze, design_roa, nominal_ranges
     rows = []
-    items = [(name, path) for name, (path, c) in certs.items() if c.status == "certified"]
-    if cover_info is not None and cover_info.get("status") == "certified":
-        items.append(("coverage of Table 3", Path(cover_info["out"])))
+    items = [(name, path, "") for name, (path, c) in certs.items() if c.status == "certified"]
+    if cover_info["status"] in ("certified", "partial"):
+        items.append(("coverage of Table 3", Path(cover_info["out"]), cover_info["incomplete"]))
     design = design_roa(nominal_ranges())
     dpath = out / "cert" / "roa_nominal_designed.h5"
     certify.save(design.certificate, dpath)
-    items.append(("nominal point, P designed for the largest step (Boyd et al. 1994, Sec. 5.2)", dpath))
+    items.append(("nominal point, P designed for the largest step (Boyd et al. 1994, Sec. 5.2)", dpath, ""))
     for rs, step in (roa_cover or {}).items():
         path = out / "cover" / f"{rs}_roa.h5"
-        info = reproduce_roa_coverage(path, rs, step, workers=workers, time_budget=300.0, progress=progress)
+        info = reproduce_roa_coverage(path, rs, step, workers=workers, time_budget=time_budget, max_boxes=max_boxes,
+                                      progress=progress)
+        why = "" if info["certified"] else f" - why not: {info['incomplete'] or '; '.join(info['reasons'])}"
         log(f"[reproduce] ROA-targeted coverage of {rs} for {1e3 * step:g} mm: {info['status']}, step certified: "
-            f"{info['certified']} ({info['boxes']} boxes, {info['lmi_solves']} LMI solves, {info['seconds']:.1f} s)")
+            f"{info['certified']} ({info['boxes']} boxes, {info['lmi_solves']} LMI solves, {info['seconds']:.1f} s)"
+            f"{why}")
         items.append((f"{rs.replace('table', 'Table ')} coverage, P(theta) designed for {1e3 * step:g} mm "
-                      "(docs/roa.md Sec. 8)",
-                      path))
-    for name, path in items:
+                      "(docs/roa.md Sec. 8)", path, info["incomplete"]))
+    for name, path, incomplete in items:
         a = analyze(path)
         rep = a.report(0.02)
         rows.append({"certificate": name, "file": str(path), "max_step_m": a.max_step(1), "proof": bool(rep["proof"]),
                      "fig2_steps": {str(x): bool(a.ok(x)) for x in (0.02, 0.03, 0.04)},
-                     "bound_m": rep.get("quadratic_bound")})
-        log(f"[reproduce] ROA {name}: largest certified step {a.max_step(1) * 1e3:.3f} mm (proof: {rep['proof']})")
+                     "bound_m": rep.get("quadratic_bound"), "incomplete": incomplete,
+                     "reasons": list(rep["reasons"]), "coverage": a.coverage,
+                     "parameters": "constant"})
+        log(f"[reproduce] ROA {name}: largest certified step {a.max_step(1) * 1e3:.3f} mm (proof: {rep['proof']})"
+            + (f" - {incomplete}" if incomplete else ""))
     return rows
 
 
@@ -212,23 +227,33 @@ def _write_report(out, summary, findings, certs, cover_info, res, volfrac):
         "",
     ]
     v = s3["verdicts"]
-    cov = cover_info.get("coverage") if cover_info else None
+    cov = cover_info["coverage"]
+    common = "scope: reduced model (Eq. 11), validity region, parameters constant or time-varying in the box"
+    cover_detail = (f"certified volume fraction {_fmt(cov)} (the paper certified 0.108 % of Table 3 with its common "
+                    f"P); scope: reduced model (Eq. 11), validity region, CONSTANT parameters only - the paper's "
+                    f"common P would also hold for time-varying ones")
+    if cover_info["incomplete"]:
+        cover_detail = f"**{cover_info['incomplete']}**; " + cover_detail
+    if cover_info["status"] != "certified" and cover_info["reason"]:
+        cover_detail += f"; {cover_info['reason']}"
     lines += [_md_table([
         ["Paper's Table 4 certificate (printed sector values, `paper` preset)",
          certs["qft_table4_paper"][1].status,
-         "reproduced; but its sector values do not bound the physical z1, z2 (see audit Eq. 61)"],
+         "reproduced; but its sector values do not bound the physical z1, z2 (see audit Eq. 61): a claim about "
+         "that T-S model, not the actuator"],
         ["Table 4 with physically correct sectors (`physical` preset), common P",
-         certs["qft_table4_physical"][1].status, certs["qft_table4_physical"][1].reason or ""],
+         certs["qft_table4_physical"][1].status, certs["qft_table4_physical"][1].reason or common],
         ["+-0.5 % box around nominal, `physical`, common P", certs["qft_nominal_0p5pct_physical"][1].status,
-         f"decay rate {_fmt(certs['qft_nominal_0p5pct_physical'][1].decay_rate)} 1/s"],
-        ["Table 3 coverage by parameter-dependent P (`physical`)", cover_info.get("status") if cover_info else "not run",
-         f"certified volume fraction {_fmt(cov)}" if cov is not None else "certify.cover not available"],
+         f"decay rate {_fmt(certs['qft_nominal_0p5pct_physical'][1].decay_rate)} 1/s; {common}"],
+        ["Table 3 coverage by parameter-dependent P (`physical`)", cover_info["status"], cover_detail],
         ["Monte Carlo over Table 3 (full model, Eq. 52)", "violation" if v["violation"] else "no contradiction",
-         ", ".join(f"{k}: {n}" for k, n in v.items())],
-    ] + ([["Fig. 2 steps (20, 30, 40 mm) proven to converge from the LMIs alone (reduced model)",
+         ", ".join(f"{k}: {n}" for k, n in v.items()) + " (observed, not proven)"],
+    ] + ([["Fig. 2 steps (20, 30, 40 mm) proven to converge from the LMIs alone (reduced model, constant "
+           "parameters)",
            "yes" if any(all(r["fig2_steps"].values()) and r["proof"] for r in summary["roa"]) else "no",
            "largest certified step: " + "; ".join(f"{r['certificate']}: {1e3 * r['max_step_m']:.2f} mm"
-                                                  for r in summary["roa"] if r["proof"])]]
+                                                  for r in summary["roa"] if r["proof"])
+           + "".join(f"; {r['certificate']}: **{r['incomplete']}**" for r in summary["roa"] if r.get("incomplete"))]]
          if summary.get("roa") else []), ["claim", "result", "detail"]), ""]
 
     lines += ["## Audit of the paper", "",
@@ -244,7 +269,8 @@ def _write_report(out, summary, findings, certs, cover_info, res, volfrac):
               f"Table 4 is {100 * volfrac(ranges('table4'), ranges('table3')):.3f} % of the Table 3 volume.", ""]
 
     if cover_info:
-        lines += ["## Coverage of Table 3", "", "```", json.dumps({k: v for k, v in cover_info.items()
+        lines += ["## Coverage of Table 3", "", f"Proven: {cover_info['scope']['claim']}.", "",
+                  "```", json.dumps({k: v for k, v in cover_info.items()
                                                                     if k not in ("maps",)}, indent=1, default=str),
                   "```", ""]
         for m in cover_info.get("maps", []):
@@ -262,8 +288,10 @@ def _write_report(out, summary, findings, certs, cover_info, res, volfrac):
                            _fmt(np.min(col)) if col.size else "-", _fmt(np.median(col)) if col.size else "-",
                            _fmt(np.max(col)) if col.size else "-"])
     lines += ["## Monte Carlo over Table 3", "",
-              f"{s3['n_trajectories']} trajectories = ({s3['n']} Sobol samples + 64 box corners) x steps "
-              f"{list(mc.STEPS)} m, seed {s3['seed']}, full model (Eq. 52), rtol 1e-6, 1 s, 1001 output points; "
+              f"{s3['n_trajectories']} trajectories = ({s3['n']} {summary['mc_config']['method']} samples + 64 box "
+              f"corners) x steps {summary['mc_config']['steps']} m, seed {s3['seed']}, full model (Eq. 52), rtol "
+              f"{summary['mc_config']['rtol']:g}, {summary['mc_config']['t_end']:g} s, "
+              f"{summary['mc_config']['n_eval']} output points; "
               f"{_fmt(s3['trajectories_per_s'], '.0f')} trajectories/s including metrics and the Lyapunov check.", "",
               _md_table([[k, n] for k, n in v.items()], ["verdict", "trajectories"]), "",
               f"Integration status: {s3['status']}. Fraction inside the (assumed) envelope: "
@@ -286,7 +314,10 @@ def _write_report(out, summary, findings, certs, cover_info, res, volfrac):
                   "region, decided in exact arithmetic (`certify roa`). Proven for the reduced model (Eq. 11) and "
                   "constant parameters in the certificate's box; no centred quadratic V can exceed the bound "
                   "X/2 of the region (docs/roa.md). A certificate of the `paper` preset is no proof.", "",
-                  _md_table([[r["certificate"], f"{1e3 * r['max_step_m']:.3f}", "yes" if r["proof"] else "**no**",
+                  _md_table([[r["certificate"], f"{1e3 * r['max_step_m']:.3f}"
+                              + ("" if r["coverage"] >= 1.0 else " (over the certified boxes only)"),
+                              "yes" if r["proof"] else "**no**" + (f" ({r['incomplete']})" if r.get("incomplete")
+                                                                   else ""),
                               ", ".join(f"{float(k) * 1e3:g} mm: {'yes' if v else 'no'}" for k, v in r["fig2_steps"].items()),
                               _fmt(1e3 * r["bound_m"]) if r.get("bound_m") else "-"]
                              for r in summary["roa"]],

@@ -20,7 +20,8 @@ import functools
 import numpy as np
 
 from . import models as _m
-from .common import GUARD_STOP, MAX_STEPS, NONFINITE, NOT_RUN, STATS_FIELDS, STEP_UNDERFLOW, SUCCESS
+from .common import (GUARD_STOP, MAX_RTOL, MAX_STEPS, NONFINITE, NOT_RUN, STATS_FIELDS, STEP_UNDERFLOW, SUCCESS,
+                     validate_rtol)
 from .controller import Controller, qft
 from .params import UNCERTAIN, UNITS, Params, nominal
 from .solve import solve, solve_batch
@@ -158,7 +159,8 @@ def simulate(params: Params | None = None, x_pd: float = 0.04, t_end: float = 1.
     model : {"full", "reduced"}
         Eq. 52 (chamber pressures) or Eq. 11 (load pressure).
     rtol, atol :
-        Tolerances; ``atol=None`` uses :func:`default_atol`.
+        Tolerances; ``rtol`` [-] in [100 eps, 0.1) (:data:`hsim.common.MAX_RTOL`), ``atol=None`` uses
+        :func:`default_atol`.
     controller : Controller, optional
         Default the QFT controller of Eq. 53.
     """
@@ -169,6 +171,7 @@ def simulate(params: Params | None = None, x_pd: float = 0.04, t_end: float = 1.
     controller = qft() if controller is None else controller
     x_pd = float(_check_xpd(x_pd, params))
     t_eval = _t_eval(t_end, t_eval)
+    rtol = validate_rtol(rtol, upper=MAX_RTOL)
     atol = default_atol(model, controller, rtol) if atol is None else atol
     rhs, jac, guard = _m.MODELS[model]
     y0 = _m.initial_state(model, params, controller.order)
@@ -318,6 +321,7 @@ def simulate_batch(samples, x_pd, t_end: float = 1.0, *, t_eval=None, model: str
     if x_pd.shape != (n,):
         raise ValueError(f"`x_pd` must be a scalar or have shape ({n},), got shape {x_pd.shape}")
     t_eval = _t_eval(t_end, t_eval)
+    rtol = validate_rtol(rtol, upper=MAX_RTOL)
     atol = default_atol(model, controller, rtol) if atol is None else atol
     rhs, jac, guard = _m.MODELS[model]
     P = pack_batch(samples, n, x_pd, base, controller)

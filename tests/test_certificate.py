@@ -29,8 +29,18 @@ def _cert(**over):
     return Certificate(**kw)
 
 
+def _alleyne(**opts):
+    """A real (rebuildable) certificate: case study 1 (Alleyne & Liu, Eq. 36), 2 vertices of size 2."""
+    from certify.cases import alleyne_vertices
+    from certify.lmi import certify_cqlf
+
+    cert = certify_cqlf(alleyne_vertices(), **opts)
+    assert cert.status == "certified", cert.reason
+    return cert
+
+
 def test_round_trip(tmp_path):
-    cert = _cert()
+    cert = _alleyne(decay_rate=100.0)
     path = save(cert, tmp_path / "deep" / "dir" / "c.h5")     # parents are created
     assert path.exists()
     back = load(path)
@@ -38,13 +48,21 @@ def test_round_trip(tmp_path):
     np.testing.assert_array_equal(back.P, cert.P)
     np.testing.assert_array_equal(back.vertices, cert.vertices)
     for name in ("kind", "state_names", "model", "ranges", "sector", "preset", "decay_rate", "eps",
-                 "version", "extra"):
+                 "version", "extra", "recipe"):
         assert getattr(back, name) == getattr(cert, name), name
     assert back.verification.ok and back.verification.decay_rate_verified
-    assert back.min_eig_P == pytest.approx(1.0) and back.max_vertex_eig == pytest.approx(-2.0)
+    assert back.verification.rounding_margin            # the recomputed t1, t2, k1 are not exact floats
+    assert back.min_eig_P == pytest.approx(cert.min_eig_P, rel=1e-9)
     with h5py.File(path, "r") as f:
-        assert json.loads(f.attrs["state_names"]) == ["x1", "x2"]
+        assert json.loads(f.attrs["state_names"]) == ["e1", "e2"]
         assert f["P"].shape == (2, 2) and f["vertices"].shape == (2, 2, 2)
+        assert json.loads(f.attrs["recipe"])["builder"] == "alleyne"
+
+
+def test_analytic_claim_without_recipe_is_not_certified(tmp_path):
+    # the data verify exactly (module docstring), but nothing says what physics the matrices are
+    back = load(save(_cert(), tmp_path / "c.h5"))
+    assert back.status == "unverified" and "records no recipe" in back.reason
 
 
 def _tamper(path, fn):
@@ -53,36 +71,37 @@ def _tamper(path, fn):
 
 
 def test_tampered_P_does_not_load_as_certified(tmp_path):
-    path = save(_cert(), tmp_path / "c.h5")
+    path = save(_alleyne(), tmp_path / "c.h5")
     # P[1, 1] = -1: a PD matrix has a positive diagonal
     _tamper(path, lambda f: f["P"].__setitem__((1, 1), -1.0))
     back = load(path)
     assert back.status == "unverified" and not back.certified
-    assert back.reason == ("file claims 'certified' but exact re-verification failed: "
-                           "P is not positive definite (pivot 2 = -1)")
+    assert back.reason.startswith("file claims 'certified' but exact re-verification failed: "
+                                  "P is not positive definite (pivot 2 = -")
 
 
 def test_tampered_lower_triangle_is_caught(tmp_path):
     # only P[1, 0] changed: mirroring would hide it, so the stored P must be exactly symmetric
-    path = save(_cert(), tmp_path / "c.h5")
-    _tamper(path, lambda f: f["P"].__setitem__((1, 0), 1e-3))
+    path = save(_alleyne(), tmp_path / "c.h5")
+    _tamper(path, lambda f: f["P"].__setitem__((1, 0), f["P"][1, 0] * (1 + 1e-3) + 1e-3))
     back = load(path)
     assert back.status == "unverified" and "P is not exactly symmetric" in back.reason
 
 
 def test_tampered_vertex_does_not_load_as_certified(tmp_path):
-    path = save(_cert(), tmp_path / "c.h5")
-    # vertex 1 -> -A2 (eigenvalues +2, +2): no P > 0 satisfies (-A)^T P + P (-A) < 0
-    _tamper(path, lambda f: f["vertices"].__setitem__(1, -V[1]))
+    path = save(_alleyne(), tmp_path / "c.h5")
+    # vertex 1 -> -A2 (Hurwitz -> anti-Hurwitz): the stored matrices are no longer the model's
+    _tamper(path, lambda f: f["vertices"].__setitem__(1, -f["vertices"][1]))
     back = load(path)
     assert back.status == "unverified"
-    assert back.reason.startswith("file claims 'certified' but exact re-verification failed: vertex 1 (rho = 2)")
+    assert back.reason.startswith("file claims 'certified' but exact re-verification failed: stored vertex 1 "
+                                  "(rho = 2) differs")
 
 
 def test_tampered_decay_rate_does_not_load_as_certified(tmp_path):
-    # alpha = 1 >= spectral-abscissa bound min(1, 2) = 1: impossible for any P
-    path = save(_cert(), tmp_path / "c.h5")
-    _tamper(path, lambda f: f.attrs.__setitem__("decay_rate", 1.0))
+    # alpha = k2 = 1000 1/s is the spectral abscissa of both vertices: impossible for any P
+    path = save(_alleyne(), tmp_path / "c.h5")
+    _tamper(path, lambda f: f.attrs.__setitem__("decay_rate", 1000.0))
     back = load(path)
     assert back.status == "unverified" and "decay rate not verified" in back.reason
 
@@ -144,7 +163,7 @@ def test_missing_dataset_and_attribute_are_named(tmp_path):
 def test_unknown_kind_and_status_are_rejected(tmp_path):
     with pytest.raises(ValueError, match=r"unknown certificate kind 'no-such-kind'"):
         save(_cert(kind="no-such-kind"), tmp_path / "k.h5")
-    with pytest.raises(ValueError, match=r"`status` must be one of \('certified', 'infeasible', 'unverified'\)"):
+    with pytest.raises(ValueError, match=r"`status` must be one of \('certified', 'partial', 'infeasible', 'unverified'\)"):
         save(_cert(status="proven"), tmp_path / "s.h5")
     path = save(_cert(), tmp_path / "c.h5")
     _tamper(path, lambda f: f.attrs.__setitem__("status", "proven"))
@@ -182,42 +201,19 @@ def test_version_string():
     assert isinstance(v, str) and v and _cert().version == v
 
 
-def _qft_box_vertices(rel=0.005):
-    """64 vertices of Eq. 66 on a +-rel box around g=1, h=5.9e12, k=30e3, d=250, m=12.3, ksp=28e-6."""
-    import itertools
-
-    from hsim.controller import qft
-
-    c, A, wv, xi = qft(), 633e-6, 2 * math.pi * 150.0, 0.9
-    centers = (1.0, 5.9e12, 30e3, 250.0, 12.3, 28e-6)
-    out = []
-    for g, h, k, d, m, ksp in itertools.product(*[(x * (1 + rel), x * (1 - rel)) for x in centers]):
-        M = np.zeros((8, 8))
-        M[0, 1], M[3, 4] = 1.0, 1.0
-        M[1, :3] = -k / m, -d / m, A / m
-        M[2, 1], M[2, 3] = -A * h, h * g
-        M[4, 3], M[4, 4], M[4, 5:] = -wv**2, -2 * xi * wv, ksp * wv**2 * c.C.ravel()
-        M[5:, 0], M[5:, 5:] = -c.B.ravel(), c.A
-        out.append(M)
-    return np.array(out)
-
-
 def test_realistic_certificate_round_trip_and_tamper(tmp_path):
-    from types import SimpleNamespace
-
     from certify.lmi import certify_cqlf
+    from certify.tsmodel import qft_vertices
+    from hsim.params import UNCERTAIN, nominal
 
-    names = ["x_p", "v_p", "P_L", "x_v", "v_v", "x_c1", "x_c2", "x_c3"]
-    model = SimpleNamespace(vertices=_qft_box_vertices(), state_names=names, model="qft-eq66",
-                            ranges={"m": (12.3 * 0.995, 12.3 * 1.005)}, sector={}, preset="box")
-    cert = certify_cqlf(model, decay_rate=5.0, backend="clarabel")
+    nom = nominal()
+    box = {k: (getattr(nom, k) * 0.995, getattr(nom, k) * 1.005) for k in UNCERTAIN}
+    cert = certify_cqlf(qft_vertices(box), decay_rate=5.0, backend="clarabel")
     assert cert.status == "certified", cert.reason
     back = load(save(cert, tmp_path / "qft.h5"))
-    assert back.status == "certified" and back.decay_rate == 5.0
+    assert back.status == "certified" and back.decay_rate == 5.0 and back.verification.rounding_margin
     np.testing.assert_array_equal(back.P, cert.P)                 # bit-identical graded SI matrix
     assert back.extra["scaling"]["time_exponent"] == 11
-    # vertex 0 -> -A_0: A_0 is Hurwitz, so -A_0 has all eigenvalues in the open right half plane
-    # and no P > 0 can satisfy (-A_0)^T P + P (-A_0) < 0.
     _tamper(tmp_path / "qft.h5", lambda f: f["vertices"].__setitem__(0, -f["vertices"][0]))
     bad = load(tmp_path / "qft.h5")
-    assert bad.status == "unverified" and "vertex 0 (rho = 1)" in bad.reason
+    assert bad.status == "unverified" and "stored vertex 0 (rho = 1) differs" in bad.reason

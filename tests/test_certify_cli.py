@@ -190,28 +190,20 @@ def test_verify_and_show_are_generic_over_kinds(tmp_path, monkeypatch):
     assert rc == 1 and "re-verification failed" in res["reason"]
 
 
-def test_kind_registered_by_a_module_not_yet_imported(tmp_path, monkeypatch):
-    import certify.commands.lmi as cmd
+def test_kinds_are_known_without_import_side_effects(tmp_path):
+    # the registry is explicit: a fresh process that imported only certify.certificate knows the
+    # coverage kind (its module is imported on first use), and an unknown kind is an error (exit 2)
+    import subprocess
+    import sys
 
-    V = np.array([[[-1.0, 0.0], [0.0, -3.0]]])
-    monkeypatch.setattr(certificate, "_KINDS", dict(certificate._KINDS))
-    certificate.register_kind("test-late", datasets=("P", "vertices"),
-                              verify=lambda c: verify_cqlf(c.P, c.vertices, symmetrize=False))
-    path = certificate.save(certificate.Certificate(P=np.eye(2), vertices=V, kind="test-late", status="certified",
-                                                    decay_rate=0.0), tmp_path / "late.h5")
-    del certificate._KINDS["test-late"]        # as if its module had not been imported yet
-    calls = []
-
-    def late_import():
-        calls.append(1)
-        certificate.register_kind("test-late", datasets=("P", "vertices"),
-                                  verify=lambda c: verify_cqlf(c.P, c.vertices, symmetrize=False))
-
-    monkeypatch.setattr(cmd, "_import_kind_modules", late_import)
-    rc, res = run_json(["verify", path])
-    assert rc == 0 and res["kind"] == "test-late" and calls == [1]
-    del certificate._KINDS["test-late"]
-    monkeypatch.setattr(cmd, "_import_kind_modules", lambda: None)
+    code = ("import sys; import certify.certificate as c; assert 'certify.cover' not in sys.modules; "
+            "spec = c._kind('pdlf-cover'); print('certify.cover' in sys.modules, spec.cls.__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["True", "CoverCertificate"]
+    path = certificate.save(certificate.Certificate(P=np.eye(1), vertices=-np.ones((1, 1, 1)), status="certified",
+                                                    decay_rate=0.0), tmp_path / "k.h5")
+    with h5py.File(path, "r+") as f:
+        f.attrs["kind"] = "test-late"
     rc, res = run_json(["verify", path])
     assert rc == 2 and "unknown certificate kind 'test-late'" in res["error"]
 

@@ -169,7 +169,9 @@ def test_refuted_boxes_have_exact_witnesses(client, tmp_path):
     out = tmp_path / "unstable.h5"
     res = cover.run_cover(cfg, out, client=client, progress=False)
     cert = certify.load(out)
-    assert cert.status == "certified" and 0.0 < cert.coverage < 1.0
+    # refuted boxes: the claim covers the certified boxes only, so the file is partial, not certified
+    assert cert.status == "partial" and not cert.certified and 0.0 < cert.coverage < 1.0
+    assert cert.reason.startswith("partial: exactly verified boxes cover a volume fraction")
     ref = [b for b in cert.boxes if b.status == "refuted"]
     assert ref and res.counts["refuted"] == len(ref)
     for b in ref:
@@ -204,6 +206,55 @@ def test_time_budget_leaves_pending_and_resume_completes(small_run, client, tmp_
     r2 = cover.run_cover(_small_cfg(), out, client=client, progress=False)
     assert r2.complete and r2.coverage == 1.0
     assert _tree(certify.load(out)) == _tree(certify.load(out_ref))
+
+
+def test_box_budget_is_deterministic_partial_and_resumable(small_run, client, tmp_path):
+    # a count budget stops the run at the same boxes on any machine; the file is partial, never certified
+    out_ref, ref = small_run
+    budget = ref.counts["nodes"] - 1                # one box short of the complete tree
+    runs = []
+    for name, cl in (("a.h5", client), ("b.h5", None)):
+        out = tmp_path / name
+        r = cover.run_cover(_small_cfg(), out, client=cl, workers=0, progress=False, max_boxes=budget)
+        assert r.stopped_by == "boxes" and not r.complete and r.counts["pending"] >= 1
+        runs.append(out)
+    assert _tree(certify.load(runs[0])) == _tree(certify.load(runs[1]))        # same boxes, bit for bit
+    c = certify.load(runs[0])
+    assert c.counts["certified"] >= 1
+    assert c.status == "partial" and not c.certified and 0.0 < c.coverage < 1.0
+    assert c.scope()["set"] == "certified boxes" and c.scope()["parameters"] == "constant"
+    rc = cli_main(["verify", str(runs[0]), "--json"])
+    assert rc == 1
+    with pytest.raises(ValueError, match=r"`max_boxes` must be an integer >= 1"):
+        cover.run_cover(_small_cfg(), tmp_path / "x.h5", client=client, progress=False, max_boxes=0)
+    r2 = cover.run_cover(_small_cfg(), runs[0], client=client, progress=False)
+    assert r2.complete and r2.stopped_by == "" and certify.load(runs[0]).status == "certified"
+    assert _tree(certify.load(runs[0])) == _tree(certify.load(out_ref))
+
+
+def test_partial_file_in_every_command(small_run, tmp_path, capsys):
+    # a complete file with one certified box marked pending: 50 % or so of the volume is proven
+    out_ref, _ = small_run
+    p = tmp_path / "partial.h5"
+    shutil.copy(out_ref, p)
+    with h5py.File(p, "r+") as f:
+        st = np.array(f["box_status"])
+        i = int(np.flatnonzero(st == cover.STATUS_CODES["certified"])[0])
+        st[i] = cover.STATUS_CODES["pending"]
+        f["box_status"][...] = st
+    c = certify.load(p)
+    assert c.status == "partial" and not c.certified and 0.0 < c.coverage < 1.0
+    assert c.reason.startswith("partial: exactly verified boxes cover a volume fraction")
+    capsys.readouterr()
+    assert cli_main(["verify", str(p), "--json"]) == 1
+    res = json.loads(capsys.readouterr().out)
+    assert res["status"] == "partial" and not res["certified"] and res["coverage"] == c.coverage
+    assert cli_main(["verify", str(p)]) == 1
+    text = capsys.readouterr().out
+    assert "partial" in text and "exact re-verification passed" not in text
+    assert cli_main(["roa", str(p)]) == 1
+    text = capsys.readouterr().out
+    assert "over the certified boxes only" in text and "largest certified step:" not in text
 
 
 def _finished(path):

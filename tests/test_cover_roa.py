@@ -64,9 +64,9 @@ def test_raised_step_in_file_fails_verification(roa_run, tmp_path):
     p = tmp_path / "raised.h5"
     shutil.copy(out, p)
     with h5py.File(p, "r+") as f:
-        extra = json.loads(f.attrs["extra"])
-        extra["config"]["roa_step"] = big
-        f.attrs["extra"] = json.dumps(extra)
+        recipe = json.loads(f.attrs["recipe"])
+        recipe["config"]["roa_step"] = big
+        f.attrs["recipe"] = json.dumps(recipe)
     c = certify.load(p)
     assert c.status == "unverified" and c.coverage < 1.0
     assert any("not certified by the exact ROA box bound" in (b.reason or "") for b in c.nodes)
@@ -127,3 +127,11 @@ def test_monte_carlo_inside_roa_cover_stays_inside_and_V_decreases(roa_run):
         assert chk["max_V_over_c"] <= 1.0 + 10 * rtol       # V(e0) <= v0 bound <= c* (exact), then V decreases
         assert chk["max_rel_increase"] <= 10 * rtol, (i, chk["max_rel_increase"])
         assert chk["V"][-1] < 1e-3 * chk["V"][0]
+
+
+def test_box_budget_stops_the_roa_stage_and_says_so(tmp_path):
+    # Table 3 at 6 mm needs 6 boxes (docs/roa.md Sec. 8): a budget of 1 box proves nothing and says why
+    info = cover.reproduce_roa_coverage(tmp_path / "t3.h5", "table3", 0.006, workers=0, max_boxes=1)
+    assert not info["certified"] and info["stopped_by"] == "boxes"
+    assert info["incomplete"].startswith("incomplete: stopped by its box budget")
+    assert info["status"] in ("partial", "unverified")

@@ -312,21 +312,28 @@ def _stand_in(vertices, **over):
 
 
 def test_certify_cqlf_builds_a_certificate():
-    V = np.array([[[-1.0, 0.0], [0.0, -3.0]], [[-2.0, 0.0], [0.0, -1.0]]])
-    cert = certify_cqlf(_stand_in(V), bisection_tol=0.05)
+    # case study 1 (Eq. 36): upper-triangular vertices with diagonal (-k1, -k2), k1 = 3.39e12 1/s,
+    # k2 = 1000 1/s, so the decay rate is below the spectral-abscissa bound k2
+    from certify.cases import alleyne_vertices
+
+    model = alleyne_vertices()
+    cert = certify_cqlf(model, bisection_tol=0.05)
     assert isinstance(cert, Certificate)
     assert cert.kind == "cqlf" and cert.status == "certified" and cert.reason == ""
-    assert cert.ranges == {"a": [1.0, 2.0]} and cert.sector == {"g1": 1.5, "pts": [0, 1]}
-    assert cert.state_names == ["x1", "x2"] and cert.model == "test-2x2" and cert.preset == "physical"
-    assert 0.95 - 1e-12 <= cert.decay_rate < 1.0 and cert.eps == lmi.DEFAULT_EPS
+    assert cert.ranges == {"Ps": [model.base.Ps, model.base.Ps]} and cert.sector["k2"] == 1000.0
+    assert cert.state_names == ["e1", "e2"] and cert.model == "alleyne" and cert.preset == "physical"
+    assert cert.recipe == model.recipe and cert.recipe["builder"] == "alleyne"
+    assert 0.0 < cert.decay_rate < 1000.0 and cert.eps == lmi.DEFAULT_EPS
     assert cert.min_eig_P > 0 and cert.max_vertex_eig < 0
-    assert cert.extra["alpha_bound"] == pytest.approx(1.0) and cert.extra["backend"] == "cvxpy"
-    assert cert.verification.decay_rate_verified
+    assert cert.extra["alpha_bound"] == pytest.approx(1000.0) and cert.extra["backend"] == "cvxpy"
+    assert cert.verification.decay_rate_verified and cert.verification.rounding_margin
 
 
 def test_certify_cqlf_infeasible_has_nan_P():
-    V = np.array([[[-1.0, 10.0], [0.0, -1.0]], [[-1.0, 0.0], [10.0, -1.0]]])
-    cert = certify_cqlf(_stand_in(V))
+    # Eq. 49 as printed: every vertex is unstable (+35..40 1/s, test_cases.py), so no P exists
+    from certify.cases import haptic_vertices
+
+    cert = certify_cqlf(haptic_vertices(printed=True))
     assert cert.status == "infeasible" and np.isnan(cert.P).all() and math.isnan(cert.decay_rate)
 
 
@@ -337,3 +344,6 @@ def test_certify_cqlf_rejects_incomplete_models():
         certify_cqlf(m)
     with pytest.raises(ValueError, match=r"`model.state_names` must have 2 entries to match the vertices, got 3"):
         certify_cqlf(_stand_in(MINUS_I, state_names=["a", "b", "c"]))
+    # bare matrices are not a certificate: nothing says what physics they are (solve_cqlf takes them)
+    with pytest.raises(ValueError, match=r"`model` has no `recipe`"):
+        certify_cqlf(_stand_in(MINUS_I))

@@ -206,17 +206,21 @@ def _toml(tmp_path):
 
 
 def test_dask_local_cluster_same_results(small_cert, tmp_path):
-    from dask.distributed import LocalCluster
+    """workers=2 (a LocalCluster of hsim.parallel.local_client) and an existing scheduler give the results of
+    the in-process run, bit for bit."""
+    from hsim.parallel import local_client
     certs = mc.CertificateSet.from_paths([small_cert[0]])
     ref = mc.run(_cfg(), tmp_path / "local.h5", certificates=certs, progress=False)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
-        res = mc.run(_cfg(), tmp_path / "dask.h5", certificates=certs, scheduler=cluster.scheduler_address,
-                     progress=False)
-    assert res["verdicts"] == ref["verdicts"]
-    a, b = _h5(tmp_path / "local.h5"), _h5(tmp_path / "dask.h5")
-    for k in a:
-        np.testing.assert_array_equal(a[k], b[k])
+    res = mc.run(_cfg(), tmp_path / "dask.h5", certificates=certs, workers=2, progress=False)
+    with local_client(2) as client:
+        res2 = mc.run(_cfg(), tmp_path / "sched.h5", certificates=certs, scheduler=client.scheduler.address,
+                      progress=False)
+    assert res["verdicts"] == ref["verdicts"] == res2["verdicts"]
+    a = _h5(tmp_path / "local.h5")
+    for other in ("dask.h5", "sched.h5"):
+        b = _h5(tmp_path / other)
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])
 
 
 def test_cli_mc_json(small_cert, tmp_path, capsys):

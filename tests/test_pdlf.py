@@ -109,7 +109,13 @@ def test_phi_box_encloses_exactly(model):
 def test_paper_model_has_no_Ps_beta():
     mp = pdlf.qft_poly_model("paper")
     assert mp.coords == pdlf.PAPER_COORDS and mp.svars == ("g", "h")
-    assert mp.sector.lo == (0.881, 5.163e12) and mp.sector.hi == (2.287, 5.233e12)
+    # the printed Eq. 61 values, padded outward by SECTOR_PAD so the interval holds decimal and binary values
+    lo, hi = (0.881, 5.163e12), (2.287, 5.233e12)
+    for k in range(2):
+        assert mp.sector.lo[k] < lo[k] and mp.sector.hi[k] > hi[k]
+        assert mp.sector.lo[k] == pytest.approx(lo[k], rel=2 * pdlf.SECTOR_PAD)
+        assert mp.sector.hi[k] == pytest.approx(hi[k], rel=2 * pdlf.SECTOR_PAD)
+    assert pdlf.check_sector_box(mp.sector) == ""
 
 
 # ---------------------------------------------------------------------------

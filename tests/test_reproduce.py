@@ -14,6 +14,10 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     assert summary["mc_table3"]["verdicts"]["violation"] == 0
     # the Table 3 coverage certificate exists and covers every trajectory
     assert summary["coverage"]["status"] == "certified" and summary["coverage"]["coverage"] == 1.0
+    # budgets are counts (the answer does not depend on the machine's speed) and nothing was cut short
+    assert summary["max_boxes"] == 64 and summary["cover_budget_s"] is None
+    assert summary["coverage"]["stopped_by"] == "" and summary["coverage"]["scope"]["parameters"] == "constant"
+    assert all(r["incomplete"] == "" for r in summary["roa"])
     assert summary["mc_table3"]["verdicts"]["uncertified"] == 0
     assert summary["certificates"]["qft_table4_paper"]["status"] == "certified"
     assert summary["certificates"]["qft_table4_physical"]["status"] != "certified"
@@ -23,6 +27,8 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     row = next(r for r in summary["roa"] if r["certificate"].startswith("Table 3 coverage, P(theta) designed"))
     assert row["proof"] and row["max_step_m"] >= 0.005 and not any(row["fig2_steps"].values())
     report = (out / "report.md").read_text()
+    assert "CONSTANT parameters only" in report and "also hold for time-varying ones" in report
+    assert "incomplete:" not in report
     for heading in ("## Verdict", "## Audit of the paper", "## Certificates", "## Coverage of Table 3",
                     "## Monte Carlo over Table 3", "## Region of attraction", "## Figures"):
         assert heading in report

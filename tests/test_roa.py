@@ -6,6 +6,7 @@ moves the right way when P is perturbed. The analytic case (diagonal P) has a cl
 form stated next to it. Monte Carlo: reduced-model trajectories (hsim.simulate) started
 inside the certified sublevel set never leave it and V = e^T P e does not increase.
 """
+import dataclasses
 import json
 import math
 import warnings
@@ -189,7 +190,7 @@ def test_paper_preset_is_not_a_proof():
 
 def test_model_check_catches_tampered_ranges(box_design, tmp_path):
     cert = box_design.certificate
-    tampered = SimpleNamespace(**{**cert.__dict__, "ranges": {**cert.ranges, "k": [20e3, 40e3]}})
+    tampered = dataclasses.replace(cert, ranges={**cert.ranges, "k": [20e3, 40e3]})
     an = analyze(tampered)
     assert not an.proof and any("model check failed" in r for r in an.reasons)
     assert not an.report(0.001)["certified"]
@@ -205,7 +206,7 @@ def test_saved_certificate_round_trip(box_design, box_file):
 
 def test_unverified_certificate_is_not_a_proof(box_design):
     cert = box_design.certificate
-    bad = SimpleNamespace(**{**cert.__dict__, "status": "unverified", "reason": "test"})
+    bad = dataclasses.replace(cert, status="unverified", reason="test")
     an = analyze(bad)
     assert not an.proof and not an.report(0.001)["certified"]
 
@@ -238,9 +239,13 @@ class _Cover:
     kind = "pdlf-cover"
     preset = "physical"
     status = "certified"
+    reason = ""
 
     def __init__(self, boxes, region, ranges, coverage=1.0):
+        from hsim.params import nominal
+
         self.boxes, self.sector, self.ranges, self.coverage = boxes, region, ranges, coverage
+        self.base = nominal()
 
     def box_of(self, theta):
         for b in self.boxes:

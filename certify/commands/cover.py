@@ -2,11 +2,14 @@
 
 Exit codes: ``cover`` 0 if the whole box is certified (coverage 1 and every box
 re-verified), 1 otherwise; ``eval`` 0 if theta lies in a certified box, 1 if it lies
-in a refuted / undecided / pending box; 2 for bad input (both).
+in a refuted / undecided / pending box; 2 for bad input (both); ``cover`` 130 if interrupted (Ctrl-C:
+the resume hint on stderr and, with ``--json``, ``{"status": "interrupted", ...}`` on stdout).
 """
 from __future__ import annotations
 
+import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +36,9 @@ def register(subparsers) -> None:
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="use an existing Dask scheduler")
     p.add_argument("--min-width", type=float, default=None,
                    help="do not split a dimension narrower than this fraction of its range (default 1/32)")
+    p.add_argument("--max-boxes", type=int, default=None, metavar="N",
+                   help="count budget: at most N box solves in the file (resumed ones included); the result then "
+                        "does not depend on the machine's speed")
     p.add_argument("--time-budget", type=float, default=None,
                    help="seconds after which unfinished boxes are left pending and the run stops "
                         "(resumable; default 210; <= 0: none)")
@@ -81,7 +87,7 @@ def _settings(args) -> tuple[dict, dict]:
     run = {}
     if args.config:
         t = config_from_toml(args.config)
-        for key in ("out", "workers", "time_budget", "plot"):
+        for key in ("out", "workers", "time_budget", "max_boxes", "plot"):
             if key in t:
                 run[key] = t.pop(key)
         cfg.update(t)
@@ -102,7 +108,7 @@ def _settings(args) -> tuple[dict, dict]:
         if key not in cfg and val is not None:
             cfg[key] = val
     for key, val in (("out", args.out), ("workers", args.workers), ("time_budget", args.time_budget),
-                     ("plot", args.plot)):
+                     ("max_boxes", args.max_boxes), ("plot", args.plot)):
         if val is not None:
             run[key] = val
     run.setdefault("workers", _DEFAULTS["workers"])
@@ -131,20 +137,28 @@ def cmd_cover(args) -> int:
     cfg = CoverConfig.make(ranges, **cfg_kw)
     budget = run["time_budget"]
     budget = None if budget is None or budget <= 0 else float(budget)
-    res = run_cover(cfg, run["out"], workers=int(run["workers"]), scheduler=args.scheduler, time_budget=budget,
-                    progress=not args.no_progress and not args.json, restart=args.restart,
-                    plot=None if args.no_plot else run["plot"])
-    from certify.cover import load_cover
+    mb = run.get("max_boxes")
+    if mb is not None and (isinstance(mb, bool) or not isinstance(mb, int) or mb < 1):
+        raise ValueError(f"`--max-boxes` must be an integer >= 1 (box solves), got {mb!r}")
+    try:
+        res = run_cover(cfg, run["out"], workers=int(run["workers"]), scheduler=args.scheduler, time_budget=budget,
+                        max_boxes=mb, progress=not args.no_progress and not args.json, restart=args.restart,
+                        plot=None if args.no_plot else run["plot"])
+    except KeyboardInterrupt:
+        return _interrupted(args, run["out"])
+    from certify.cover import incomplete_note, load_cover
     cert = load_cover(res.path)
     c = cert.counts
     decays = [b.decay_rate for b in cert.boxes if b.status == "certified"]
     out = dict(res.to_dict(), status=cert.status, reason=cert.reason, preset=cfg.preset,
                config=cfg.to_dict(), plot=None if args.no_plot else run["plot"],
-               decay_rate_min=min(decays) if decays else None, decay_rate_max=max(decays) if decays else None)
+               decay_rate_min=min(decays) if decays else None, decay_rate_max=max(decays) if decays else None,
+               incomplete=incomplete_note(res.stopped_by), scope=cert.scope())
     text = (f"certify cover ({cfg.preset}, {ranges}): {100 * cert.coverage:.4g} % of the volume certified "
             f"({c['certified']} certified / {c['refuted']} refuted / {c['undecided']} undecided / "
             f"{c['pending']} pending boxes; {c['lmi_solves']} LMI solves; {res.seconds:.1f} s, workers = {res.workers})"
             + (f"; min certified decay rate {min(decays):.4g} 1/s" if decays else "")
+            + (f"\n{out['incomplete']}" if out["incomplete"] else "")
             + f"\nstatus {cert.status}{': ' + cert.reason if cert.reason else ''}; wrote {res.path}"
             + ("" if args.no_plot else f", {run['plot']}"))
     if cfg.roa_step is not None:
@@ -157,6 +171,16 @@ def cmd_cover(args) -> int:
                  f"(largest certified step {1e3 * out['roa']['max_step']:.4g} mm, exact; proof: {an.proof})")
     emit(args, out, text)
     return 0 if (cert.status == "certified" and cert.coverage == 1.0) else 1
+
+
+def _interrupted(args, out) -> int:
+    """Ctrl-C during a coverage run: the resume hint on stderr, ``{"status": "interrupted"}`` with --json; 130."""
+    msg = (f"the boxes written to {out} so far are kept (the file is rewritten every few seconds); run the same "
+           "command again to resume")
+    print(f"interrupted: {msg}", file=sys.stderr)
+    if getattr(args, "json", False):
+        print(json.dumps({"status": "interrupted", "command": "cover", "message": msg, "out": str(out)}))
+    return 130
 
 
 def cmd_eval(args) -> int:

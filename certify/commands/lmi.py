@@ -189,31 +189,8 @@ def cmd_lmi(args):
 # ---------------------------------------------------------------------------
 # certify verify / show
 
-#: certify modules that never register certificate kinds (not imported by :func:`_import_kind_modules`).
-_NOT_KIND_MODULES = {"cli", "commands", "audit"}
-
-
-def _import_kind_modules() -> None:
-    """Import the certify modules, so that every kind they register with certify.certificate is known.
-
-    Kinds are registered when their module is imported; a file of a kind whose
-    module nobody imported yet would otherwise load as "unknown kind".
-    """
-    import importlib
-    import pkgutil
-
-    import certify
-
-    for info in pkgutil.iter_modules(certify.__path__):
-        if info.name.startswith("_") or info.name in _NOT_KIND_MODULES:
-            continue
-        try:
-            importlib.import_module(f"certify.{info.name}")
-        except ImportError:
-            continue
-
-
-def _load_once(path):
+def _load(path):
+    """:func:`certify.certificate.load` (which rebuilds the model and re-verifies exactly), every kind."""
     from certify.certificate import load
 
     try:
@@ -224,32 +201,25 @@ def _load_once(path):
         raise ValueError(f"`FILE` {str(path)!r} is not a readable certificate file: {exc}") from None
 
 
-def _load(path):
-    """:func:`certify.certificate.load` (which re-verifies exactly), generic over registered kinds."""
-    try:
-        return _load_once(path)
-    except ValueError as exc:
-        if "unknown certificate kind" not in str(exc):
-            raise
-    _import_kind_modules()
-    return _load_once(path)
-
-
 def cmd_verify(args):
     cert = _load(args.file)
-    res = {"file": str(args.file), "kind": getattr(cert, "kind", None), "status": cert.status,
-           "certified": cert.status == "certified", "reason": getattr(cert, "reason", ""),
-           "min_eig_P": _num(getattr(cert, "min_eig_P", None)),
-           "max_vertex_eig": _num(getattr(cert, "max_vertex_eig", None)),
-           "decay_rate": _num(getattr(cert, "decay_rate", None)),
-           "model": getattr(cert, "model", None), "preset": getattr(cert, "preset", None)}
-    ver = getattr(cert, "verification", None)
-    if ver is not None and hasattr(ver, "to_dict"):
-        res["verification"] = ver.to_dict()
+    res = {"file": str(args.file), "kind": cert.kind, "status": cert.status,
+           "certified": cert.status == "certified", "reason": cert.reason,
+           "min_eig_P": _num(cert.min_eig_P), "max_vertex_eig": _num(cert.max_vertex_eig),
+           "decay_rate": _num(cert.decay_rate), "model": cert.model, "preset": cert.preset,
+           "scope": cert.scope()}
+    if cert.kind == "pdlf-cover":
+        res["coverage"] = float(cert.coverage)
+    if cert.verification is not None:
+        res["verification"] = cert.verification.to_dict()
     text = [f"{args.file}: {cert.status} (kind {res['kind']}, model {res['model']}, preset {res['preset']})"]
-    if res["certified"]:
+    if cert.status == "certified":
         text.append(f"  exact re-verification passed; decay rate {_fmt(res['decay_rate'])} 1/s, "
                     f"min eig P {_fmt(res['min_eig_P'])}, max eig(A^T P + P A) {_fmt(res['max_vertex_eig'])}")
+        text.append(f"  proven: {res['scope']['claim']}")
+    elif cert.status == "partial":
+        text.append(f"  NOT certified as a whole: {cert.reason}")
+        text.append(f"  proven (certified boxes only): {res['scope']['claim']}")
     else:
         text.append(f"  not certified: {res['reason'] or '(no reason recorded)'}")
         text.append(f"  min eig P {_fmt(res['min_eig_P'])}, max eig(A^T P + P A) {_fmt(res['max_vertex_eig'])}")

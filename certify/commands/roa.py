@@ -43,7 +43,10 @@ def _text(an, rep, path, x_pd) -> str:
         if b:
             lines.append(f"  binding face: {b['face']} at k = {b['theta'].get('k'):g} N/m, "
                          f"P_s = {b['theta'].get('Ps'):g} Pa ({b['box']})")
-    lines.append(f"largest certified step: {rep['max_step']:.6g} m (negative direction {rep['max_step_negative']:.6g} m;"
+    label = ("largest certified step" if an.coverage >= 1.0 else
+             f"largest step certified over the certified boxes only (volume fraction {an.coverage:.6g} of the box; "
+             f"NOT for the whole box)")
+    lines.append(f"{label}: {rep['max_step']:.6g} m (negative direction {rep['max_step_negative']:.6g} m;"
                  f" no centred quadratic sublevel set can exceed {rep['quadratic_bound']:.6g} m)")
     if x_pd is None:
         lines.append(f"  c* at that step = {_g(rep['c_star'])}, V(e0) = {_g(rep['V0'])}"
