@@ -159,8 +159,9 @@ class Certificate:
                  "single-rod": "open-loop single-rod actuator, T-S form (Eqs. 25-30)",
                  "alleyne": "case study 1 (Alleyne & Liu, Eq. 36)",
                  "haptic": "case study 2 (haptic loop, Eqs. 40-49)"}.get(b, f"unknown model {self.model!r}")
+        rec = "recorded fixed parameters and controller" if b == "qft" else "recorded parameters"
         claim = (f"V(e) = e^T P e with dV/dt <= -2 alpha V, alpha = {rate:.6g} 1/s, along the {model} with the "
-                 f"recorded fixed parameters and controller, for every parameter vector in the box (constant or "
+                 f"{rec}, for every parameter vector in the box (constant or "
                  f"time-varying: one P for every vertex), while the state stays in the validity region {reg}")
         if self.preset == "paper":
             claim += ("; NOTE: the paper preset's printed sector values do not bound the physical z1, z2, so this "

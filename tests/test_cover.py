@@ -255,6 +255,16 @@ def test_partial_file_in_every_command(small_run, tmp_path, capsys):
     assert cli_main(["roa", str(p)]) == 1
     text = capsys.readouterr().out
     assert "over the certified boxes only" in text and "largest certified step:" not in text
+    # the Monte Carlo cross-check uses the proven boxes of a partial file, and only those
+    import hsim.montecarlo as mc
+
+    certs = mc.CertificateSet.from_paths([p])
+    pending = next(b for b in c.boxes if b.status == "pending")
+    proven = next(b for b in c.boxes if b.status == "certified")
+    theta = {n: [0.5 * sum(pending.bounds[n]), 0.5 * sum(proven.bounds[n])] for n in hp.UNCERTAIN}
+    out = mc.simulate_checked(theta, 0.01, certificates=certs, t_end=0.2, n_eval=201)
+    assert list(out["verdict"]) == [mc.V_UNCERT, mc.V_DECREASING]
+    assert list(out["cert_id"]) == [-1, 0]
 
 
 def _finished(path):
