@@ -577,14 +577,11 @@ def haptic_checks(params=CASE2) -> list[dict]:
 
 def _sqrt_extremes_balls(ps_values, f):
     """Balls containing the max and min of :func:`_sqrt_extremes` (same candidates, ball arithmetic)."""
-    from .rigorous import ball, bsqrt
+    from .rigorous import ball, bmax, bmin, bsqrt
 
-    fb = ball(f)
-    vals = [bsqrt(ball(Ps) - s * (a * fb * ball(Ps)), "P_s - sgn x") for Ps, a, s in _sqrt_points(ps_values)]
-    hi, lo = vals[0], vals[0]
-    for v in vals[1:]:
-        hi, lo = hi.max(v), lo.min(v)
-    return hi, lo
+    fb = ball(f, "pl_frac")
+    vals = [bsqrt(ball(Ps, "Ps") - s * (a * fb * ball(Ps, "Ps")), "P_s - sgn x") for Ps, a, s in _sqrt_points(ps_values)]
+    return bmax(vals), bmin(vals)
 
 
 def enclosure(model: VertexModel) -> np.ndarray:

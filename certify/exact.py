@@ -61,6 +61,8 @@ import numpy as np
 import scipy.linalg
 
 __all__ = [
+    "floor_float",
+    "ceil_float",
     "rounding_margins",
     "to_fraction_matrix",
     "symmetrize_exact",
@@ -149,6 +151,24 @@ def to_fraction_matrix(M, *, name="M"):
     """
     arr = _as_float_square(name, M)
     return [[Fraction(float(x)) for x in row] for row in arr]
+
+
+def floor_float(x: Fraction) -> float:
+    """Largest float64 ``<= x`` (``x`` a Fraction or int)."""
+    x = Fraction(x)
+    f = float(x)
+    if Fraction(f) > x:
+        f = math.nextafter(f, -math.inf)
+    return f
+
+
+def ceil_float(x: Fraction) -> float:
+    """Smallest float64 ``>= x``."""
+    x = Fraction(x)
+    f = float(x)
+    if Fraction(f) < x:
+        f = math.nextafter(f, math.inf)
+    return f
 
 
 def symmetrize_exact(P):

@@ -368,7 +368,7 @@ def check_sector_box(sbox: SectorBox, *, base=None, ps_min=None) -> str:
     ``region.xp`` and the stationary point; paper: the printed Eq. 61 numbers read as
     both decimals and binary64 values); each float end must bound its ball exactly.
     """
-    from .rigorous import ball, ball_params, lower_fraction, precision, upper_fraction
+    from .rigorous import ball, ball_params, bmax, bmin, lower_fraction, precision, upper_fraction
 
     base = _hp.nominal() if base is None else base
     with precision():
@@ -388,12 +388,7 @@ def check_sector_box(sbox: SectorBox, *, base=None, ps_min=None) -> str:
             if lo < z2_stationary_point(base) < hi:
                 xs.append(z2_stationary_point(bb))
             s2 = [_z2_ball(bb, x, ball(1)) for x in xs]
-            rng = []
-            for vals in (s1, s2):
-                a, b = vals[0], vals[0]
-                for v in vals[1:]:
-                    a, b = a.min(v), b.max(v)
-                rng.append((a, b))
+            rng = [(bmin(vals), bmax(vals)) for vals in (s1, s2)]
     for k, name in enumerate(sbox.names):
         if not (Fraction(sbox.lo[k]) <= lower_fraction(rng[k][0]) and Fraction(sbox.hi[k]) >= upper_fraction(rng[k][1])):
             return (f"sector interval of `{name}` [{sbox.lo[k]!r}, {sbox.hi[k]!r}] does not contain the exact range "
@@ -606,18 +601,14 @@ def phi_of_theta(theta: Mapping, model: PolyModel) -> dict:
     return out
 
 
-def _hull(x) -> tuple:
-    """Exact rationals ``(lo, hi)`` holding the binary value of the float x and its shortest decimal repr."""
-    b, d = Fraction(float(x)), Fraction(repr(float(x)))
-    return min(b, d), max(b, d)
-
-
 def _contains_exact(coord, plo, phi_hi, tlo, thi, Pr) -> bool:
     """Exact check that the phi interval ``[plo, phi_hi]`` contains phi([tlo, thi]).
 
     The theta ends (and ``Pr``) are read both as binary64 values and as their shortest
-    decimals (:func:`_hull`), like the parameters of :mod:`certify.rigorous`.
+    decimals (:func:`certify.rigorous.decimal_hull`), like the parameters of :mod:`certify.rigorous`.
     """
+    from .rigorous import decimal_hull as _hull
+
     F = Fraction
     a, b = F(plo), F(phi_hi)
     x, y = _hull(tlo)[0], _hull(thi)[1]

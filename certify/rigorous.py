@@ -30,8 +30,10 @@ from fractions import Fraction
 import numpy as np
 from flint import arb, ctx
 
-__all__ = ["PREC", "ball", "ball_params", "bsqrt", "upper_fraction", "lower_fraction", "radius_about",
-           "radius_matrix", "ball_array", "precision"]
+from .exact import ceil_float
+
+__all__ = ["PREC", "ball", "ball_params", "bsqrt", "bmax", "bmin", "decimal_hull", "upper_fraction",
+           "lower_fraction", "radius_about", "radius_matrix", "ball_array", "precision"]
 
 #: Working precision of the ball computations [bits].
 PREC = 256
@@ -48,10 +50,11 @@ def precision(bits: int = PREC):
         ctx.prec = old
 
 
-def ball(x) -> arb:
+def ball(x, name: str = "value") -> arb:
     """The ball holding both the exact binary value of ``float(x)`` and its shortest decimal ``repr``.
 
     Integers and :class:`~fractions.Fraction` are exact; an ``arb`` is returned as is.
+    ``name`` names the quantity in error messages.
 
     Raises
     ------
@@ -61,7 +64,7 @@ def ball(x) -> arb:
     if isinstance(x, arb):
         return x
     if isinstance(x, bool):
-        raise ValueError(f"expected a real number, got {x!r}")
+        raise ValueError(f"`{name}` must be a real number, got {x!r}")
     if isinstance(x, (int, np.integer)):
         return arb(int(x))
     if isinstance(x, Fraction):
@@ -69,12 +72,35 @@ def ball(x) -> arb:
     try:
         v = float(x)
     except (TypeError, ValueError):
-        raise ValueError(f"expected a real number, got {x!r}") from None
+        raise ValueError(f"`{name}` must be a real number, got {x!r}") from None
     if not math.isfinite(v):
-        raise ValueError(f"expected a finite real number, got {x!r}")
+        raise ValueError(f"`{name}` must be finite, got {x!r}")
     b = arb(v)
     d = arb(repr(v))
     return b if d.is_exact() and d == b else b.union(d)
+
+
+def decimal_hull(x) -> tuple:
+    """Exact rationals ``(lo, hi)`` holding the binary value of the float ``x`` and its shortest decimal
+    (the rational counterpart of :func:`ball`)."""
+    b, d = Fraction(float(x)), Fraction(repr(float(x)))
+    return min(b, d), max(b, d)
+
+
+def bmax(vals) -> arb:
+    """A ball containing the maximum of the values of a non-empty sequence of balls."""
+    out = vals[0]
+    for v in vals[1:]:
+        out = out.max(v)
+    return out
+
+
+def bmin(vals) -> arb:
+    """A ball containing the minimum of the values of a non-empty sequence of balls."""
+    out = vals[0]
+    for v in vals[1:]:
+        out = out.min(v)
+    return out
 
 
 def bsqrt(x: arb, what: str = "argument") -> arb:
@@ -91,7 +117,7 @@ class _BallParams:
         fields = params.to_dict() if hasattr(params, "to_dict") else dict(vars(params))
         for k, v in fields.items():
             if isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool):
-                setattr(self, k, ball(v))
+                setattr(self, k, ball(v, k))
         if hasattr(self, "A") and hasattr(self, "alpha"):
             self.A1 = self.A
             self.A2 = self.alpha * self.A
@@ -136,14 +162,6 @@ def lower_fraction(a) -> Fraction:
     return _exact(a.lower())
 
 
-def _ceil_float(q: Fraction) -> float:
-    """The smallest float64 >= q (q >= 0)."""
-    f = float(q)
-    while Fraction(f) < q:
-        f = math.nextafter(f, math.inf)
-    return f
-
-
 def radius_about(b, center: float) -> float:
     """A float64 ``r >= sup |x - center|`` over the ball ``b`` (0 iff ``b`` is the exact point ``center``)."""
     c = float(center)
@@ -152,7 +170,7 @@ def radius_about(b, center: float) -> float:
     b = ball(b)
     with precision():
         d = abs(b - arb(c))
-    return _ceil_float(upper_fraction(d))
+    return ceil_float(upper_fraction(d))
 
 
 def radius_matrix(balls, centers) -> np.ndarray:

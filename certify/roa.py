@@ -104,7 +104,7 @@ from hsim import params as _hp
 from hsim.controller import Controller as _Controller
 from hsim.controller import qft as _qft
 
-from .exact import to_fraction_matrix, verify_cqlf
+from .exact import ceil_float, floor_float, to_fraction_matrix, verify_cqlf
 from .sector import Region
 
 __all__ = [
@@ -142,24 +142,6 @@ NOT_A_PROOF = "NOT A PROOF: the paper preset uses sector values that are not val
 # ---------------------------------------------------------------------------
 # exact helpers
 # ---------------------------------------------------------------------------
-def floor_float(x: Fraction) -> float:
-    """Largest float64 ``<= x`` (``x`` a Fraction or int)."""
-    x = Fraction(x)
-    f = float(x)
-    if Fraction(f) > x:
-        f = math.nextafter(f, -math.inf)
-    return f
-
-
-def ceil_float(x: Fraction) -> float:
-    """Smallest float64 ``>= x``."""
-    x = Fraction(x)
-    f = float(x)
-    if Fraction(f) < x:
-        f = math.nextafter(f, math.inf)
-    return f
-
-
 def exact_inverse(M) -> list:
     """Exact inverse of a nonsingular rational matrix (Gauss-Jordan in :class:`fractions.Fraction`).
 

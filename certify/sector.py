@@ -640,20 +640,6 @@ def _z2_ball(bb, xp, beta):
     return z2.py_func(xp, beta, bb.V01, bb.V02, bb.A1, bb.A2)[0]
 
 
-def _bmax(vals):
-    out = vals[0]
-    for v in vals[1:]:
-        out = out.max(v)
-    return out
-
-
-def _bmin(vals):
-    out = vals[0]
-    for v in vals[1:]:
-        out = out.min(v)
-    return out
-
-
 def sector_enclosure(ranges, region: Region = Region(), *, base=None, preset: str = "physical") -> dict:
     """Balls containing the sector bounds g1, g2, h1, h2 of :func:`sector_bounds`, computed rigorously.
 
@@ -673,7 +659,7 @@ def sector_enclosure(ranges, region: Region = Region(), *, base=None, preset: st
     ValueError
         As :func:`sector_bounds`, and a square-root argument that is not certainly positive.
     """
-    from .rigorous import ball, ball_params, precision
+    from .rigorous import ball, ball_params, bmax, bmin, precision
 
     if preset not in PRESETS:
         raise ValueError(f"`preset` must be one of {PRESETS}, got {preset!r}")
@@ -689,4 +675,4 @@ def sector_enclosure(ranges, region: Region = Region(), *, base=None, preset: st
         xstar = z2_stationary_point(bb)        # the same formula, in balls
         xs = [xstar if x is None else ball(x) for x in _z2_points(base, region.xp)]
         h = [_z2_ball(bb, x, ball(beta)) for beta in _unique(box["beta"]) for x in xs]
-        return {"g1": _bmax(g), "g2": _bmin(g), "h1": _bmax(h), "h2": _bmin(h)}
+        return {"g1": bmax(g), "g2": bmin(g), "h1": bmax(h), "h2": bmin(h)}

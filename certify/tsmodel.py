@@ -378,8 +378,7 @@ def qft_vertices(ranges="table4", *, preset: str = "physical", region: Region = 
     """
     base = _hp.nominal() if base is None else base
     ctrl = _qft() if controller is None else controller
-    Ac, Bc, Cc, Dc = (np.asarray(ctrl.A, float), np.asarray(ctrl.B, float).ravel(),
-                      np.asarray(ctrl.C, float).ravel(), float(np.asarray(ctrl.D, float).ravel()[0]))
+    Ac, Bc, Cc, Dc = _controller_mats(ctrl)
     nc = Ac.shape[0]
     if np.linalg.matrix_rank(Ac) < nc:
         raise ValueError("controller `A` must be nonsingular (no integrator): the equilibrium of Eq. 64 "
@@ -515,7 +514,7 @@ def enclosure(model: VertexModel) -> np.ndarray:
     -------
     (r, n, n) ndarray of ``flint.arb`` (object dtype), in rho order.
     """
-    from .rigorous import ball, ball_array, ball_params, precision
+    from .rigorous import ball_params, precision
     from .sector import sector_enclosure
 
     if model.model not in ("qft", "single-rod"):
@@ -525,10 +524,7 @@ def enclosure(model: VertexModel) -> np.ndarray:
         bb = ball_params(model.base)
         prem = _premise_balls(model, sb)
         if model.model == "qft":
-            ctrl = model.controller
-            mats = (ball_array(ctrl.A), ball_array(np.asarray(ctrl.B, float).ravel()),
-                    ball_array(np.asarray(ctrl.C, float).ravel()), ball(float(np.asarray(ctrl.D).ravel()[0])))
-            consts = _qft_consts(bb, mats, object)
+            consts = _qft_consts(bb, _controller_mats(model.controller, balls=True), object)
         out = []
         for idx in itertools.product((0, 1), repeat=len(prem)):
             val = {sym: pair[i] for (sym, pair), i in zip(prem, idx)}

@@ -17,7 +17,6 @@ import h5py
 import numpy as np
 import pytest
 
-import certify
 from certify import pdlf, rigorous
 from certify.certificate import load, save
 from certify.exact import verify_cqlf
