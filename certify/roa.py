@@ -757,19 +757,26 @@ class RoaAnalysis:
 
 
 def _rebuild_check(cert, base, controller):
-    """The model check of :func:`certify.rebuild.check` (the vertices are what the recipe builds) and,
-    for a given base / controller, that they are the recorded ones."""
+    """The model check of :func:`certify.rebuild.check` (the vertices are what the recipe builds), for a
+    given base / controller that they are the recorded ones, and the exact check of P (Eq. 32 with the
+    rounding margin) on those vertices - an in-memory certificate is never taken on its word."""
     from .certificate import loop_mismatch
     from .rebuild import check
 
-    _, _, why = check(cert)
+    _, radius, why = check(cert)
     if why:
         return False, why
     diff = loop_mismatch(cert, base, controller)
     if diff:
         return False, "the given loop differs from the certificate's: " + "; ".join(diff)
+    try:
+        ver = verify_cqlf(cert.P, cert.vertices, symmetrize=False, radius=radius)
+    except ValueError as exc:
+        return False, f"P cannot be checked: {exc}"
+    if not ver.ok:
+        return False, f"P fails the exact check with the rounding margin: {ver.reason}"
     return True, ("vertices rebuilt from the recorded recipe (box, region, preset, base, controller) match bit for "
-                  "bit")
+                  "bit; P re-verified exactly (Eq. 32, rounding margin)")
 
 
 def analyze(cert, *, base=None, controller=None) -> RoaAnalysis:
@@ -847,6 +854,8 @@ def _analyze_cover(cover, *, base=None, source=""):
     notes.append(f"base parameters: {how} (A = {base.A!r} m^2, P_r = {base.Pr!r} Pa)")
     ranges = _ordered(cover.ranges)
     preset = str(cover.preset)
+    if not getattr(cover, "verified", False):
+        reasons.append("coverage certificate was not re-verified (load it with certify.load)")
     if cover.status != "certified":
         reasons.append(f"coverage certificate status is {cover.status!r}" + (f" ({cover.reason})" if cover.reason
                                                                                else ""))

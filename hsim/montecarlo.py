@@ -353,6 +353,15 @@ class CertificateSet:
             if not usable:
                 raise ValueError(f"certificate {p or '?'} has status {c.status!r}, not 'certified'"
                                  f" ({c.reason}); it cannot be used for the Lyapunov check")
+            # the status must come from the exact check (certify.load / certify_cqlf), not be set by hand
+            if c.kind == "pdlf-cover":
+                verified = bool(getattr(c, "verified", False))
+            else:
+                v = getattr(c, "verification", None)
+                verified = v is not None and bool(v.ok)
+            if not verified:
+                raise ValueError(f"certificate {p or '?'} says {c.status!r} but was not exactly verified (load it "
+                                 "with certify.load); it cannot be used for the Lyapunov check")
 
     @classmethod
     def from_paths(cls, paths):

@@ -233,3 +233,22 @@ def test_scope_names_the_set_and_the_parameter_kind(table4):
     assert s["parameters"] == "constant or time-varying" and s["set"]["k"] == [20e3, 36e3]
     assert "validity region" in s["claim"] and "not about the actuator" in s["claim"]
     assert math.isfinite(load(table4).decay_rate)
+
+
+def test_a_hand_made_certified_object_is_never_taken_on_its_word(table4):
+    # status "certified" set by hand, not by the exact check: the Monte Carlo refuses it and the ROA
+    # analysis re-verifies P exactly (a P edited after loading is caught)
+    import dataclasses
+
+    import hsim.montecarlo as mc
+    from certify.roa import analyze
+
+    good = load(table4)
+    forged = dataclasses.replace(good, verification=None)
+    with pytest.raises(ValueError, match="was not exactly verified"):
+        mc.CertificateSet([forged])
+    assert mc.CertificateSet([good]).certs == [good]
+    bad_P = dataclasses.replace(good, P=-good.P)
+    an = analyze(bad_P)
+    assert not an.proof and any("fails the exact check" in r for r in an.reasons)
+    assert "P re-verified exactly" in " ".join(analyze(good).notes)

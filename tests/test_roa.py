@@ -240,6 +240,7 @@ class _Cover:
     preset = "physical"
     status = "certified"
     reason = ""
+    verified = True
 
     def __init__(self, boxes, region, ranges, coverage=1.0):
         from hsim.params import nominal
