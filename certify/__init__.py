@@ -14,12 +14,12 @@ analyze_roa(cert)          certified region of attraction: exact c*, largest cer
 design_roa(ranges)         an LMI that chooses P for the largest certified step
 cover.run_cover(cfg, out)  parameter-dependent certificates over a partition of a box (Dask)
 """
-from .certificate import Certificate, load, save
-from .exact import verify_cqlf
-from .lmi import certify_cqlf, solve_cqlf
-from .sector import Region, sector_bounds
-from .tsmodel import VertexModel, qft_vertices
-from .roa import analyze as analyze_roa, design_roa
+from certify.certificate import Certificate, load, save
+from certify.exact.checks import verify_cqlf
+from certify.lmi import certify_cqlf, solve_cqlf
+from certify.model.sector import Region, sector_bounds
+from certify.model.tsmodel import VertexModel, qft_vertices
+from certify.roa import analyze as analyze_roa, design_roa
 
 __all__ = ["Certificate", "load", "save", "verify_cqlf", "certify_cqlf", "solve_cqlf", "Region",
            "sector_bounds", "VertexModel", "qft_vertices", "analyze_roa", "design_roa"]

@@ -21,21 +21,21 @@ numbers. ``rel_diff`` is ``(paper - recomputed) / recomputed``.
 Every number comes from the modules that own it - this module recomputes no
 formula:
 
-* sector bounds, Eqs. 21, 22, 61: :func:`certify.sector.compare_presets`
-  (which runs :func:`~certify.sector.eq21_check` and
-  :func:`~certify.sector.eq61_check`);
-* case 1: :func:`certify.cases.alleyne_check`, :func:`~certify.cases.alleyne_vertices`;
-* case 2: :func:`certify.cases.haptic_checks`, :func:`~certify.cases.haptic_audit`,
-  :func:`~certify.cases.haptic_vertices`;
-* printed matrices: :data:`certify.cases.PRINTED_P`;
-* controller: :func:`hsim.controller.qft` (Eq. 53), :func:`hsim.controller.qft_printed` (Eq. 55);
-* vertex models: :func:`certify.tsmodel.qft_vertices`, memberships
-  :func:`certify.tsmodel.memberships`, spectral abscissae :func:`certify.tsmodel.vertex_eigs`;
+* sector bounds, Eqs. 21, 22, 61: :func:`certify.model.sector.compare_presets`
+  (which runs :func:`~certify.model.sector.eq21_check` and
+  :func:`~certify.model.sector.eq61_check`);
+* case 1: :func:`certify.model.cases.alleyne_check`, :func:`~certify.model.cases.alleyne_vertices`;
+* case 2: :func:`certify.model.cases.haptic_checks`, :func:`~certify.model.cases.haptic_audit`,
+  :func:`~certify.model.cases.haptic_vertices`;
+* printed matrices: :data:`certify.model.cases.PRINTED_P`;
+* controller: :func:`hsim.model.controller.qft` (Eq. 53), :func:`hsim.model.controller.qft_printed` (Eq. 55);
+* vertex models: :func:`certify.model.tsmodel.qft_vertices`, memberships
+  :func:`certify.model.tsmodel.memberships`, spectral abscissae :func:`certify.model.tsmodel.vertex_eigs`;
 * LMIs: :func:`certify.lmi.certify_cqlf` (every "certified" passed
-  :func:`certify.exact.verify_cqlf`);
+  :func:`certify.exact.checks.verify_cqlf`);
 * printed matrices are checked exactly: symmetry by exact comparison, positive
-  definiteness by :func:`certify.exact.is_positive_definite_exact` (exact
-  ``L D L^T`` pivots), vertex LMIs by :func:`certify.exact.verify_cqlf`, in SI
+  definiteness by :func:`certify.exact.checks.is_positive_definite_exact` (exact
+  ``L D L^T`` pivots), vertex LMIs by :func:`certify.exact.checks.verify_cqlf`, in SI
   coordinates. Float eigenvalues are reported as detail only.
 
 The only number computed here is the reporting estimate of Eq. 32's reach
@@ -54,16 +54,16 @@ import numpy as np
 
 from hsim.io import plain as _plain_io, write_text_atomic
 
-from hsim import params as _hp
-from hsim.controller import qft as _qft
-from hsim.controller import qft_printed as _qft_printed
+from hsim.model import params as _hp
+from hsim.model.controller import qft as _qft
+from hsim.model.controller import qft_printed as _qft_printed
 
-from .cases import (CASE1, PRINTED_HAPTIC, PRINTED_P, alleyne_check, alleyne_vertices, haptic_audit,
+from certify.model.cases import (CASE1, PRINTED_HAPTIC, PRINTED_P, alleyne_check, alleyne_vertices, haptic_audit,
                     haptic_checks, haptic_vertices)
-from .exact import is_positive_definite_exact, to_fraction_matrix, verify_cqlf
-from .lmi import certify_cqlf
-from .sector import Region, compare_presets
-from .tsmodel import memberships, qft_vertices, vertex_eigs
+from certify.exact.checks import is_positive_definite_exact, to_fraction_matrix, verify_cqlf
+from certify.lmi import certify_cqlf
+from certify.model.sector import Region, compare_presets
+from certify.model.tsmodel import memberships, qft_vertices, vertex_eigs
 
 __all__ = ["run_audit", "collect_findings", "render_markdown", "SECTIONS"]
 
@@ -155,11 +155,11 @@ def _lmi_check(P, vertices):
     ver = verify_cqlf(P, vertices, symmetrize=False)
     n_ok = sum(bool(v) for v in ver.vertex_ok)
     if ver.ok:
-        return True, (f"certify.exact.verify_cqlf: all {ver.n_vertices} vertex LMIs hold exactly "
+        return True, (f"certify.exact.checks.verify_cqlf: all {ver.n_vertices} vertex LMIs hold exactly "
                       f"(float max eig(A^T P + P A) = {_g(ver.max_vertex_eig)})")
     if ver.reason.startswith("P is not"):
-        return False, f"certify.exact.verify_cqlf: {ver.reason}; the vertex LMIs cannot hold"
-    return False, (f"certify.exact.verify_cqlf: fails, {n_ok}/{ver.n_vertices} vertices pass; first failure "
+        return False, f"certify.exact.checks.verify_cqlf: {ver.reason}; the vertex LMIs cannot hold"
+    return False, (f"certify.exact.checks.verify_cqlf: fails, {n_ok}/{ver.n_vertices} vertices pass; first failure "
                    f"{ver.reason}; float max eig(A^T P + P A) = {_g(ver.max_vertex_eig)}")
 
 
@@ -170,7 +170,7 @@ def _matrix_findings(col, section, item, P, cases):
             "exact entrywise comparison P == P^T" + ("" if sym else ": not symmetric"))
     pd, piv = _exact_pd(P)
     col.add(section, item, "positive definite", pd,
-            f"certify.exact.is_positive_definite_exact: exact LDL^T pivots {', '.join(_g(p, 5) for p in piv)}"
+            f"certify.exact.checks.is_positive_definite_exact: exact LDL^T pivots {', '.join(_g(p, 5) for p in piv)}"
             + ("" if pd else f" (pivot {len(piv)} <= 0)") + f"; float eigenvalues {_eigs_text(P)}")
     for check, vertices in cases:
         ok, det = _lmi_check(P, vertices)
@@ -197,26 +197,26 @@ def _model_section(col, cmp):
     e21 = cmp["eq21"]
     base = _hp.nominal()
     col.add("model", "Eq. 21a", "printed dz2/dx_p vanishes at the x* of Eq. 21b", False,
-            f"certify.sector.eq21_check: printed beta (A1/V1^2 + alpha^2 A2/V2^2) is a sum of positive terms "
+            f"certify.model.sector.eq21_check: printed beta (A1/V1^2 + alpha^2 A2/V2^2) is a sum of positive terms "
             f"(min over |x_p| <= 0.05 m: {_g(e21['printed_21a_min'])} Pa/m^4), so it has no root; the correct "
-            f"derivative -beta A1/V1^2 + alpha^2 beta A2/V2^2 (hsim.valve.z2) is {_g(e21['dz2_at_x_star'], 2)} "
+            f"derivative -beta A1/V1^2 + alpha^2 beta A2/V2^2 (hsim.model.valve.z2) is {_g(e21['dz2_at_x_star'], 2)} "
             f"Pa/m^4 at x* = {_g(e21['x_star'])} m (terms of size {_g(e21['dz2_scale'], 3)}): sign error in "
             "the first term (the factor beta is also dropped, which does not move the root)", recomputed=e21["printed_21a_min"])
     z_ok = (abs(e21["dz2_at_x_star"]) <= 1e-9 * e21["dz2_scale"]
             and abs(e21["z2_21b_printed"] - e21["z2_at_x_star"]) <= 1e-12 * abs(e21["z2_at_x_star"]))
     col.add("model", "Eq. 21b", "x* is the stationary point of z2 and the closed form z2(x*) is right", z_ok,
-            f"certify.sector.eq21_check: corrected derivative at x* = {_g(e21['dz2_at_x_star'], 2)} Pa/m^4; "
-            f"printed closed form {_g(e21['z2_21b_printed'], 7)} vs hsim.valve.z2(x*) = "
+            f"certify.model.sector.eq21_check: corrected derivative at x* = {_g(e21['dz2_at_x_star'], 2)} Pa/m^4; "
+            f"printed closed form {_g(e21['z2_21b_printed'], 7)} vs hsim.model.valve.z2(x*) = "
             f"{_g(e21['z2_at_x_star'], 7)} Pa/m^3",
             paper_value=e21["z2_21b_printed"], recomputed=e21["z2_at_x_star"],
             rel_diff=_rel(e21["z2_21b_printed"], e21["z2_at_x_star"]))
     col.add("model", "Eq. 21c", "second root is a stationary point of z2 with positive chamber volumes", False,
-            "certify.sector.eq21_check: " + e21["findings"][2].split(": ", 1)[1])
+            "certify.model.sector.eq21_check: " + e21["findings"][2].split(": ", 1)[1])
     v2_L = e21["eq22_V2_at_L"]
     v2_half = base.V02 - base.A2 * 0.5 * base.L
     col.add("model", "Eq. 22b", "stroke boundary x_p = L has a positive chamber volume (Table 3 parameters)",
             v2_L > 0.0,
-            f"certify.sector.eq21_check: V2 = V02 - A2 L = {_g(v2_L)} m^3 at x_p = L = {base.L} m; Sec. 2 measures "
+            f"certify.model.sector.eq21_check: V2 = V02 - A2 L = {_g(v2_L)} m^3 at x_p = L = {base.L} m; Sec. 2 measures "
             f"x_p on [0, L] from one end, Sec. 3.3 from mid-stroke (V01 = V02 = V_t/2, x_p in [-0.05, 0.05] m), "
             f"where the boundaries are +-L/2 (V2(L/2) = {_g(v2_half)} m^3 > 0): the two stroke conventions are "
             "mixed", recomputed=v2_L)
@@ -228,14 +228,14 @@ def _case1_section(col, backend):
     tol = {"Eq. 38": 0.5e6, "Eq. 38a": 0.05e12, "Eq. 38b": 0.05e12, "Sec. 3.1": 0.05e12}
     A_table = 3.26e4
     col.add("case1", "Table 1", "piston area A = 3.26e4 m^2 is physical", False,
-            f"a 3.26e4 m^2 piston (180 m x 180 m) is a typo for 3.26e-4 m^2 (hsim.params.CASE1.A = "
+            f"a 3.26e4 m^2 piston (180 m x 180 m) is a typo for 3.26e-4 m^2 (hsim.model.params.CASE1.A = "
             f"{CASE1.A} m^2, a 20 mm bore); A enters only the slide dynamics Eq. 33b, not the error dynamics "
             "Eqs. 35-39, so the case-1 certificate is unaffected",
             paper_value=A_table, recomputed=CASE1.A, rel_diff=_rel(A_table, CASE1.A))
     for r in rows:
         eq = r["equation"]
         if r["quantity"].startswith("unit"):
-            col.add("case1", "Eq. 38", "unit of t_i is sqrt(Pa)", False, "certify.cases.alleyne_check: " + r["note"])
+            col.add("case1", "Eq. 38", "unit of t_i is sqrt(Pa)", False, "certify.model.cases.alleyne_check: " + r["note"])
             continue
         q = r["quantity"]
         if eq == "Eq. 38" and q.startswith("P_L bound"):
@@ -248,7 +248,7 @@ def _case1_section(col, backend):
             check = "k1 = max|g1| = 2.3e12 (Sec. 3.1, used in Eq. 36)"
         holds = abs(r["printed"] - r["recomputed"]) <= tol[eq]
         col.add("case1", "Eq. 38", check, holds,
-                f"certify.cases.alleyne_check: printed {_g(r['printed'])}, recomputed {_g(r['recomputed'], 5)} "
+                f"certify.model.cases.alleyne_check: printed {_g(r['printed'])}, recomputed {_g(r['recomputed'], 5)} "
                 f"({q}); {r['note']}",
                 paper_value=r["printed"], recomputed=r["recomputed"], rel_diff=r["rel_diff"])
     derived, printed = alleyne_vertices(), alleyne_vertices(printed=True)
@@ -268,22 +268,22 @@ def _case2_section(col, backend):
         eq = r["equation"]
         if eq == "Eq. 43":
             col.add("case2", "Eq. 43", "labels of Eqs. 43b, 43c (x2ss, x3ss) name the right states", False,
-                    "certify.cases.haptic_checks: " + r["note"])
+                    "certify.model.cases.haptic_checks: " + r["note"])
             continue
         if eq.startswith("Eq. 45"):
             col.add("case2", "Eq. 45", f"{r['quantity']} ({eq}) holds for the gains of Sec. 3.2", r["consistent"],
-                    "certify.cases.haptic_checks: " + r["note"])
+                    "certify.model.cases.haptic_checks: " + r["note"])
             continue
         item = "Eq. 51" if eq == "Eq. 51" else "Eq. 48"
         col.add("case2", item, f"printed {r['quantity']} = {_g(r['printed'])} ({eq})", r["consistent"],
-                f"certify.cases.haptic_checks: recomputed {_g(r['recomputed'], 6)}; {r['note']}",
+                f"certify.model.cases.haptic_checks: recomputed {_g(r['recomputed'], 6)}; {r['note']}",
                 paper_value=r["printed"], recomputed=r["recomputed"], rel_diff=r["rel_diff"])
     # Eq. 44f / Eq. 49: every entry that differs from the derivation
     for r in haptic_audit():
         col.add("case2", r["equation"],
                 f"entry (row {r['row']}, col {r['col']}) equals the derivation from Eqs. 40-41",
                 False,
-                f"certify.cases.haptic_audit: printed {r['printed_expr']} = {_g(r['printed_value'], 7)}, derived "
+                f"certify.model.cases.haptic_audit: printed {r['printed_expr']} = {_g(r['printed_value'], 7)}, derived "
                 f"{r['derived_expr']} = {_g(r['derived_value'], 7)} (vertex h_s1, h_c1): {r['note']}",
                 paper_value=r["printed_value"], recomputed=r["derived_value"])
     own = {}
@@ -292,7 +292,7 @@ def _case2_section(col, backend):
         ab = vertex_eigs(pm)
         bad = [i + 1 for i, a in enumerate(ab) if a >= 0.0]
         col.add("case2", "Eq. 49", f"printed vertex matrices are Hurwitz ({label}, printed sectors)", not bad,
-                f"certify.tsmodel.vertex_eigs (float): max Re eig per vertex rho = 1..4: "
+                f"certify.model.tsmodel.vertex_eigs (float): max Re eig per vertex rho = 1..4: "
                 f"{', '.join(_g(a) for a in ab)} 1/s; unstable vertices rho = {bad}")
         cp = _cert(pm, backend, decay_rate=0.0)
         col.add("case2", "Eq. 49", f"Eq. 32 LMIs feasible for the printed Eq. 49 vertices ({label})", cp.certified,
@@ -321,23 +321,23 @@ def _qft_section(col, cmp, backend):
     z53, z55 = c53.zeros(), c55.zeros()
     k53, k55 = c53.dc_gain(), c55.dc_gain()
     col.add("qft", "Eq. 55", "C_c realizes the zero of Eq. 53 (s = -25)", bool(np.allclose(z55, z53)),
-            f"hsim.controller: zeros of Eq. 55 as printed {np.round(z55.real, 6).tolist()}, of Eq. 53 "
+            f"hsim.model.controller: zeros of Eq. 55 as printed {np.round(z55.real, 6).tolist()}, of Eq. 53 "
             f"{np.round(z53.real, 6).tolist()}; C_c = [0, 2.76e6, 6.9e8] puts the zero at s = -250; the "
             f"realization of Eq. 53 is C_c = {c53.C.ravel().tolist()}",
             paper_value=float(z55.real[0]), recomputed=float(z53.real[0]),
             rel_diff=_rel(float(z55.real[0]), float(z53.real[0])))
     col.add("qft", "Eq. 55", "DC gain equals that of Eq. 53", math.isclose(k55, k53, rel_tol=1e-9),
-            f"hsim.controller Controller.dc_gain: Eq. 55 {_g(k55, 6)} V/m, Eq. 53 {_g(k53, 6)} V/m, ratio "
+            f"hsim.model.controller Controller.dc_gain: Eq. 55 {_g(k55, 6)} V/m, Eq. 53 {_g(k53, 6)} V/m, ratio "
             f"{_g(k55 / k53, 6)}", paper_value=k55, recomputed=k53, rel_diff=_rel(k55, k53))
     p53, p55 = np.sort_complex(c53.poles()), np.sort_complex(c55.poles())
     col.add("qft", "Eq. 55", "A_c, B_c realize the poles of Eq. 53", bool(np.allclose(p55, p53, rtol=1e-9)),
-            f"hsim.controller poles: Eq. 55 {np.round(p55, 4).tolist()}, Eq. 53 {np.round(p53, 4).tolist()}")
+            f"hsim.model.controller poles: Eq. 55 {np.round(p55, 4).tolist()}, Eq. 53 {np.round(p53, 4).tolist()}")
     m55 = qft_vertices("table4", preset="paper", controller=c55)
     ab = vertex_eigs(m55)
     bad = [i + 1 for i, a in enumerate(ab) if a >= 0.0]
     col.add("qft", "Eq. 55", "closed loop with the printed Eq. 55 has Hurwitz vertices (Table 4, paper preset)",
             not bad,
-            f"certify.tsmodel.vertex_eigs (float): {len(bad)} of 64 vertices unstable (worst max Re eig "
+            f"certify.model.tsmodel.vertex_eigs (float): {len(bad)} of 64 vertices unstable (worst max Re eig "
             f"{_g(float(ab.max()))} 1/s at rho = {int(np.argmax(ab)) + 1}), so no P (Eq. 67 included) can satisfy "
             "Eq. 32 with Eq. 55 as printed; the rest of the audit uses the realization of Eq. 53")
 
@@ -352,31 +352,31 @@ def _qft_section(col, cmp, backend):
         pv, rv = paper[k], phys[k]
         col.add("qft", "Eq. 61", f"printed {k} = {_g(pv)} is the {what[k]} (Table 4)",
                 math.isclose(pv, rv, rel_tol=5e-4),
-                f"certify.sector.compare_presets: recomputed (physical preset) {k} = {_g(rv, 6)}, printed "
+                f"certify.model.sector.compare_presets: recomputed (physical preset) {k} = {_g(rv, 6)}, printed "
                 f"{_g(pv)}, ratio {_g(cmp['ratio'][k], 5)}",
                 paper_value=pv, recomputed=rv, rel_diff=cmp["rel_diff"][k])
     fnd = e61["findings"]
     ratio = e61["g_ratio"]
     col.add("qft", "Eq. 61", "printed g1, g2 evaluate the printed formula K_v w/sqrt(2) sqrt(.)",
             math.isclose(ratio["g1"], 1.0, rel_tol=5e-4),
-            "certify.sector.eq61_check: " + fnd[1].split(": ", 1)[1],
+            "certify.model.sector.eq61_check: " + fnd[1].split(": ", 1)[1],
             paper_value=e61["printed"]["g1"], recomputed=e61["as_printed"]["g1"],
             rel_diff=_rel(e61["printed"]["g1"], e61["as_printed"]["g1"]))
     col.add("qft", "Eq. 61", "Eq. 61b uses P_s,min = 13.8 MPa of Table 3", False,
-            "certify.sector.eq61_check: " + fnd[0].split(": ", 1)[1]
+            "certify.model.sector.eq61_check: " + fnd[0].split(": ", 1)[1]
             + f"; printed g2 / (K_v w/sqrt(2) sqrt(.)) = {_g(ratio['g2@13.8'], 5)} at 13.8 MPa vs "
             f"{_g(ratio['g2@13.6'], 5)} at 13.6 MPa (g1: {_g(ratio['g1'], 5)}): 13.6 is a typo in the formula",
             paper_value=13.6e6, recomputed=13.8e6, rel_diff=_rel(13.6e6, 13.8e6))
-    col.add("qft", "Eq. 61", "unit of g_i is m^5 Pa/kg^3", False, "certify.sector.eq61_check: " + fnd[2])
+    col.add("qft", "Eq. 61", "unit of g_i is m^5 Pa/kg^3", False, "certify.model.sector.eq61_check: " + fnd[2])
     col.add("qft", "Eq. 61", "printed h1, h2 follow from the Table 3 volumes and the Table 4 beta range", False,
-            "certify.sector.eq61_check: " + fnd[3].split(": ", 1)[1],
+            "certify.model.sector.eq61_check: " + fnd[3].split(": ", 1)[1],
             paper_value=e61["printed"]["h2"], recomputed=e61["as_printed"]["h2"],
             rel_diff=_rel(e61["printed"]["h2"], e61["as_printed"]["h2"]))
     for fn, (lo, hi_) in (("z1", ("g2", "g1")), ("z2", ("h2", "h1"))):
         ok = cmp["paper_is_sector"][fn]
         disjoint = paper[hi_] < phys[lo] or paper[lo] > phys[hi_]
         col.add("qft", "Eq. 61", f"the printed sector [{lo}, {hi_}] contains the range of {fn} (Table 4, region)", ok,
-                f"certify.sector.compare_presets: printed [{_g(paper[lo])}, {_g(paper[hi_])}], physical "
+                f"certify.model.sector.compare_presets: printed [{_g(paper[lo])}, {_g(paper[hi_])}], physical "
                 f"[{_g(phys[lo], 5)}, {_g(phys[hi_], 5)}]"
                 + ("; the two intervals are disjoint: with the printed bounds the T-S model never equals the "
                    "plant" if disjoint else "; the T-S model with the printed bounds is not exact on the region"))
@@ -409,11 +409,11 @@ def _qft_section(col, cmp, backend):
     outside = [f"{n} = {_g(getattr(base, n))} {_hp.UNITS[n]} (range [{_g(t4[n][0])}, {_g(t4[n][1])}])"
                for n, ok in inside.items() if not ok]
     col.add("qft", "Table 4", "the Table 4 ranges contain the nominal plant of Table 3", all(inside.values()),
-            "hsim.params: outside: " + "; ".join(outside) if outside else "hsim.params: all nominal values inside")
+            "hsim.model.params: outside: " + "; ".join(outside) if outside else "hsim.model.params: all nominal values inside")
     frac = _hp.range_box_volume_fraction(t4, t3)
     sub = all(t3[n][0] <= t4[n][0] and t4[n][1] <= t3[n][1] for n in _hp.UNCERTAIN)
     col.add("qft", "Table 4", "the Table 4 box lies inside the Table 3 box", sub,
-            f"hsim.params.range_box_volume_fraction: Table 4 is {frac * 100:.3g} % of the Table 3 box volume "
+            f"hsim.model.params.range_box_volume_fraction: Table 4 is {frac * 100:.3g} % of the Table 3 box volume "
             "(6 uncertain parameters); the certified set is a small corner of the design set",
             recomputed=frac)
 
@@ -488,7 +488,7 @@ def render_markdown(rows, *, seconds: float | None = None) -> str:
              f"{len(findings)} findings, {n_fail} with `holds = false`. Each check states the paper's claim "
              "(or a property); `false` on a claim means the paper is wrong there. All matrices are in SI "
              "units; positive definiteness and vertex LMIs of printed matrices are decided exactly "
-             "(certify.exact), float eigenvalues are reported as detail only; \"certified\" means an LMI "
+             "(certify.exact.checks), float eigenvalues are reported as detail only; \"certified\" means an LMI "
              "solution from certify.lmi passed the exact check.", ""]
     if seconds is not None:
         lines += [f"Run time: {seconds:.1f} s.", ""]

@@ -4,7 +4,7 @@ A certificate is a claim plus the data needed to check it. For ``kind = "cqlf"``
 the claim is Eq. 32 (with a decay rate): ``P = P^T > 0`` and
 ``A_rho^T P + P A_rho + 2 alpha P < 0`` for every stored vertex. The file stores
 the float64 matrices bit for bit, so :func:`load` can repeat the exact rational
-check of :func:`certify.exact.verify_cqlf` and never has to trust the file.
+check of :func:`certify.exact.checks.verify_cqlf` and never has to trust the file.
 
 Layout (HDF5, one file per certificate)
 ---------------------------------------
@@ -49,7 +49,7 @@ import h5py
 from hsim.io import atomic_h5
 import numpy as np
 
-from .exact import Verification, verify_cqlf
+from certify.exact.checks import Verification, verify_cqlf
 
 __all__ = ["Certificate", "save", "load", "register_kind", "package_version", "STATUSES", "loop_mismatch"]
 
@@ -118,9 +118,9 @@ class Certificate:
     extra : dict
         Further JSON-serializable attributes (solver settings, timings, scaling...).
     recipe : dict
-        What the vertices were built from (:attr:`certify.tsmodel.VertexModel.recipe`:
+        What the vertices were built from (:attr:`certify.model.tsmodel.VertexModel.recipe`:
         builder, ranges, preset, region, fixed parameters ``base``, ``controller``);
-        :func:`load` rebuilds the model from it and compares (:mod:`certify.rebuild`).
+        :func:`load` rebuilds the model from it and compares (:mod:`certify.model.rebuild`).
     verification : Verification or None
         Result of the exact check (recomputed by :func:`load`; not stored).
     """
@@ -174,30 +174,30 @@ class Certificate:
     # -- the loop the certificate is about (recorded data; checked against the rebuilt model on load) --
     @property
     def base(self):
-        """Fixed parameters (:class:`hsim.params.Params`) the vertices were built from (``recipe["base"]``),
+        """Fixed parameters (:class:`hsim.model.params.Params`) the vertices were built from (``recipe["base"]``),
         or None if the recipe has none (case studies, files without a recipe)."""
         rec = self.recipe.get("base") if self.recipe.get("builder") in ("qft", "single-rod") else None
         if not isinstance(rec, dict):
             return None
-        from hsim.params import Params
+        from hsim.model.params import Params
         return Params(**rec)
 
     @property
     def controller(self):
-        """The controller (:class:`hsim.controller.Controller`) of the loop (``recipe["controller"]``), or None."""
+        """The controller (:class:`hsim.model.controller.Controller`) of the loop (``recipe["controller"]``), or None."""
         rec = self.recipe.get("controller")
         if not isinstance(rec, dict):
             return None
-        from hsim.controller import Controller
+        from hsim.model.controller import Controller
         return Controller.from_ss(rec["A"], rec["B"], rec["C"], rec["D"], name=rec.get("name", "controller"))
 
     @property
     def region(self):
-        """The validity region (:class:`certify.sector.Region`), or None if not recorded."""
+        """The validity region (:class:`certify.model.sector.Region`), or None if not recorded."""
         reg = self.sector.get("region") if isinstance(self.sector, dict) else None
         if not isinstance(reg, dict):
             return None
-        from .sector import Region
+        from certify.model.sector import Region
         return Region(tuple(reg["xp"]), reg["pl_frac"])
 
 
@@ -247,7 +247,7 @@ def _failed(reason: str, n: int = 0, r: int = 0) -> Verification:
 
 def _verify_cqlf(cert: Certificate) -> Verification:
     """Rebuild the vertex model from the recipe, compare, and verify exactly with the rounding radius."""
-    from .rebuild import check
+    from certify.model.rebuild import check
 
     _, radius, why = check(cert)
     if why:
@@ -455,23 +455,23 @@ def loop_mismatch(cert, base, controller) -> list[str]:
     A certificate of the QFT loop records the fixed parameters and the controller its
     model was built from (and :func:`load` checks them against the rebuilt model). It
     applies to a simulated loop only if the loop has the same controller (A, B, C, D
-    bit for bit) and the same fixed parameters (every :class:`hsim.params.Params`
+    bit for bit) and the same fixed parameters (every :class:`hsim.model.params.Params`
     field that is not one of the uncertain parameters of
-    :data:`hsim.params.UNCERTAIN`; the uncertain ones are looked up per sample
+    :data:`hsim.model.params.UNCERTAIN`; the uncertain ones are looked up per sample
     against the certificate's ranges).
 
     Parameters
     ----------
     cert : Certificate or coverage certificate
-    base : hsim.params.Params
-    controller : hsim.controller.Controller
+    base : hsim.model.params.Params
+    controller : hsim.model.controller.Controller
 
     Returns
     -------
     list of str
         One message per difference (field, certificate value, loop value).
     """
-    from hsim.params import UNCERTAIN
+    from hsim.model.params import UNCERTAIN
 
     out = []
     model = getattr(cert, "model", "")

@@ -63,16 +63,17 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from hsim import params as _hp
-from hsim.controller import Controller
-from hsim.controller import qft as _qft
+from hsim.model import params as _hp
+from hsim.model.controller import Controller
+from hsim.model.controller import qft as _qft
 
 from hsim.io import atomic_path, plain as _plain, remove_stale_temps
 from hsim.parallel import local_client
 
-from . import certificate as _certificate
-from . import pdlf as _pdlf
-from .sector import PRESETS, Region
+from certify import certificate as _certificate
+from certify import pdlf as _pdlf
+from certify.model import coords as _coords
+from certify.model.sector import PRESETS, Region
 
 __all__ = ["CoverConfig", "CoverCertificate", "CoverBox", "run_cover", "solve_box", "load_cover",
            "plot_coverage", "reproduce_coverage", "reproduce_roa_coverage", "roa_target", "KIND", "RULES",
@@ -108,7 +109,7 @@ class CoverConfig:
     ----------
     ranges : dict
         Covered theta box ``name -> (lo, hi)`` in the six names of
-        :data:`hsim.params.UNCERTAIN` (SI).
+        :data:`hsim.model.params.UNCERTAIN` (SI).
     preset : {"physical", "paper"}
     xp : (float, float)
         Validity region x_p interval [m].
@@ -139,7 +140,7 @@ class CoverConfig:
     roa_reg : float
         Weight of the condition bound in the ROA objective ``gamma + roa_reg tau``.
     base : dict
-        Fixed parameters (:class:`hsim.params.Params` fields; default nominal).
+        Fixed parameters (:class:`hsim.model.params.Params` fields; default nominal).
     controller : dict
         ``{"A", "B", "C", "D"}`` of the controller (default Eq. 53).
     """
@@ -163,7 +164,7 @@ class CoverConfig:
 
     @classmethod
     def make(cls, ranges="table3", **kw) -> "CoverConfig":
-        """Validated configuration; ``ranges`` as for :func:`hsim.params.ranges`.
+        """Validated configuration; ``ranges`` as for :func:`hsim.model.params.ranges`.
 
         With ``roa_step`` the defaults of the options not given change to ``p_coords =``
         :data:`ROA_P_COORDS`, ``decay_steps = 0`` and ``rule = "roa"``.
@@ -181,7 +182,7 @@ class CoverConfig:
                 del kw[key]
         base = _hp.nominal()
         if isinstance(ranges, (str, Path)) and str(ranges) not in _hp.RANGE_SETS:
-            # a TOML run file: its [params] are the fixed parameters (as hsim.params.load_config)
+            # a TOML run file: its [params] are the fixed parameters (as hsim.model.params.load_config)
             base, _ = _hp.load_config(ranges)
         if kw.get("base"):
             base = _hp.apply_overrides(base, kw["base"])
@@ -230,7 +231,7 @@ class CoverConfig:
                 raise ValueError(f"`roa_reg` must be finite and >= 0, got {self.roa_reg!r}")
         elif self.rule == "roa":
             raise ValueError("`rule` = 'roa' needs `roa_step` (a region-of-attraction target [m])")
-        coords = _pdlf.PHYSICAL_COORDS if self.preset == "physical" else _pdlf.PAPER_COORDS
+        coords = _coords.PHYSICAL_COORDS if self.preset == "physical" else _coords.PAPER_COORDS
         if self.p_coords is not None:
             bad = [c for c in self.p_coords if c not in coords]
             if bad:
@@ -287,7 +288,7 @@ def _model_of(cfg: CoverConfig):
 def config_from_toml(path) -> dict:
     """Keyword arguments of :meth:`CoverConfig.make` (and run options) from a TOML run file.
 
-    ``[ranges]`` (as :func:`hsim.params.load_config`), ``[params]`` (fixed parameters)
+    ``[ranges]`` (as :func:`hsim.model.params.load_config`), ``[params]`` (fixed parameters)
     and ``[run]`` with any of: preset, xp, pl_frac, p_coords, slack, decay_rate,
     decay_steps, eps, min_width, rule, max_level, roa_step, roa_reg, and the run options
     out, workers, time_budget, max_boxes, plot.
@@ -356,7 +357,7 @@ def _splittable(theta_box, cfg, model):
     wn = _normalized_widths(theta_box, cfg.ranges)
     out = []
     for n in _NAMES:
-        coords = [c for c, info in _pdlf.COORDS.items() if info[0] == n and c in model.coords]
+        coords = [c for c, info in _coords.COORDS.items() if info[0] == n and c in model.coords]
         if not coords or coords[0] not in dep:
             continue
         if wn[n] > cfg.min_width * (1.0 + 1e-12):
@@ -373,7 +374,7 @@ def _roa_faces(theta_box: Mapping, cfg: CoverConfig, model, S: float):
     The faces of :func:`certify.roa.pdlf_box_bound` (``certify.roa._faces``: offset
     ``b0 + b1 S`` at ``P_s,min`` of the box), minimized over both ends of ``kappa = k / A``.
     """
-    from . import roa as _roa
+    from certify import roa as _roa
 
     A = model.base.A
     kaps = sorted({float(theta_box["k"][0]) / A, float(theta_box["k"][1]) / A})
@@ -409,7 +410,7 @@ def roa_target(theta_box: Mapping, cfg: CoverConfig, model=None, step: float | N
 
 def _roa_bound(P0, Pk, theta_box, cfg: CoverConfig, model):
     """Exact :func:`certify.roa.pdlf_box_bound` of a box's P (the test :func:`certify.roa.analyze` applies)."""
-    from . import roa as _roa
+    from certify import roa as _roa
 
     return _roa.pdlf_box_bound(P0, Pk, theta_box, region=cfg.region(), A=model.base.A, Pr=model.base.Pr)
 
@@ -418,7 +419,7 @@ def _roa_step_float(P0, Pk, theta_box, cfg: CoverConfig, model) -> float:
     """Float estimate of the largest step the box bound of :func:`certify.roa.pdlf_box_bound`
     certifies for this P on ``theta_box`` (split scores only; never a decision)."""
     coords = [c for c in model.coords if c in Pk and np.any(Pk[c] != 0.0)]
-    phi = _pdlf.phi_box(theta_box, model)
+    phi = _coords.phi_box(theta_box, model.base.Pr, model.coords)
     A = model.base.A
     kaps = sorted({float(theta_box["k"][0]) / A, float(theta_box["k"][1]) / A})
     W, q = -math.inf, {0: -math.inf, 2: -math.inf}
@@ -467,7 +468,7 @@ def _roa_split_scores(theta_box, cfg, model, cand, result) -> dict:
 
 
 def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | None = None) -> int:
-    """Index (in :data:`hsim.params.UNCERTAIN`) of the dimension to halve, or -1 if none.
+    """Index (in :data:`hsim.model.params.UNCERTAIN`) of the dimension to halve, or -1 if none.
 
     ``widest``: the largest width relative to the root box. ``lyapunov``: a common P of
     the 4 frozen vertex matrices at the box centre is computed (scaled coordinates);
@@ -552,7 +553,7 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
         out.update(status="split" if d >= 0 else "refuted", split_dim=d)
         out["info"]["wall_seconds"] = time.perf_counter() - t0
         return out
-    phi = _pdlf.phi_box(theta_box, model)
+    phi = _coords.phi_box(theta_box, model.base.Pr, model.coords)
     out["phi"] = phi
     opts = {"max_threads": int(threads)}
     info = out["info"]
@@ -649,7 +650,7 @@ class CoverBox:
     id : (int, int)
         ``(level, index)``.
     bounds : dict
-        ``name -> (lo, hi)`` in the six names of :data:`hsim.params.UNCERTAIN` (SI).
+        ``name -> (lo, hi)`` in the six names of :data:`hsim.model.params.UNCERTAIN` (SI).
     status : str
         ``certified``, ``refuted``, ``undecided``, ``pending``, ``split`` or
         ``unverified`` (claimed certified/refuted but failed exact re-verification).
@@ -657,7 +658,7 @@ class CoverBox:
         ``coord -> (lo, hi)`` (phi units).
     P0 : (n, n) ndarray or None
     Pk : dict coord -> (n, n) ndarray
-        ``P(theta) = P0 + sum_k phi_k(theta) Pk[k]`` (:data:`certify.pdlf.COORDS`).
+        ``P(theta) = P0 + sum_k phi_k(theta) Pk[k]`` (:data:`certify.model.coords.COORDS`).
     Mk : dict coord -> (n, n) ndarray
         Convexity slack matrices.
     decay_rate : float
@@ -839,14 +840,14 @@ class CoverCertificate:
 
     @property
     def base(self):
-        """The fixed parameters (:class:`hsim.params.Params`) the certificate was computed for."""
+        """The fixed parameters (:class:`hsim.model.params.Params`) the certificate was computed for."""
         if getattr(self, "_base", None) is None:
             self._base = self.config.params()
         return self._base
 
     @property
     def controller(self):
-        """The controller (:class:`hsim.controller.Controller`)."""
+        """The controller (:class:`hsim.model.controller.Controller`)."""
         return self.config.ctrl()
 
     @property
@@ -880,7 +881,7 @@ class CoverCertificate:
         out = {}
         for n in _NAMES:
             if n in theta:
-                out[n] = _pdlf._theta_float(n, theta[n])
+                out[n] = _coords.theta_float(n, theta[n])
             else:
                 out[n] = float(getattr(base, n))
         extra = set(theta) - set(_NAMES)
@@ -928,7 +929,7 @@ class CoverCertificate:
             raise ValueError("certificate boxes were not re-verified (load it with certify.load)")
         if self.status not in ("certified", "partial"):
             raise ValueError(f"the coverage file is {self.status!r} ({self.reason}): no P(theta) is proven")
-        phi = _pdlf.phi_of_theta(th, self.model_obj)
+        phi = _coords.phi(th, self.base.Pr, self.model_obj.coords)
         out = np.array(b.P0, dtype=np.float64)
         for c in self.coords:
             if c in phi:
@@ -1019,7 +1020,7 @@ def _verify_cover(cert: CoverCertificate):
     if {k: tuple(v) for k, v in cert.config.ranges.items()} != root:
         return result(False, "stored `ranges` differ from the configuration's ranges")
     # rounding: the float sector intervals must contain the exact ranges, and the float coefficients
-    # carry proven error bounds that every exact check covers (certify.rigorous)
+    # carry proven error bounds that every exact check covers (certify.exact.rigorous)
     why_sector = _pdlf.rigor_reason(model)
     if why_sector:
         return result(False, why_sector)
@@ -1035,8 +1036,8 @@ def _verify_cover(cert: CoverCertificate):
                 why = "box outside the covered ranges"
             else:
                 for c in model.coords:
-                    tname = _pdlf.COORDS[c][0]
-                    if not _pdlf._contains_exact(c, *b.phi_bounds[c], *b.bounds[tname], model.base.Pr):
+                    tname = _coords.COORDS[c][0]
+                    if not _coords.contains_exact(c, *b.phi_bounds[c], *b.bounds[tname], model.base.Pr):
                         why = f"phi interval of `{c}` does not contain the image of the theta box"
                         break
             if not why:
@@ -1172,8 +1173,8 @@ def _pack(cfg: CoverConfig, model, nodes: list, meta: dict) -> CoverCertificate:
     counts = {s: sum(1 for nd in nodes if nd.get("status", "pending") == s) for s in STATUS_CODES}
     extra = {"config_key": cfg.key(), "coords": list(model.coords),
              "svars": list(model.svars), "monomials": [list(m) for m in model.terms],
-             "coordinates": {c: {"theta": _pdlf.COORDS[c][0], "unit": _pdlf.COORDS[c][1],
-                                 "definition": _pdlf.COORDS[c][2]} for c in model.coords},
+             "coordinates": {c: {"theta": _coords.COORDS[c][0], "unit": _coords.COORDS[c][1],
+                                 "definition": _coords.COORDS[c][2]} for c in model.coords},
              "P_formula": "P(theta) = P0 + sum_k phi_k(theta) Pk[k]",
              "coverage": float(vol_cert), "counts": counts,
              "lmi_solves": int(sum((nd.get("info") or {}).get("n_solves", 0) for nd in nodes)), **meta}
@@ -1526,7 +1527,7 @@ def reproduce_roa_coverage(out, ranges_spec="table4", step: float = 0.0105, *, w
         exact, rounded down), ``proof``, ``reasons``, ``seconds``, ``boxes`` (certified),
         ``counts``, ``lmi_solves``, ``complete``, ``restarted``, ``config``.
     """
-    from . import roa as _roa
+    from certify import roa as _roa
 
     t0 = time.perf_counter()
     out = Path(out)

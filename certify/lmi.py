@@ -69,7 +69,7 @@ Floating-point SDP solutions are not guaranteed to be feasible: solvers stop at
 a tolerance (~1e-8) and approach the optimum from outside the feasible set as
 often as from inside (YALMIP note "Strict inequalities",
 https://yalmip.github.io/inside/strictinequalities/). Every candidate ``P`` is therefore mapped back to
-SI coordinates and checked exactly by :func:`certify.exact.verify_cqlf`. A level
+SI coordinates and checked exactly by :func:`certify.exact.checks.verify_cqlf`. A level
 counts only if the solver returned ``optimal`` *and* the exact check passed;
 ``infeasible``, ``optimal_inaccurate``, solver errors and exactly-failing
 matrices are never reported as certified.
@@ -99,7 +99,7 @@ from hsim.io import plain as _plain
 import scipy.linalg
 import scipy.sparse as sp
 
-from .exact import Verification, _as_vertices, verify_cqlf
+from certify.exact.checks import Verification, _as_vertices, verify_cqlf
 
 __all__ = [
     "solve_cqlf", "certify_cqlf", "CQLFResult", "scale_vertices", "spectral_abscissa_bound",
@@ -140,7 +140,7 @@ class CQLFResult:
         candidate returned by the solver (``None`` if there was none).
     status : {"certified", "infeasible", "unverified"}
         ``certified`` only if a solve was ``optimal`` and its P passed
-        :func:`certify.exact.verify_cqlf`; ``infeasible`` if the solver reported the
+        :func:`certify.exact.checks.verify_cqlf`; ``infeasible`` if the solver reported the
         LMI infeasible at the first level; ``unverified`` otherwise.
     reason : str
         Why the result is not certified (empty when certified).
@@ -418,8 +418,8 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
         ``None`` (default): maximize the decay rate by bisection on ``[0, alpha_bound]``.
         A float ``alpha >= 0`` [1/s]: solve one feasibility problem at that rate.
     radius : array_like, shape (r, n, n), optional
-        Rounding bound of the vertices (:func:`certify.rebuild.vertex_radius`): every exact
-        check carries its margin (:func:`certify.exact.verify_cqlf`).
+        Rounding bound of the vertices (:func:`certify.model.rebuild.vertex_radius`): every exact
+        check carries its margin (:func:`certify.exact.checks.verify_cqlf`).
     bisection_tol : float, optional
         Relative tolerance: bisection stops when ``hi - lo <= bisection_tol * alpha_bound``.
         Default 1e-2 (about 7 solves; near the optimum each solve needs 40-50
@@ -563,7 +563,7 @@ def certify_cqlf(model, **opts):
     model : object
         Anything with attributes ``vertices`` (r, n, n), ``state_names`` (n str),
         ``model`` (str), ``ranges`` (dict name -> (lo, hi) in SI units), ``sector``
-        (dict) and ``preset`` (str), e.g. :class:`certify.tsmodel.VertexModel`.
+        (dict) and ``preset`` (str), e.g. :class:`certify.model.tsmodel.VertexModel`.
     **opts
         Keyword arguments of :func:`solve_cqlf`.
 
@@ -578,7 +578,7 @@ def certify_cqlf(model, **opts):
     ValueError
         If `model` lacks one of the attributes or ``state_names`` does not match n.
     """
-    from .certificate import Certificate
+    from certify.certificate import Certificate
 
     missing = [a for a in _MODEL_ATTRS if not hasattr(model, a)]
     if missing:
@@ -593,8 +593,8 @@ def certify_cqlf(model, **opts):
     recipe = dict(getattr(model, "recipe", None) or {})
     if not recipe:
         raise ValueError("`model` has no `recipe`: a certificate must say which physics its vertices are "
-                         "(build the model with certify.tsmodel / certify.cases, or use solve_cqlf for bare matrices)")
-    from .rebuild import vertex_radius
+                         "(build the model with certify.model.tsmodel / certify.model.cases, or use solve_cqlf for bare matrices)")
+    from certify.model.rebuild import vertex_radius
 
     res = solve_cqlf(V, radius=vertex_radius(model), **opts)
     ver = res.verification

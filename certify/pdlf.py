@@ -11,14 +11,14 @@ are frozen and only the sector variables vary with time::
 Coordinates
 -----------
 With ``alpha = 1`` (and in general, since ``Ps' = P_s - P_r`` factors out of the
-square root of Eq. 13a) the nonlinear functions of :mod:`hsim.valve` factor as::
+square root of Eq. 13a) the nonlinear functions of :mod:`hsim.model.valve` factor as::
 
     z1 = sqrt(P_s - P_r) * s1,   s1 = z1(u, sgn x_v; Ps'=1),   u = P_L / (P_s - P_r)
     z2 = beta * s2,              s2 = z2(x_p, beta=1)
 
-(``s1`` and ``s2`` are evaluated with :func:`hsim.valve.z1` / :func:`hsim.valve.z2`
+(``s1`` and ``s2`` are evaluated with :func:`hsim.model.valve.z1` / :func:`hsim.model.valve.z2`
 at unit pressure / unit bulk modulus: the single definitions of the functions).
-On the validity region of :class:`certify.sector.Region` (``x_p`` in
+On the validity region of :class:`certify.model.sector.Region` (``x_p`` in
 ``region.xp``, ``|P_L| <= f P_s``) the normalized load pressure obeys
 ``|u| <= u_max = f P_s,min / (P_s,min - P_r)`` (``= f`` for ``P_r = 0``), so
 ``s1`` and ``s2`` lie in intervals that do not depend on theta. In the
@@ -82,19 +82,21 @@ from fractions import Fraction
 import numpy as np
 import scipy.sparse as sp
 
-from hsim import params as _hp
-from hsim.controller import qft as _qft
-from hsim.models import STATE_NAMES as _state_names
-from hsim.valve import z1 as _z1
-from hsim.valve import z2 as _z2
+from hsim.model import params as _hp
+from hsim.model.controller import qft as _qft
+from hsim.model.closed_loop import STATE_NAMES as _state_names
+from hsim.model.valve import z1 as _z1
+from hsim.model.valve import z2 as _z2
 
-from .exact import _bareiss_minors, _lambda_min_pd, margins_int, subtract_diagonal
-from .lmi import DEFAULT_SOLVER_OPTS, scale_vertices
-from .sector import PAPER_EQ61, PRESETS, Region, _z1_ball, _z2_ball, z2_stationary_point
-from .tsmodel import qft_terms, qft_terms_enclosure
+from certify.exact.checks import _bareiss_minors, _lambda_min_pd, margins_int, subtract_diagonal
+from certify.lmi import DEFAULT_SOLVER_OPTS, scale_vertices
+from certify.model.sector import PAPER_EQ61, PRESETS, Region, _z1_ball, _z2_ball, z2_stationary_point
+from certify.model.tsmodel import qft_terms, qft_terms_enclosure
+from certify.model import coords as _coords
+from certify.model.coords import COORDS, PAPER_COORDS, PHYSICAL_COORDS
 
 __all__ = [
-    "PolyModel", "SectorBox", "qft_poly_model", "sector_box", "phi_of_theta", "phi_box",
+    "PolyModel", "SectorBox", "qft_poly_model", "sector_box", 
     "PDLFResult", "PDLFVerification", "solve_pdlf", "verify_pdlf", "frozen_vertices",
     "is_psd_exact", "hurwitz_exact", "COORDS", "DEFAULT_EPS", "SECTOR_PAD", "RoaTarget",
 ]
@@ -108,17 +110,6 @@ THIN = 1e-9
 #: Relative outward pad of the float sector intervals (see :func:`sector_box`).
 SECTOR_PAD = 2.0 ** -40
 
-#: phi coordinates: name -> (theta name, unit of phi, definition).
-COORDS = {
-    "sqrtPs": ("Ps", "Pa^(1/2)", "sqrt(Ps - Pr)"),
-    "beta": ("beta", "Pa", "beta"),
-    "k": ("k", "N/m", "k"),
-    "d": ("d", "N*s/m", "d"),
-    "minv": ("m", "1/kg", "1/m"),
-    "ksp": ("ksp", "m/V", "ksp"),
-}
-PHYSICAL_COORDS = ("sqrtPs", "beta", "k", "d", "minv", "ksp")
-PAPER_COORDS = ("k", "d", "minv", "ksp")
 
 
 # ---------------------------------------------------------------------------
@@ -305,7 +296,7 @@ def sector_box(preset: str = "physical", region: Region = Region(), *, base=None
     Physical preset: ``s1 = z1(u, sgn; Ps'=1)`` over ``|u| <= u_max`` and both signs
     of ``x_v`` (z1 is monotone in ``u`` for each sign: the 4 end points are the
     candidates), ``s2 = z2(x_p, beta=1)`` over ``region.xp`` (convex: ends and the
-    stationary point). Both are evaluated with :mod:`hsim.valve` in float64 and
+    stationary point). Both are evaluated with :mod:`hsim.model.valve` in float64 and
     padded outward by the relative :data:`SECTOR_PAD` = 2^-40, which exceeds the
     forward rounding error of these few-operation, cancellation-free expressions
     (< 1e-14 relative) by two orders of magnitude. ``u_max = f P_s,min / (P_s,min - P_r)``
@@ -362,13 +353,13 @@ def sector_box(preset: str = "physical", region: Region = Region(), *, base=None
 def check_sector_box(sbox: SectorBox, *, base=None, ps_min=None) -> str:
     """Prove that the float sector intervals contain the exact ranges; the reason if not ("" if proven).
 
-    The exact ranges are enclosed in ball arithmetic (:mod:`certify.rigorous`) over the
+    The exact ranges are enclosed in ball arithmetic (:mod:`certify.exact.rigorous`) over the
     same candidates as :func:`sector_box` (physical: z1 at ``u = +-u_max`` with
     ``u_max = f P_s,min / (P_s,min - P_r)`` and both signs, z2 at the ends of
     ``region.xp`` and the stationary point; paper: the printed Eq. 61 numbers read as
     both decimals and binary64 values); each float end must bound its ball exactly.
     """
-    from .rigorous import ball, ball_params, bmax, bmin, lower_fraction, precision, upper_fraction
+    from certify.exact.rigorous import ball, ball_params, bmax, bmin, lower_fraction, precision, upper_fraction
 
     base = _hp.nominal() if base is None else base
     with precision():
@@ -406,8 +397,8 @@ def rigor_reason(model: "PolyModel") -> str:
 def term_radius(model: "PolyModel") -> dict:
     """Per monomial, a float bound ``R >= |C_exact - C|`` of the rounding in the stored coefficients.
 
-    The exact coefficients are enclosed by :func:`certify.tsmodel.qft_terms_enclosure`
-    from the recorded parameters and controller (:mod:`certify.rigorous`). Cached on the model.
+    The exact coefficients are enclosed by :func:`certify.model.tsmodel.qft_terms_enclosure`
+    from the recorded parameters and controller (:mod:`certify.exact.rigorous`). Cached on the model.
     """
     if "_term_radius" not in model.__dict__:
         model._term_radius = _term_radius(model)
@@ -415,12 +406,12 @@ def term_radius(model: "PolyModel") -> dict:
 
 
 def _term_radius(model: "PolyModel") -> dict:
-    from .rigorous import radius_matrix
+    from certify.exact.rigorous import radius_matrix
 
     raw = qft_terms(model.base, model.controller)
     inv = {_rename(S, model.preset): S for S in raw}
     if set(inv) != set(model.terms) or any(not np.array_equal(raw[inv[m]], model.terms[m]) for m in model.terms):
-        raise ValueError("model coefficients differ from those of certify.tsmodel.qft_terms")
+        raise ValueError("model coefficients differ from those of certify.model.tsmodel.qft_terms")
     enc = qft_terms_enclosure(model.base, model.controller, raw)
     return {mono: radius_matrix(enc[inv[mono]], model.terms[mono]) for mono in model.terms}
 
@@ -442,8 +433,8 @@ class PolyModel:
         them exactly.
     state_names : tuple of str
     sector : SectorBox
-    base : hsim.params.Params
-    controller : hsim.controller.Controller
+    base : hsim.model.params.Params
+    controller : hsim.model.controller.Controller
     preset : str
     ps_min : float
         Smallest supply pressure of the box the sector was built for [Pa].
@@ -532,7 +523,7 @@ _RENAME = {"physical": {"g": ("sqrtPs", "s1"), "h": ("beta", "s2"), "k": ("k",),
 
 
 def _rename(S, preset) -> tuple:
-    """A monomial of :func:`certify.tsmodel.qft_terms` in the variables of the preset, in variable order."""
+    """A monomial of :func:`certify.model.tsmodel.qft_terms` in the variables of the preset, in variable order."""
     order = (PHYSICAL_COORDS + ("s1", "s2")) if preset == "physical" else (PAPER_COORDS + ("g", "h"))
     vs = {v for sym in S for v in _RENAME[preset][sym]}
     return tuple(v for v in order if v in vs)
@@ -542,18 +533,18 @@ def qft_poly_model(preset: str = "physical", region: Region = Region(), *, base=
                    ranges="table3") -> PolyModel:
     """The QFT closed loop (Eq. 66, error coordinates of Eq. 64) as a multi-affine :class:`PolyModel`.
 
-    The coefficients are those of :func:`certify.tsmodel.qft_terms` (the one source of
+    The coefficients are those of :func:`certify.model.tsmodel.qft_terms` (the one source of
     Eq. 66) with ``g = sqrt(P_s - P_r) s1`` and ``h = beta s2`` (physical preset).
 
     Parameters
     ----------
     preset : {"physical", "paper"}
     region : Region
-    base : hsim.params.Params, optional
+    base : hsim.model.params.Params, optional
         Fixed parameters (default nominal). The model of Eq. 66 uses ``A1`` in both
         ``A/m`` and ``A h`` (double-rod actuator for ``alpha = 1``).
-    controller : hsim.controller.Controller, optional
-        Default :func:`hsim.controller.qft` (Eq. 53); must have no integrator.
+    controller : hsim.model.controller.Controller, optional
+        Default :func:`hsim.model.controller.qft` (Eq. 53); must have no integrator.
     ranges : str, path or mapping
         The covered box; only its ``P_s`` minimum is used (``u_max`` when ``P_r > 0``).
     """
@@ -580,77 +571,9 @@ def qft_poly_model(preset: str = "physical", region: Region = Region(), *, base=
 # ---------------------------------------------------------------------------
 # theta <-> phi
 # ---------------------------------------------------------------------------
-def _theta_float(name, v):
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
-        raise ValueError(f"theta[`{name}`] must be a finite real number [{_hp.UNITS[name]}], got {v!r}")
-    return float(v)
-
-
-def phi_of_theta(theta: Mapping, model: PolyModel) -> dict:
-    """Float phi coordinates of a parameter point (names of :data:`hsim.params.UNCERTAIN`, SI)."""
-    out = {}
-    for c in model.coords:
-        tname = COORDS[c][0]
-        v = _theta_float(tname, theta[tname])
-        if c == "sqrtPs":
-            out[c] = math.sqrt(v - model.base.Pr)
-        elif c == "minv":
-            out[c] = 1.0 / v
-        else:
-            out[c] = v
-    return out
-
-
-def _contains_exact(coord, plo, phi_hi, tlo, thi, Pr) -> bool:
-    """Exact check that the phi interval ``[plo, phi_hi]`` contains phi([tlo, thi]).
-
-    The theta ends (and ``Pr``) are read both as binary64 values and as their shortest
-    decimals (:func:`certify.rigorous.decimal_hull`), like the parameters of :mod:`certify.rigorous`.
-    """
-    from .rigorous import decimal_hull as _hull
-
-    F = Fraction
-    a, b = F(plo), F(phi_hi)
-    x, y = _hull(tlo)[0], _hull(thi)[1]
-    if coord == "sqrtPs":
-        pr_lo, pr_hi = _hull(Pr)
-        return a >= 0 and a * a <= x - pr_hi and b * b >= y - pr_lo and a <= b
-    if coord == "minv":
-        return x > 0 and a * y <= 1 and b * x >= 1 and a <= b
-    return a <= x and b >= y and a <= b
-
-
-def phi_box(theta_box: Mapping, model: PolyModel) -> dict:
-    """phi interval of every coordinate containing the image of a theta box (outward rounded).
-
-    ``sqrtPs``: ``[sqrt(Ps_lo - Pr), sqrt(Ps_hi - Pr)]`` and ``minv``: ``[1/m_hi, 1/m_lo]``,
-    each end moved outward until an exact rational check confirms containment; the
-    other coordinates are the theta interval itself. A degenerate theta interval of a
-    non-identity coordinate gives a (tiny) non-degenerate phi interval.
-    """
-    out = {}
-    for c in model.coords:
-        tname = COORDS[c][0]
-        tlo, thi = (float(v) for v in theta_box[tname])
-        if c == "sqrtPs":
-            lo, hi = math.sqrt(tlo - model.base.Pr), math.sqrt(thi - model.base.Pr)
-        elif c == "minv":
-            lo, hi = 1.0 / thi, 1.0 / tlo
-        else:
-            lo, hi = tlo, thi
-        for _ in range(64):
-            if _contains_exact(c, lo, hi, tlo, thi, model.base.Pr):
-                break
-            lo, hi = np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf)
-        else:  # pragma: no cover - cannot happen for finite input
-            raise RuntimeError(f"could not enclose phi({tname}) interval")
-        out[c] = (float(lo), float(hi))
-    return out
-
-
 def frozen_vertices(theta: Mapping, model: PolyModel) -> np.ndarray:
     """The 4 frozen T-S vertex matrices at theta (sector variables at their vertices), (4, n, n)."""
-    phi = phi_of_theta(theta, model)
+    phi = _coords.phi(theta, model.base.Pr, model.coords)
     out = []
     for w in model.sector.vertices():
         vals = dict(phi)
@@ -1318,7 +1241,7 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
         Bounds ``|C_exact - C|`` of the model coefficients (:func:`term_radius`). With
         them the true model is ``A + dA`` with ``|dA(v)| <= sum R_mono prod |v|`` at every
         corner (multi-affine, like A), and every condition is tested with the exact
-        margins of :func:`certify.exact.margins_int`: (2) ``-(L) - diag(m) > 0``, (3)
+        margins of :func:`certify.exact.checks.margins_int`: (2) ``-(L) - diag(m) > 0``, (3)
         ``a_k + M_k - diag(m) >= 0`` (``a_k`` built from ``dA/dphi_k``, whose error is
         bounded the same way), so a pass proves the conditions for the exact model.
 

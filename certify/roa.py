@@ -1,7 +1,7 @@
 r"""Certified region of attraction (ROA) of the QFT loop: which steps are proven to converge.
 
 The T-S model (Eqs. 58-66) equals the reduced nonlinear loop (Eq. 11) only on the
-validity region ``R`` of :class:`certify.sector.Region` (``lo <= x_p <= hi``,
+validity region ``R`` of :class:`certify.model.sector.Region` (``lo <= x_p <= hi``,
 ``|P_L| <= f P_s``). An exactly verified Lyapunov certificate therefore proves
 less than "globally asymptotically stable": it proves that every sublevel set
 ``Omega_c = {e : e^T P e <= c}`` *inside* ``R`` is forward invariant and lies in
@@ -69,7 +69,7 @@ Validity of the claim
 :func:`analyze` marks a result ``proof = True`` only if the certificate is exactly
 verified (``status == "certified"`` after :func:`certify.certificate.load`), its
 preset is ``physical`` and, for a common P, its stored vertices are bit-identical
-to :func:`certify.tsmodel.qft_vertices` rebuilt from the recorded box, region,
+to :func:`certify.model.tsmodel.qft_vertices` rebuilt from the recorded box, region,
 preset, base parameters and controller. With the ``paper`` preset the numbers
 are computed but are **not** a proof (the printed sector values of Eq. 61 do not
 bound z1, z2 on the region).
@@ -84,7 +84,7 @@ in P itself, ``A^T P + P A < 0``, ``[[b^2, c^T], [c, P]] >= 0``,
 solver's matrix before the exact check), in the power-of-two state and time
 scaling of :func:`certify.lmi.scale_vertices`, minimizing gamma for a design step
 and bisecting on the step. Every candidate is verified exactly
-(:func:`certify.exact.verify_cqlf`) and analysed exactly; the result is a normal
+(:func:`certify.exact.checks.verify_cqlf`) and analysed exactly; the result is a normal
 ``cqlf`` certificate with ``extra["purpose"] = "roa"``.
 """
 from __future__ import annotations
@@ -100,12 +100,13 @@ from fractions import Fraction
 
 import numpy as np
 
-from hsim import params as _hp
-from hsim.controller import Controller as _Controller
-from hsim.controller import qft as _qft
+from hsim.model import params as _hp
+from hsim.model.controller import Controller as _Controller
+from hsim.model.controller import qft as _qft
 
-from .exact import ceil_float, floor_float, to_fraction_matrix, verify_cqlf
-from .sector import Region
+from certify.exact.checks import ceil_float, floor_float, to_fraction_matrix, verify_cqlf
+from certify.model import coords as _coords
+from certify.model.sector import Region
 
 __all__ = [
     "Condition", "BoxBound", "RoaAnalysis", "RoaDesign", "analyze", "cqlf_box_bound", "pdlf_box_bound",
@@ -125,7 +126,7 @@ DEFAULT_STEP_TOL = 2e-3
 DEFAULT_REG = 1e-5
 
 #: What a certified result proves (printed by the command and stored in reports).
-SCOPE = ("proven for the REDUCED model (Eq. 11: P_L form, hsim model 'reduced', orifice law of hsim.valve with "
+SCOPE = ("proven for the REDUCED model (Eq. 11: P_L form, hsim model 'reduced', orifice law of hsim.model.valve with "
          "the recorded base parameters) closed by the recorded controller, for every CONSTANT parameter vector in the box, "
          "started from rest (x_p = v_p = P_L = x_v = v_v = 0, controller states 0) with the step x_pd: "
          "the error stays in {e^T P e <= V(e0)} (P = P(theta) for a coverage certificate), a subset of "
@@ -437,41 +438,15 @@ def cqlf_box_bound(P, *, region: Region, ranges, A: float, label: str = "") -> B
 
 # --- parameter-dependent P over a box -----------------------------------------------
 #: phi coordinate -> theta name (P(phi) = P0 + sum_c phi_c Pk[c], the convention of certify.pdlf).
-PHI_OF = {"sqrtPs": "Ps", "beta": "beta", "k": "k", "d": "d", "minv": "m", "ksp": "ksp"}
-_PHI_ORDER = ("sqrtPs", "beta", "k", "d", "minv", "ksp")
-
-
-def _isqrt_frac(x: Fraction, bits: int, up: bool) -> Fraction:
-    """Rational lower (``up=False``) or upper bound of ``sqrt(x)``, x >= 0, with ``bits`` fractional bits."""
-    scaled = x * (1 << (2 * bits))
-    n = scaled.numerator // scaled.denominator          # floor
-    r = math.isqrt(n)
-    if up:
-        if Fraction(r * r) < scaled:
-            r += 1
-        while Fraction(r * r) < scaled:  # pragma: no cover - one increment suffices
-            r += 1
-    return Fraction(r, 1 << bits)
-
-
-def _phi_interval(coord, lo, hi, Pr) -> tuple:
-    """Exact rational enclosure ``[a, b]`` of ``phi([lo, hi])`` for one coordinate."""
-    lo, hi = Fraction(float(lo)), Fraction(float(hi))
-    if coord == "sqrtPs":
-        pr = Fraction(float(Pr))
-        return _isqrt_frac(lo - pr, 80, False), _isqrt_frac(hi - pr, 80, True)
-    if coord == "minv":
-        return 1 / hi, 1 / lo
-    return lo, hi
 
 
 def _pk_dict(Pk):
     if isinstance(Pk, dict):
         return {str(c): np.asarray(v, dtype=np.float64) for c, v in Pk.items()}
     arr = np.asarray(Pk, dtype=np.float64)
-    if arr.ndim != 3 or arr.shape[0] != len(_PHI_ORDER):
+    if arr.ndim != 3 or arr.shape[0] != len(_coords.ORDER):
         raise ValueError(f"`Pk` must be a dict coord -> (n, n) or an array of shape (6, n, n), got {arr.shape}")
-    return dict(zip(_PHI_ORDER, arr))
+    return dict(zip(_coords.ORDER, arr))
 
 
 def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0, label: str = "",
@@ -483,7 +458,7 @@ def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0,
     P0 : (n, n) array_like
     Pk : mapping coord -> (n, n) array_like
         Coordinates among ``sqrtPs`` [Pa^(1/2)], ``beta`` [Pa], ``k`` [N/m], ``d`` [N s/m],
-        ``minv`` [1/kg], ``ksp`` [m/V] (:data:`PHI_OF`); a sequence of 6 matrices is read in that order.
+        ``minv`` [1/kg], ``ksp`` [m/V] (:data:`_coords.THETA_OF`); a sequence of 6 matrices is read in that order.
     bounds : mapping
         The theta box name -> (lo, hi) (SI); needs ``Ps`` and ``k`` and every theta behind a coordinate of Pk.
     region : Region
@@ -502,17 +477,17 @@ def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0,
     """
     P0 = np.asarray(P0, dtype=np.float64)
     Pk = _pk_dict(Pk)
-    unknown = set(Pk) - set(PHI_OF)
+    unknown = set(Pk) - set(_coords.THETA_OF)
     if unknown:
-        raise ValueError(f"`Pk` has unknown coordinate(s) {sorted(unknown)}; expected names in {_PHI_ORDER}")
-    coords = [c for c in _PHI_ORDER if c in Pk and np.any(Pk[c] != 0.0)]
+        raise ValueError(f"`Pk` has unknown coordinate(s) {sorted(unknown)}; expected names in {_coords.ORDER}")
+    coords = [c for c in _coords.ORDER if c in Pk and np.any(Pk[c] != 0.0)]
     if check is not None:
         centre = {}
         for name, (lo, hi) in bounds.items():
             centre[name] = 0.5 * (float(lo) + float(hi))
         Pc = P0.copy()
         for c in coords:
-            v = centre[PHI_OF[c]]
+            v = centre[_coords.THETA_OF[c]]
             phi = math.sqrt(v - Pr) if c == "sqrtPs" else (1.0 / v if c == "minv" else v)
             Pc = Pc + phi * Pk[c]
         ref = np.asarray(check(centre), dtype=np.float64)
@@ -522,7 +497,7 @@ def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0,
                              "d, 1/m, ksp) at the box centre; the certificate uses another convention")
     I0, e0 = _dyadic_ints(P0)
     Ik = {c: _dyadic_ints(Pk[c]) for c in coords}
-    ivals = {c: _phi_interval(c, *bounds[PHI_OF[c]], Pr) for c in coords}
+    ivals = {c: _coords.phi_interval_exact(c, *bounds[_coords.THETA_OF[c]], Pr) for c in coords}
     n = P0.shape[0]
     Af = Fraction(float(A))
     klo, khi = (Fraction(float(v)) for v in bounds["k"])
@@ -597,7 +572,7 @@ def _region_of(obj) -> Region:
 
 
 def _ordered(ranges) -> dict:
-    """name -> (lo, hi) floats, in :data:`hsim.params.UNCERTAIN` order (other names after)."""
+    """name -> (lo, hi) floats, in :data:`hsim.model.params.UNCERTAIN` order (other names after)."""
     r = dict(ranges)
     names = [n for n in _hp.UNCERTAIN if n in r] + [n for n in r if n not in _hp.UNCERTAIN]
     return {n: (float(r[n][0]), float(r[n][1])) for n in names}
@@ -649,7 +624,7 @@ class RoaAnalysis:
         Fraction of the parameter box covered by certified boxes (1 for a common P).
     P : ndarray or None
         The common P (``cqlf``).
-    base : hsim.params.Params
+    base : hsim.model.params.Params
     """
 
     kind: str
@@ -757,11 +732,11 @@ class RoaAnalysis:
 
 
 def _rebuild_check(cert, base, controller):
-    """The model check of :func:`certify.rebuild.check` (the vertices are what the recipe builds), for a
+    """The model check of :func:`certify.model.rebuild.check` (the vertices are what the recipe builds), for a
     given base / controller that they are the recorded ones, and the exact check of P (Eq. 32 with the
     rounding margin) on those vertices - an in-memory certificate is never taken on its word."""
-    from .certificate import loop_mismatch
-    from .rebuild import check
+    from certify.certificate import loop_mismatch
+    from certify.model.rebuild import check
 
     _, radius, why = check(cert)
     if why:
@@ -789,10 +764,10 @@ def analyze(cert, *, base=None, controller=None) -> RoaAnalysis:
         A coverage object (kind ``"pdlf-cover"``) offers ``.boxes`` (each with
         ``.bounds``, ``.status``, ``.P0``, ``.Pk``), ``.P(theta)``, ``.sector`` (region),
         ``.ranges`` and ``.coverage``.
-    base : hsim.params.Params, optional
+    base : hsim.model.params.Params, optional
         Fixed parameters (piston area A [m^2], P_r [Pa]); default: recorded in the
         certificate, else nominal.
-    controller : hsim.controller.Controller, optional
+    controller : hsim.model.controller.Controller, optional
         For the model check of a common P; default recorded, else Eq. 53.
 
     Returns
@@ -807,7 +782,7 @@ def analyze(cert, *, base=None, controller=None) -> RoaAnalysis:
     source = ""
     if isinstance(cert, (str, bytes)) or hasattr(cert, "__fspath__"):
         source = str(cert)
-        from .certificate import load
+        from certify.certificate import load
         cert = load(cert)
     kind = getattr(cert, "kind", None)
     if kind == "pdlf-cover" or hasattr(cert, "boxes"):
@@ -964,7 +939,7 @@ class RoaDesign:
     solves : list of dict
         One entry per SDP solve: design step, eps, solver status, gamma, exactly verified,
         exact max step, seconds.
-    model : certify.tsmodel.VertexModel
+    model : certify.model.tsmodel.VertexModel
     """
 
     certificate: object
@@ -1028,7 +1003,7 @@ def design_roa(ranges="table4", *, region: Region = Region(), preset: str = "phy
 
     so ``gamma`` is ``max V(e0)`` for the design step and ``{V <= 1}`` lies inside the region
     (``b_i`` the smallest face offset of state i over the box). Each solution is mapped
-    back exactly, verified exactly (:func:`certify.exact.verify_cqlf` on all vertices) and
+    back exactly, verified exactly (:func:`certify.exact.checks.verify_cqlf` on all vertices) and
     analysed exactly (:class:`RoaAnalysis`); the margins ``eps`` are tried in turn until
     one verifies. Without ``x_pd`` the design step is bisected between 0 and
     :func:`quadratic_step_bound`, keeping the P with the largest exactly certified step.
@@ -1036,11 +1011,11 @@ def design_roa(ranges="table4", *, region: Region = Region(), preset: str = "phy
     Parameters
     ----------
     ranges : str, path or mapping
-        Parameter box (:func:`hsim.params.ranges`; see also :func:`nominal_ranges`, :func:`relative_box`).
+        Parameter box (:func:`hsim.model.params.ranges`; see also :func:`nominal_ranges`, :func:`relative_box`).
     region : Region
     preset : {"physical", "paper"}
-    base : hsim.params.Params, optional
-    controller : hsim.controller.Controller, optional
+    base : hsim.model.params.Params, optional
+    controller : hsim.model.controller.Controller, optional
     x_pd : float, optional
         Design step [m] (positive); default: maximize.
     eps : float or sequence of float
@@ -1063,17 +1038,17 @@ def design_roa(ranges="table4", *, region: Region = Region(), preset: str = "phy
     ValueError
         Bad box/region/preset, a non-positive design step, or a step whose equilibrium leaves the region.
     """
-    from .certificate import Certificate
+    from certify.certificate import Certificate
     from hsim.io import plain as _jsonable
 
-    from .lmi import DEFAULT_SOLVER_OPTS, scale_vertices
-    from .tsmodel import qft_vertices
+    from certify.lmi import DEFAULT_SOLVER_OPTS, scale_vertices
+    from certify.model.tsmodel import qft_vertices
 
     t_start = time.perf_counter()
     base = _hp.nominal() if base is None else base
     ctrl = _qft() if controller is None else controller
     model = qft_vertices(ranges, preset=preset, region=region, base=base, controller=ctrl)
-    from .rebuild import vertex_radius
+    from certify.model.rebuild import vertex_radius
     radius = vertex_radius(model)
     box = {k: (float(a), float(b)) for k, (a, b) in model.ranges.items()}
     eps_list = (float(eps),) if np.ndim(eps) == 0 else tuple(float(e) for e in eps)
@@ -1212,7 +1187,7 @@ def check_trajectory(P, traj, *, x_pd, k, A, region: Region, Ps: float, c_star: 
     ----------
     P : (n, n) array
     traj : hsim.simulate.Trajectory
-        Reduced-model step response (state order of :mod:`hsim.models`).
+        Reduced-model step response (state order of :mod:`hsim.model.closed_loop`).
     x_pd, k, A, Ps : float
         Step [m], stiffness [N/m], area [m^2], supply pressure [Pa] of the run.
     region : Region
@@ -1225,7 +1200,7 @@ def check_trajectory(P, traj, *, x_pd, k, A, region: Region, Ps: float, c_star: 
         ``V`` (array), ``max_rel_increase`` (max over steps of ``(V_{i+1} - V_i) / V_0``),
         ``inside_region`` (bool: every output point in the region), ``max_V_over_c`` (if c_star).
     """
-    from .tsmodel import equilibrium
+    from certify.model.tsmodel import equilibrium
 
     x = np.asarray(traj.x, dtype=np.float64)
     xeq = equilibrium(x_pd, k, A, x.shape[1] - 5)

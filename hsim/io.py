@@ -263,7 +263,7 @@ def json_default(o):
 
 def write_trajectory(traj, path) -> None:
     """t, x, u datasets; state names, units, parameters, controller, tolerances, status as attributes."""
-    from .models import STATE_UNITS
+    from hsim.model.closed_loop import STATE_UNITS
     with atomic_h5(path) as fh:
         fh.create_dataset("t", data=traj.t)
         fh.create_dataset("x", data=traj.x)

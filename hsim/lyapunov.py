@@ -35,9 +35,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .models import (IA, IBETA, ID, IK, IKSP, IKV, IM, INC, IPLAM, IPR, IPS, ICTRL, IV01, IV02, IW, IWV, IXI,
+from hsim.model.closed_loop import (IA, IBETA, ID, IK, IKSP, IKV, IM, INC, IPLAM, IPR, IPS, ICTRL, IV01, IV02, IW, IWV, IXI,
                      IXPD, full_rhs, reduced_rhs)
-from .valve import orifice_sqrt, sgn, z2
+from hsim.model.valve import orifice_sqrt, sgn, z2
 
 __all__ = ["MODEL_FULL", "MODEL_REDUCED", "EXIT_NAMES", "error_state", "g_eff", "region_exit",
            "vdot_tolerance", "v_tolerance", "row_magnitudes", "lyapunov_point"]

@@ -58,16 +58,16 @@ import h5py
 import numpy as np
 from numba import njit, prange, types
 
-from . import models as _m
-from .common import GUARD_STOP, MAX_RTOL, NOT_RUN, STATS_FIELDS, SUCCESS, validate_rtol
-from .controller import Controller, qft
-from .io import atomic_h5, code_version, same_path, work_lock, write_text_atomic
-from .lyapunov import (EXIT_NAMES, MODEL_FULL, MODEL_REDUCED, lyapunov_point, region_exit, row_magnitudes,
+from hsim.model import closed_loop as _m
+from hsim.ode.common import GUARD_STOP, MAX_RTOL, NOT_RUN, STATS_FIELDS, SUCCESS, validate_rtol
+from hsim.model.controller import Controller, qft
+from hsim.io import atomic_h5, code_version, same_path, work_lock, write_text_atomic
+from hsim.lyapunov import (EXIT_NAMES, MODEL_FULL, MODEL_REDUCED, lyapunov_point, region_exit, row_magnitudes,
                        v_tolerance, vdot_tolerance)
-from .metrics import step_metrics
-from .params import UNCERTAIN, UNITS, Params, nominal
-from .rosenbrock import GUARD_T, JAC_T, RHS_T, integrate
-from .simulate import default_atol, pack_batch, validate_samples
+from hsim.metrics import step_metrics
+from hsim.model.params import UNCERTAIN, UNITS, Params, nominal
+from hsim.ode.rosenbrock import GUARD_T, JAC_T, RHS_T, integrate
+from hsim.simulate import default_atol, pack_batch, validate_samples
 
 __all__ = ["MCConfig", "Envelope", "design", "sample", "box_corners", "run", "simulate_checked",
            "VERDICTS", "METRICS", "CertificateSet", "falsify", "fingerprint"]
@@ -187,7 +187,7 @@ class MCConfig:
     the loop's controller (default Eq. 53); ``max_steps`` the integrator's step
     limit per trajectory.
 
-    ``ranges`` maps every name of :data:`hsim.params.UNCERTAIN` to ``(lo, hi)``; a
+    ``ranges`` maps every name of :data:`hsim.model.params.UNCERTAIN` to ``(lo, hi)``; a
     degenerate side (``lo == hi``) is a fixed parameter and must equal its value
     in ``base`` (one value simulated and recorded). Every field is validated here,
     so a bad configuration fails before :func:`run` writes anything.
@@ -216,9 +216,9 @@ class MCConfig:
         if self.model not in ("full", "reduced"):
             raise ValueError(f"`model` must be 'full' or 'reduced', got {self.model!r}")
         if not isinstance(self.base, Params):
-            raise ValueError(f"`base` must be a hsim.params.Params, got {type(self.base).__name__}")
+            raise ValueError(f"`base` must be a hsim.model.params.Params, got {type(self.base).__name__}")
         if not isinstance(self.controller, Controller):
-            raise ValueError(f"`controller` must be a hsim.controller.Controller, got {type(self.controller).__name__}")
+            raise ValueError(f"`controller` must be a hsim.model.controller.Controller, got {type(self.controller).__name__}")
         if self.base.alpha != 1.0:
             raise ValueError(f"the Lyapunov check needs a double-rod actuator: `alpha` must be 1 [-], got {self.base.alpha!r}")
         for name, rule in (("n", 0), ("seed", 0), ("chunk", 1), ("n_eval", 2), ("decimate", 1), ("store", 0),
@@ -674,7 +674,7 @@ def simulate_checked(samples, x_pd, *, certificates: CertificateSet | None = Non
     base = nominal() if base is None else base
     controller = qft() if controller is None else controller
     if not isinstance(controller, Controller):
-        raise ValueError(f"`controller` must be a hsim.controller.Controller, got {type(controller).__name__}")
+        raise ValueError(f"`controller` must be a hsim.model.controller.Controller, got {type(controller).__name__}")
     certificates = CertificateSet() if certificates is None else certificates
     certificates.check_loop(base, controller)
     rtol = validate_rtol(rtol, upper=MAX_RTOL)
@@ -786,7 +786,7 @@ def _config_from_dict(d) -> MCConfig:
 
 def _summary(verdict, status, metrics, n_traj, seconds) -> dict:
     """Verdict and status counts; ``n_failed`` / ``failed`` count the integration failures by status."""
-    from .simulate import STATUS_NAMES
+    from hsim.simulate import STATUS_NAMES
     counts = {name: int(np.sum(verdict == i)) for i, name in enumerate(VERDICTS)}
     st = {STATUS_NAMES[int(s)]: int(c) for s, c in zip(*np.unique(status, return_counts=True))}
     bad = _integration_failed(status)
@@ -1004,7 +1004,7 @@ def _run_locked(cfg, certs, out_dir, final, meta, scheduler, workers, progress, 
         elif todo:
             from dask.distributed import as_completed
 
-            from .parallel import local_client
+            from hsim.parallel import local_client
             with local_client(workers, scheduler=scheduler) as client:
                 futs = {}
                 for i in todo:
@@ -1122,8 +1122,8 @@ def falsify(cert, n: int, *, seed: int, model: str = "reduced", base: Params | N
     """
     from certify.certificate import loop_mismatch
 
-    from .lyapunov import lyapunov_point as _lp, region_exit as _re
-    from .simulate import _controller_scales
+    from hsim.lyapunov import lyapunov_point as _lp, region_exit as _re
+    from hsim.simulate import _controller_scales
     if model not in ("full", "reduced"):
         raise ValueError(f"`model` must be 'full' or 'reduced', got {model!r}")
     cb, cc = getattr(cert, "base", None), getattr(cert, "controller", None)

@@ -60,7 +60,7 @@ def plot_fig2(res, path, envelope=None):
     trajectories are the box corners and a random subset.
     """
     import numpy as np
-    from .montecarlo import Envelope
+    from hsim.montecarlo import Envelope
     envelope = envelope or Envelope()
     t = res["traj_t"]
     idx = res["traj_index"]
@@ -93,7 +93,7 @@ def plot_fig2(res, path, envelope=None):
 def plot_lyapunov(res, path, max_curves=60):
     """V(t) on a log axis for stored trajectories with a certificate; x marks a region exit."""
     import numpy as np
-    from .montecarlo import VERDICTS
+    from hsim.montecarlo import VERDICTS
     t = res["traj_t"]
     idx = res["traj_index"]
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -143,7 +143,7 @@ def plot_histograms(res, path):
 def plot_samples(res, path):
     """The parameter samples, coloured by verdict, in 2-D projections."""
     import numpy as np
-    from .montecarlo import VERDICTS
+    from hsim.montecarlo import VERDICTS
     pairs = [("beta", "m"), ("k", "Ps"), ("d", "ksp"), ("beta", "k"), ("m", "k"), ("Ps", "beta")]
     units = {"Ps": 1e-6, "beta": 1e-6, "m": 1, "d": 1, "ksp": 1e6, "k": 1e-3}
     labels = {"Ps": "P_s [MPa]", "beta": "beta [MPa]", "m": "m [kg]", "d": "d [N s/m]", "ksp": "k_sp [um/V]",

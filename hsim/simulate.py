@@ -1,7 +1,7 @@
 """Step responses of the closed-loop actuator: one (:func:`simulate`) or many (:func:`simulate_batch`).
 
-Both run the Rodas5P kernel of :mod:`hsim.rosenbrock` on the models of
-:mod:`hsim.models`; ``simulate_batch`` runs all trajectories inside numba
+Both run the Rodas5P kernel of :mod:`hsim.ode.rosenbrock` on the models of
+:mod:`hsim.model.closed_loop`; ``simulate_batch`` runs all trajectories inside numba
 (``prange``), each exactly as ``simulate`` would, so results do not depend on
 the number of threads.
 
@@ -19,12 +19,12 @@ import functools
 
 import numpy as np
 
-from . import models as _m
-from .common import (GUARD_STOP, MAX_RTOL, MAX_STEPS, NONFINITE, NOT_RUN, STATS_FIELDS, STEP_UNDERFLOW, SUCCESS,
+from hsim.model import closed_loop as _m
+from hsim.ode.common import (GUARD_STOP, MAX_RTOL, MAX_STEPS, NONFINITE, NOT_RUN, STATS_FIELDS, STEP_UNDERFLOW, SUCCESS,
                      validate_rtol)
-from .controller import Controller, qft
-from .params import UNCERTAIN, UNITS, Params, nominal
-from .solve import solve, solve_batch
+from hsim.model.controller import Controller, qft
+from hsim.model.params import UNCERTAIN, UNITS, Params, nominal
+from hsim.ode.solve import solve, solve_batch
 
 __all__ = ["simulate", "simulate_batch", "Trajectory", "BatchResult", "default_atol", "STATUS_NAMES",
            "validate_samples", "DEFAULT_N_EVAL"]
@@ -128,7 +128,7 @@ class Trajectory:
 
     def to_hdf5(self, path) -> None:
         """Write t, x, u with state names, parameters and tolerances as attributes (atomic)."""
-        from .io import write_trajectory
+        from hsim.io import write_trajectory
         write_trajectory(self, path)
 
 
@@ -144,12 +144,12 @@ def _message(code, base_msg, t_last, x_last, t_out, params, model):
 def simulate(params: Params | None = None, x_pd: float = 0.04, t_end: float = 1.0, *, t_eval=None,
              model: str = "full", rtol: float = 1e-6, atol=None, controller: Controller | None = None,
              max_steps: int = 200_000) -> Trajectory:
-    """Step response of the closed loop from rest (see :mod:`hsim.models` for the state order).
+    """Step response of the closed loop from rest (see :mod:`hsim.model.closed_loop` for the state order).
 
     Parameters
     ----------
     params : Params, optional
-        Default :func:`hsim.params.nominal`.
+        Default :func:`hsim.model.params.nominal`.
     x_pd : float
         Position step [m], applied at t = 0.
     t_end : float
@@ -159,14 +159,14 @@ def simulate(params: Params | None = None, x_pd: float = 0.04, t_end: float = 1.
     model : {"full", "reduced"}
         Eq. 52 (chamber pressures) or Eq. 11 (load pressure).
     rtol, atol :
-        Tolerances; ``rtol`` [-] in [100 eps, 0.1) (:data:`hsim.common.MAX_RTOL`), ``atol=None`` uses
+        Tolerances; ``rtol`` [-] in [100 eps, 0.1) (:data:`hsim.ode.common.MAX_RTOL`), ``atol=None`` uses
         :func:`default_atol`.
     controller : Controller, optional
         Default the QFT controller of Eq. 53.
     """
     params = nominal() if params is None else params
     if not isinstance(params, Params):
-        raise ValueError(f"`params` must be a hsim.params.Params, got {type(params).__name__}")
+        raise ValueError(f"`params` must be a hsim.model.params.Params, got {type(params).__name__}")
     _check_model(model)
     controller = qft() if controller is None else controller
     x_pd = float(_check_xpd(x_pd, params))
@@ -195,7 +195,7 @@ def validate_samples(samples, base: Params) -> tuple[dict[str, np.ndarray], int]
     Raises ``ValueError`` naming the array, the first offending index, its value,
     the unit and the rule.
     """
-    from .params import _NONNEGATIVE, _POSITIVE
+    from hsim.model.params import _NONNEGATIVE, _POSITIVE
     if not hasattr(samples, "keys") or len(samples) == 0:
         raise ValueError("`samples` must be a non-empty mapping from names in UNCERTAIN to arrays")
     out, n = {}, None
@@ -276,7 +276,7 @@ class BatchResult:
         """Trajectory ``i`` as a :class:`Trajectory` (valid rows only)."""
         n = int(self.n_out[i])
         code = int(self.status[i])
-        from .common import MESSAGES
+        from hsim.ode.common import MESSAGES
         p = self.params(i)
         t_out = float(self.t[n - 1]) if n else None
         return Trajectory(t=self.t[:n], x=self.x[i, :n], u=self.u[i, :n], status=STATUS_NAMES[code],
@@ -304,7 +304,7 @@ def simulate_batch(samples, x_pd, t_end: float = 1.0, *, t_eval=None, model: str
     Parameters
     ----------
     samples : mapping name -> (N,) array_like
-        Values of names in :data:`hsim.params.UNCERTAIN` (SI); other parameters from ``base``.
+        Values of names in :data:`hsim.model.params.UNCERTAIN` (SI); other parameters from ``base``.
     x_pd : float or (N,) array_like
         Steps [m].
     t_end, t_eval, model, rtol, atol, controller : as in :func:`simulate`.

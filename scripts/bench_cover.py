@@ -119,7 +119,7 @@ RELAX_METHODS = {
 def relaxations():
     """One PDLF solve per (box, method): status, solver status, cones, seconds."""
     from certify import pdlf
-    from hsim import params as hp
+    from hsim.model import params as hp
 
     model = pdlf.qft_poly_model()
     nom = hp.nominal()
@@ -127,7 +127,7 @@ def relaxations():
     rows = []
     for bname, free in RELAX_BOXES.items():
         tb = {n: (t3[n] if n in free else (getattr(nom, n), getattr(nom, n))) for n in hp.UNCERTAIN}
-        box = pdlf.phi_box(tb, model)
+        box = coords.phi_box(tb, model.base.Pr, model.coords)
         for mname, kw in RELAX_METHODS.items():
             t = time.perf_counter()
             r = pdlf.solve_pdlf(model, box, **kw)

@@ -31,15 +31,15 @@ nominal parameters, QFT controller, ``x_pd = 0.04 m`` from rest, ``t in [0, 1] s
   The system has settled by t = 1 s, so (3) is the more telling measure.
 * Solvers, each for every rtol of the sweep with ``atol = default_atol(rtol)``:
 
-  - ``ours-kernel``: :func:`hsim.rosenbrock.integrate` (the kernel that
-    :func:`hsim.solve.solve` calls) with preallocated arrays: the integrator alone;
-  - ``ours-solve``: :func:`hsim.solve.solve` with ``MODELS["full"]``,
+  - ``ours-kernel``: :func:`hsim.ode.rosenbrock.integrate` (the kernel that
+    :func:`hsim.ode.solve.solve` calls) with preallocated arrays: the integrator alone;
+  - ``ours-solve``: :func:`hsim.ode.solve.solve` with ``MODELS["full"]``,
     ``autonomous=True``, ``t_eval=[1.0]`` (adds argument validation);
   - ``simulate``: ``hsim.simulate(x_pd=0.04, rtol=rtol)`` end to end, as a user
     calls it (default 1001 outputs, default atol, nominal params, QFT built per call);
   - ``numbalsoda``: numbalsoda's LSODA (C++ port of ODEPACK LSODA; it has no
     Jacobian input, so it builds the Jacobian by finite differences, jt = 2).
-    Its rhs is a ``numba.cfunc`` that calls :func:`hsim.models.full_rhs`.
+    Its rhs is a ``numba.cfunc`` that calls :func:`hsim.model.closed_loop.full_rhs`.
     numbalsoda takes a *scalar* atol only, so it integrates ``u = y / scale`` with
     ``atol = rtol``: its error weights ``rtol |u_i| + rtol`` are exactly
     ``(rtol |y_i| + default_atol_i) / scale_i``, the same per-component
@@ -57,7 +57,7 @@ nominal parameters, QFT controller, ``x_pd = 0.04 m`` from rest, ``t in [0, 1] s
   the errors ours reaches at each rtol (no extrapolation).
 
 **Problem B** - N samples uniform over ``ranges("table3")`` (``numpy.random.default_rng(seed)``,
-one ``uniform(lo, hi, N)`` per name in :data:`hsim.params.UNCERTAIN` order),
+one ``uniform(lo, hi, N)`` per name in :data:`hsim.model.params.UNCERTAIN` order),
 ``x_pd = 0.04 m``, 1 s, rtol = 1e-6, default atol: ours via ``solve_batch`` (one
 output, t = 1 s) and ``simulate_batch`` (end to end, 1001 outputs) with numba
 threads = 1 and 2; numbalsoda in an ``njit`` loop (1 thread) and a ``prange``
@@ -100,12 +100,12 @@ from scipy.integrate import solve_ivp  # noqa: E402
 
 import hsim  # noqa: E402
 from hsim import models  # noqa: E402
-from hsim.common import STATS_FIELDS, lu_factor, lu_solve  # noqa: E402
-from hsim.controller import qft  # noqa: E402
-from hsim.params import UNCERTAIN, nominal, ranges  # noqa: E402
-from hsim.rosenbrock import integrate  # noqa: E402
-from hsim.solve import solve, solve_batch  # noqa: E402
-from hsim.tableau import RODAS5P  # noqa: E402
+from hsim.ode.common import STATS_FIELDS, lu_factor, lu_solve  # noqa: E402
+from hsim.model.controller import qft  # noqa: E402
+from hsim.model.params import UNCERTAIN, nominal, ranges  # noqa: E402
+from hsim.ode.rosenbrock import integrate  # noqa: E402
+from hsim.ode.solve import solve, solve_batch  # noqa: E402
+from hsim.ode.tableau import RODAS5P  # noqa: E402
 
 # `hsim.simulate` is the function (hsim/__init__ re-exports it); the module is:
 hsim_sim = importlib.import_module("hsim.simulate")
@@ -756,8 +756,9 @@ _PURE_SNIPPET = r"""
 import json, time
 import numpy as np
 from scipy.integrate import solve_ivp
-from hsim import models, params
-from hsim.controller import qft
+from hsim.model import closed_loop as models
+from hsim.model import params
+from hsim.model.controller import qft
 from hsim.simulate import default_atol
 # NUMBA_DISABLE_JIT=1: models.full_rhs / full_jac are the plain-Python functions (what a scipy user writes)
 c = qft(); par = params.nominal(); p = models.pack(par, c, 0.04)

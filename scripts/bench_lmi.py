@@ -1,7 +1,7 @@
-"""Benchmark of the CQLF LMI (certify.lmi) and its exact verification (certify.exact).
+"""Benchmark of the CQLF LMI (certify.lmi) and its exact verification (certify.exact.checks).
 
 Vertex sets: the QFT closed loop of Eq. 66 (64 vertices, 8 x 8) with the controller of
-Eq. 53 (``hsim.controller.qft``), for
+Eq. 53 (``hsim.model.controller.qft``), for
 
 * ``table4``: g in {0.58, 1.52} m^2/s, h in {5.89e12, 6.18e12} Pa/m^3, k in {20e3, 36e3} N/m,
   d in {200, 300} N s/m, m in {11, 11.4} kg, ksp in {25.1e-6, 30.7e-6} m/V;
@@ -14,9 +14,9 @@ backend), the decay-rate bisection, and the exact verification of 64 8 x 8 verti
 Results go to ``runs/bench/bench_lmi.json`` and ``runs/bench/bench_lmi.md``.
 
 Section ``--corners`` (separate run): the decay-rate bisection at every one of the 64
-corners of the Table 3 box (frozen parameters: ``certify.tsmodel.qft_vertices`` with
+corners of the Table 3 box (frozen parameters: ``certify.model.tsmodel.qft_vertices`` with
 degenerate ranges, 64 vertices of which 4 are distinct, physical preset) and on case
-study 1 (``certify.cases.alleyne_vertices()``), for both backends: status, decay rate,
+study 1 (``certify.model.cases.alleyne_vertices()``), for both backends: status, decay rate,
 alpha_bound, number of ``optimal_inaccurate`` and error levels. Results go to
 ``runs/bench/bench_lmi_corners.json`` / ``.md``.
 
@@ -44,9 +44,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import certify.lmi as lmi  # noqa: E402
-from certify.exact import verify_cqlf  # noqa: E402
+from certify.exact.checks import verify_cqlf  # noqa: E402
 from certify.lmi import solve_cqlf, spectral_abscissa_bound  # noqa: E402
-from hsim.controller import qft  # noqa: E402
+from hsim.model.controller import qft  # noqa: E402
 
 NAMES = ("g", "h", "k", "d", "m", "ksp")
 UNITS = {"g": "m^2/s", "h": "Pa/m^3", "k": "N/m", "d": "N s/m", "m": "kg", "ksp": "m/V"}
@@ -122,7 +122,7 @@ def find_shrink(ranges, steps, backend):
 # ---------------------------------------------------------------------------
 def table3_corners():
     """The 64 corners of Table 3 as ``[(label, {name: value})]`` (label: l/h per parameter)."""
-    from hsim import params
+    from hsim.model import params
 
     t3 = params.ranges("table3")
     names = list(t3)
@@ -134,7 +134,7 @@ def table3_corners():
 
 
 def corner_vertices(point):
-    from certify.tsmodel import qft_vertices as ts_qft
+    from certify.model.tsmodel import qft_vertices as ts_qft
 
     return ts_qft({n: (v, v) for n, v in point.items()}, preset="physical").vertices
 
@@ -153,7 +153,7 @@ def _corner_job(job):
     label, point, backend = job
     V = corner_vertices(point) if point is not None else None
     if V is None:
-        from certify.cases import alleyne_vertices
+        from certify.model.cases import alleyne_vertices
         V = alleyne_vertices().vertices
     t0 = time.perf_counter()
     res = solve_cqlf(V, backend=backend)

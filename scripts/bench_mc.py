@@ -29,9 +29,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from hsim import models, montecarlo as mc  # noqa: E402
+from hsim import montecarlo as mc  # noqa: E402
+
+from hsim.model import closed_loop as models
 from hsim.metrics import step_info  # noqa: E402
-from hsim.params import nominal, ranges  # noqa: E402
+from hsim.model.params import nominal, ranges  # noqa: E402
 from hsim.simulate import default_atol  # noqa: E402
 
 
@@ -59,7 +61,7 @@ def ours(samples, x_pd, certs, threads, repeats):
 
 def scipy_lsoda(samples, x_pd, certs, n_sub):
     from scipy.integrate import solve_ivp
-    from hsim.controller import qft
+    from hsim.model.controller import qft
     base = nominal()
     c = qft()
     Pm, sect, cid = certs.arrays({k: v[:n_sub] for k, v in samples.items()}, n_sub, base)
@@ -97,7 +99,7 @@ def memory(ns, cert: Path, tmp: Path):
     rows = []
     for n in ns:
         out = tmp / f"mem_{n}.h5"
-        code = ("import resource, sys, json; from hsim.cli import main; "
+        code = ("import resource, sys, json; from hsim_certify.cli.hsim import main; "
                 f"rc = main(['mc', '--n', '{n}', '--seed', '1', '--store', '0', '--cert', '{cert}', "
                 f"'--out', '{out}', '--no-progress', '--json']); "
                 "print('RSS_KB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")

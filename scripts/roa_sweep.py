@@ -1,7 +1,7 @@
 """Sweep of the validity region: the largest certified step against X and f (certify.roa).
 
 For each validity region ``Region(xp=(-X, X), pl_frac=f)`` the vertex model is rebuilt
-(:func:`certify.tsmodel.qft_vertices`: a wider X widens the h sector, a wider f the g
+(:func:`certify.model.tsmodel.qft_vertices`: a wider X widens the h sector, a wider f the g
 sector), a common P is chosen by the ROA LMI (:func:`certify.roa.design_roa`), verified
 exactly and analysed exactly. Parameter sets:
 
@@ -44,9 +44,9 @@ from certify.certificate import package_version, save  # noqa: E402
 from certify.lmi import solve_cqlf  # noqa: E402
 from certify.roa import (check_trajectory, design_roa, nominal_ranges, plot_roa,  # noqa: E402
                          quadratic_step_bound, relative_box)
-from certify.sector import Region  # noqa: E402
-from certify.tsmodel import qft_vertices  # noqa: E402
-from hsim import params as hp  # noqa: E402
+from certify.model.sector import Region  # noqa: E402
+from certify.model.tsmodel import qft_vertices  # noqa: E402
+from hsim.model import params as hp  # noqa: E402
 from hsim.simulate import simulate_batch  # noqa: E402
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")

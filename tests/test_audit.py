@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from certify.audit import SECTIONS, run_audit
-from certify.cases import PRINTED_P
+from certify.model.cases import PRINTED_P
 
 REQUIRED_ITEMS = ("Eq. 21a", "Eq. 21b", "Eq. 21c", "Eq. 22b", "Table 1", "Eq. 36", "Eq. 38", "Eq. 39",
                   "Eq. 43", "Eq. 44f", "Eq. 45", "Eq. 48", "Eq. 49", "Eq. 50", "Eq. 51", "Eq. 55", "Eq. 61",

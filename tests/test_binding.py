@@ -17,14 +17,16 @@ import h5py
 import numpy as np
 import pytest
 
-from certify import pdlf, rigorous
+from certify import pdlf
+
+from certify.exact import rigorous
 from certify.certificate import load, save
-from certify.exact import verify_cqlf
+from certify.exact.checks import verify_cqlf
 from certify.lmi import certify_cqlf
-from certify.rebuild import vertex_radius
-from certify.sector import sector_bounds, sector_enclosure
-from certify.tsmodel import qft_vertices
-from hsim import params as hp
+from certify.model.rebuild import vertex_radius
+from certify.model.sector import sector_bounds, sector_enclosure
+from certify.model.tsmodel import qft_vertices
+from hsim.model import params as hp
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +83,7 @@ def test_a_parameter_the_model_does_not_use_changes_the_named_loop_not_the_proof
     # the stroke L does not enter the T-S matrices (only the region check): the file then names a loop
     # with L = 2 m and the proof is valid for it - but it no longer describes the nominal loop
     from certify.certificate import loop_mismatch
-    from hsim.controller import qft
+    from hsim.model.controller import qft
 
     c = load(_edited(table4, tmp_path, lambda f: _set_json(f, "recipe", lambda r: r["base"].update(L=2.0))))
     assert c.status == "certified" and c.base.L == 2.0
@@ -112,7 +114,7 @@ def test_verify_command_and_monte_carlo_refuse_an_edited_file(table4, tmp_path):
     import hsim.montecarlo as mc
 
     p = _edited(table4, tmp_path, EDITS["ranges widened to Table 3"])
-    r = subprocess.run([sys.executable, "-m", "certify.cli", "verify", str(p), "--json"], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "hsim_certify.cli.certify", "verify", str(p), "--json"], capture_output=True,
                        text=True)
     assert r.returncode == 1 and json.loads(r.stdout)["status"] == "unverified"
     with pytest.raises(ValueError, match="has status 'unverified'"):
@@ -208,7 +210,7 @@ def test_untrusted_file_content_is_refused(table4, tmp_path, edit, what):
     p = _edited(table4, tmp_path, edit)
     with pytest.raises(ValueError, match=what):
         load(p)
-    r = subprocess.run([sys.executable, "-m", "certify.cli", "show", str(p), "--json"], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "hsim_certify.cli.certify", "show", str(p), "--json"], capture_output=True,
                        text=True)
     assert r.returncode == 2 and "root:" not in r.stdout and what in json.loads(r.stdout)["error"]
 

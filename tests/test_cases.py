@@ -1,15 +1,15 @@
-"""Tests of certify.cases: case studies 1 (Alleyne & Liu) and 2 (haptic loop)."""
+"""Tests of certify.model.cases: case studies 1 (Alleyne & Liu) and 2 (haptic loop)."""
 import math
 
 import numpy as np
 import pytest
 
-from certify.cases import (DERIVED_HAPTIC, PRINTED_ALLEYNE, PRINTED_HAPTIC, PRINTED_P, _eval_table,
+from certify.model.cases import (DERIVED_HAPTIC, PRINTED_ALLEYNE, PRINTED_HAPTIC, PRINTED_P, _eval_table,
                            alleyne_check, alleyne_error_rhs, alleyne_memberships, alleyne_sector,
                            alleyne_vertices, haptic_audit, haptic_checks, haptic_equilibrium, haptic_memberships,
                            haptic_rhs, haptic_sector, haptic_vertices)
-from certify.tsmodel import vertex_eigs
-from hsim.params import CASE1, CASE2
+from certify.model.tsmodel import vertex_eigs
+from hsim.model.params import CASE1, CASE2
 
 PS_RANGE = (13.8e6, 22.6e6)
 

@@ -14,7 +14,7 @@ import pytest
 
 import certify.certificate as certificate
 from certify.certificate import Certificate, load, package_version, register_kind, save
-from certify.exact import verify_cqlf
+from certify.exact.checks import verify_cqlf
 
 V = np.array([[[-1.0, 0.0], [0.0, -3.0]], [[-2.0, 1.0], [0.0, -2.0]]])
 
@@ -31,7 +31,7 @@ def _cert(**over):
 
 def _alleyne(**opts):
     """A real (rebuildable) certificate: case study 1 (Alleyne & Liu, Eq. 36), 2 vertices of size 2."""
-    from certify.cases import alleyne_vertices
+    from certify.model.cases import alleyne_vertices
     from certify.lmi import certify_cqlf
 
     cert = certify_cqlf(alleyne_vertices(), **opts)
@@ -203,8 +203,8 @@ def test_version_string():
 
 def test_realistic_certificate_round_trip_and_tamper(tmp_path):
     from certify.lmi import certify_cqlf
-    from certify.tsmodel import qft_vertices
-    from hsim.params import UNCERTAIN, nominal
+    from certify.model.tsmodel import qft_vertices
+    from hsim.model.params import UNCERTAIN, nominal
 
     nom = nominal()
     box = {k: (getattr(nom, k) * 0.995, getattr(nom, k) * 1.005) for k in UNCERTAIN}

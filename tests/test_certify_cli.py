@@ -1,4 +1,4 @@
-"""The ``certify`` command line (lmi, verify, show, audit), called in-process through certify.cli.main."""
+"""The ``certify`` command line (lmi, verify, show, audit), called in-process through hsim_certify.cli.certify.main."""
 import contextlib
 import dataclasses
 import io
@@ -11,8 +11,8 @@ import pytest
 
 import certify.audit
 import certify.certificate as certificate
-from certify.cli import main
-from certify.exact import verify_cqlf
+from hsim_certify.cli.certify import main
+from certify.exact.checks import verify_cqlf
 
 
 def run(argv):

@@ -1,8 +1,8 @@
-"""hsim.controller: Eq. 53 realized in controllable canonical form; Eq. 55c as printed differs."""
+"""hsim.model.controller: Eq. 53 realized in controllable canonical form; Eq. 55c as printed differs."""
 import numpy as np
 import pytest
 
-from hsim.controller import Controller, qft, qft_printed
+from hsim.model.controller import Controller, qft, qft_printed
 
 
 def test_qft_realization_matches_eq55_structure():

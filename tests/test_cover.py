@@ -19,8 +19,9 @@ import pytest
 
 import certify
 from certify import cover, pdlf
-from certify.cli import main as cli_main
-from hsim import params as hp
+from certify.model import coords
+from hsim_certify.cli.certify import main as cli_main
+from hsim.model import params as hp
 
 # the scheduler's HTTP server falls back to a random port when another cluster holds 8787
 pytestmark = pytest.mark.filterwarnings("ignore:Port .* is already in use")
@@ -69,7 +70,7 @@ def test_small_cover_is_certified_and_loadable(small_run):
     assert out.with_suffix(".png").stat().st_size > 1000
     for b in cert.boxes:
         assert set(b.bounds) == set(hp.UNCERTAIN) and b.status == "certified"
-        assert b.P0.shape == (8, 8) and set(b.Pk) == set(pdlf.PHYSICAL_COORDS) and b.witness is None
+        assert b.P0.shape == (8, 8) and set(b.Pk) == set(coords.PHYSICAL_COORDS) and b.witness is None
 
 
 def test_api_P_sector_vertices(small_run):
@@ -290,7 +291,7 @@ def test_kill9_mid_run_then_resume(client, tmp_path):
         "[run]\np_coords = []\nmin_width = 0.0625\ndecay_steps = 0\n")
     out = tmp_path / "killed.h5"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "certify.cli", "cover", "--config", str(toml), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "hsim_certify.cli.certify", "cover", "--config", str(toml), "--out", str(out),
                              "--workers", "0", "--no-plot", "--no-progress", "--time-budget", "0"],
                             cwd=tmp_path, env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

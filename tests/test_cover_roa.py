@@ -14,7 +14,7 @@ import pytest
 
 import certify
 from certify import cover, pdlf
-from certify.cli import main as cli_main
+from hsim_certify.cli.certify import main as cli_main
 from certify.roa import analyze
 
 SMALL = {"beta": (689e6 * 0.98, 689e6 * 1.02), "m": (12.3 * 0.98, 12.3 * 1.02)}

@@ -25,10 +25,10 @@ import pytest
 
 import hsim
 from hsim import montecarlo as mc
-from hsim.cli import main
-from hsim.controller import QFT_DEN, QFT_NUM, Controller, qft
+from hsim_certify.cli.hsim import main
+from hsim.model.controller import QFT_DEN, QFT_NUM, Controller, qft
 from hsim.io import atomic_h5, read_trajectory
-from hsim.params import UNCERTAIN, nominal
+from hsim.model.params import UNCERTAIN, nominal
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -52,14 +52,14 @@ def _save_cert(tmp_path_factory, name, vertices):
 @pytest.fixture(scope="module")
 def small_cert(tmp_path_factory):
     """Common-P certificate of the QFT loop (Eq. 53, nominal fixed parameters) on the +-0.5 % box."""
-    from certify.tsmodel import qft_vertices
+    from certify.model.tsmodel import qft_vertices
     return _save_cert(tmp_path_factory, "small", qft_vertices(SMALL_BOX))
 
 
 @pytest.fixture(scope="module")
 def slow_cert(tmp_path_factory):
     """Certificate of another loop: Eq. 53 with 0.3 times its gain (same poles, 3 states)."""
-    from certify.tsmodel import qft_vertices
+    from certify.model.tsmodel import qft_vertices
     slow = Controller.from_tf(np.array(QFT_NUM) * 0.3, QFT_DEN, name="qft-x0.3")
     return _save_cert(tmp_path_factory, "slow", qft_vertices(SMALL_BOX, controller=slow))
 
@@ -570,7 +570,7 @@ def test_sigint_hsim_mc_json_then_resume(workers, tmp_path, capsys):
     toml = _toml(tmp_path)
     out = tmp_path / "i.h5"
     args = _mc_args(toml, out, "--json", *(["--workers", workers] if workers else []))
-    rc, stdout, stderr = _interrupt_after(tmp_path, "hsim.cli", "hsim.montecarlo", "_write_chunk", "True", args)
+    rc, stdout, stderr = _interrupt_after(tmp_path, "hsim_certify.cli.hsim", "hsim.montecarlo", "_write_chunk", "True", args)
     assert rc == 130, stderr
     res = json.loads(stdout)
     assert res["status"] == "interrupted" and res["command"] == "mc" and res["out"] == str(out)
@@ -590,7 +590,7 @@ def test_sigint_hsim_mc_json_then_resume(workers, tmp_path, capsys):
 def test_sigint_certify_cover_json_then_resume(tmp_path):
     import certify
     from certify import cover
-    from certify.cli import main as certify_main
+    from hsim_certify.cli.certify import main as certify_main
     toml = tmp_path / "s.toml"
     toml.write_text("[ranges]\n" + "".join(f"{k} = [{v[0]!r}, {v[1]!r}]\n" for k, v in COVER_SMALL.items())
                     + "[run]\np_coords = []\nmin_width = 0.125\ndecay_steps = 0\n")
@@ -598,7 +598,7 @@ def test_sigint_certify_cover_json_then_resume(tmp_path):
     args = ["cover", "--config", str(toml), "--out", str(out), "--workers", "0", "--no-plot", "--no-progress",
             "--time-budget", "0", "--json"]
     finished = "any(int(s) != mod.STATUS_CODES['pending'] for s in a[0].box_status)"
-    rc, stdout, stderr = _interrupt_after(tmp_path, "certify.cli", "certify.cover", "write_cover", finished, args)
+    rc, stdout, stderr = _interrupt_after(tmp_path, "hsim_certify.cli.certify", "certify.cover", "write_cover", finished, args)
     assert rc == 130, stderr
     res = json.loads(stdout)
     assert res["status"] == "interrupted" and res["command"] == "cover" and res["out"] == str(out)

@@ -1,7 +1,7 @@
 """CQLF LMI (certify.lmi): scaling, status handling, decay-rate bisection, realistic QFT vertices.
 
 Small cases have analytic answers (stated next to each test). The realistic 8 x 8 sets
-are the QFT closed loop of Eq. 66 with the controller of Eq. 53 (hsim.controller.qft).
+are the QFT closed loop of Eq. 66 with the controller of Eq. 53 (hsim.model.controller.qft).
 """
 import itertools
 import math
@@ -12,9 +12,9 @@ import pytest
 
 import certify.lmi as lmi
 from certify.certificate import Certificate
-from certify.exact import verify_cqlf
+from certify.exact.checks import verify_cqlf
 from certify.lmi import CQLFResult, certify_cqlf, scale_vertices, solve_cqlf, spectral_abscissa_bound
-from hsim.controller import qft
+from hsim.model.controller import qft
 
 
 
@@ -314,7 +314,7 @@ def _stand_in(vertices, **over):
 def test_certify_cqlf_builds_a_certificate():
     # case study 1 (Eq. 36): upper-triangular vertices with diagonal (-k1, -k2), k1 = 3.39e12 1/s,
     # k2 = 1000 1/s, so the decay rate is below the spectral-abscissa bound k2
-    from certify.cases import alleyne_vertices
+    from certify.model.cases import alleyne_vertices
 
     model = alleyne_vertices()
     cert = certify_cqlf(model, bisection_tol=0.05)
@@ -331,7 +331,7 @@ def test_certify_cqlf_builds_a_certificate():
 
 def test_certify_cqlf_infeasible_has_nan_P():
     # Eq. 49 as printed: every vertex is unstable (+35..40 1/s, test_cases.py), so no P exists
-    from certify.cases import haptic_vertices
+    from certify.model.cases import haptic_vertices
 
     cert = certify_cqlf(haptic_vertices(printed=True))
     assert cert.status == "infeasible" and np.isnan(cert.P).all() and math.isnan(cert.decay_rate)

@@ -1,13 +1,13 @@
-"""hsim.models / hsim.valve: the equations of the paper and analytic Jacobians against finite differences."""
+"""hsim.model.closed_loop / hsim.model.valve: the equations of the paper and analytic Jacobians against finite differences."""
 import math
 
 import numpy as np
 import pytest
 
-from hsim import models as hm
-from hsim.controller import qft
-from hsim.params import nominal
-from hsim.valve import flows, orifice_sqrt, z1, z2
+from hsim.model import closed_loop as hm
+from hsim.model.controller import qft
+from hsim.model.params import nominal
+from hsim.model.valve import flows, orifice_sqrt, z1, z2
 
 
 def _fd_jac(rhs, y, p):

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from hsim import lyapunov as hl
-from hsim import models as hm
+from hsim.model import closed_loop as hm
 from hsim import montecarlo as mc
-from hsim.controller import qft
-from hsim.params import UNCERTAIN, nominal, ranges
+from hsim.model.controller import qft
+from hsim.model.params import UNCERTAIN, nominal, ranges
 
 NOM = nominal()
 SMALL_BOX = {k: (getattr(NOM, k) * 0.995, getattr(NOM, k) * 1.005) for k in UNCERTAIN}
@@ -25,7 +25,7 @@ def small_cert(tmp_path_factory):
     """A certified common-P certificate of the +-0.5 % box (physical sectors), saved and re-loaded."""
     import certify
     from certify.lmi import certify_cqlf
-    from certify.tsmodel import qft_vertices
+    from certify.model.tsmodel import qft_vertices
     cert = certify_cqlf(qft_vertices(SMALL_BOX), decay_rate=2.0)
     assert cert.status == "certified"
     path = tmp_path_factory.mktemp("cert") / "small.h5"
@@ -110,7 +110,7 @@ def test_falsification_without_integrator(small_cert, model):
 
 def test_full_model_region_is_exact(small_cert):
     """Where g_eff is in [g2, g1] and x_p in the region, the full model's error dynamics are sum q A e."""
-    from certify.tsmodel import qft_vertices
+    from certify.model.tsmodel import qft_vertices
     vm = qft_vertices(SMALL_BOX)
     rng = np.random.default_rng(3)
     g1, g2 = vm.sector["g1"], vm.sector["g2"]
@@ -179,7 +179,7 @@ def test_resume_after_interrupt_gives_identical_results(small_cert, tmp_path):
 
 def test_kill_9_leaves_readable_chunks_and_resumes(small_cert, tmp_path):
     out = tmp_path / "k.h5"
-    args = [sys.executable, "-m", "hsim.cli", "mc", "--ranges", str(_toml(tmp_path)), "--n", "200", "--seed", "2",
+    args = [sys.executable, "-m", "hsim_certify.cli.hsim", "mc", "--ranges", str(_toml(tmp_path)), "--n", "200", "--seed", "2",
             "--chunk", "60", "--n-eval", "401", "--cert", str(small_cert[0]), "--out", str(out), "--no-progress"]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     chunks = tmp_path / "k.parts" / "chunks"
@@ -224,7 +224,7 @@ def test_dask_local_cluster_same_results(small_cert, tmp_path):
 
 
 def test_cli_mc_json(small_cert, tmp_path, capsys):
-    from hsim.cli import main
+    from hsim_certify.cli.hsim import main
     rc = main(["mc", "--ranges", str(_toml(tmp_path)), "--n", "8", "--seed", "1", "--cert", str(small_cert[0]),
                "--out", str(tmp_path / "m.h5"), "--n-eval", "301", "--json", "--no-progress"])
     res = json.loads(capsys.readouterr().out)

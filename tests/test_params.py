@@ -1,10 +1,10 @@
-"""hsim.params: SI values of Table 3, named ranges, overrides and validation messages."""
+"""hsim.model.params: SI values of Table 3, named ranges, overrides and validation messages."""
 import dataclasses
 import math
 
 import pytest
 
-from hsim import params as hp
+from hsim.model import params as hp
 
 
 def test_nominal_values_are_table3_in_si():

@@ -12,10 +12,11 @@ import pytest
 import scipy.linalg
 
 from certify import pdlf
-from certify.sector import Region, sector_bounds
-from certify.tsmodel import qft_vertices
-from hsim import params as hp
-from hsim.valve import z1, z2
+from certify.model import coords
+from certify.model.sector import Region, sector_bounds
+from certify.model.tsmodel import qft_vertices
+from hsim.model import params as hp
+from hsim.model.valve import z1, z2
 
 NOM = {"Ps": 17.2e6, "beta": 689e6, "m": 12.3, "d": 250.0, "ksp": 28e-6, "k": 30e3}
 
@@ -34,7 +35,7 @@ def model():
 @pytest.fixture(scope="module")
 def certified(model):
     """beta +-10 %, m +-5 %, others nominal; P affine in (beta, 1/m)."""
-    box = pdlf.phi_box(_tbox(beta=(620e6, 758e6), m=(11.7, 12.9)), model)
+    box = coords.phi_box(_tbox(beta=(620e6, 758e6), m=(11.7, 12.9)), model.base.Pr, model.coords)
     r = pdlf.solve_pdlf(model, box, p_coords=("beta", "minv"), post_decay=False)
     assert r.certified, r.reason
     return box, r
@@ -93,7 +94,7 @@ def test_sector_box_rejects_laminar_regularization():
 
 
 def test_phi_box_encloses_exactly(model):
-    b = pdlf.phi_box(_tbox(Ps=(13.8e6, 18.6e6), m=(11.0, 13.7)), model)
+    b = coords.phi_box(_tbox(Ps=(13.8e6, 18.6e6), m=(11.0, 13.7)), model.base.Pr, model.coords)
     from fractions import Fraction as F
     assert F(b["sqrtPs"][0]) ** 2 <= F(13.8e6) and F(b["sqrtPs"][1]) ** 2 >= F(18.6e6)
     assert F(b["minv"][0]) * F(13.7) <= 1 and F(b["minv"][1]) * F(11.0) >= 1
@@ -101,14 +102,14 @@ def test_phi_box_encloses_exactly(model):
     # float phi of any theta in the box lies inside the phi box
     for Ps in (13.8e6, 15e6, 18.6e6):
         for m in (11.0, 12.0, 13.7):
-            phi = pdlf.phi_of_theta(dict(NOM, Ps=Ps, m=m), model)
+            phi = coords.phi(dict(NOM, Ps=Ps, m=m), model.base.Pr, model.coords)
             assert b["sqrtPs"][0] <= phi["sqrtPs"] <= b["sqrtPs"][1]
             assert b["minv"][0] <= phi["minv"] <= b["minv"][1]
 
 
 def test_paper_model_has_no_Ps_beta():
     mp = pdlf.qft_poly_model("paper")
-    assert mp.coords == pdlf.PAPER_COORDS and mp.svars == ("g", "h")
+    assert mp.coords == coords.PAPER_COORDS and mp.svars == ("g", "h")
     # the printed Eq. 61 values, padded outward by SECTOR_PAD so the interval holds decimal and binary values
     lo, hi = (0.881, 5.163e12), (2.287, 5.233e12)
     for k in range(2):
@@ -238,8 +239,8 @@ def test_merge_rules_are_enforced(model, certified):
 
 def test_widened_box_is_not_certified(model):
     # a common P exists for beta, m +-1 % but not +-10 % (the lightly damped hydraulic mode)
-    small = pdlf.phi_box(_tbox(beta=(689e6 * 0.99, 689e6 * 1.01), m=(12.3 * 0.99, 12.3 * 1.01)), model)
-    wide = pdlf.phi_box(_tbox(beta=(620e6, 758e6), m=(11.7, 12.9)), model)
+    small = coords.phi_box(_tbox(beta=(689e6 * 0.99, 689e6 * 1.01), m=(12.3 * 0.99, 12.3 * 1.01)), model.base.Pr, model.coords)
+    wide = coords.phi_box(_tbox(beta=(620e6, 758e6), m=(11.7, 12.9)), model.base.Pr, model.coords)
     assert pdlf.solve_pdlf(model, small, p_coords=()).certified
     assert not pdlf.solve_pdlf(model, wide, p_coords=()).certified
 
@@ -259,7 +260,7 @@ def test_certified_P_is_a_lyapunov_function_inside(model, certified, rng):
 
 
 def test_bad_input(model):
-    box = pdlf.phi_box(_tbox(), model)
+    box = coords.phi_box(_tbox(), model.base.Pr, model.coords)
     with pytest.raises(ValueError, match="slack"):
         pdlf.solve_pdlf(model, box, slack="bogus")
     with pytest.raises(ValueError, match="p_coords"):

@@ -1,7 +1,7 @@
 """The main job end to end (small Monte Carlo): every stage runs and the report states the verdicts."""
 import json
 
-from hsim.cli import main
+from hsim_certify.cli.hsim import main
 
 
 def test_reproduce_end_to_end(tmp_path, capsys):

@@ -17,13 +17,14 @@ import numpy as np
 import pytest
 
 from certify import roa
+from certify.model import coords
 from certify.certificate import load, save
-from certify.cli import main
+from hsim_certify.cli.certify import main
 from certify.roa import (analyze, ceil_float, check_trajectory, cqlf_box_bound, design_roa,
                          exact_inverse, floor_float, nominal_ranges, quadratic_step_bound,
                          relative_box)
-from certify.sector import Region
-from hsim import params as hp
+from certify.model.sector import Region
+from hsim.model import params as hp
 from hsim.simulate import simulate, simulate_batch
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
@@ -243,7 +244,7 @@ class _Cover:
     verified = True
 
     def __init__(self, boxes, region, ranges, coverage=1.0):
-        from hsim.params import nominal
+        from hsim.model.params import nominal
 
         self.boxes, self.sector, self.ranges, self.coverage = boxes, region, ranges, coverage
         self.base = nominal()
@@ -258,7 +259,7 @@ class _Cover:
         b = self.box_of(theta)
         out = np.array(b.P0, dtype=float)
         for c, M in b.Pk.items():
-            v = theta[roa.PHI_OF[c]]
+            v = theta[coords.THETA_OF[c]]
             out = out + (math.sqrt(v) if c == "sqrtPs" else (1.0 / v if c == "minv" else v)) * M
         return out
 
@@ -330,10 +331,10 @@ def test_cover_convention_check_and_uncovered_boxes(box_design):
 
 
 def test_cover_sqrt_ps_enclosure_is_outward():
-    lo, hi = roa._phi_interval("sqrtPs", 13.8e6, 18.6e6, 0.0)
+    lo, hi = coords.phi_interval_exact("sqrtPs", 13.8e6, 18.6e6, 0.0)
     assert lo * lo <= Fraction(13.8e6) and hi * hi >= Fraction(18.6e6)                 # outward
     assert Fraction(13.8e6) - lo * lo < Fraction(1, 2 ** 60) and hi * hi - Fraction(18.6e6) < Fraction(1, 2 ** 60)
-    lo, hi = roa._phi_interval("minv", 11.0, 13.7, 0.0)
+    lo, hi = coords.phi_interval_exact("minv", 11.0, 13.7, 0.0)
     assert lo == Fraction(1) / Fraction(13.7) and hi == Fraction(1, 11)
 
 

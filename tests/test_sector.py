@@ -1,13 +1,13 @@
-"""Tests of certify.sector: region, premises, sector bounds (Eqs. 13-22, 27-28, 61)."""
+"""Tests of certify.model.sector: region, premises, sector bounds (Eqs. 13-22, 27-28, 61)."""
 import math
 
 import numpy as np
 import pytest
 
-from certify.sector import (PAPER_EQ61, Premise, Region, compare_presets, eq21_check, eq61_check,
+from certify.model.sector import (PAPER_EQ61, Premise, Region, compare_presets, eq21_check, eq61_check,
                             sector_bounds, z2_stationary_point)
-from hsim.params import nominal
-from hsim.valve import z1, z2
+from hsim.model.params import nominal
+from hsim.model.valve import z1, z2
 
 P0 = nominal()
 C_G = P0.Kv * P0.w / math.sqrt(2.0)          # K_v w / sqrt(2) for the double-rod actuator

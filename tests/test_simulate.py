@@ -7,9 +7,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import hsim
-from hsim import models as hm
-from hsim.controller import QFT_DEN, QFT_NUM, Controller
-from hsim.params import nominal, ranges
+from hsim.model import closed_loop as hm
+from hsim.model.controller import QFT_DEN, QFT_NUM, Controller
+from hsim.model.params import nominal, ranges
 from hsim.simulate import default_atol
 
 T3 = ranges("table3")
@@ -119,7 +119,7 @@ def test_trajectory_file_round_trip(tmp_path):
 
 def test_cli_simulate(tmp_path, capsys):
     import json
-    from hsim.cli import main
+    from hsim_certify.cli.hsim import main
     out = tmp_path / "s.h5"
     rc = main(["simulate", "--param", "k=60e3", "--x-pd", "0.04", "--t-end", "1", "--out", str(out),
                "--plot", str(tmp_path / "s.png"), "--json"])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from hsim.solve import solve, solve_batch
+from hsim.ode.solve import solve, solve_batch
 
 # ---- test problems -----------------------------------------------------------
 

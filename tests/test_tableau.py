@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from hsim.tableau import RODAS5P, _size, order_residuals, rooted_trees
+from hsim.ode.tableau import RODAS5P, _size, order_residuals, rooted_trees
 
 
 def test_tree_counts():

@@ -1,15 +1,15 @@
-"""Tests of certify.tsmodel: vertex matrices, memberships and exactness against hsim.models."""
+"""Tests of certify.model.tsmodel: vertex matrices, memberships and exactness against hsim.model.closed_loop."""
 import itertools
 
 import numpy as np
 import pytest
 
-from certify.sector import Region, sector_bounds
-from certify.tsmodel import (VertexModel, equilibrium, memberships, qft_vertices, single_rod_vertices,
+from certify.model.sector import Region, sector_bounds
+from certify.model.tsmodel import (VertexModel, equilibrium, memberships, qft_vertices, single_rod_vertices,
                              vertex_eigs)
-from hsim.controller import Controller, qft
-from hsim.models import STATE_NAMES, pack, reduced_rhs
-from hsim.params import nominal, ranges
+from hsim.model.controller import Controller, qft
+from hsim.model.closed_loop import STATE_NAMES, pack, reduced_rhs
+from hsim.model.params import nominal, ranges
 
 P0 = nominal()
 CTRL = qft()

@@ -113,7 +113,7 @@ def lu_solve(W, piv, b):
 
 
 #: Upper bound (exclusive) on ``rtol`` for the actuator simulations (``simulate``, ``simulate_batch``,
-#: Monte Carlo): a relative error of 10 % or more is not a tolerance. The generic :func:`hsim.solve.solve`
+#: Monte Carlo): a relative error of 10 % or more is not a tolerance. The generic :func:`hsim.ode.solve.solve`
 #: has no upper bound (its fixed-step mode uses rtol = atol = 1e6).
 MAX_RTOL = 0.1
 #: Lower bound on ``rtol``: 100 machine epsilons (the error estimate is meaningless below).

@@ -1,6 +1,6 @@
 """The ``certify`` command line.
 
-Each command group lives in its own module under :mod:`certify.commands` and
+Each command group lives in its own module under :mod:`hsim_certify.cli.commands` and
 exposes ``register(subparsers)``, adding sub-commands whose handlers take the
 parsed ``args`` and return an exit code. Modules are discovered automatically.
 Every command accepts ``--json`` and then prints one JSON object on stdout.
@@ -15,7 +15,7 @@ import json
 import pkgutil
 import sys
 
-from . import commands
+from hsim_certify.cli import commands
 
 __all__ = ["main", "build_parser"]
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from .common import FAC_MAX, FAC_MIN, SAFETY
+from hsim.ode.common import FAC_MAX, FAC_MIN, SAFETY
 
 __all__ = ["accept_factor", "reject_factor", "BETA1", "BETA2"]
 

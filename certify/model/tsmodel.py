@@ -2,8 +2,8 @@
 
 A T-S model is a list of vertex matrices ``A_rho`` and membership grades
 ``q_rho(x, theta) >= 0``, ``sum q_rho = 1``, with ``x' = sum q_rho A_rho x``.
-Every premise (a state-dependent function z1, z2 of :mod:`hsim.valve`, or an
-uncertain constant parameter) is a :class:`certify.sector.Premise` with two
+Every premise (a state-dependent function z1, z2 of :mod:`hsim.model.valve`, or an
+uncertain constant parameter) is a :class:`certify.model.sector.Premise` with two
 vertices, index 1 = maximum; ``q_rho`` is the product of one weight per premise
 and the vertex index ``rho`` is the mixed-radix number of the premise indices,
 the first premise most significant:
@@ -34,13 +34,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hsim import params as _hp
-from hsim.controller import qft as _qft
-from hsim.models import STATE_NAMES as _state_names
-from hsim.valve import z1 as _z1
-from hsim.valve import z2 as _z2
+from hsim.model import params as _hp
+from hsim.model.controller import qft as _qft
+from hsim.model.closed_loop import STATE_NAMES as _state_names
+from hsim.model.valve import z1 as _z1
+from hsim.model.valve import z2 as _z2
 
-from .sector import Premise, Region, sector_bounds
+from certify.model.sector import Premise, Region, sector_bounds
 
 __all__ = ["VertexModel", "qft_vertices", "single_rod_vertices", "memberships", "equilibrium",
            "vertex_eigs", "QFT_PREMISES", "SINGLE_ROD_PREMISES"]
@@ -77,13 +77,13 @@ class VertexModel:
     inputs : (r, n, 1) ndarray or None
         Input matrices ``B_rho`` of an open-loop model (Eq. 26b), else None.
     base : object
-        The fixed parameters (``hsim.params.Params`` or a case-study dataclass).
-    controller : hsim.controller.Controller or None
-    region : certify.sector.Region or None
+        The fixed parameters (``hsim.model.params.Params`` or a case-study dataclass).
+    controller : hsim.model.controller.Controller or None
+    region : certify.model.sector.Region or None
     notes : tuple of str
         Findings / caveats recorded while building the model.
     recipe : dict
-        Plain (JSON) data from which :func:`certify.rebuild.rebuild` rebuilds exactly this
+        Plain (JSON) data from which :func:`certify.model.rebuild.rebuild` rebuilds exactly this
         model: ``{"builder": ..., <the builder's arguments>}``. Recorded in certificates.
     """
 
@@ -238,7 +238,7 @@ def single_rod_vertices(base=None, *, ranges=None, region: Region = Region(), pr
 
     Parameters
     ----------
-    base : hsim.params.Params, optional
+    base : hsim.model.params.Params, optional
         Actuator parameters (any ``alpha``); default nominal.
     ranges : mapping, optional
         Uncertain ``Ps`` [Pa], ``beta`` [Pa] (through g, h) and ``k`` [N/m]
@@ -251,7 +251,7 @@ def single_rod_vertices(base=None, *, ranges=None, region: Region = Region(), pr
     ------
     ValueError
         Names other than Ps, beta, k in ``ranges``; see also
-        :func:`certify.sector.sector_bounds`.
+        :func:`certify.model.sector.sector_bounds`.
     """
     base = _hp.nominal() if base is None else base
     ranges = {} if ranges is None else dict(ranges)
@@ -356,14 +356,14 @@ def qft_vertices(ranges="table4", *, preset: str = "physical", region: Region = 
     Parameters
     ----------
     ranges : str, path or mapping
-        Uncertainty box (:func:`hsim.params.ranges`), default ``"table4"``.
+        Uncertainty box (:func:`hsim.model.params.ranges`), default ``"table4"``.
     preset : {"physical", "paper"}
-        Sector bounds (:func:`certify.sector.sector_bounds`).
+        Sector bounds (:func:`certify.model.sector.sector_bounds`).
     region : Region
-    base : hsim.params.Params, optional
+    base : hsim.model.params.Params, optional
         Fixed parameters; default nominal.
-    controller : hsim.controller.Controller, optional
-        Default :func:`hsim.controller.qft` (Eq. 53).
+    controller : hsim.model.controller.Controller, optional
+        Default :func:`hsim.model.controller.qft` (Eq. 53).
 
     Returns
     -------
@@ -417,7 +417,7 @@ def memberships(x, theta, *, x_pd, model: VertexModel) -> np.ndarray:
 
     ``q_rho = G_i(z1) H_j(z2) S_l(k) N_n(d) M_r(m) W_w(k_sp)`` (only the premises
     of ``model``), with ``z1 = z1(P_L, x_v, P_s, ...)`` and
-    ``z2 = z2(x_p, beta, ...)`` from :mod:`hsim.valve` and ``M`` affine in 1/m.
+    ``z2 = z2(x_p, beta, ...)`` from :mod:`hsim.model.valve` and ``M`` affine in 1/m.
     Inside the validity region and the box every grade is in [0, 1] and they sum
     to 1; outside, the grades still sum to 1 (the identity is algebraic) but some
     leave [0, 1] - the T-S model is no longer a convex combination.
@@ -489,7 +489,7 @@ def vertex_eigs(model: VertexModel) -> np.ndarray:
 
 def _premise_balls(model: VertexModel, sb: dict) -> list:
     """Per premise (rho order) the balls of its coordinates at vertex 1 and 2 (as ``Premise.coordinates``)."""
-    from .rigorous import ball
+    from certify.exact.rigorous import ball
 
     out = []
     for sym, prem in model.premises:
@@ -507,15 +507,15 @@ def enclosure(model: VertexModel) -> np.ndarray:
 
     The same formulas as :func:`qft_vertices` / :func:`single_rod_vertices`
     (:func:`_qft_matrix`, :func:`_single_rod_matrix`) evaluated in ball arithmetic
-    (:mod:`certify.rigorous`) from the recorded parameters, with the sector bounds of
-    :func:`certify.sector.sector_enclosure`.
+    (:mod:`certify.exact.rigorous`) from the recorded parameters, with the sector bounds of
+    :func:`certify.model.sector.sector_enclosure`.
 
     Returns
     -------
     (r, n, n) ndarray of ``flint.arb`` (object dtype), in rho order.
     """
-    from .rigorous import ball_params, precision
-    from .sector import sector_enclosure
+    from certify.exact.rigorous import ball_params, precision
+    from certify.model.sector import sector_enclosure
 
     if model.model not in ("qft", "single-rod"):
         raise ValueError(f"tsmodel.enclosure: model must be 'qft' or 'single-rod', got {model.model!r}")
@@ -534,7 +534,7 @@ def enclosure(model: VertexModel) -> np.ndarray:
 
 def rebuild(recipe: dict) -> VertexModel:
     """The model of a ``"qft"`` or ``"single-rod"`` recipe (:attr:`VertexModel.recipe`)."""
-    from hsim.controller import Controller
+    from hsim.model.controller import Controller
 
     r = dict(recipe)
     builder = r.get("builder")
@@ -554,7 +554,7 @@ def rebuild(recipe: dict) -> VertexModel:
 # Eq. 66 as a multi-affine polynomial in the premise coordinates
 
 def _controller_mats(ctrl, balls: bool = False):
-    from .rigorous import ball, ball_array
+    from certify.exact.rigorous import ball, ball_array
 
     A, B, C, D = (np.asarray(ctrl.A, float), np.asarray(ctrl.B, float).ravel(), np.asarray(ctrl.C, float).ravel(),
                   float(np.asarray(ctrl.D, float).ravel()[0]))
@@ -604,7 +604,7 @@ def qft_terms_enclosure(base, controller, terms: dict) -> dict:
     Since every entry is a single monomial, the coefficient of S at an entry owned by S is
     :func:`_qft_matrix` at the indicator point of S, evaluated in ball arithmetic.
     """
-    from .rigorous import ball_params, precision
+    from certify.exact.rigorous import ball_params, precision
 
     out = {}
     with precision():

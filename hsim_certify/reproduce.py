@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import code_version
+from hsim.io import code_version
 
 __all__ = ["reproduce"]
 
@@ -65,11 +65,11 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     """
     import certify
     from certify.lmi import certify_cqlf
-    from certify.tsmodel import qft_vertices
+    from certify.model.tsmodel import qft_vertices
 
-    from . import montecarlo as mc
-    from . import plots
-    from .params import UNCERTAIN, nominal, range_box_volume_fraction, ranges
+    from hsim import montecarlo as mc
+    from hsim import plots
+    from hsim.model.params import UNCERTAIN, nominal, range_box_volume_fraction, ranges
 
     out = Path(out_dir)
     if fresh and out.exists():
@@ -212,8 +212,8 @@ def _roa_summary(out, certs, cover_info, log, *, workers=2, progress=False, roa_
 
 
 def _write_report(out, summary, findings, certs, cover_info, res, volfrac):
-    from . import montecarlo as mc
-    from .params import ranges
+    from hsim import montecarlo as mc
+    from hsim.model.params import ranges
     t = summary["timings_s"]
     s3 = summary["mc_table3"]
     lines = [

@@ -3,14 +3,14 @@
 Writes ``audit.json`` (the list of findings) and ``audit.md`` into ``--out-dir``.
 Exit code 0 if every check holds, 1 if some check does not (``holds: false``:
 the paper is wrong there, or a property fails; the report says which), following
-the convention of :mod:`certify.cli`; 2 for bad input.
+the convention of :mod:`hsim_certify.cli.certify`; 2 for bad input.
 """
 from __future__ import annotations
 
 import time
 from pathlib import Path
 
-from ._common import add_json, emit
+from hsim_certify.cli.commands._common import add_json, emit
 
 __all__ = ["register"]
 

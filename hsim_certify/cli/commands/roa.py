@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from ._common import add_json, emit
+from hsim_certify.cli.commands._common import add_json, emit
 
 __all__ = ["register"]
 
@@ -85,7 +85,7 @@ def _roa(args) -> int:
 
 def _ranges(spec, rel):
     from certify.roa import nominal_ranges, relative_box
-    from hsim.params import RANGE_SETS, load_config
+    from hsim.model.params import RANGE_SETS, load_config
 
     if spec == "nominal":
         return (relative_box(rel) if rel else nominal_ranges()), None, "nominal" + (f"+-{rel:g}" if rel else "")
@@ -105,7 +105,7 @@ def _ranges(spec, rel):
 def _design(args) -> int:
     from certify.certificate import save
     from certify.roa import design_roa
-    from certify.sector import Region
+    from certify.model.sector import Region
 
     box, base, label = _ranges(args.ranges, args.rel_width)
     kw = {}

@@ -1,14 +1,14 @@
 """``certify lmi``, ``certify verify``, ``certify show``: build, check and inspect certificate files.
 
-``lmi`` builds a vertex model (:func:`certify.tsmodel.qft_vertices`,
-:func:`certify.cases.alleyne_vertices` or :func:`certify.cases.haptic_vertices`),
+``lmi`` builds a vertex model (:func:`certify.model.tsmodel.qft_vertices`,
+:func:`certify.model.cases.alleyne_vertices` or :func:`certify.model.cases.haptic_vertices`),
 solves Eq. 32 with :func:`certify.lmi.certify_cqlf` and saves the certificate
 whatever its status (an infeasible or unverified file records why). ``verify``
 and ``show`` use the generic :func:`certify.certificate.load`, so they work for
 every registered certificate kind.
 
 Exit codes: 0 certified, 1 not certified, 2 bad input (a ``ValueError``, mapped
-by :mod:`certify.cli`).
+by :mod:`hsim_certify.cli.certify`).
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import add_json, emit
+from hsim_certify.cli.commands._common import add_json, emit
 
 __all__ = ["register"]
 
@@ -59,7 +59,7 @@ def _not_for(args, case, options):
 
 
 def _region(args):
-    from certify.sector import Region
+    from certify.model.sector import Region
 
     kw = {}
     if args.x_lim is not None:
@@ -75,8 +75,8 @@ def _region(args):
 
 
 def _qft_model(args):
-    from certify.tsmodel import qft_vertices
-    from hsim.params import load_config
+    from certify.model.tsmodel import qft_vertices
+    from hsim.model.params import load_config
 
     _not_for(args, "qft", [("--uncertain-ps", "uncertain_ps")])
     spec = args.ranges or "table4"
@@ -106,7 +106,7 @@ def _qft_model(args):
 
 
 def _alleyne_model(args):
-    from certify.cases import CASE1, alleyne_vertices
+    from certify.model.cases import CASE1, alleyne_vertices
 
     _not_for(args, "alleyne", [("--ranges", "ranges"), ("--x-lim", "x_lim"), ("--uncertain-ps", "uncertain_ps")])
     params = CASE1
@@ -119,7 +119,7 @@ def _alleyne_model(args):
 
 
 def _haptic_model(args):
-    from certify.cases import CASE2, haptic_vertices
+    from certify.model.cases import CASE2, haptic_vertices
 
     _not_for(args, "haptic", [("--ranges", "ranges"), ("--x-lim", "x_lim")])
     params = CASE2

@@ -1,16 +1,16 @@
 """Rodas5P as a numba kernel: adaptive, L-stable, with analytic Jacobian and dense output.
 
-One step (Hairer & Wanner II, Eq. IV.7.25, coefficients :data:`hsim.tableau.RODAS5P`):
+One step (Hairer & Wanner II, Eq. IV.7.25, coefficients :data:`hsim.ode.tableau.RODAS5P`):
 factor ``W = I/(h gamma) - J`` once, then for each stage i
 
     U_i = W^{-1} [ f(t + c_i h, y + sum_j a_ij U_j) + sum_j (C_ij/h) U_j + d_i h f_t ],
 
 ``y1 = y + sum_j m_j U_j``, error estimate ``U_8``. The RMS error norm with
-``atol_i + rtol max(|y_i|, |y1_i|)`` decides acceptance; :mod:`hsim.stepsize`
+``atol_i + rtol max(|y_i|, |y1_i|)`` decides acceptance; :mod:`hsim.ode.stepsize`
 picks the next step. Outputs at ``t_eval`` come from the method's 4th-order
 dense output. ``f_t`` is a forward difference unless the problem is autonomous.
 
-The kernel never raises: it returns a status code (:mod:`hsim.common`).
+The kernel never raises: it returns a status code (:mod:`hsim.ode.common`).
 """
 from __future__ import annotations
 
@@ -19,10 +19,10 @@ import math
 import numpy as np
 from numba import njit, types
 
-from .common import (FAC_REJECT, GUARD_STOP, MAX_STEPS, NONFINITE, S_FEV, S_JEV, S_LU, S_REJECT, S_STEP,
+from hsim.ode.common import (FAC_REJECT, GUARD_STOP, MAX_STEPS, NONFINITE, S_FEV, S_JEV, S_LU, S_REJECT, S_STEP,
                      STEP_UNDERFLOW, SUCCESS, lu_factor, lu_solve, rms_norm)
-from .stepsize import accept_factor, reject_factor
-from .tableau import RODAS5P
+from hsim.ode.stepsize import accept_factor, reject_factor
+from hsim.ode.tableau import RODAS5P
 
 __all__ = ["integrate", "RHS_SIG", "JAC_SIG", "GUARD_SIG", "INTEGRATE_SIG"]
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import check_output, json_default, same_path
+from hsim.io import check_output, json_default, same_path
 
 __all__ = ["main"]
 
@@ -31,7 +31,7 @@ def _emit(args, result: dict, text: str) -> None:
 
 
 def _params_from(args):
-    from .params import apply_overrides, load_config, nominal, parse_overrides
+    from hsim.model.params import apply_overrides, load_config, nominal, parse_overrides
     params = nominal()
     if getattr(args, "config", None):
         params, _ = load_config(args.config)
@@ -59,8 +59,8 @@ def _nonneg_int(option, value, unit, minimum=0):
 
 
 def cmd_simulate(args):
-    from .plots import plot_step
-    from .simulate import simulate
+    from hsim.plots import plot_step
+    from hsim.simulate import simulate
     _check_outputs(args, [args.config] if args.config else [])
     _nonneg_int("--n-eval", args.n_eval, "output points", 2)
     params = _params_from(args)
@@ -120,7 +120,7 @@ def cmd_reproduce(args):
                 raise ValueError(f"--roa-cover takes RANGES=STEP with RANGES table3 or table4 and STEP a finite "
                                  f"step > 0 [m], or 'none'; got {item!r}")
             roa_cover[name] = step
-    from .reproduce import reproduce
+    from hsim_certify.reproduce import reproduce
     summary = reproduce(args.out_dir, n=args.n, seed=args.seed, workers=args.workers, max_boxes=args.max_boxes,
                         cover_budget=args.cover_budget, progress=not args.no_progress, log=log, roa_cover=roa_cover)
     v = summary["mc_table3"]["verdicts"]
@@ -134,8 +134,8 @@ def cmd_reproduce(args):
 
 def _mc_box(args, base, overrides):
     """The box of --ranges with --param applied: a parameter the box varies cannot be overridden."""
-    from .params import UNCERTAIN, UNITS
-    from .params import ranges as get_ranges
+    from hsim.model.params import UNCERTAIN, UNITS
+    from hsim.model.params import ranges as get_ranges
     box = dict(get_ranges(args.ranges, base=base))
     for name in overrides:
         if name not in UNCERTAIN:
@@ -151,8 +151,8 @@ def _mc_box(args, base, overrides):
 
 
 def cmd_mc(args):
-    from . import montecarlo as mc
-    from .params import apply_overrides, load_config, nominal, parse_overrides
+    from hsim import montecarlo as mc
+    from hsim.model.params import apply_overrides, load_config, nominal, parse_overrides
     base = nominal()
     if str(args.ranges).endswith(".toml"):
         base, _ = load_config(args.ranges)   # a run configuration's [params] are the base point
@@ -175,7 +175,7 @@ def cmd_mc(args):
         f"; the figures under {args.plots} may be incomplete: run the same command again to redraw them"
         if args.plots else ""))
     if args.plots:
-        from . import plots
+        from hsim import plots
         res = mc.load_results(summary["out"])
         base_dir = Path(args.plots)
         summary["plots"] = (plots.plot_fig2(res, base_dir / "fig2") + plots.plot_lyapunov(res, base_dir / "lyapunov")

@@ -20,8 +20,8 @@ import numba
 import numpy as np
 from numba import njit, prange, types
 
-from .common import MESSAGES, NOT_RUN, STATS_FIELDS, SUCCESS, validate_tolerances
-from .rosenbrock import GUARD_SIG, GUARD_T, JAC_SIG, JAC_T, RHS_SIG, RHS_T, integrate
+from hsim.ode.common import MESSAGES, NOT_RUN, STATS_FIELDS, SUCCESS, validate_tolerances
+from hsim.ode.rosenbrock import GUARD_SIG, GUARD_T, JAC_SIG, JAC_T, RHS_SIG, RHS_T, integrate
 
 __all__ = ["solve", "solve_batch", "Solution", "compile_problem", "no_guard"]
 
@@ -124,7 +124,7 @@ def _as_p(p, name="p"):
 
 def solve(rhs, jac, y0, t_span, *, t_eval=None, p=None, rtol=1e-6, atol=1e-9, guard=None,
           n_counters=4, max_steps=100_000, first_step=None, max_step=None, autonomous=False) -> Solution:
-    """Integrate ``y' = rhs(t, y, p)`` with Rodas5P (see :mod:`hsim.rosenbrock`).
+    """Integrate ``y' = rhs(t, y, p)`` with Rodas5P (see :mod:`hsim.ode.rosenbrock`).
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 r"""Outward-rounded enclosures of the model data (ball arithmetic, python-flint ``arb``).
 
-A certificate's exact check (:mod:`certify.exact`, :func:`certify.pdlf.verify_pdlf`)
+A certificate's exact check (:mod:`certify.exact.checks`, :func:`certify.pdlf.verify_pdlf`)
 decides the LMIs exactly on the *stored float64* vertex matrices or model
 coefficients. Those floats were formed in floating point from the parameters
 (products such as ``k/m``, ``h g``, ``k_sp omega_v^2 C_c``, square roots in the
@@ -9,7 +9,7 @@ closes that gap: it recomputes every entry in ball arithmetic (Arb, Johansson,
 IEEE TC 66(8), 2017; 256-bit midpoints with rigorous radii) from the recorded
 parameters and returns, per entry, a dyadic float ``R >= |A_true - A_stored|``.
 The exact checks then prove the LMIs for *every* matrix within ``R`` of the stored
-one (:func:`certify.exact.verify_cqlf` with ``radius``), hence for the true one.
+one (:func:`certify.exact.checks.verify_cqlf` with ``radius``), hence for the true one.
 
 What "the recorded parameters" means: each recorded float64 ``x`` is taken as the
 ball containing both its exact binary value and its shortest decimal
@@ -30,7 +30,7 @@ from fractions import Fraction
 import numpy as np
 from flint import arb, ctx
 
-from .exact import ceil_float
+from certify.exact.checks import ceil_float
 
 __all__ = ["PREC", "ball", "ball_params", "bsqrt", "bmax", "bmin", "decimal_hull", "upper_fraction",
            "lower_fraction", "radius_about", "radius_matrix", "ball_array", "precision"]
@@ -124,7 +124,7 @@ class _BallParams:
 
 
 def ball_params(params) -> _BallParams:
-    """``params`` (e.g. :class:`hsim.params.Params`) with every number replaced by its :func:`ball`;
+    """``params`` (e.g. :class:`hsim.model.params.Params`) with every number replaced by its :func:`ball`;
     ``A1 = A`` and ``A2 = alpha A`` are derived in ball arithmetic."""
     return _BallParams(params)
 

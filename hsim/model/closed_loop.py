@@ -1,6 +1,6 @@
 """Closed-loop actuator models as numba kernels with analytic Jacobians.
 
-Two plants, each closed by a linear controller (:mod:`hsim.controller`) acting on
+Two plants, each closed by a linear controller (:mod:`hsim.model.controller`) acting on
 ``e = x_pd - x_p``:
 
 ``full`` (Eq. 52, with single-rod generality of Eqs. 2-4), state order ::
@@ -16,7 +16,7 @@ with ``P_L = P_1 - alpha P_2`` [Pa]. The step ``x_pd`` [m] is applied at t = 0;
 the initial state is at rest: ``x_p = 0``, ``P_1 = P_2 = (P_s + P_r)/2``
 (reduced: ``P_L = 0``), ``v_p = x_v = v_v = 0``, controller states 0.
 
-Every kernel has the signature the integrator expects (:mod:`hsim.solve`):
+Every kernel has the signature the integrator expects (:mod:`hsim.ode.solve`):
 ``rhs(t, y, p, dy)``, ``jac(t, y, p, J)`` writing in place, and the guard
 ``guard(t, y, p, counters) -> status`` called after every accepted step, where
 ``p`` is the float64 vector built by :func:`pack`.
@@ -26,8 +26,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from . import solve as _solve
-from .valve import flows, z1, z1_arg, z2
+from hsim.ode import solve as _solve
+from hsim.model.valve import flows, z1, z1_arg, z2
 
 __all__ = ["pack", "initial_state", "STATE_NAMES", "MODELS", "GUARD_STROKE",
            "full_rhs", "full_jac", "full_guard", "reduced_rhs", "reduced_jac", "reduced_guard"]

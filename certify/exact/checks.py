@@ -565,7 +565,7 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True, radius=None):
         stored certificate, where the stored matrix is the claim).
     radius : array_like, shape (r, n, n), optional
         Entrywise bound ``|A_true - A_rho| <= radius[rho]`` of the difference between
-        the stored vertices and the exact ones (from :mod:`certify.rigorous`). With it,
+        the stored vertices and the exact ones (from :mod:`certify.exact.rigorous`). With it,
         every test is made with the exact margin of :func:`rounding_margins`, so a
         pass proves the LMIs for every matrix within the radius. Default: none (the
         stored vertices are the claim).

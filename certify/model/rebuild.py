@@ -1,12 +1,12 @@
 """Rebuild a vertex model from the recipe a certificate records, and bound its rounding.
 
 A common-P (``cqlf``) certificate stores the float64 vertex matrices its claim is
-about *and* the recipe they were built from (:attr:`certify.tsmodel.VertexModel.recipe`:
+about *and* the recipe they were built from (:attr:`certify.model.tsmodel.VertexModel.recipe`:
 builder name, ranges, preset, region, fixed parameters, controller). On load,
 :func:`check` rebuilds the model from the recipe with the same code that built it,
 requires the stored matrices and descriptive attributes to equal the rebuilt ones
 exactly, and returns the rigorous entrywise bound of the difference between the
-float vertices and the exact ones (:mod:`certify.rigorous`). Anything else - no
+float vertices and the exact ones (:mod:`certify.exact.rigorous`). Anything else - no
 recipe, an unknown builder, a recipe the code rejects, a matrix or an attribute
 that differs - is a reason, and the file loads as ``unverified``.
 
@@ -20,8 +20,10 @@ import numpy as np
 
 from hsim.io import plain
 
-from . import cases, tsmodel
-from .rigorous import radius_matrix
+from certify.model import cases
+
+from certify.model import tsmodel
+from certify.exact.rigorous import radius_matrix
 
 __all__ = ["BUILDERS", "rebuild", "vertex_radius", "check"]
 
@@ -44,7 +46,7 @@ def _builder(recipe):
 
 
 def rebuild(recipe: dict):
-    """The :class:`certify.tsmodel.VertexModel` a recipe describes (ValueError if it cannot be built)."""
+    """The :class:`certify.model.tsmodel.VertexModel` a recipe describes (ValueError if it cannot be built)."""
     build, _ = _builder(recipe)
     try:
         return build(recipe)

@@ -3,7 +3,7 @@
 The nonlinearity of the reduced actuator model (Eq. 11) is confined to the
 P_L equation, ``P_L' = z1 z2 x_v - A1 z2 v_p`` (Eq. 12), with the valve gain
 ``z1`` (Eq. 13a) and the hydraulic stiffness ``z2`` (Eq. 13b). Both are taken
-from :mod:`hsim.valve` - the only definitions of these functions in the project.
+from :mod:`hsim.model.valve` - the only definitions of these functions in the project.
 The sector nonlinearity approach writes each of them, inside a validity
 :class:`Region`, as a convex combination of its extremes::
 
@@ -28,7 +28,7 @@ assuming where they lie:
 Eq. 21a as printed, ``dz2/dx_p = A1/V1^2 + alpha^2 A2/V2^2``, is a sum of
 positive terms that never vanishes; the correct derivative is
 ``-beta A1/V1^2 + alpha^2 beta A2/V2^2`` (the ``der`` output of
-:func:`hsim.valve.z2`), whose root is the printed ``x*`` of Eq. 21b. See
+:func:`hsim.model.valve.z2`), whose root is the printed ``x*`` of Eq. 21b. See
 :func:`eq21_check`. The printed values of Eq. 61 are audited by
 :func:`eq61_check` and :func:`compare_presets`.
 
@@ -43,9 +43,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.optimize
 
-from hsim import params as _hp
-from hsim.valve import z1 as _z1
-from hsim.valve import z2 as _z2
+from hsim.model import params as _hp
+from hsim.model.valve import z1 as _z1
+from hsim.model.valve import z2 as _z2
 
 __all__ = [
     "Region", "Premise", "SectorBounds", "sector_bounds", "compare_presets",
@@ -121,7 +121,7 @@ class Region:
 
         Parameters
         ----------
-        params : hsim.params.Params
+        params : hsim.model.params.Params
             Uses ``L`` [m], ``A1``, ``A2`` [m^2], ``V01``, ``V02`` [m^3].
 
         Raises
@@ -388,14 +388,14 @@ def sector_bounds(ranges, region: Region = Region(), *, base=None, preset: str =
     Parameters
     ----------
     ranges : str, path or mapping
-        Uncertainty box, anything :func:`hsim.params.ranges` accepts
+        Uncertainty box, anything :func:`hsim.model.params.ranges` accepts
         (``"table3"``, ``"table4"``, TOML file, mapping name -> (lo, hi) [SI]).
         Only ``Ps`` [Pa] and ``beta`` [Pa] affect the bounds.
     region : Region
         ``x_p`` interval [m] and ``|P_L| <= pl_frac * P_s``.
-    base : hsim.params.Params, optional
+    base : hsim.model.params.Params, optional
         Fixed parameters (``Kv, w, alpha, Pr, p_lam, A, V01, V02, L``); default
-        :func:`hsim.params.nominal`.
+        :func:`hsim.model.params.nominal`.
     preset : {"physical", "paper"}
         ``"physical"``: extremes of z1 over ``P_s`` in its range, ``|P_L| <= f P_s``
         and both signs of ``x_v`` (8 polygon-vertex candidates), and of z2 over
@@ -418,7 +418,7 @@ def sector_bounds(ranges, region: Region = Region(), *, base=None, preset: str =
     if preset not in PRESETS:
         raise ValueError(f"`preset` must be one of {PRESETS}, got {preset!r}")
     if not isinstance(region, Region):
-        raise ValueError(f"`region` must be a certify.sector.Region, got {region!r}")
+        raise ValueError(f"`region` must be a certify.model.sector.Region, got {region!r}")
     base = _hp.nominal() if base is None else base
     box = _hp.ranges(ranges, base=base)
     region.check(base)
@@ -451,7 +451,7 @@ def eq21_check(base=None, region: Region = Region()) -> dict:
     -------
     dict
         ``x_star`` [m] (Eq. 21b), ``dz2_at_x_star`` (correct derivative from
-        :func:`hsim.valve.z2` at x*, ~0) [Pa/m^4], ``dz2_scale`` (size of its two
+        :func:`hsim.model.valve.z2` at x*, ~0) [Pa/m^4], ``dz2_scale`` (size of its two
         terms, for a relative test), ``printed_21a_min`` (the printed expression
         ``beta (A1/V1^2 + alpha^2 A2/V2^2)`` minimized over ``region.xp``:
         positive, so it has no root), ``z2_at_x_star`` and ``z2_21b_printed``
@@ -487,7 +487,7 @@ def eq21_check(base=None, region: Region = Region()) -> dict:
     findings = [
         "Eq. 21a: sign error; printed dz2/dx_p is positive everywhere (min over the region "
         f"{printed_min:.4g} Pa/m^4) so it has no root; correct derivative vanishes at the Eq. 21b x* = {xs:.6g} m",
-        f"Eq. 21b: consistent (printed z2(x*) = {z21b:.6g}, hsim.valve.z2(x*) = {val:.6g} Pa/m^3)",
+        f"Eq. 21b: consistent (printed z2(x*) = {z21b:.6g}, hsim.model.valve.z2(x*) = {val:.6g} Pa/m^3)",
         "Eq. 21c: spurious root of V2 = -alpha^(3/2) V1 (negative chamber volume)"
         + ("; at infinity for alpha = 1" if x21c is None else f" at x_p = {x21c:.6g} m, V2 = {v2_21c:.6g} m^3"),
     ]
@@ -611,14 +611,14 @@ def compare_presets(ranges="table4", region: Region = Region(), *, base=None) ->
 # Rigorous enclosure of the sector bounds (ball arithmetic)
 
 def _z1_ball(bb, PL, sg: float, Ps):
-    """Ball enclosure of :func:`hsim.valve.z1` (value) at a point with a known sign of x_v.
+    """Ball enclosure of :func:`hsim.model.valve.z1` (value) at a point with a known sign of x_v.
 
-    The pressure drop is :func:`hsim.valve.z1_arg` itself (its Python source, run on
+    The pressure drop is :func:`hsim.model.valve.z1_arg` itself (its Python source, run on
     balls); the square root and the coefficient ``K_v w / sqrt(1 + alpha^3)`` are the
-    formula of :func:`hsim.valve.z1` in ball arithmetic (tests/test_rigorous.py checks
+    formula of :func:`hsim.model.valve.z1` in ball arithmetic (tests/test_rigorous.py checks
     that the two agree).
     """
-    from .rigorous import bsqrt
+    from certify.exact.rigorous import bsqrt
 
     arg = _z1_arg_py(PL, sg, Ps, bb.Pr, bb.alpha)
     c = bb.Kv * bb.w / bsqrt(1 + bb.alpha ** 3, "1 + alpha^3")
@@ -628,14 +628,14 @@ def _z1_ball(bb, PL, sg: float, Ps):
 
 
 def _z1_arg_py(PL, sg, Ps, Pr, alpha):
-    from hsim.valve import z1_arg
+    from hsim.model.valve import z1_arg
 
     return z1_arg.py_func(PL, sg, Ps, Pr, alpha)
 
 
 def _z2_ball(bb, xp, beta):
-    """Ball enclosure of :func:`hsim.valve.z2` (its Python source run on balls)."""
-    from hsim.valve import z2
+    """Ball enclosure of :func:`hsim.model.valve.z2` (its Python source run on balls)."""
+    from hsim.model.valve import z2
 
     return z2.py_func(xp, beta, bb.V01, bb.V02, bb.A1, bb.A2)[0]
 
@@ -645,7 +645,7 @@ def sector_enclosure(ranges, region: Region = Region(), *, base=None, preset: st
 
     The same extremum analysis as :func:`sector_bounds` (the same candidate points:
     polygon vertices for z1, interval ends and the stationary point for z2) evaluated in
-    ball arithmetic (:mod:`certify.rigorous`) from the recorded parameters, so each
+    ball arithmetic (:mod:`certify.exact.rigorous`) from the recorded parameters, so each
     returned ball contains the exact extreme over the candidates, i.e. the exact sector
     bound; the ``paper`` preset gives balls of the printed Eq. 61 values.
 
@@ -659,7 +659,7 @@ def sector_enclosure(ranges, region: Region = Region(), *, base=None, preset: st
     ValueError
         As :func:`sector_bounds`, and a square-root argument that is not certainly positive.
     """
-    from .rigorous import ball, ball_params, bmax, bmin, precision
+    from certify.exact.rigorous import ball, ball_params, bmax, bmin, precision
 
     if preset not in PRESETS:
         raise ValueError(f"`preset` must be one of {PRESETS}, got {preset!r}")

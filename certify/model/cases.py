@@ -40,11 +40,11 @@ import math
 
 import numpy as np
 
-from hsim.params import CASE1, CASE2
-from hsim.valve import orifice_sqrt, sgn
+from hsim.model.params import CASE1, CASE2
+from hsim.model.valve import orifice_sqrt, sgn
 
-from .sector import Premise
-from .tsmodel import VertexModel, _enumerate
+from certify.model.sector import Premise
+from certify.model.tsmodel import VertexModel, _enumerate
 
 __all__ = [
     "alleyne_sector", "alleyne_vertices", "alleyne_memberships", "alleyne_error_rhs", "alleyne_check",
@@ -131,9 +131,9 @@ _HAPTIC_NAMES = ("C", "ks", "ms", "d", "A", "cd", "rho", "tau", "w", "ksp", "mm"
 
 def _eval_table(table, params, h_s, h_c, *, balls: bool = False) -> np.ndarray:
     """The matrix of an expression table; float64, or balls (object array) with ``balls=True``
-    (parameters as :func:`certify.rigorous.ball`, h_s and h_c balls)."""
+    (parameters as :func:`certify.exact.rigorous.ball`, h_s and h_c balls)."""
     if balls:
-        from .rigorous import ball, bsqrt
+        from certify.exact.rigorous import ball, bsqrt
         ns = {name: ball(getattr(params, name)) for name in _HAPTIC_NAMES}
         ns.update(h_s=h_s, h_c=h_c, sqrt=bsqrt)
         return np.array([[ball(eval(expr, {"__builtins__": {}}, ns)) for expr in row] for row in table], dtype=object)
@@ -162,7 +162,7 @@ def _check_ps_range(Ps_range, nominal):
 
 
 def _root(Ps, s, x):
-    """sqrt(P_s - s x) by the orifice law of hsim.valve [Pa^0.5]."""
+    """sqrt(P_s - s x) by the orifice law of hsim.model.valve [Pa^0.5]."""
     return orifice_sqrt(float(Ps) - float(s) * float(x), 0.0)[0]
 
 
@@ -215,7 +215,7 @@ def alleyne_vertices(*, printed: bool = False, params=CASE1) -> VertexModel:
     printed : bool
         False: recomputed t1, t2 and ``k1 = max |g1| = t1``. True: the printed
         ``t1 = 3.4e12``, ``t2 = 1.5e12``, ``k1 = 2.3e12`` (Sec. 3.1).
-    params : hsim.params.AlleyneParams
+    params : hsim.model.params.AlleyneParams
     """
     sec = alleyne_sector(params)
     if printed:
@@ -301,7 +301,7 @@ def haptic_rhs(x, params=CASE2, *, F_h: float = 0.0, Ps: float | None = None,
     ----------
     x : array_like, shape (6,)
         ``[x1 [m], x2 [m/s], x3 [Pa], x4 [m], x5 [m], x6 [m/s]]``.
-    params : hsim.params.HapticParams
+    params : hsim.model.params.HapticParams
     F_h : float
         Operator force [N].
     Ps : float, optional
@@ -401,7 +401,7 @@ def haptic_vertices(*, printed: bool = False, Ps_range=None, sectors: str | None
         Sector values: recomputed (:func:`haptic_sector`) or printed (Eq. 48:
         5310, 2490; with the paper's ``Ps_range``, h_s from Eq. 51: 6137, 2144).
         Default: "printed" if ``printed`` else "derived".
-    params : hsim.params.HapticParams
+    params : hsim.model.params.HapticParams
 
     Raises
     ------
@@ -577,7 +577,7 @@ def haptic_checks(params=CASE2) -> list[dict]:
 
 def _sqrt_extremes_balls(ps_values, f):
     """Balls containing the max and min of :func:`_sqrt_extremes` (same candidates, ball arithmetic)."""
-    from .rigorous import ball, bmax, bmin, bsqrt
+    from certify.exact.rigorous import ball, bmax, bmin, bsqrt
 
     fb = ball(f, "pl_frac")
     vals = [bsqrt(ball(Ps, "Ps") - s * (a * fb * ball(Ps, "Ps")), "P_s - sgn x") for Ps, a, s in _sqrt_points(ps_values)]
@@ -588,11 +588,11 @@ def enclosure(model: VertexModel) -> np.ndarray:
     """Balls containing the exact vertex matrices of an ``"alleyne"`` or ``"haptic"`` model.
 
     The same formulas as :func:`alleyne_vertices` / :func:`haptic_vertices` in ball
-    arithmetic (:mod:`certify.rigorous`); the derived haptic matrix is evaluated from
+    arithmetic (:mod:`certify.exact.rigorous`); the derived haptic matrix is evaluated from
     :data:`DERIVED_HAPTIC` (the expression form of the matrix :func:`haptic_rhs` gives;
     tests/test_cases.py checks they agree).
     """
-    from .rigorous import ball, precision
+    from certify.exact.rigorous import ball, precision
 
     r = model.recipe
     p = model.base
@@ -624,7 +624,7 @@ def enclosure(model: VertexModel) -> np.ndarray:
 
 def rebuild(recipe: dict) -> VertexModel:
     """The model of an ``"alleyne"`` or ``"haptic"`` recipe (:attr:`VertexModel.recipe`)."""
-    from hsim.params import AlleyneParams, HapticParams
+    from hsim.model.params import AlleyneParams, HapticParams
 
     b = recipe.get("builder")
     if b == "alleyne":

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hsim import params as _hp
+from hsim.model import params as _hp
 
-from ._common import add_json, emit
+from hsim_certify.cli.commands._common import add_json, emit
 
 _DEFAULTS = {"preset": "physical", "workers": 2, "time_budget": 210.0, "min_width": 1.0 / 32.0,
              "decay_rate": 0.0, "decay_steps": 4, "slack": "free", "rule": "lyapunov", "eps": None,

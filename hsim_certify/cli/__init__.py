@@ -1,0 +1,1 @@
+"""Command lines `hsim` and `certify`."""
