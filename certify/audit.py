@@ -34,7 +34,7 @@ formula:
 * LMIs: :func:`certify.lmi.certify_cqlf` (every "certified" passed
   :func:`certify.exact.checks.verify_cqlf`);
 * printed matrices are checked exactly: symmetry by exact comparison, positive
-  definiteness by :func:`certify.exact.checks.is_positive_definite_exact` (exact
+  definiteness by :func:`certify.exact.linalg.is_positive_definite_exact` (exact
   ``L D L^T`` pivots), vertex LMIs by :func:`certify.exact.checks.verify_cqlf`, in SI
   coordinates. Float eigenvalues are reported as detail only.
 
@@ -60,7 +60,7 @@ from hsim.model.controller import qft_printed as _qft_printed
 
 from certify.model.cases import (CASE1, PRINTED_HAPTIC, PRINTED_P, alleyne_check, alleyne_vertices, haptic_audit,
                     haptic_checks, haptic_vertices)
-from certify.exact.checks import is_positive_definite_exact, to_fraction_matrix, verify_cqlf
+from certify.exact import is_positive_definite_exact, to_fraction_matrix, verify_cqlf
 from certify.lmi import certify_cqlf
 from certify.model.sector import Region, compare_presets
 from certify.model.tsmodel import memberships, qft_vertices, vertex_eigs
@@ -170,7 +170,7 @@ def _matrix_findings(col, section, item, P, cases):
             "exact entrywise comparison P == P^T" + ("" if sym else ": not symmetric"))
     pd, piv = _exact_pd(P)
     col.add(section, item, "positive definite", pd,
-            f"certify.exact.checks.is_positive_definite_exact: exact LDL^T pivots {', '.join(_g(p, 5) for p in piv)}"
+            f"certify.exact.linalg.is_positive_definite_exact: exact LDL^T pivots {', '.join(_g(p, 5) for p in piv)}"
             + ("" if pd else f" (pivot {len(piv)} <= 0)") + f"; float eigenvalues {_eigs_text(P)}")
     for check, vertices in cases:
         ok, det = _lmi_check(P, vertices)

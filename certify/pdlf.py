@@ -88,7 +88,9 @@ from hsim.model.closed_loop import STATE_NAMES as _state_names
 from hsim.model.valve import z1 as _z1
 from hsim.model.valve import z2 as _z2
 
-from certify.exact.checks import _bareiss_minors, _lambda_min_pd, margins_int, subtract_diagonal
+from certify.exact.checks import _lambda_min_pd, margins_int, subtract_diagonal
+from certify.exact.dyadic import dyadic, dyadic_matrix, dyadic_sum, to_float
+from certify.exact.linalg import hurwitz_exact, is_psd_exact, pd_int, psd_int
 from certify.lmi import DEFAULT_SOLVER_OPTS, scale_vertices
 from certify.model.sector import PAPER_EQ61, PRESETS, Region, _z1_ball, _z2_ball, z2_stationary_point
 from certify.model.tsmodel import qft_terms, qft_terms_enclosure
@@ -112,132 +114,20 @@ SECTOR_PAD = 2.0 ** -40
 
 
 
-# ---------------------------------------------------------------------------
-# exact dyadic arithmetic (every float64 is m * 2**e)
-# ---------------------------------------------------------------------------
-def _dy(x) -> tuple[int, int]:
-    """``(m, e)`` with ``float(x) == m * 2**e`` exactly."""
-    num, den = float(x).as_integer_ratio()
-    return num, -(den.bit_length() - 1)
 
 
-def _dmat(arr) -> tuple[np.ndarray, int]:
-    """Exact ``(N, e)`` (object ndarray of int, common exponent) with ``arr == N * 2**e``."""
-    a = np.asarray(arr, dtype=np.float64)
-    flat = [_dy(x) for x in a.ravel().tolist()]
-    nz = [e for m, e in flat if m != 0]
-    e0 = min(nz) if nz else 0
-    N = np.array([m << (e - e0) if m else 0 for m, e in flat], dtype=object).reshape(a.shape)
-    return N, e0
 
 
-def _dadd(terms) -> tuple[np.ndarray, int]:
-    """Sum of exact dyadic matrices ``[(N, e), ...]`` (same shape)."""
-    terms = [t for t in terms if t is not None]
-    e0 = min(e for _, e in terms)
-    out = None
-    for N, e in terms:
-        S = N * (1 << (e - e0)) if e > e0 else N
-        out = S if out is None else out + S
-    return out, e0
 
 
-def _pd_int(N) -> tuple[bool, list]:
-    """Exact PD test of a symmetric integer matrix (Sylvester via Bareiss)."""
-    minors = _bareiss_minors(N.tolist())
-    return bool(len(minors) == N.shape[0] and minors[-1] > 0), minors
 
 
-def is_psd_exact(M) -> bool:
-    """Exact positive semidefiniteness of a symmetric rational matrix.
-
-    Symmetric Gaussian elimination without pivoting: a PSD matrix with a zero
-    diagonal entry has a zero row, and a pivot > 0 leaves a PSD Schur complement iff
-    the matrix is PSD. Hence: a negative pivot -> not PSD; a zero pivot with a
-    non-zero entry in its row -> not PSD; a zero pivot with a zero row -> drop it.
-
-    Parameters
-    ----------
-    M : sequence of sequences of int or Fraction (or an object ndarray of them)
-    """
-    a = [[Fraction(x) for x in row] for row in (M.tolist() if isinstance(M, np.ndarray) else M)]
-    n = len(a)
-    for i in range(n):
-        for j in range(i + 1, n):
-            if a[i][j] != a[j][i]:
-                raise ValueError(f"`M` must be exactly symmetric, got M[{i}][{j}] != M[{j}][{i}]")
-    active = list(range(n))
-    while active:
-        k = active.pop(0)
-        piv = a[k][k]
-        if piv < 0:
-            return False
-        if piv == 0:
-            if any(a[k][j] != 0 for j in active):
-                return False
-            continue
-        for i in active:
-            f = a[i][k] / piv
-            if f:
-                for j in active:
-                    a[i][j] -= f * a[k][j]
-    return True
 
 
-def _psd_int(N) -> bool:
-    """PSD test: fast PD first, the exact PSD procedure only if that fails."""
-    ok, _ = _pd_int(N)
-    return ok or is_psd_exact(N)
 
 
-def _charpoly_exact(A) -> list:
-    """Characteristic polynomial ``det(sI - A)`` of a rational matrix, coefficients high to low.
-
-    Faddeev-LeVerrier in exact fractions: ``M_0 = 0, c_n = 1``,
-    ``M_k = A M_{k-1} + c_{n-k+1} I``, ``c_{n-k} = -tr(A M_k) / k``.
-    """
-    n = len(A)
-    I = [[Fraction(int(i == j)) for j in range(n)] for i in range(n)]
-    Mk = [[Fraction(0)] * n for _ in range(n)]
-    coeffs = [Fraction(1)]
-    c_prev = Fraction(1)
-    for k in range(1, n + 1):
-        AM = [[sum(A[i][l] * Mk[l][j] for l in range(n)) for j in range(n)] for i in range(n)]
-        Mk = [[AM[i][j] + c_prev * I[i][j] for j in range(n)] for i in range(n)]
-        AMk = [[sum(A[i][l] * Mk[l][j] for l in range(n)) for j in range(n)] for i in range(n)]
-        c = -sum(AMk[i][i] for i in range(n)) / k
-        coeffs.append(c)
-        c_prev = c
-    return coeffs
 
 
-def hurwitz_exact(A) -> bool:
-    """Exact decision whether every eigenvalue of a rational matrix has a negative real part.
-
-    Routh array of the exact characteristic polynomial (monic): the polynomial is
-    Hurwitz iff every entry of the first column is > 0 (a zero entry already means a
-    root on or to the right of the imaginary axis).
-
-    Parameters
-    ----------
-    A : array_like of float (converted exactly) or nested lists of Fraction
-    """
-    if isinstance(A, np.ndarray) or not isinstance(A[0][0], Fraction):
-        A = [[Fraction(float(x)) for x in row] for row in np.asarray(A, dtype=np.float64)]
-    c = _charpoly_exact(A)
-    n = len(c) - 1
-    r0 = c[0::2]
-    r1 = c[1::2]
-    rows = [r0, r1 + [Fraction(0)] * (len(r0) - len(r1))]
-    for _ in range(n - 1):
-        a, b = rows[-2], rows[-1]
-        if b[0] <= 0:
-            return False
-        new = [(b[0] * a[j + 1] - a[0] * b[j + 1]) / b[0] if j + 1 < len(a) else Fraction(0)
-               for j in range(len(a) - 1)]
-        new = new + [Fraction(0)] * (len(a) - len(new))
-        rows.append(new)
-    return all(r[0] > 0 for r in rows[: n + 1])
 
 
 # ---------------------------------------------------------------------------
@@ -495,19 +385,19 @@ class PolyModel:
                 continue
             m, e = 1, 0
             for v in mono:
-                mv, ev = _dy(values[v])
+                mv, ev = dyadic(values[v])
                 m, e = m * mv, e + ev
             N, eC = self._exact_coeff(mono, C)
             parts.append((N * m, eC + e))
         if not parts:
             return np.zeros((self.n, self.n), dtype=object) * 0, 0
-        return _dadd(parts)
+        return dyadic_sum(parts)
 
     def _exact_coeff(self, mono, C):
         cache = self.__dict__.setdefault("_coeff_cache", {})
         key = (mono, C.tobytes())
         if key not in cache:
-            cache[key] = _dmat(C)
+            cache[key] = dyadic_matrix(C)
         return cache[key]
 
     def to_dict(self) -> dict:
@@ -1288,15 +1178,15 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
         if p not in allowed:
             return fail(f"pair {p} may not be merged (P depends on it, it does not enter only as a product, "
                         f"or an interval is not positive)")
-    P0e = _dmat(P0)
-    Pke = {c: _dmat(Pk[c]) for c in pc}
-    Mke = {c: _dmat(Mk[c]) for c in mc}
-    ma, ea = _dy(alpha)
+    P0e = dyadic_matrix(P0)
+    Pke = {c: dyadic_matrix(Pk[c]) for c in pc}
+    Mke = {c: dyadic_matrix(Mk[c]) for c in mc}
+    ma, ea = dyadic(alpha)
 
     def delta(c):
         """(hi - lo)^2 / 4 exactly (a dyadic square)."""
-        mh, eh = _dy(fb[c][1])
-        ml, el = _dy(fb[c][0])
+        mh, eh = dyadic(fb[c][1])
+        ml, el = dyadic(fb[c][0])
         e = min(eh, el)
         w = (mh << (eh - e)) - (ml << (el - e))
         return w * w, 2 * e - 2
@@ -1308,15 +1198,15 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
             dm, de = delta(c)
             N, e = Mke[c]
             parts.append((N * dm, e + de))
-        S = _dadd(parts)
+        S = dyadic_sum(parts)
 
     def P_at(vals):
         parts = [P0e]
         for c in pc:
-            m, e = _dy(vals[c])
+            m, e = dyadic(vals[c])
             N, eN = Pke[c]
             parts.append((N * m, eN + e))
-        return _dadd(parts)
+        return dyadic_sum(parts)
 
     Rterms = []
     if term_radius is not None:
@@ -1335,11 +1225,11 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
         for mono, R in terms:
             m, e = 1, 0
             for x in mono:
-                mv, ev = _dy(abs(v[x]))
+                mv, ev = dyadic(abs(v[x]))
                 m, e = m * mv, e + ev
-            N, eR = _dmat(R)
+            N, eR = dyadic_matrix(R)
             parts.append((N * m, eR + e))
-        return _dadd(parts) if parts else None
+        return dyadic_sum(parts) if parts else None
 
     def d_terms(terms, var):
         """Radius terms of dA/d var: a list (not summed in floats, which could round down)."""
@@ -1354,10 +1244,10 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
     for v in _points(list(pc), fb, []):
         N, e = P_at(v)
         counts["P_corners"] += 1
-        if not _pd_int(N)[0]:
+        if not pd_int(N)[0]:
             return fail(f"P is not positive definite at the corner {v}")
         if float_diagnostics:
-            min_eig = min(min_eig, _lambda_min_pd(_to_float(N, e)))
+            min_eig = min(min_eig, _lambda_min_pd(to_float(N, e)))
     # (2) corner Lyapunov conditions (with the decay rate and the slack sum)
     max_eig = -math.inf
     fixed = {c: fb[c][0] for c in model.coords}
@@ -1370,23 +1260,23 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
             parts.append((Pn * (2 * ma), pe + ea))
         if S is not None:
             parts.append(S)
-        Ln, le = _dadd(parts)
+        Ln, le = dyadic_sum(parts)
         counts["lyapunov_corners"] += 1
         rad = radius_at(v, Rterms)
         if rad is not None and np.any(rad[0] != 0):
-            Lneg, _ = subtract_diagonal(-Ln, le, margin(Pn, pe, rad, _to_float(Ln, le)))
+            Lneg, _ = subtract_diagonal(-Ln, le, margin(Pn, pe, rad, to_float(Ln, le)))
             counts["rounding_margins"] = counts.get("rounding_margins", 0) + 1
         else:
             Lneg = -Ln
-        if not _pd_int(Lneg)[0]:
+        if not pd_int(Lneg)[0]:
             return fail(f"A^T P + P A + 2 alpha P + sum delta_k M_k is not negative definite at the "
                         f"corner {v} (alpha = {alpha!r} 1/s)")
         if float_diagnostics:
-            max_eig = max(max_eig, -_lambda_min_pd(-_to_float(Ln, le)))
+            max_eig = max(max_eig, -_lambda_min_pd(-to_float(Ln, le)))
     # (3) convexity along every coordinate P depends on: M_k >= 0, a_k + M_k >= 0
     for c in mc:
         counts["slack"] += 1
-        if not _psd_int(Mke[c][0]):
+        if not psd_int(Mke[c][0]):
             return fail(f"slack M[{c}] is not positive semidefinite")
     dR = {c: d_terms(Rterms, c) for c in pc}
     for c in pc:
@@ -1399,13 +1289,13 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
             parts = [(PG + PG.T, pe + ge)]
             if c in Mke:
                 parts.append(Mke[c])
-            Cn, ce = _dadd(parts)
+            Cn, ce = dyadic_sum(parts)
             counts["convexity"] += 1
             rad = radius_at(v, dR.get(c, []))
             if rad is not None and np.any(rad[0] != 0):
-                Cn, _ = subtract_diagonal(Cn, ce, margin(Pn, pe, rad, _to_float(Cn, ce)))
+                Cn, _ = subtract_diagonal(Cn, ce, margin(Pn, pe, rad, to_float(Cn, ce)))
                 counts["rounding_margins"] = counts.get("rounding_margins", 0) + 1
-            if not _psd_int(Cn):
+            if not psd_int(Cn):
                 return fail(f"convexity along `{c}` fails: A_k^T P_k + P_k A_k + M_k is not positive "
                             f"semidefinite at {v}")
     return PDLFVerification(ok=True, reason="", decay_rate=alpha, decay_rate_verified=True,
@@ -1414,13 +1304,5 @@ def verify_pdlf(model: PolyModel, box: Mapping, P0, Pk: Mapping, Mk: Mapping, *,
                             counts=counts, seconds=time.perf_counter() - t0)
 
 
-def _to_float(N, e):
-    """Float approximation of an exact dyadic matrix ``N 2**e`` (reporting only)."""
-    def f(x):
-        x = int(x)
-        b = abs(x).bit_length()
-        if b > 900:
-            s = b - 64
-            return math.ldexp(float(x >> s), e + s)
-        return math.ldexp(float(x), e)
-    return np.array([[f(x) for x in row] for row in N.tolist()])
+
+

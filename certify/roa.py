@@ -92,7 +92,6 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-import struct
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -104,7 +103,9 @@ from hsim.model import params as _hp
 from hsim.model.controller import Controller as _Controller
 from hsim.model.controller import qft as _qft
 
-from certify.exact.checks import ceil_float, floor_float, to_fraction_matrix, verify_cqlf
+from certify.exact.checks import verify_cqlf
+from certify.exact.dyadic import ceil_float, dyadic_matrix, floor_float, largest_true, to_fraction_matrix
+from certify.exact.linalg import exact_inverse, pd_and_inv_diag, pd_and_inv_diag_int, quad
 from certify.model import coords as _coords
 from certify.model.sector import Region
 
@@ -143,116 +144,18 @@ NOT_A_PROOF = "NOT A PROOF: the paper preset uses sector values that are not val
 # ---------------------------------------------------------------------------
 # exact helpers
 # ---------------------------------------------------------------------------
-def exact_inverse(M) -> list:
-    """Exact inverse of a nonsingular rational matrix (Gauss-Jordan in :class:`fractions.Fraction`).
-
-    Parameters
-    ----------
-    M : (n, n) array_like of float, or nested list of Fraction
-        Floats are converted exactly (every float64 is a dyadic rational).
-
-    Returns
-    -------
-    list of list of Fraction
-
-    Raises
-    ------
-    ValueError
-        If the matrix is singular (exactly).
-    """
-    if isinstance(M, list) and M and isinstance(M[0], list) and isinstance(M[0][0], Fraction):
-        F = [list(r) for r in M]
-    else:
-        F = to_fraction_matrix(M, name="P")
-    n = len(F)
-    aug = [F[i] + [Fraction(int(i == j)) for j in range(n)] for i in range(n)]
-    for c in range(n):
-        piv = next((r for r in range(c, n) if aug[r][c] != 0), None)
-        if piv is None:
-            raise ValueError("matrix is singular (exactly): no exact inverse")
-        aug[c], aug[piv] = aug[piv], aug[c]
-        p = aug[c][c]
-        rowc = [v / p for v in aug[c]]
-        aug[c] = rowc
-        for r in range(n):
-            if r != c and aug[r][c] != 0:
-                fr = aug[r][c]
-                aug[r] = [a - fr * b for a, b in zip(aug[r], rowc)]
-    return [row[n:] for row in aug]
 
 
-def _int_matrix(F):
-    """Integer matrix N and positive integer den with ``F == N / den`` (F nested Fractions)."""
-    den = 1
-    for row in F:
-        for x in row:
-            den = math.lcm(den, x.denominator)
-    return [[x.numerator * (den // x.denominator) for x in row] for row in F], den
 
 
-def _bareiss_det_pd(N):
-    """``(pd, det)`` of a symmetric integer matrix: Bareiss elimination without pivoting.
-
-    ``pd`` is True iff every leading principal minor is positive (Sylvester); ``det``
-    is then the determinant (otherwise None).
-    """
-    n = len(N)
-    a = [list(r) for r in N]
-    prev = 1
-    for k in range(n):
-        piv = a[k][k]
-        if piv <= 0:
-            return False, None
-        for i in range(k + 1, n):
-            for j in range(k + 1, n):
-                a[i][j] = (a[i][j] * piv - a[i][k] * a[k][j]) // prev
-        prev = piv
-    return True, a[n - 1][n - 1]
 
 
-def _pd_and_inv_diag(F, idx):
-    """Exact PD test of a symmetric rational matrix and the diagonal entries of its inverse at ``idx``.
-
-    ``(P^{-1})_ii = det(P without row/column i) / det(P)`` (Cramer), computed by
-    fraction-free elimination on the common-denominator integer matrix.
-    Returns ``(pd, {i: Fraction})`` (empty dict if not PD).
-    """
-    N, den = _int_matrix(F)
-    return _pd_and_inv_diag_int(N, den, idx)
 
 
-def _dyadic_ints(M):
-    """``(N, e)`` with the float matrix ``M == N / 2**e`` exactly (N nested Python ints, e >= 0)."""
-    pairs = [[float(x).as_integer_ratio() for x in row] for row in np.asarray(M, dtype=np.float64)]
-    e = max(d.bit_length() - 1 for row in pairs for _, d in row)
-    return [[num << (e - (d.bit_length() - 1)) for num, d in row] for row in pairs], e
 
 
-def _pd_and_inv_diag_int(N, den, idx):
-    """:func:`_pd_and_inv_diag` for ``P = N / den`` (N symmetric integer matrix, den > 0)."""
-    pd, det = _bareiss_det_pd(N)
-    if not pd:
-        return False, {}
-    out = {}
-    n = len(N)
-    for i in idx:
-        keep = [j for j in range(n) if j != i]
-        sub = [[N[r][c] for c in keep] for r in keep]
-        ok, dsub = _bareiss_det_pd(sub)   # a principal submatrix of a PD matrix is PD
-        if not ok:  # pragma: no cover - impossible for PD N
-            raise RuntimeError("internal: principal submatrix of a PD matrix is not PD")
-        # P = N / den  =>  P^{-1} = den N^{-1},  (N^{-1})_ii = dsub / det
-        out[i] = Fraction(dsub * den, det)
-    return True, out
 
 
-def _quad(F, u):
-    """Exact ``u^T F u`` for a nested-Fraction matrix and a sparse dict ``{index: Fraction}``."""
-    s = Fraction(0)
-    for i, ui in u.items():
-        for j, uj in u.items():
-            s += ui * F[i][j] * uj
-    return s
 
 
 def _u(kappa):
@@ -263,29 +166,10 @@ def _u(kappa):
 # ---------------------------------------------------------------------------
 # float grid bisection for a monotone (interval-valued) exact predicate
 # ---------------------------------------------------------------------------
-def _f2i(x: float) -> int:
-    return struct.unpack("<q", struct.pack("<d", x))[0]
 
 
-def _i2f(i: int) -> float:
-    return struct.unpack("<d", struct.pack("<q", i))[0]
 
 
-def _largest_true(pred, hi: float) -> float:
-    """Largest float ``t`` in ``[0, hi]`` with ``pred(t)`` for a predicate true on ``[0, t*]``.
-
-    ``pred(0.0)`` must be True. If ``pred(hi)`` is True, ``hi`` is returned.
-    """
-    if pred(hi):
-        return hi
-    lo_i, hi_i = _f2i(0.0), _f2i(hi)   # non-negative floats: the bit pattern is monotone
-    while hi_i - lo_i > 1:
-        mid = (lo_i + hi_i) // 2
-        if pred(_i2f(mid)):
-            lo_i = mid
-        else:
-            hi_i = mid
-    return _i2f(lo_i)
 
 
 # ---------------------------------------------------------------------------
@@ -396,7 +280,7 @@ class BoxBound:
         hi = max(2.0 * est, 1e-300)
         while self.ok(direction * hi):  # pragma: no cover - the estimate is never off by 2x
             hi *= 2.0
-        return _largest_true(lambda t: self.ok(direction * t), hi)
+        return largest_true(lambda t: self.ok(direction * t), hi)
 
 
 def cqlf_box_bound(P, *, region: Region, ranges, A: float, label: str = "") -> BoxBound:
@@ -421,7 +305,7 @@ def cqlf_box_bound(P, *, region: Region, ranges, A: float, label: str = "") -> B
     if not np.array_equal(Pa, Pa.T):
         raise ValueError("`P` must be exactly symmetric")
     F = to_fraction_matrix(Pa, name="P")
-    pd, qd = _pd_and_inv_diag(F, (STATE_XP, STATE_PL))
+    pd, qd = pd_and_inv_diag(F, (STATE_XP, STATE_PL))
     if not pd:
         raise ValueError("`P` must be positive definite (exact test failed)")
     Ps_lo = Fraction(float(ranges["Ps"][0]))
@@ -429,7 +313,7 @@ def cqlf_box_bound(P, *, region: Region, ranges, A: float, label: str = "") -> B
     conds = []
     for k in sorted({float(ranges["k"][0]), float(ranges["k"][1])}):
         kappa = Fraction(k) / Af
-        w = _quad(F, _u(kappa))
+        w = quad(F, _u(kappa))
         for face, i, b0, b1 in _faces(region, Ps_lo, kappa):
             conds.append(Condition(face, w, qd[i], b0, b1, {"k": k, "Ps": float(Ps_lo)}))
     bounds = {"Ps": tuple(map(float, ranges["Ps"])), "k": tuple(map(float, ranges["k"]))}
@@ -488,15 +372,18 @@ def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0,
         Pc = P0.copy()
         for c in coords:
             v = centre[_coords.THETA_OF[c]]
-            phi = math.sqrt(v - Pr) if c == "sqrtPs" else (1.0 / v if c == "minv" else v)
-            Pc = Pc + phi * Pk[c]
+            Pc = Pc + _coords.phi_value(c, v, Pr) * Pk[c]
         ref = np.asarray(check(centre), dtype=np.float64)
         scale = np.sqrt(np.abs(np.outer(np.diag(ref), np.diag(ref)))) + 1e-300
         if not np.all(np.abs(Pc - ref) <= 1e-9 * scale):
             raise ValueError("coverage box: P(theta) != P0 + sum_c phi_c Pk[c] with phi = (sqrt(Ps - Pr), beta, k, "
                              "d, 1/m, ksp) at the box centre; the certificate uses another convention")
-    I0, e0 = _dyadic_ints(P0)
-    Ik = {c: _dyadic_ints(Pk[c]) for c in coords}
+    def ints(M):   # (nested ints N, e >= 0) with M == N / 2**e
+        N, e = dyadic_matrix(M)
+        return N.tolist(), -e
+
+    I0, e0 = ints(P0)
+    Ik = {c: ints(Pk[c]) for c in coords}
     ivals = {c: _coords.phi_interval_exact(c, *bounds[_coords.THETA_OF[c]], Pr) for c in coords}
     n = P0.shape[0]
     Af = Fraction(float(A))
@@ -520,7 +407,7 @@ def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0,
                     if Gi[j]:
                         Ni[j] += fc * Gi[j]
         den = L << E
-        pd, qd = _pd_and_inv_diag_int(N, den, (STATE_XP, STATE_PL))
+        pd, qd = pd_and_inv_diag_int(N, den, (STATE_XP, STATE_PL))
         if not pd:
             raise ValueError(f"P(phi) is not positive definite at the enclosure corner "
                              f"{dict(zip(coords, map(float, corner)))}")

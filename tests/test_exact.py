@@ -1,4 +1,4 @@
-"""Exact rational verification (certify.exact.checks): known answers on both sides of every boundary.
+"""Exact rational verification (certify.exact): known answers on both sides of every boundary.
 
 Every expected value below is analytic (derivation in the comment next to it).
 """
@@ -8,7 +8,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from certify.exact.checks import (
+from certify.exact import (
     Verification,
     is_positive_definite_exact,
     symmetrize_exact,

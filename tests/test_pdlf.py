@@ -12,6 +12,8 @@ import pytest
 import scipy.linalg
 
 from certify import pdlf
+from certify.exact.dyadic import to_float
+from certify.exact.linalg import hurwitz_exact, is_psd_exact
 from certify.model import coords
 from certify.model.sector import Region, sector_bounds
 from certify.model.tsmodel import qft_vertices
@@ -60,7 +62,7 @@ def test_model_is_multiaffine_and_exact(model):
     vals = {"sqrtPs": 4000.5, "beta": 7e8, "k": 1e4, "d": 210.0, "minv": 0.08, "ksp": 2.9e-5,
             "s1": 3e-4, "s2": 8600.0}
     N, e = model.evaluate_exact(vals)
-    F = pdlf._to_float(N, e)
+    F = to_float(N, e)
     np.testing.assert_allclose(F, model.evaluate(vals), rtol=1e-15, atol=0)
     # dA/dbeta is affine in the rest and does not contain beta
     d = model.derivative("beta")
@@ -123,27 +125,27 @@ def test_paper_model_has_no_Ps_beta():
 # exact helpers
 # ---------------------------------------------------------------------------
 def test_is_psd_exact_both_sides():
-    assert pdlf.is_psd_exact([[1, 1], [1, 1]])                  # singular PSD
-    assert pdlf.is_psd_exact([[0, 0], [0, 2]])                  # zero pivot, zero row
-    assert not pdlf.is_psd_exact([[0, 1], [1, 2]])              # zero pivot, non-zero row
-    assert not pdlf.is_psd_exact([[1, 2], [2, 1]])              # indefinite
-    assert pdlf.is_psd_exact([[2, -1, 0], [-1, 2, -1], [0, -1, 2]])
+    assert is_psd_exact([[1, 1], [1, 1]])                  # singular PSD
+    assert is_psd_exact([[0, 0], [0, 2]])                  # zero pivot, zero row
+    assert not is_psd_exact([[0, 1], [1, 2]])              # zero pivot, non-zero row
+    assert not is_psd_exact([[1, 2], [2, 1]])              # indefinite
+    assert is_psd_exact([[2, -1, 0], [-1, 2, -1], [0, -1, 2]])
     with pytest.raises(ValueError, match="symmetric"):
-        pdlf.is_psd_exact([[1, 2], [3, 1]])
+        is_psd_exact([[1, 2], [3, 1]])
 
 
 def test_hurwitz_exact_both_sides():
-    assert pdlf.hurwitz_exact(np.array([[-1.0, 0.0], [0.0, -2.0]]))
-    assert not pdlf.hurwitz_exact(np.array([[0.0, 1.0], [-1.0, 0.0]]))    # on the imaginary axis
-    assert not pdlf.hurwitz_exact(np.array([[1e-9, 1.0], [-1.0, 1e-9]]))
-    assert pdlf.hurwitz_exact(np.array([[-1e-9, 1.0], [-1.0, -1e-9]]))
+    assert hurwitz_exact(np.array([[-1.0, 0.0], [0.0, -2.0]]))
+    assert not hurwitz_exact(np.array([[0.0, 1.0], [-1.0, 0.0]]))    # on the imaginary axis
+    assert not hurwitz_exact(np.array([[1e-9, 1.0], [-1.0, 1e-9]]))
+    assert hurwitz_exact(np.array([[-1e-9, 1.0], [-1.0, -1e-9]]))
     A = np.diag([-1.0, -2.0, -3.0, 0.5])
-    assert not pdlf.hurwitz_exact(A)
+    assert not hurwitz_exact(A)
 
 
 def test_frozen_loop_is_hurwitz_exactly(model):
     for A in pdlf.frozen_vertices(NOM, model):
-        assert pdlf.hurwitz_exact(A)
+        assert hurwitz_exact(A)
 
 
 # ---------------------------------------------------------------------------

@@ -20,9 +20,10 @@ from certify import roa
 from certify.model import coords
 from certify.certificate import load, save
 from hsim_certify.cli.certify import main
-from certify.roa import (analyze, ceil_float, check_trajectory, cqlf_box_bound, design_roa,
-                         exact_inverse, floor_float, nominal_ranges, quadratic_step_bound,
-                         relative_box)
+from certify.exact.dyadic import ceil_float, floor_float
+from certify.exact.linalg import exact_inverse
+from certify.roa import (analyze, check_trajectory, cqlf_box_bound, design_roa, nominal_ranges,
+                         quadratic_step_bound, relative_box)
 from certify.model.sector import Region
 from hsim.model import params as hp
 from hsim.simulate import simulate, simulate_batch

@@ -60,6 +60,10 @@ from fractions import Fraction
 import numpy as np
 import scipy.linalg
 
+from certify.exact.dyadic import (as_float_square, ceil_float, dyadic, dyadic_matrix, floor_float, pow2,
+                                   to_fraction_matrix)
+from certify.exact.linalg import bareiss_minors, is_positive_definite_exact, pivots_from_minors
+
 __all__ = [
     "floor_float",
     "ceil_float",
@@ -75,23 +79,6 @@ __all__ = [
 # ---------------------------------------------------------------------------
 # input validation
 # ---------------------------------------------------------------------------
-def _as_float_square(name, M):
-    """Float64 copy of a finite square 2-D array; ValueError naming `name` otherwise."""
-    try:
-        arr = np.array(M, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"`{name}` must be a real numeric array, got {type(M).__name__}") from None
-    if arr.ndim != 2:
-        raise ValueError(f"`{name}` must be a 2-D array, got {arr.ndim}-D with shape {arr.shape}")
-    if arr.shape[0] != arr.shape[1]:
-        raise ValueError(f"`{name}` must be square, got shape {arr.shape}")
-    if arr.shape[0] == 0:
-        raise ValueError(f"`{name}` must not be empty, got shape {arr.shape}")
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        i, j = map(int, np.argwhere(bad)[0])
-        raise ValueError(f"`{name}` must be finite, got {name}[{i}, {j}] = {float(arr[i, j])!r}")
-    return arr
 
 
 def _as_vertices(vertices, n):
@@ -126,49 +113,10 @@ def _check_decay_rate(decay_rate):
 # ---------------------------------------------------------------------------
 # exact conversions
 # ---------------------------------------------------------------------------
-def to_fraction_matrix(M, *, name="M"):
-    """Convert a float matrix to a nested list of exact :class:`fractions.Fraction`.
-
-    Every float64 is a dyadic rational, and ``Fraction(float)`` reproduces it
-    exactly (no decimal rounding).
-
-    Parameters
-    ----------
-    M : array_like, shape (n, n)
-        Finite real square matrix.
-    name : str, optional
-        Argument name used in error messages.
-
-    Returns
-    -------
-    list of list of Fraction
-        ``F[i][j] == Fraction(float(M[i, j]))``.
-
-    Raises
-    ------
-    ValueError
-        If `M` is not 2-D, not square, empty, or has NaN/inf entries.
-    """
-    arr = _as_float_square(name, M)
-    return [[Fraction(float(x)) for x in row] for row in arr]
 
 
-def floor_float(x: Fraction) -> float:
-    """Largest float64 ``<= x`` (``x`` a Fraction or int)."""
-    x = Fraction(x)
-    f = float(x)
-    if Fraction(f) > x:
-        f = math.nextafter(f, -math.inf)
-    return f
 
 
-def ceil_float(x: Fraction) -> float:
-    """Smallest float64 ``>= x``."""
-    x = Fraction(x)
-    f = float(x)
-    if Fraction(f) < x:
-        f = math.nextafter(f, math.inf)
-    return f
 
 
 def symmetrize_exact(P):
@@ -193,137 +141,21 @@ def symmetrize_exact(P):
         if any(len(row) != n for row in P):
             raise ValueError(f"`P` must be square, got row lengths {[len(row) for row in P]}")
         return [[P[min(i, j)][max(i, j)] for j in range(n)] for i in range(n)]
-    arr = _as_float_square("P", P)
+    arr = as_float_square("P", P)
     return np.triu(arr) + np.triu(arr, 1).T
 
 
-def _dyadic(x):
-    """Exact ``(m, e)`` with ``x == m * 2**(-e)``, ``e >= 0`` minimal (x is a finite float)."""
-    num, den = float(x).as_integer_ratio()
-    return num, den.bit_length() - 1
 
 
-def _to_int_matrix(arr):
-    """Integer matrix ``N`` and exponent ``e >= 0`` with ``arr == N * 2**(-e)`` exactly.
-
-    `arr` is a float64 array of any shape; ``N`` is a nested list of Python ints
-    with the same shape as `arr`.
-    """
-    flat = arr.ravel().tolist()
-    pairs = [_dyadic(x) for x in flat]
-    e = max(p[1] for p in pairs)
-    ints = [m << (e - k) for m, k in pairs]
-    return np.array(ints, dtype=object).reshape(arr.shape), e
 
 
 # ---------------------------------------------------------------------------
 # exact positive definiteness
 # ---------------------------------------------------------------------------
-def _bareiss_minors(N):
-    """Leading principal minors of an exactly symmetric integer matrix, Bareiss style.
-
-    Returns the list ``[Delta_1, ..., Delta_k]`` up to and including the first
-    non-positive minor (all ``n`` of them if the matrix is positive definite).
-    `N` (nested lists of Python ints) is not modified.
-    """
-    n = len(N)
-    a = [list(row) for row in N]
-    minors = []
-    prev = 1
-    for k in range(n):
-        piv = a[k][k]
-        minors.append(piv)
-        if piv <= 0:
-            break
-        rowk = a[k]
-        for i in range(k + 1, n):
-            ai = a[i]
-            aik = ai[k]
-            # symmetric: only the upper part j >= i is needed; mirror afterwards
-            for j in range(i, n):
-                v = (ai[j] * piv - aik * rowk[j]) // prev
-                ai[j] = v
-                a[j][i] = v
-        prev = piv
-    return minors
 
 
-def _pivots_from_minors(minors, scale_exp=0):
-    """LDL^T pivots ``d_k = Delta_k / Delta_{k-1} / 2**scale_exp`` as Fractions."""
-    out = []
-    prev = 1
-    den = 1 << scale_exp
-    for m in minors:
-        out.append(Fraction(m, prev * den))
-        prev = m
-    return out
 
 
-def is_positive_definite_exact(M_fractions):
-    """Decide positive definiteness of a symmetric rational matrix exactly.
-
-    The matrix is scaled by the least common multiple of its denominators to an
-    integer matrix, the leading principal minors are computed by fraction-free
-    Bareiss elimination and returned as the :math:`L D L^T` pivots
-    :math:`d_k = \\Delta_k / \\Delta_{k-1}` of the *unscaled* matrix. By
-    Sylvester's criterion the matrix is positive definite iff every pivot is > 0.
-
-    Parameters
-    ----------
-    M_fractions : sequence of sequences of Fraction or int
-        Exactly symmetric square matrix (e.g. from :func:`to_fraction_matrix`).
-
-    Returns
-    -------
-    pd : bool
-        True iff the matrix is positive definite.
-    pivots : list of Fraction
-        Pivots ``d_1, d_2, ...``: all ``n`` of them if `pd`, otherwise up to and
-        including the first non-positive one (elimination cannot proceed past a
-        zero pivot, and one non-positive pivot already decides the answer).
-
-    Raises
-    ------
-    ValueError
-        If the matrix is empty, not square, has non-rational entries, or is not
-        exactly symmetric.
-    """
-    try:
-        rows = [list(r) for r in M_fractions]
-    except TypeError:
-        raise ValueError(f"`M_fractions` must be a square nested sequence, got {type(M_fractions).__name__}") from None
-    n = len(rows)
-    if n == 0 or any(len(r) != n for r in rows):
-        raise ValueError(f"`M_fractions` must be a non-empty square matrix, got row lengths {[len(r) for r in rows]}")
-    F = []
-    for i, r in enumerate(rows):
-        out = []
-        for j, x in enumerate(r):
-            if isinstance(x, (bool, np.bool_)) or not isinstance(x, (Fraction, int, np.integer)):
-                raise ValueError(
-                    f"`M_fractions` entries must be Fraction or int (exact), got {type(x).__name__} at [{i}][{j}]")
-            # normalize to Python ints (NumPy integers would overflow inside the elimination)
-            out.append(Fraction(int(x.numerator), int(x.denominator)) if isinstance(x, Fraction) else Fraction(int(x)))
-        F.append(out)
-    for i in range(n):
-        for j in range(i + 1, n):
-            if F[i][j] != F[j][i]:
-                raise ValueError(
-                    f"`M_fractions` must be exactly symmetric, got M[{i}][{j}] = {F[i][j]} != "
-                    f"M[{j}][{i}] = {F[j][i]}")
-    den = 1
-    for r in F:
-        for x in r:
-            den = math.lcm(den, x.denominator)
-    N = [[x.numerator * (den // x.denominator) for x in r] for r in F]
-    minors = _bareiss_minors(N)
-    pivots = []
-    prev = 1
-    for m in minors:
-        pivots.append(Fraction(m, prev * den))
-        prev = m
-    pd = bool(len(minors) == n and minors[-1] > 0)
-    return pd, pivots
 
 
 # ---------------------------------------------------------------------------
@@ -497,13 +329,11 @@ def rounding_margins(P, radius, M_float=None, *, exp_scale: int = 0):
         raise ValueError(f"`radius` must be a finite nonnegative ({n}, {n}) array")
     if not np.any(R):
         return [Fraction(0)] * n
-    Pa, ep = _to_int_matrix(np.abs(np.asarray(P, dtype=np.float64)))
-    Ri, er = _to_int_matrix(R)
-    return margins_int(Pa, -ep, Ri, -er, M_float)
+    Pa, pexp = dyadic_matrix(np.abs(np.asarray(P, dtype=np.float64)))
+    Ri, rexp = dyadic_matrix(R)
+    return margins_int(Pa, pexp, Ri, rexp, M_float)
 
 
-def _pow2(e: int) -> Fraction:
-    return Fraction(1 << e) if e >= 0 else Fraction(1, 1 << -e)
 
 
 def margins_int(Pa, pexp: int, Ri, rexp: int, M_float=None) -> list:
@@ -519,7 +349,7 @@ def margins_int(Pa, pexp: int, Ri, rexp: int, M_float=None) -> list:
     out = []
     for i in range(n):
         S = sum(int(Bi[i, j]) << (k[j] - kmin) for j in range(n))
-        out.append(S * _pow2(kmin - k[i] + pexp + rexp))
+        out.append(S * pow2(kmin - k[i] + pexp + rexp))
     return out
 
 
@@ -530,7 +360,7 @@ def subtract_diagonal(N, e: int, m):
     power-of-two denominators (as :func:`margins_int` returns); ``den`` is a power of two.
     ``N2`` has the definiteness of ``N 2^e - diag(m)``.
     """
-    mm = [x * _pow2(-e) for x in m]               # N - diag(m 2^-e), then clear the denominators
+    mm = [x * pow2(-e) for x in m]               # N - diag(m 2^-e), then clear the denominators
     den = max(x.denominator for x in mm)
     out = N * den
     for i, x in enumerate(mm):
@@ -582,7 +412,7 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True, radius=None):
         non-finite `decay_rate`.
     """
     t0 = time.perf_counter()
-    Pf = _as_float_square("P", P)
+    Pf = as_float_square("P", P)
     n = Pf.shape[0]
     V = _as_vertices(vertices, n)
     alpha = _check_decay_rate(decay_rate)
@@ -599,9 +429,10 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True, radius=None):
             seconds=time.perf_counter() - t0, symmetrized=False, n=n, n_vertices=r)
 
     # exact integer data: P = Pi 2^-ep, A_p = Ai_p 2^-ea, alpha = ai 2^-eal
-    Pi, ep = _to_int_matrix(Ps)
-    Ai, ea = _to_int_matrix(V)
-    ai, eal = _dyadic(alpha)
+    Pi, ep = dyadic_matrix(Ps)
+    Ai, ea = dyadic_matrix(V)
+    ai, eal = dyadic(alpha)
+    ep, ea, eal = -ep, -ea, -eal
     margins = None
     if radius is not None:
         Rad = np.asarray(radius, dtype=np.float64)
@@ -612,9 +443,9 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True, radius=None):
             S_f = S_f + np.swapaxes(S_f, 1, 2)
             margins = [rounding_margins(Ps, Rad[p], S_f[p]) if np.any(Rad[p]) else None for p in range(r)]
 
-    minors = _bareiss_minors(Pi.tolist())
+    minors = bareiss_minors(Pi.tolist())
     if len(minors) < n or minors[-1] <= 0:
-        piv = _pivots_from_minors(minors, ep)
+        piv = pivots_from_minors(minors, ep)
         min_eig, lam_max = _float_diagnostics(Ps, V, False, [False] * r)
         return Verification(
             ok=False, reason=f"P is not positive definite ({_fmt_pivot(piv)})", min_eig_P=min_eig,
@@ -640,12 +471,12 @@ def verify_cqlf(P, vertices, *, decay_rate=0.0, symmetrize=True, radius=None):
         if margins is not None and margins[p] is not None:
             # N = 2^e_n (-(M + ...)): test N 2^-e_n - diag(m), scaled back to integers
             N, pivot_den[p] = subtract_diagonal(N, -e_n, margins[p])
-        return _bareiss_minors(N.tolist())
+        return bareiss_minors(N.tolist())
 
     pivot_den = {}
 
     def pivots(m, p, e):
-        return [x / pivot_den.get(p, 1) for x in _pivots_from_minors(m, e)]
+        return [x / pivot_den.get(p, 1) for x in pivots_from_minors(m, e)]
 
     def is_pd(minors_):
         return len(minors_) == n and minors_[-1] > 0

@@ -30,7 +30,7 @@ from fractions import Fraction
 import numpy as np
 from flint import arb, ctx
 
-from certify.exact.checks import ceil_float
+from certify.exact.dyadic import ceil_float
 
 __all__ = ["PREC", "ball", "ball_params", "bsqrt", "bmax", "bmin", "decimal_hull", "upper_fraction",
            "lower_fraction", "radius_about", "radius_matrix", "ball_array", "precision"]
