@@ -31,13 +31,6 @@ MESSAGES = {
 STATS_FIELDS = ("nsteps", "nreject", "nfev", "njev", "nlu")
 S_STEP, S_REJECT, S_FEV, S_JEV, S_LU = range(5)
 
-# step-size control constants
-SAFETY = 0.9        # safety factor on the optimal step
-FAC_MIN = 0.2       # largest step decrease per attempt
-FAC_MAX = 6.0       # largest step increase per accepted step
-FAC_REJECT = 0.2    # decrease after a non-finite or singular attempt
-
-
 @njit(cache=True, error_model="numpy")
 def rms_norm(x, y0, y1, rtol, atol):
     """sqrt(mean((x_i / (atol_i + rtol max(|y0_i|, |y1_i|)))^2))."""

@@ -19,9 +19,9 @@ import math
 import numpy as np
 from numba import njit, types
 
-from hsim.ode.common import (FAC_REJECT, GUARD_STOP, MAX_STEPS, NONFINITE, S_FEV, S_JEV, S_LU, S_REJECT, S_STEP,
+from hsim.ode.common import (GUARD_STOP, MAX_STEPS, NONFINITE, S_FEV, S_JEV, S_LU, S_REJECT, S_STEP,
                      STEP_UNDERFLOW, SUCCESS, lu_factor, lu_solve, rms_norm)
-from hsim.ode.stepsize import accept_factor, reject_factor
+from hsim.ode.stepsize import FAC_REJECT, accept_factor, reject_factor
 from hsim.ode.tableau import RODAS5P
 
 __all__ = ["integrate", "RHS_SIG", "JAC_SIG", "GUARD_SIG", "INTEGRATE_SIG"]

@@ -14,10 +14,13 @@ from __future__ import annotations
 
 from numba import njit
 
-from hsim.ode.common import FAC_MAX, FAC_MIN, SAFETY
+__all__ = ["accept_factor", "reject_factor", "BETA1", "BETA2", "SAFETY", "FAC_MIN", "FAC_MAX", "FAC_REJECT"]
 
-__all__ = ["accept_factor", "reject_factor", "BETA1", "BETA2"]
-
+# every step-size constant of the integrator lives here
+SAFETY = 0.9        # safety factor on the optimal step
+FAC_MIN = 0.2       # largest step decrease per attempt
+FAC_MAX = 6.0       # largest step increase per accepted step
+FAC_REJECT = 0.2    # decrease after a non-finite or singular attempt
 BETA1 = 0.7   # integral gain (times 1/q)
 BETA2 = 0.4   # proportional gain (times 1/q)
 ERR_FLOOR = 1e-4  # floor on err_prev so a near-exact step does not freeze the controller
