@@ -13,13 +13,41 @@ Region                     validity region of the state
 analyze_roa(cert)          certified region of attraction: exact c*, largest certified step
 design_roa(ranges)         an LMI that chooses P for the largest certified step
 cover.run_cover(cfg, out)  parameter-dependent certificates over a partition of a box (Dask)
-"""
-from certify.certificate import Certificate, load, save
-from certify.exact.checks import verify_cqlf
-from certify.lmi import certify_cqlf, solve_cqlf
-from certify.model.sector import Region, sector_bounds
-from certify.model.tsmodel import VertexModel, qft_vertices
-from certify.roa import analyze as analyze_roa, design_roa
 
-__all__ = ["Certificate", "load", "save", "verify_cqlf", "certify_cqlf", "solve_cqlf", "Region",
-           "sector_bounds", "VertexModel", "qft_vertices", "analyze_roa", "design_roa"]
+The names are resolved on first use (PEP 562): importing one room (e.g. ``certify.exact``) does
+not load the others.
+"""
+
+import importlib
+
+#: public name -> (module, attribute)
+_PUBLIC = {
+    "Certificate": ("certify.certificate", "Certificate"),
+    "load": ("certify.kinds", "load"),
+    "save": ("certify.kinds", "save"),
+    "verify_cqlf": ("certify.exact.checks", "verify_cqlf"),
+    "certify_cqlf": ("certify.lmi", "certify_cqlf"),
+    "solve_cqlf": ("certify.lmi", "solve_cqlf"),
+    "Region": ("certify.model.sector", "Region"),
+    "sector_bounds": ("certify.model.sector", "sector_bounds"),
+    "VertexModel": ("certify.model.tsmodel", "VertexModel"),
+    "qft_vertices": ("certify.model.tsmodel", "qft_vertices"),
+    "analyze_roa": ("certify.roa", "analyze"),
+    "design_roa": ("certify.roa", "design_roa"),
+}
+
+__all__ = list(_PUBLIC)
+
+
+def __getattr__(name):
+    try:
+        module, attr = _PUBLIC[name]
+    except KeyError:
+        raise AttributeError(f"module 'certify' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))

@@ -3,7 +3,7 @@
 A certificate is a claim plus the data needed to check it. For ``kind = "cqlf"``
 the claim is Eq. 32 (with a decay rate): ``P = P^T > 0`` and
 ``A_rho^T P + P A_rho + 2 alpha P < 0`` for every stored vertex. The file stores
-the float64 matrices bit for bit, so :func:`load` can repeat the exact rational
+the float64 matrices bit for bit, so :func:`read_file` can repeat the exact rational
 check of :func:`certify.exact.checks.verify_cqlf` and never has to trust the file.
 
 Layout (HDF5, one file per certificate)
@@ -17,7 +17,7 @@ attributes
 
 Tampering policy
 ----------------
-:func:`load` does not raise for a file whose claim fails re-verification; it
+:func:`read_file` does not raise for a file whose claim fails re-verification; it
 returns the certificate with ``status = "unverified"`` and a ``reason`` that
 says the stored claim failed and why ("file claims 'certified' but exact
 re-verification failed: vertex 3 (rho = 4): ..."). The stored ``P`` must be
@@ -28,13 +28,15 @@ Structural problems (missing datasets or attributes, unknown ``kind`` or
 cannot even be checked (shapes that do not match, NaN entries) loads as
 "unverified" like any other failed claim.
 
-Writes are atomic: :func:`save` writes a temporary file in the target directory
+Writes are atomic: :func:`write_file` writes a temporary file in the target directory
 and moves it into place with ``os.replace``, so an interrupted save never leaves
 a partial file at the target path.
 
-Kinds are dispatched through a registry (:func:`register_kind`) so that later
-certificate types (e.g. ``"pdlf-cover"`` for parameter-dependent Lyapunov
-functions, region-of-attraction data) can add their own reader and verifier.
+Kinds: this module reads and writes any kind described by a :class:`Kind` value (datasets,
+exact verifier, class) and defines the common-P kind :data:`CQLF`; the table of every kind
+the project knows is :data:`certify.kinds.KINDS` (``certify.load`` / ``certify.save``).
+There is no registration by import: :func:`read_file` and :func:`write_file` are told the
+kinds they may accept.
 """
 from __future__ import annotations
 
@@ -51,14 +53,14 @@ import numpy as np
 
 from certify.exact.checks import Verification, verify_cqlf
 
-__all__ = ["Certificate", "save", "load", "register_kind", "package_version", "STATUSES", "loop_mismatch"]
+__all__ = ["Certificate", "Kind", "CQLF", "read_file", "write_file", "package_version", "STATUSES", "loop_mismatch"]
 
 #: Allowed values of ``Certificate.status``: ``certified`` (the whole claimed set is proven),
 #: ``partial`` (a coverage file: the certified boxes are proven, the rest of the box is not),
 #: ``infeasible`` (the LMI has no solution), ``unverified`` (no proof, with the reason).
 STATUSES = ("certified", "partial", "infeasible", "unverified")
 
-#: Statuses whose claim :func:`load` re-verifies.
+#: Statuses whose claim :func:`read_file` re-verifies.
 CLAIMS = ("certified", "partial")
 
 #: Attributes every certificate file carries (all kinds).
@@ -120,9 +122,9 @@ class Certificate:
     recipe : dict
         What the vertices were built from (:attr:`certify.model.tsmodel.VertexModel.recipe`:
         builder, ranges, preset, region, fixed parameters ``base``, ``controller``);
-        :func:`load` rebuilds the model from it and compares (:mod:`certify.model.rebuild`).
+        :func:`read_file` rebuilds the model from it and compares (:mod:`certify.model.rebuild`).
     verification : Verification or None
-        Result of the exact check (recomputed by :func:`load`; not stored).
+        Result of the exact check (recomputed by :func:`read_file`; not stored).
     """
 
     P: np.ndarray
@@ -202,42 +204,36 @@ class Certificate:
 
 
 # ---------------------------------------------------------------------------
-# registry
+# kinds
 # ---------------------------------------------------------------------------
 @dataclass(frozen=True)
-class _Kind:
-    datasets: tuple
-    verify: Callable[[Certificate], Verification]
-    cls: type
+class Kind:
+    """How one certificate kind is stored and re-verified.
 
-
-_KINDS: dict[str, _Kind] = {}
-
-
-def register_kind(kind: str, *, datasets: tuple, verify: Callable[[Certificate], Verification],
-                  cls: type = Certificate) -> None:
-    """Register a certificate kind for :func:`save` / :func:`load`.
-
-    Parameters
+    Attributes
     ----------
-    kind : str
-        Value of the ``kind`` attribute.
+    name : str
+        Value of the file's ``kind`` attribute.
     datasets : tuple of str
         Names of the required datasets; each is an attribute of the certificate
         object (``P``, ``vertices`` for ``"cqlf"``).
     verify : callable
         ``verify(cert) -> Verification``: exact re-verification of the stored claim.
-        :func:`load` keeps ``status = "certified"`` only if the returned object has
+        :func:`read_file` keeps ``status = "certified"`` only if the returned object has
         ``ok`` and ``decay_rate_verified`` true and ``complete is True`` (the proof covers
         the whole claimed set); with ``complete`` false the status becomes ``partial``.
-    cls : type, optional
-        Class instantiated by :func:`load` with the datasets and the common
-        attributes as keyword arguments (default :class:`Certificate`; a subclass can
-        add fields for the kind's own datasets).
+    cls : type
+        Class instantiated with the datasets and the common attributes as keyword
+        arguments (a subclass of :class:`Certificate` can add fields for its datasets).
     """
-    if not isinstance(kind, str) or not kind:
-        raise ValueError(f"`kind` must be a non-empty string, got {kind!r}")
-    _KINDS[kind] = _Kind(tuple(datasets), verify, cls)
+    name: str
+    datasets: tuple
+    verify: Callable[[Certificate], Verification]
+    cls: type = Certificate
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"`name` must be a non-empty string, got {self.name!r}")
 
 
 def _failed(reason: str, n: int = 0, r: int = 0) -> Verification:
@@ -256,19 +252,15 @@ def _verify_cqlf(cert: Certificate) -> Verification:
     return verify_cqlf(cert.P, cert.vertices, decay_rate=max(rate, 0.0), symmetrize=False, radius=radius)
 
 
-register_kind("cqlf", datasets=("P", "vertices"), verify=_verify_cqlf)
-
-#: Kinds defined outside this module: kind -> module that registers it (imported on first use).
-_KIND_MODULES = {"pdlf-cover": "certify.cover"}
+#: The common quadratic Lyapunov function certificate (Eq. 32).
+CQLF = Kind("cqlf", ("P", "vertices"), _verify_cqlf, Certificate)
 
 
-def _kind(kind):
-    if kind not in _KINDS and kind in _KIND_MODULES:
-        import importlib
-        importlib.import_module(_KIND_MODULES[kind])
-    if kind not in _KINDS:
-        raise ValueError(f"unknown certificate kind {kind!r}; registered kinds: {sorted(_KINDS)}")
-    return _KINDS[kind]
+def _kind(kind, kinds) -> Kind:
+    try:
+        return kinds[kind]
+    except KeyError:
+        raise ValueError(f"unknown certificate kind {kind!r}; known kinds: {sorted(kinds)}") from None
 
 
 # ---------------------------------------------------------------------------
@@ -292,15 +284,15 @@ def _attrs_of(cert: Certificate) -> dict:
     return out
 
 
-def _write(f: h5py.File, cert: Certificate, spec: _Kind, attrs: dict) -> None:
+def _write(f: h5py.File, cert: Certificate, spec: Kind, attrs: dict) -> None:
     for name in spec.datasets:
         f.create_dataset(name, data=np.asarray(getattr(cert, name), dtype=np.float64))
     for key, val in attrs.items():
         f.attrs[key] = val
 
 
-def save(cert: Certificate, path) -> Path:
-    """Write `cert` to an HDF5 file atomically.
+def write_file(cert: Certificate, path, kinds) -> Path:
+    """Write `cert` to an HDF5 file atomically (``kinds``: name -> :class:`Kind` it may be).
 
     Parameters
     ----------
@@ -319,7 +311,7 @@ def save(cert: Certificate, path) -> Path:
         For an unknown kind or status, or non-JSON-serializable attributes. On any
         error the target path is left untouched (no partial file).
     """
-    spec = _kind(cert.kind)
+    spec = _kind(cert.kind, kinds)
     attrs = _attrs_of(cert)
     path = Path(path)
     with atomic_h5(path) as f:
@@ -365,8 +357,8 @@ def _refuse_unsafe_h5(group, path, prefix="") -> None:
                                  "must hold their data")
 
 
-def load(path) -> Certificate:
-    """Read a certificate file and re-verify its claim exactly.
+def read_file(path, kinds) -> Certificate:
+    """Read a certificate file of one of ``kinds`` (name -> :class:`Kind`) and re-verify its claim exactly.
 
     Parameters
     ----------
@@ -401,7 +393,7 @@ def load(path) -> Certificate:
         if "kind" in missing_attrs:
             raise ValueError(f"certificate {path} is missing attribute(s) {missing_attrs}")
         kind = _read_attr(f, "kind", path)
-        spec = _kind(kind)
+        spec = _kind(kind, kinds)
         missing_ds = [d for d in spec.datasets if d not in f]
         if missing_ds or missing_attrs:
             parts = []
@@ -453,7 +445,7 @@ def loop_mismatch(cert, base, controller) -> list[str]:
     """Why `cert` does not describe the closed loop (`base`, `controller`); empty if it does.
 
     A certificate of the QFT loop records the fixed parameters and the controller its
-    model was built from (and :func:`load` checks them against the rebuilt model). It
+    model was built from (and :func:`read_file` checks them against the rebuilt model). It
     applies to a simulated loop only if the loop has the same controller (A, B, C, D
     bit for bit) and the same fixed parameters (every :class:`hsim.model.params.Params`
     field that is not one of the uncertain parameters of

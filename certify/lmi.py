@@ -77,14 +77,13 @@ matrices are never reported as certified.
 Backends
 --------
 ``backend="cvxpy"`` (default, the reference) builds the problem with cvxpy and
-solves it with Clarabel. ``backend="clarabel"`` assembles the same conic program
-directly for ``clarabel.DefaultSolver`` (variables: the upper triangle of
-``Pt`` column by column, then ``t``; cones ``PSDTriangleConeT(n)`` in Clarabel's
-column-wise upper-triangle ``svec`` with off-diagonals scaled by sqrt(2)) and
-skips cvxpy's compile and overhead. Both keep one problem object per shape
-(r, n) in a small module-level cache (so a sweep over vertex sets of the same
-shape compiles once); the cache is not thread-safe, so run parallel sweeps in
-separate processes.
+solves it with Clarabel; it keeps one compiled problem per shape (r, n) in a small
+module-level cache (so a sweep over vertex sets of the same shape compiles once; the
+cache is not thread-safe, so run parallel sweeps in separate processes).
+``backend="clarabel"`` assembles the same conic program directly with
+:mod:`certify.conic` (variables: the upper triangle of ``Pt`` column by column, then
+``t``; Clarabel's svec) and skips cvxpy's compile and overhead. Both report cvxpy's
+status words (:data:`certify.conic.STATUS`).
 """
 from __future__ import annotations
 
@@ -94,16 +93,17 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 
 from hsim.io import plain as _plain
-import scipy.linalg
-import scipy.sparse as sp
 
+from certify import conic
+from certify.conic import DEFAULT_SOLVER_OPTS
 from certify.exact.checks import Verification, _as_vertices, verify_cqlf
 
 __all__ = [
-    "solve_cqlf", "certify_cqlf", "CQLFResult", "scale_vertices", "spectral_abscissa_bound",
-    "DEFAULT_EPS", "DEFAULT_SOLVER_OPTS", "DEFAULT_BISECTION_TOL", "DEFAULT_MAX_BISECTION",
+    "solve_cqlf", "certify_cqlf", "CQLFResult", "Scaling", "scale_vertices", "solve_scaled",
+    "spectral_abscissa_bound", "DEFAULT_EPS", "DEFAULT_SOLVER_OPTS", "DEFAULT_BISECTION_TOL", "DEFAULT_MAX_BISECTION",
 ]
 
 #: Strictness margin of the vertex LMIs in scaled coordinates (Pt >= I, ||At|| ~ 1).
@@ -112,15 +112,6 @@ DEFAULT_EPS = 1e-6
 DEFAULT_BISECTION_TOL = 1e-2
 #: Maximum number of bisection solves (after the alpha = 0 solve).
 DEFAULT_MAX_BISECTION = 30
-#: Clarabel settings used unless overridden by ``solver_opts`` (Clarabel's own defaults, made explicit).
-DEFAULT_SOLVER_OPTS = {
-    "tol_gap_abs": 1e-8,
-    "tol_gap_rel": 1e-8,
-    "tol_feas": 1e-8,
-    "tol_infeas_abs": 1e-8,
-    "tol_infeas_rel": 1e-8,
-    "max_iter": 200,
-}
 
 _BACKENDS = ("cvxpy", "clarabel")
 
@@ -194,9 +185,45 @@ class CQLFResult:
 # ---------------------------------------------------------------------------
 # scaling
 # ---------------------------------------------------------------------------
-def _pow2_exponents(s):
-    e = np.round(np.log2(s)).astype(int)
-    return e
+class Scaling:
+    """State scaling ``D = diag(2**e)`` and time scaling ``2**k``: ``At = D^-1 A D / 2**k``.
+
+    Every factor is a power of two, so the maps are exact in floating point (barring
+    over/underflow).
+
+    Attributes
+    ----------
+    e : (n,) int array
+        State exponents.
+    k : int
+        Time exponent (time unit ``2**-k`` s).
+    s : (n,) array
+        ``2**e``.
+    """
+
+    def __init__(self, e, k):
+        self.e = np.asarray(e, dtype=int)
+        self.k = int(k)
+        self.s = np.ldexp(1.0, self.e)
+
+    @classmethod
+    def with_time_unit(cls, vertices, e) -> "Scaling":
+        """The state exponents ``e`` with ``2**k`` the power of two nearest to
+        ``max_rho ||D^-1 A_rho D||_2`` (``k = 0`` if that norm is 0 or not finite)."""
+        nrm = max(float(np.linalg.norm(a, 2)) for a in cls(e, 0).A(vertices))
+        return cls(e, int(np.round(np.log2(nrm))) if nrm > 0.0 and math.isfinite(nrm) else 0)
+
+    def A(self, M):
+        """``D^-1 M D / 2**k`` for a matrix or a stack of matrices [1/(time unit)]."""
+        return np.ldexp(M * self.s[None, :] / self.s[:, None], -self.k)
+
+    def P_si(self, Q):
+        """A Lyapunov matrix back to SI: ``D^-1 Q D^-1``."""
+        return Q / self.s[:, None] / self.s[None, :]
+
+    def L_si(self, X):
+        """An LMI-side matrix (a multiple of ``At^T Q``) back to SI: ``2**k D^-1 X D^-1``."""
+        return np.ldexp(X / self.s[:, None] / self.s[None, :], self.k)
 
 
 def scale_vertices(vertices):
@@ -223,15 +250,9 @@ def scale_vertices(vertices):
     nearest to ``max_rho ||D^{-1} A_rho D||_2`` (``k = 0`` if that norm is 0).
     """
     V = np.asarray(vertices, dtype=np.float64)
-    M = np.max(np.abs(V), axis=0)
-    _, (s, _perm) = scipy.linalg.matrix_balance(M, permute=False, separate=True)
-    e = _pow2_exponents(s)
-    s2 = np.ldexp(1.0, e)
-    At = (V * s2[None, None, :]) / s2[None, :, None]
-    nrm = max(float(np.linalg.norm(a, 2)) for a in At)
-    k = int(np.round(np.log2(nrm))) if nrm > 0.0 and math.isfinite(nrm) else 0
-    At = np.ldexp(At, -k)
-    return At, e, k
+    _, (s, _perm) = scipy.linalg.matrix_balance(np.max(np.abs(V), axis=0), permute=False, separate=True)
+    sc = Scaling.with_time_unit(V, np.round(np.log2(s)).astype(int))
+    return sc.A(V), sc.e, sc.k
 
 
 def spectral_abscissa_bound(vertices):
@@ -291,93 +312,41 @@ def _cvxpy_lmi(r, n):
     return _CvxpyLMI(r, n)
 
 
-_CLARABEL_STATUS = {
-    "Solved": "optimal",
-    "AlmostSolved": "optimal_inaccurate",
-    "PrimalInfeasible": "infeasible",
-    "AlmostPrimalInfeasible": "infeasible_inaccurate",
-    "DualInfeasible": "unbounded",
-    "AlmostDualInfeasible": "unbounded_inaccurate",
-}
+def solve_scaled(At, alpha_t, eps, opts):
+    """One solve of the scaled program (module docstring) assembled directly for Clarabel.
 
+    Parameters
+    ----------
+    At : (r, n, n) array
+        Scaled vertex matrices [1/(time unit)].
+    alpha_t : float
+        Decay rate in the scaled time unit.
+    eps : float
+        Strictness margin of the vertex LMIs.
+    opts : mapping
+        Clarabel settings (:func:`certify.conic.solver_options`).
 
-class _ClarabelLMI:
-    """The same conic program assembled directly for ``clarabel.DefaultSolver``."""
-
-    def __init__(self, r, n):
-        self.r, self.n = r, n
-        iu = [(i, j) for j in range(n) for i in range(j + 1)]  # Clarabel svec order
-        self.m = m = len(iu)
-        self.I_idx = np.array([i for i, _ in iu])
-        self.J_idx = np.array([j for _, j in iu])
-        self.w = np.where(self.I_idx == self.J_idx, 1.0, math.sqrt(2.0))
-        E = np.zeros((m, n, n))  # basis: x_q is the (i, j) entry of the symmetric Pt
-        for q, (i, j) in enumerate(iu):
-            E[q, i, j] = 1.0
-            E[q, j, i] = 1.0
-        self.E = E
-        self.SE = self._svec(E)                   # (m vars, m rows): svec(E_q)
-        self.sI = self._svec(np.eye(n))
-
-    def _svec(self, X):
-        return X[..., self.I_idx, self.J_idx] * self.w
-
-    def build(self, At, alpha_t, eps):
-        import clarabel
-
-        m, n = self.m, self.n
-        z = np.zeros((m, 1))
-        # Clarabel form: A x + s = b, s in cones.  x = [svec-entries of Pt, t]
-        blocks_A = [np.hstack([-self.SE.T, z]),                         # s = Pt - I
-                    np.hstack([self.SE.T, -self.sI[:, None]])]          # s = t I - Pt
-        blocks_b = [-self.sI, np.zeros(m)]
-        # s = -(At^T Pt + Pt At + 2 alpha Pt) - eps I  =>  A = svec(L(E_q)), b = -eps svec(I)
-        L = (np.einsum("pji,qjk->pqik", At, self.E) + np.einsum("qij,pjk->pqik", self.E, At)
-             + 2.0 * alpha_t * self.E[None])
-        SL = self._svec(L)                                  # (r, m vars, m rows)
-        blocks_A.append(np.hstack([np.swapaxes(SL, 1, 2).reshape(self.r * m, m), np.zeros((self.r * m, 1))]))
-        blocks_b.append(np.tile(-eps * self.sI, self.r))
-        A = sp.csc_matrix(np.vstack(blocks_A))
-        b = np.concatenate(blocks_b)
-        q = np.zeros(m + 1)
-        q[-1] = 1.0
-        Pq = sp.csc_matrix((m + 1, m + 1))
-        cones = [clarabel.PSDTriangleConeT(n)] * (2 + self.r)
-        return Pq, q, A, b, cones
-
-    def unpack(self, x):
-        x = np.asarray(x, dtype=np.float64)
-        Pt = np.zeros((self.n, self.n))
-        Pt[self.I_idx, self.J_idx] = x[: self.m]
-        Pt[self.J_idx, self.I_idx] = x[: self.m]
-        return Pt
-
-    def solve(self, At, alpha_t, eps, opts):
-        import clarabel
-
-        settings = clarabel.DefaultSettings()
-        settings.verbose = False
-        for key, val in opts.items():
-            if key == "verbose":
-                settings.verbose = bool(val)
-                continue
-            if not hasattr(settings, key):
-                raise ValueError(f"`solver_opts` has an unknown Clarabel setting {key!r}")
-            setattr(settings, key, val)
-        try:
-            solver = clarabel.DefaultSolver(*self.build(At, alpha_t, eps), settings)
-            sol = solver.solve()
-        except (RuntimeError, ValueError, ArithmeticError) as exc:
-            return "solver_error", None, {"error": str(exc)}
-        raw = str(sol.status)
-        status = _CLARABEL_STATUS.get(raw, f"solver_error ({raw})")
-        Pt = self.unpack(sol.x) if status.startswith("optimal") and sol.x is not None else None
-        return status, Pt, {"iterations": int(sol.iterations), "solver_seconds": float(sol.solve_time)}
-
-
-@functools.lru_cache(maxsize=8)
-def _clarabel_lmi(r, n):
-    return _ClarabelLMI(r, n)
+    Returns
+    -------
+    (status, Pt, info)
+        cvxpy's status word, the scaled ``Pt`` (None unless the status comes with a
+        solution) and the solver's iteration count and time.
+    """
+    n = At.shape[-1]
+    bld = conic.Builder(n)
+    B = bld.B
+    p = bld.matrix_var()
+    t = bld.scalar_var()
+    bld.lmi([(p, B.S_id)], -np.eye(n))                                # Pt - I >= 0
+    bld.lmi([(p, -B.S_id), (t, B.s_I[:, None])], np.zeros((n, n)))   # t I - Pt >= 0
+    for L in B.lyap(At, alpha_t):                                      # -(At^T Pt + Pt At + 2 alpha_t Pt) - eps I >= 0
+        bld.lmi([(p, -L)], -eps * np.eye(n))
+    c = np.zeros(bld.nvar)
+    c[t] = 1.0
+    A, b, cones = bld.assemble()
+    status, x, info = conic.solve(A, b, c, cones, opts)
+    Pt = B.smat(x[:B.m]) if status in conic.SOLUTION_STATUSES and x is not None else None
+    return status, Pt, info
 
 
 # ---------------------------------------------------------------------------
@@ -459,43 +428,30 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
         decay_rate = dr
     if backend not in _BACKENDS:
         raise ValueError(f"`backend` must be one of {_BACKENDS}, got {backend!r}")
-    opts = dict(DEFAULT_SOLVER_OPTS)
-    if solver_opts:
-        if not isinstance(solver_opts, dict):
-            raise ValueError(f"`solver_opts` must be a dict of Clarabel settings, got {type(solver_opts).__name__}")
-        import clarabel
-        known = clarabel.DefaultSettings()
-        unknown = [key for key in solver_opts if key != "verbose" and not hasattr(known, key)]
-        if unknown:
-            raise ValueError(f"`solver_opts` has unknown Clarabel setting(s) {unknown}")
-        opts.update(solver_opts)
+    opts = conic.solver_options(solver_opts)
 
     At, e, k = scale_vertices(V)
-    s2 = np.ldexp(1.0, e)
-    exact_sim = bool(np.array_equal(np.ldexp(At, k) * s2[:, None] / s2[None, :], V))
+    sc = Scaling(e, k)
+    exact_sim = bool(np.array_equal(np.ldexp(At, k) * sc.s[:, None] / sc.s[None, :], V))
     scaling = {"state_exponents": [int(x) for x in e], "time_exponent": int(k),
                "scaled_norm": float(max(np.linalg.norm(a, 2) for a in At)),
                "exact_similarity": exact_sim}
     alpha_bound, worst = spectral_abscissa_bound(V)
-    lmi = _cvxpy_lmi(r, n) if backend == "cvxpy" else _clarabel_lmi(r, n)
+    solve = _cvxpy_lmi(r, n).solve if backend == "cvxpy" else solve_scaled
 
     levels, seconds = [], []
     last_P = [None]
-
-    def to_si(Pt):
-        Pt = np.triu(Pt) + np.triu(Pt, 1).T            # exact mirror of the upper triangle
-        return Pt / s2[:, None] / s2[None, :]          # D^{-1} Pt D^{-1}, exact (powers of two)
 
     def attempt(alpha_si):
         """Solve at one level; returns (verified?, P_SI, Verification, solver status, reason)."""
         alpha_t = math.ldexp(alpha_si, -k)
         t0 = time.perf_counter()
-        status, Pt, info = lmi.solve(At, alpha_t, eps, opts)
+        status, Pt, info = solve(At, alpha_t, eps, opts)
         dt = time.perf_counter() - t0
         seconds.append(dt)
         P_si, ver, ok = None, None, False
         if Pt is not None and np.all(np.isfinite(Pt)):
-            P_si = to_si(Pt)
+            P_si = sc.P_si(conic.mirror(Pt))
             last_P[0] = P_si
         if status != "optimal":
             why = f"solver returned {status} at alpha={alpha_si:g}"

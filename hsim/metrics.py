@@ -3,11 +3,11 @@
 For a response y(t) on the output grid t with final value ``y_final`` (here the
 commanded step x_pd, the steady state of the loop, Eq. 64) and y(0) = 0:
 
-* rise time: from the first sample with y >= 10 % of y_final to the first sample
-  with y >= 90 % (python-control ``RiseTimeLimits=(0.1, 0.9)``) [s];
+* rise time: from the first sample with y >= lo y_final to the first sample with
+  y >= hi y_final, ``(lo, hi) = RiseTimeLimits`` (default (0.1, 0.9)) [s];
 * settling time: the time of the sample after the last one outside the band
-  |y/y_final - 1| < 2 % (``SettlingTimeThreshold=0.02``) [s]; NaN if the response
-  never settles on the grid;
+  |y/y_final - 1| < ``SettlingTimeThreshold`` (default 0.02) [s]; NaN if the
+  response never settles on the grid;
 * overshoot: 100 (max y - y_final) / y_final if positive, else 0 [%];
 * steady-state error: y_final - y(t_end) [m].
 
@@ -23,19 +23,21 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["step_metrics", "step_info", "METRIC_NAMES"]
+__all__ = ["step_metrics", "step_info", "METRIC_NAMES", "SETTLING_TIME_THRESHOLD", "RISE_TIME_LIMITS"]
 
 METRIC_NAMES = ("rise_time", "settling_time", "overshoot", "steady_state_error")
-RISE_LO, RISE_HI = 0.1, 0.9
-SETTLING_BAND = 0.02
+#: python-control ``step_info`` defaults: settling band [-] and rise-time limits [-] (fractions of y_final).
+SETTLING_TIME_THRESHOLD = 0.02
+RISE_TIME_LIMITS = (0.1, 0.9)
 
 
 @njit(cache=True, error_model="numpy")
-def step_metrics(t, y, n, y_final, out):
+def step_metrics(t, y, n, y_final, settling_threshold, rise_lo, rise_hi, out):
     """Write (rise time [s], settling time [s], overshoot [%], steady-state error) into ``out``.
 
     Only the first ``n`` samples are used (a trajectory that stopped early);
-    metrics that the samples cannot define are NaN.
+    metrics that the samples cannot define are NaN. ``settling_threshold``,
+    ``rise_lo``, ``rise_hi`` [-] as :func:`step_info` (not validated here).
     """
     out[:] = math.nan
     if n == 0 or y_final == 0.0:
@@ -47,13 +49,13 @@ def step_metrics(t, y, n, y_final, out):
     last_out = -1
     for i in range(n):
         v = sg * y[i]
-        if i_lo < 0 and v >= RISE_LO * sg * y_final:
+        if i_lo < 0 and v >= rise_lo * sg * y_final:
             i_lo = i
-        if i_hi < 0 and v >= RISE_HI * sg * y_final:
+        if i_hi < 0 and v >= rise_hi * sg * y_final:
             i_hi = i
         if v > peak:
             peak = v
-        if abs(y[i] / y_final - 1.0) >= SETTLING_BAND:
+        if abs(y[i] / y_final - 1.0) >= settling_threshold:
             last_out = i
     if i_lo >= 0 and i_hi >= 0:
         out[0] = t[i_hi] - t[i_lo]
@@ -64,12 +66,29 @@ def step_metrics(t, y, n, y_final, out):
     out[3] = y_final - y[n - 1]
 
 
-def step_info(t, y, y_final) -> dict:
-    """Python wrapper of :func:`step_metrics` returning a dict keyed by :data:`METRIC_NAMES`."""
+def step_info(t, y, y_final, SettlingTimeThreshold=SETTLING_TIME_THRESHOLD,
+              RiseTimeLimits=RISE_TIME_LIMITS) -> dict:
+    """Step metrics of y(t) [s, -] keyed by :data:`METRIC_NAMES` (python-control names and defaults).
+
+    ``SettlingTimeThreshold`` [-] in (0, 1): half width of the settling band relative
+    to ``y_final``; ``RiseTimeLimits`` [-]: ``(lo, hi)`` with 0 <= lo < hi <= 1.
+    """
     t = np.ascontiguousarray(t, dtype=float)
     y = np.ascontiguousarray(y, dtype=float)
     if t.shape != y.shape or t.ndim != 1:
         raise ValueError(f"`t` and `y` must be 1-D of equal length, got {t.shape} and {y.shape}")
+    try:
+        thr = float(SettlingTimeThreshold)
+    except (TypeError, ValueError):
+        thr = math.nan
+    if not 0.0 < thr < 1.0:
+        raise ValueError(f"`SettlingTimeThreshold` must lie in (0, 1) [-], got {SettlingTimeThreshold!r}")
+    try:
+        lo, hi = (float(v) for v in RiseTimeLimits)
+    except (TypeError, ValueError):
+        raise ValueError(f"`RiseTimeLimits` must be a pair (lo, hi) [-], got {RiseTimeLimits!r}") from None
+    if not 0.0 <= lo < hi <= 1.0:
+        raise ValueError(f"`RiseTimeLimits` must satisfy 0 <= lo < hi <= 1 [-], got {RiseTimeLimits!r}")
     out = np.empty(4)
-    step_metrics(t, y, y.size, float(y_final), out)
+    step_metrics(t, y, y.size, float(y_final), thr, lo, hi, out)
     return dict(zip(METRIC_NAMES, (float(v) for v in out)))

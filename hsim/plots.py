@@ -12,7 +12,7 @@ __all__ = ["plot_step"]
 
 
 def plot_step(traj, path, title=None) -> None:
-    """x_p, P_1/P_2 or P_L, x_v and u_v against time for one :class:`~hsim.simulate.Trajectory`."""
+    """x_p, P_1/P_2 or P_L, x_v and u_v against time for one :class:`~hsim.simulation.Trajectory`."""
     names = list(traj.state_names)
     fig, ax = plt.subplots(4, 1, figsize=(7, 9), sharex=True)
     ax[0].plot(traj.t, traj.x[:, 0] * 1e3, label="x_p")
@@ -56,11 +56,11 @@ def _save(fig, path):
 def plot_fig2(res, path, envelope=None):
     """Fig. 2 of the paper: (a) x_p/x_pd with the envelope shaded, (b) u_v, one column per step.
 
-    ``res`` is :func:`hsim.montecarlo.load_results` output; the stored (decimated)
+    ``res`` is :func:`hsim.ensemble.load_results` output; the stored (decimated)
     trajectories are the box corners and a random subset.
     """
     import numpy as np
-    from hsim.montecarlo import Envelope
+    from hsim.ensemble import Envelope
     envelope = envelope or Envelope()
     t = res["traj_t"]
     idx = res["traj_index"]
@@ -93,7 +93,7 @@ def plot_fig2(res, path, envelope=None):
 def plot_lyapunov(res, path, max_curves=60):
     """V(t) on a log axis for stored trajectories with a certificate; x marks a region exit."""
     import numpy as np
-    from hsim.montecarlo import VERDICTS
+    from hsim.ensemble import VERDICTS
     t = res["traj_t"]
     idx = res["traj_index"]
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -143,7 +143,7 @@ def plot_histograms(res, path):
 def plot_samples(res, path):
     """The parameter samples, coloured by verdict, in 2-D projections."""
     import numpy as np
-    from hsim.montecarlo import VERDICTS
+    from hsim.ensemble import VERDICTS
     pairs = [("beta", "m"), ("k", "Ps"), ("d", "ksp"), ("beta", "k"), ("m", "k"), ("Ps", "beta")]
     units = {"Ps": 1e-6, "beta": 1e-6, "m": 1, "d": 1, "ksp": 1e6, "k": 1e-3}
     labels = {"Ps": "P_s [MPa]", "beta": "beta [MPa]", "m": "m [kg]", "d": "d [N s/m]", "ksp": "k_sp [um/V]",

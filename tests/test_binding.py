@@ -20,7 +20,7 @@ import pytest
 from certify import pdlf
 
 from certify.exact import rigorous
-from certify.certificate import load, save
+from certify.kinds import load, save
 from certify.exact.checks import verify_cqlf
 from certify.lmi import certify_cqlf
 from certify.model.rebuild import vertex_radius
@@ -111,14 +111,14 @@ def test_deleted_vertices_and_forged_identity(table4, tmp_path):
 
 
 def test_verify_command_and_monte_carlo_refuse_an_edited_file(table4, tmp_path):
-    import hsim.montecarlo as mc
+    from certify.lookup import CertificateSet
 
     p = _edited(table4, tmp_path, EDITS["ranges widened to Table 3"])
     r = subprocess.run([sys.executable, "-m", "hsim_certify.cli.certify", "verify", str(p), "--json"], capture_output=True,
                        text=True)
     assert r.returncode == 1 and json.loads(r.stdout)["status"] == "unverified"
     with pytest.raises(ValueError, match="has status 'unverified'"):
-        mc.CertificateSet.from_paths([p])
+        CertificateSet.from_paths([p])
 
 
 # ---------------------------------------------------------------------------
@@ -242,14 +242,14 @@ def test_a_hand_made_certified_object_is_never_taken_on_its_word(table4):
     # analysis re-verifies P exactly (a P edited after loading is caught)
     import dataclasses
 
-    import hsim.montecarlo as mc
+    from certify.lookup import CertificateSet
     from certify.roa import analyze
 
     good = load(table4)
     forged = dataclasses.replace(good, verification=None)
     with pytest.raises(ValueError, match="was not exactly verified"):
-        mc.CertificateSet([forged])
-    assert mc.CertificateSet([good]).certs == [good]
+        CertificateSet([forged])
+    assert CertificateSet([good]).certs == [good]
     bad_P = dataclasses.replace(good, P=-good.P)
     an = analyze(bad_P)
     assert not an.proof and any("fails the exact check" in r for r in an.reasons)

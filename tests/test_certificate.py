@@ -7,13 +7,15 @@ alpha = 1/2 the matrices diag(1, 5) and [[3, -1], [-1, 3]] are still > 0.
 import json
 import math
 import os
+from importlib import metadata
 
 import h5py
 import numpy as np
 import pytest
 
 import certify.certificate as certificate
-from certify.certificate import Certificate, load, package_version, register_kind, save
+from certify.certificate import Certificate, Kind, package_version, read_file, write_file
+from certify.kinds import load, save
 from certify.exact.checks import verify_cqlf
 
 V = np.array([[[-1.0, 0.0], [0.0, -3.0]], [[-2.0, 1.0], [0.0, -2.0]]])
@@ -177,8 +179,8 @@ def test_non_json_extra_is_rejected(tmp_path):
         save(_cert(extra={"f": object()}), tmp_path / "x.h5")
 
 
-def test_load_dispatches_on_kind(tmp_path):
-    # a later kind registers its own datasets and verifier without touching load()
+def test_read_file_dispatches_on_kind(tmp_path):
+    # a kind is a value (datasets, verifier, class) given to read_file / write_file: no registration
     calls = []
 
     def verify_always_failing(cert):
@@ -187,18 +189,28 @@ def test_load_dispatches_on_kind(tmp_path):
         v.ok, v.reason = False, "custom verifier says no"
         return v
 
-    register_kind("test-kind", datasets=("P", "vertices"), verify=verify_always_failing)
-    try:
-        back = load(save(_cert(kind="test-kind"), tmp_path / "t.h5"))
-    finally:
-        certificate._KINDS.pop("test-kind")
+    table = {"test-kind": Kind("test-kind", ("P", "vertices"), verify_always_failing)}
+    path = write_file(_cert(kind="test-kind"), tmp_path / "t.h5", table)
+    back = read_file(path, table)
     assert calls == ["test-kind"]
     assert back.status == "unverified" and back.reason.endswith("custom verifier says no")
+    # the project's table does not know it: refused, naming the kind (no silent fallback)
+    with pytest.raises(ValueError, match="unknown certificate kind 'test-kind'"):
+        load(path)
+    with pytest.raises(ValueError, match="unknown certificate kind 'test-kind'"):
+        save(_cert(kind="test-kind"), tmp_path / "u.h5")
 
 
-def test_version_string():
-    v = package_version()
-    assert isinstance(v, str) and v and _cert().version == v
+def test_file_records_the_installed_version_and_load_reports_the_files(tmp_path):
+    installed = metadata.version("hsim-certify")            # read independently of certify
+    assert package_version() == installed and _cert().version == installed
+    path = save(_alleyne(), tmp_path / "c.h5")
+    with h5py.File(path, "r") as f:
+        assert f.attrs["version"] == installed
+    # a file written by another version says so on load; the version is provenance, not part of the proof
+    _tamper(path, lambda f: f.attrs.__setitem__("version", "0.0.1+other"))
+    back = load(path)
+    assert back.version == "0.0.1+other" != installed and back.status == "certified"
 
 
 def test_realistic_certificate_round_trip_and_tamper(tmp_path):

@@ -11,6 +11,7 @@ import pytest
 
 import certify.audit
 import certify.certificate as certificate
+import certify.kinds as kinds
 from hsim_certify.cli.certify import main
 from certify.exact.checks import verify_cqlf
 
@@ -175,11 +176,12 @@ def test_verify_and_show_are_generic_over_kinds(tmp_path, monkeypatch):
     def verify(cert):
         return verify_cqlf(cert.P + cert.Q, cert.vertices, symmetrize=False)
 
-    monkeypatch.setattr(certificate, "_KINDS", dict(certificate._KINDS))    # registry restored afterwards
-    certificate.register_kind("test-pair", datasets=("P", "Q", "vertices"), verify=verify, cls=_PairCertificate)
+    # a kind is one entry of the explicit table certify.kinds.KINDS (restored afterwards)
+    monkeypatch.setitem(kinds.KINDS, "test-pair", certificate.Kind("test-pair", ("P", "Q", "vertices"), verify,
+                                                                   _PairCertificate))
     cert = _PairCertificate(P=0.5 * np.eye(2), Q=0.5 * np.eye(2), vertices=V, kind="test-pair", status="certified",
                             state_names=["a", "b"], model="toy", decay_rate=0.0, eps=1e-6)
-    path = certificate.save(cert, tmp_path / "pair.h5")
+    path = kinds.save(cert, tmp_path / "pair.h5")
     rc, res = run_json(["verify", path])
     assert rc == 0 and res["kind"] == "test-pair" and res["status"] == "certified"
     rc, out, _ = run(["show", path])
@@ -191,16 +193,16 @@ def test_verify_and_show_are_generic_over_kinds(tmp_path, monkeypatch):
 
 
 def test_kinds_are_known_without_import_side_effects(tmp_path):
-    # the registry is explicit: a fresh process that imported only certify.certificate knows the
-    # coverage kind (its module is imported on first use), and an unknown kind is an error (exit 2)
+    # the table is explicit: importing the file layer alone loads no kind module (no side effects),
+    # certify.kinds names both kinds, and an unknown kind is an error (exit 2)
     import subprocess
     import sys
 
-    code = ("import sys; import certify.certificate as c; assert 'certify.cover' not in sys.modules; "
-            "spec = c._kind('pdlf-cover'); print('certify.cover' in sys.modules, spec.cls.__name__)")
+    code = ("import sys; import certify.certificate as c; print('certify.cover' in sys.modules); "
+            "import certify.kinds as k; print(sorted(k.KINDS), k.KINDS['pdlf-cover'].cls.__name__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out == ["True", "CoverCertificate"]
-    path = certificate.save(certificate.Certificate(P=np.eye(1), vertices=-np.ones((1, 1, 1)), status="certified",
+    assert out == ["False", "['cqlf',", "'pdlf-cover']", "CoverCertificate"]
+    path = kinds.save(certificate.Certificate(P=np.eye(1), vertices=-np.ones((1, 1, 1)), status="certified",
                                                     decay_rate=0.0), tmp_path / "k.h5")
     with h5py.File(path, "r+") as f:
         f.attrs["kind"] = "test-late"

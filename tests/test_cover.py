@@ -105,6 +105,33 @@ def test_api_P_sector_vertices(small_run):
         cert.P({"mass": 12.0})
 
 
+def test_batch_lookups_equal_the_scalar_api_bit_for_bit(small_run):
+    """P_batch / sector_batch (the vectorized lookups of the Monte Carlo) give exactly P / sector_bounds,
+    the box of box_of, and -1 / NaN where no certified box applies."""
+    cert = certify.load(small_run[0])
+    rng = np.random.default_rng(20260101)
+    n = 64
+    theta = {k: rng.uniform(lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo), n) for k, (lo, hi) in SMALL.items()}
+    theta["m"][0] = SMALL["m"][0]                                      # a face of the covered box
+    theta["beta"][1], theta["m"][1] = 0.5 * sum(SMALL["beta"]), 12.3   # the face shared by the two boxes
+    P, box = cert.P_batch(theta)
+    sb = cert.sector_batch(theta)
+    assert P.shape == (n, 8, 8) and box.shape == (n,) and (box >= 0).any() and (box < 0).any()
+    for i in range(n):
+        th = {k: float(v[i]) for k, v in theta.items()}
+        b = cert.box_of(th)
+        if box[i] < 0:
+            assert (b is None or b.status != "certified") and np.all(np.isnan(P[i]))
+        else:
+            assert cert.boxes[box[i]] is b and P[i].tobytes() == cert.P(th).tobytes()
+        s = cert.sector_bounds(th)
+        assert all(float(sb[k][i]).hex() == float(s[k]).hex() for k in s)
+    with pytest.raises(ValueError, match="unknown parameter"):
+        cert.P_batch({"mass": np.ones(2)})
+    with pytest.raises(ValueError, match="1-D arrays of one length"):
+        cert.P_batch({"m": np.ones(2), "beta": np.ones(3)})
+
+
 def test_in_process_and_scheduler_runs_are_identical(small_run, client, tmp_path):
     """Workers = 0 (no Dask) and an existing scheduler (--scheduler ADDRESS) give the same tree and
     bit-identical matrices as the 2-worker run."""
@@ -140,6 +167,8 @@ def test_tampered_file_fails_load(small_run, tmp_path):
     assert c.nodes[k].status == "unverified" and c.coverage < 1.0
     with pytest.raises(ValueError, match="not in a certified box"):
         c.P({n: 0.5 * sum(c.nodes[k].bounds[n]) for n in hp.UNCERTAIN})
+    with pytest.raises(ValueError, match=r"no P\(theta\) is proven"):
+        c.P_batch({n: np.array([0.5 * sum(c.nodes[k].bounds[n])]) for n in hp.UNCERTAIN})
 
     def widen(f):
         a = f["box_theta"][k]
@@ -257,9 +286,10 @@ def test_partial_file_in_every_command(small_run, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "over the certified boxes only" in text and "largest certified step:" not in text
     # the Monte Carlo cross-check uses the proven boxes of a partial file, and only those
-    import hsim.montecarlo as mc
+    from certify.lookup import CertificateSet
+    from hsim import ensemble as mc
 
-    certs = mc.CertificateSet.from_paths([p])
+    certs = CertificateSet.from_paths([p])
     pending = next(b for b in c.boxes if b.status == "pending")
     proven = next(b for b in c.boxes if b.status == "certified")
     theta = {n: [0.5 * sum(pending.bounds[n]), 0.5 * sum(proven.bounds[n])] for n in hp.UNCERTAIN}

@@ -15,6 +15,7 @@ import pytest
 import certify
 from certify import cover, pdlf
 from hsim_certify.cli.certify import main as cli_main
+from hsim_certify.reproduce.coverage import reproduce_roa_coverage
 from certify.roa import analyze
 
 SMALL = {"beta": (689e6 * 0.98, 689e6 * 1.02), "m": (12.3 * 0.98, 12.3 * 1.02)}
@@ -100,7 +101,7 @@ def test_cli_roa_step(roa_run, tmp_path, capsys):
 def test_monte_carlo_inside_roa_cover_stays_inside_and_V_decreases(roa_run):
     """Reduced-model trajectories of certified steps stay in {V_theta <= c*} and in the region."""
     from certify.roa import check_trajectory
-    from hsim.simulate import simulate_batch
+    from hsim.simulation import simulate_batch
 
     out, _, cfg = roa_run
     cert = certify.load(out)
@@ -131,7 +132,7 @@ def test_monte_carlo_inside_roa_cover_stays_inside_and_V_decreases(roa_run):
 
 def test_box_budget_stops_the_roa_stage_and_says_so(tmp_path):
     # Table 3 at 6 mm needs 6 boxes (docs/roa.md Sec. 8): a budget of 1 box proves nothing and says why
-    info = cover.reproduce_roa_coverage(tmp_path / "t3.h5", "table3", 0.006, workers=0, max_boxes=1)
+    info = reproduce_roa_coverage(tmp_path / "t3.h5", "table3", 0.006, workers=0, max_boxes=1)
     assert not info["certified"] and info["stopped_by"] == "boxes"
     assert info["incomplete"].startswith("incomplete: stopped by its box budget")
     assert info["status"] in ("partial", "unverified")

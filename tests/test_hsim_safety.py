@@ -24,7 +24,8 @@ import numpy as np
 import pytest
 
 import hsim
-from hsim import montecarlo as mc
+from certify.lookup import CertificateSet
+from hsim import ensemble as mc
 from hsim_certify.cli.hsim import main
 from hsim.model.controller import QFT_DEN, QFT_NUM, Controller, qft
 from hsim.io import atomic_h5, read_trajectory
@@ -110,7 +111,7 @@ def _fingerprint(path):
 
 def test_certificate_of_another_loop_is_refused(small_cert, tmp_path, capsys):
     path, _ = small_cert
-    certs = mc.CertificateSet.from_paths([path])
+    certs = CertificateSet.from_paths([path])
     other = Controller.from_tf(np.array(QFT_NUM) * 0.3, QFT_DEN, name="qft-x0.3")
     s = {"k": [30e3, 30.1e3]}
     # before: every trajectory was a 'violation' of a certificate about another loop
@@ -136,18 +137,19 @@ def test_certificate_is_checked_on_its_own_loop(slow_cert):
     path, cert = slow_cert
     loop = cert.controller
     assert loop.name == "qft-x0.3" and np.array_equal(loop.C, qft().C * 0.3)
-    certs = mc.CertificateSet.from_paths([path])
+    certs = CertificateSet.from_paths([path])
     s = mc.sample(SMALL_BOX, 4, seed=5)
     out = mc.simulate_checked({k: np.repeat(v, 3) for k, v in s.items()}, np.tile(mc.STEPS, 4), certificates=certs,
                               controller=loop, n_eval=401)
     assert np.all(out["verdict"] == mc.V_DECREASING) and np.all(out["cert_id"] == 0)
-    # falsify() uses the recorded loop (it used qft() and nominal(): 51 of these 300 points were "violations")
-    f = mc.falsify(cert, 300, seed=11)
+    # falsify() checks the loop it is given against the certificates (with qft() and nominal() 51 of these
+    # 300 points were "violations" of a certificate about another loop)
+    f = mc.falsify(certs, cert.ranges, 300, seed=11, controller=loop)
     assert f["n_checked"] == 300 and f["n_violations"] == 0 and f["max_vdot_over_v"] < 0
-    with pytest.raises(ValueError, match=r"does not describe this loop: controller `C`"):
-        mc.falsify(cert, 10, seed=1, controller=qft())
+    with pytest.raises(ValueError, match=r"do not describe the simulated loop.*controller `C`"):
+        mc.falsify(certs, cert.ranges, 10, seed=1)
     with pytest.raises(ValueError, match=r"fixed parameter `V01`"):
-        mc.falsify(cert, 10, seed=1, base=NOM.replace(V01=250e-6))
+        mc.falsify(certs, cert.ranges, 10, seed=1, controller=loop, base=NOM.replace(V01=250e-6))
 
 
 CONTROLLERS = {   # (num, den) [V/m]
@@ -570,7 +572,7 @@ def test_sigint_hsim_mc_json_then_resume(workers, tmp_path, capsys):
     toml = _toml(tmp_path)
     out = tmp_path / "i.h5"
     args = _mc_args(toml, out, "--json", *(["--workers", workers] if workers else []))
-    rc, stdout, stderr = _interrupt_after(tmp_path, "hsim_certify.cli.hsim", "hsim.montecarlo", "_write_chunk", "True", args)
+    rc, stdout, stderr = _interrupt_after(tmp_path, "hsim_certify.cli.hsim", "hsim.ensemble.files", "write_chunk", "True", args)
     assert rc == 130, stderr
     res = json.loads(stdout)
     assert res["status"] == "interrupted" and res["command"] == "mc" and res["out"] == str(out)
@@ -598,7 +600,8 @@ def test_sigint_certify_cover_json_then_resume(tmp_path):
     args = ["cover", "--config", str(toml), "--out", str(out), "--workers", "0", "--no-plot", "--no-progress",
             "--time-budget", "0", "--json"]
     finished = "any(int(s) != mod.STATUS_CODES['pending'] for s in a[0].box_status)"
-    rc, stdout, stderr = _interrupt_after(tmp_path, "hsim_certify.cli.certify", "certify.cover", "write_cover", finished, args)
+    rc, stdout, stderr = _interrupt_after(tmp_path, "hsim_certify.cli.certify", "certify.cover.store", "write_cover",
+                                          finished, args)
     assert rc == 130, stderr
     res = json.loads(stdout)
     assert res["status"] == "interrupted" and res["command"] == "cover" and res["out"] == str(out)

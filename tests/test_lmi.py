@@ -1,7 +1,10 @@
 """CQLF LMI (certify.lmi): scaling, status handling, decay-rate bisection, realistic QFT vertices.
 
 Small cases have analytic answers (stated next to each test). The realistic 8 x 8 sets
-are the QFT closed loop of Eq. 66 with the controller of Eq. 53 (hsim.model.controller.qft).
+are the QFT closed loop of Eq. 66 with the controller of Eq. 53 (hsim.model.controller.qft),
+built by the library's one closed-loop matrix (certify.model.tsmodel._qft_matrix) at the
+corners of boxes of the premises g, h, k, d, m, k_sp; that matrix is checked here against
+the Jacobian of the nonlinear reduced model (Eq. 11) by central differences.
 """
 import itertools
 import math
@@ -14,25 +17,23 @@ import certify.lmi as lmi
 from certify.certificate import Certificate
 from certify.exact.checks import verify_cqlf
 from certify.lmi import CQLFResult, certify_cqlf, scale_vertices, solve_cqlf, spectral_abscissa_bound
+from certify.model.tsmodel import QFT_PREMISES, _controller_mats, _qft_consts, _qft_matrix
+from hsim.model.closed_loop import pack, reduced_rhs
 from hsim.model.controller import qft
+from hsim.model.params import nominal
+from hsim.model.valve import z1, z2
 
 
-
-def qft_vertices(g, h, k, d, m, ksp, *, A=633e-6, wv=2 * math.pi * 150.0, xi=0.9):
-    """The 64 vertex matrices of Eq. 66 [SI]; each argument is a (max, min) pair."""
-    c = qft()
+def qft_vertices(ranges):
+    """The 64 vertex matrices of Eq. 66 [SI] at the corners of ``ranges[premise] = (a, b)`` for
+    g [m^2/s], h [Pa/m^3], k [N/m], d [N s/m], m [kg], ksp [m/V]; rho order of Eq. 60 (max first),
+    the mass entering as 1/m; nominal fixed parameters, controller of Eq. 53."""
+    consts = _qft_consts(nominal(), _controller_mats(qft()), np.float64)
     out = []
-    for gi, hj, kl, dn, mr, kw in itertools.product(g, h, k, d, m, ksp):
-        M = np.zeros((8, 8))
-        M[0, 1] = 1.0
-        M[1, 0], M[1, 1], M[1, 2] = -kl / mr, -dn / mr, A / mr
-        M[2, 1], M[2, 3] = -A * hj, hj * gi
-        M[3, 4] = 1.0
-        M[4, 3], M[4, 4] = -wv**2, -2.0 * xi * wv
-        M[4, 5:] = kw * wv**2 * c.C.ravel()
-        M[5:, 0] = -c.B.ravel()
-        M[5:, 5:] = c.A
-        out.append(M)
+    for corner in itertools.product(*[(max(ranges[s]), min(ranges[s])) for s in QFT_PREMISES]):
+        val = dict(zip(QFT_PREMISES, corner))
+        val["m"] = 1.0 / val["m"]          # the premise coordinate of m is 1/m
+        out.append(_qft_matrix(val, consts))
     return np.array(out)
 
 
@@ -50,7 +51,7 @@ TABLE4_RANGES = dict(g=(1.52, 0.58), h=(6.18e12, 5.89e12), k=(36e3, 20e3), d=(30
 
 @pytest.fixture(scope="module")
 def box_vertices():
-    return qft_vertices(**BOX_RANGES)
+    return qft_vertices(BOX_RANGES)
 
 
 @pytest.fixture(scope="module")
@@ -270,9 +271,41 @@ def test_box_widened_by_an_unstable_vertex_fails(box_vertices, box_result):
     assert res.status == "infeasible" and "has max Re eig = 1 >= 0" in res.reason
 
 
+def _scaled_lambda_max(res):
+    """lambda_max of the scaled ``Pt = D P D`` (``D = diag(2^e)``, certify.lmi docstring): the SDP's ``t``."""
+    s = np.ldexp(1.0, res.scaling["state_exponents"])
+    return np.linalg.eigvalsh(s[:, None] * res.P * s[None, :])[-1]
+
+
 def test_box_direct_clarabel_agrees(box_vertices, box_result):
+    # both backends solve the same SDP (min t s.t. I <= Pt <= t I and the vertex LMIs at alpha = 5 1/s)
+    # with Clarabel at tol_gap_rel = tol_feas = 1e-8 (certify.conic.DEFAULT_SOLVER_OPTS): the optimal
+    # value t* = lambda_max(Pt) is unique, so the two agree to a few 1e-8 (measured 7.5e-9); 1e-6 allows
+    # 100x that. (The minimizer Pt itself is not unique: measured 1e-3 apart, not compared.)
     res = solve_cqlf(box_vertices, decay_rate=5.0, backend="clarabel")
-    assert res.certified and box_result.certified
+    assert res.certified and box_result.certified and res.decay_rate == box_result.decay_rate == 5.0
+    assert res.scaling == box_result.scaling
+    t_a, t_b = _scaled_lambda_max(box_result), _scaled_lambda_max(res)
+    assert t_b == pytest.approx(t_a, rel=1e-6)
+    assert t_a > 10.0      # a non-trivial optimum (measured 20.06; Pt >= I alone gives t >= 1)
+
+
+def test_eq66_is_the_jacobian_of_the_reduced_model(fd_jac):
+    # At rest with a zero step (x = 0, x_pd = 0) every term of Eq. 11 holding a derivative of z1 or z2
+    # multiplies x_v = 0 or z1 x_v - A v_p = 0, so the Jacobian of the nonlinear reduced model there is
+    # Eq. 66 with g = z1(P_L = 0, x_v = 0) and h = z2(x_p = 0) (and z1 is the same for x_v < 0 and > 0
+    # at P_L = 0 with alpha = 1, so central differences apply).
+    par = nominal()
+    g = z1(0.0, 0.0, par.Ps, par.Pr, par.Kv, par.w, par.alpha, par.p_lam)[0]
+    h = z2(0.0, par.beta, par.V01, par.V02, par.A1, par.A2)[0]
+    point = {"g": g, "h": h, "k": par.k, "d": par.d, "m": par.m, "ksp": par.ksp}
+    A = qft_vertices({s: (v, v) for s, v in point.items()})[0]
+    J = fd_jac(reduced_rhs, np.zeros(8), pack(par, qft(), 0.0))
+    scale = np.abs(J).max(axis=1, keepdims=True)
+    np.testing.assert_allclose(A / scale, J / scale, rtol=0, atol=1e-9)
+    # non-zeros of Eq. 66: rows x_p 1, v_p 3, P_L 2, x_v 1, v_v 2 + 2 (C_c = [0, 2.76e6, 6.9e7]),
+    # controller 1 (B_c = [1, 0, 0]) + 5 (companion A_c)
+    assert np.count_nonzero(A) == np.count_nonzero(J) == 17
 
 
 def test_box_decay_rate_maximization(box_vertices):
@@ -286,7 +319,7 @@ def test_box_decay_rate_maximization(box_vertices):
 def test_table4_ranges_are_not_certified():
     # with g in [0.58, 1.52] m^2/s and h in [5.89e12, 6.18e12] Pa/m^3 Clarabel reports Eq. 32
     # infeasible already at alpha = 0 (every vertex is Hurwitz: the CQLF is what fails)
-    V = qft_vertices(**TABLE4_RANGES)
+    V = qft_vertices(TABLE4_RANGES)
     assert spectral_abscissa_bound(V)[0] > 0
     res = solve_cqlf(V, decay_rate=0.0, backend="clarabel")
     assert res.status == "infeasible" and not res.certified

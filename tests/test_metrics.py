@@ -38,3 +38,18 @@ def test_negative_step_and_unsettled():
     assert m["rise_time"] == pytest.approx(0.5 * math.log(9), abs=1e-4)
     m = step_info(T, 0.5 * 0.03 * np.ones_like(T), 0.03)
     assert math.isnan(m["settling_time"]) and math.isnan(m["rise_time"])
+
+
+def test_thresholds_are_arguments_with_python_control_names_and_defaults():
+    tau, yf = 0.5, 0.04
+    y = yf * (1 - np.exp(-T / tau))
+    assert step_info(T, y, yf) == step_info(T, y, yf, SettlingTimeThreshold=0.02, RiseTimeLimits=(0.1, 0.9))
+    m = step_info(T, y, yf, SettlingTimeThreshold=0.05, RiseTimeLimits=(0.05, 0.95))
+    assert m["rise_time"] == pytest.approx(tau * math.log(19), abs=1e-4)
+    assert m["settling_time"] == pytest.approx(tau * math.log(20), abs=1e-4)
+    with pytest.raises(ValueError, match=r"`SettlingTimeThreshold` must lie in \(0, 1\) \[-\], got 0"):
+        step_info(T, y, yf, SettlingTimeThreshold=0)
+    with pytest.raises(ValueError, match=r"`RiseTimeLimits` must satisfy 0 <= lo < hi <= 1 \[-\], got \(0.9, 0.1\)"):
+        step_info(T, y, yf, RiseTimeLimits=(0.9, 0.1))
+    with pytest.raises(ValueError, match=r"`RiseTimeLimits` must be a pair \(lo, hi\) \[-\], got 0.1"):
+        step_info(T, y, yf, RiseTimeLimits=0.1)

@@ -10,29 +10,20 @@ from hsim.model.params import nominal
 from hsim.model.valve import flows, orifice_sqrt, z1, z2
 
 
-def _fd_jac(rhs, y, p):
-    n = y.size
-    J = np.empty((n, n))
-    f0 = np.empty(n)
-    rhs(0.0, y, p, f0)
-    for j in range(n):
-        h = 1e-7 * max(abs(y[j]), 1e-6 if j != 2 else 1.0)
-        yp, ym = y.copy(), y.copy()
-        yp[j] += h
-        ym[j] -= h
-        fp, fm = np.empty(n), np.empty(n)
-        rhs(0.0, yp, p, fp)
-        rhs(0.0, ym, p, fm)
-        J[:, j] = (fp - fm) / (2 * h)
-    return J
+#: a single-rod actuator (A2 = 0.6 A1, smaller rod-side volume): alpha enters z1 (Eq. 13a), z2 (Eq. 13b)
+#: and the full model's rod-side chamber (Eqs. 2-4)
+SINGLE_ROD = dict(alpha=0.6, V02=200e-6)
 
 
 @pytest.mark.parametrize("model", ["full", "reduced"])
+@pytest.mark.parametrize("rod", ["double", "single"])
 @pytest.mark.parametrize("xv_sign", [1.0, -1.0])
 @pytest.mark.parametrize("p_lam", [0.0, 2e5])
-def test_jacobian_matches_central_differences(model, xv_sign, p_lam, rng):
-    par = nominal().replace(p_lam=p_lam, alpha=1.0 if model == "full" else 1.0)
+def test_jacobian_matches_central_differences(model, rod, xv_sign, p_lam, rng, fd_jac):
+    par = nominal().replace(p_lam=p_lam, **(SINGLE_ROD if rod == "single" else {}))
+    assert (par.alpha != 1.0) == (rod == "single")
     p = hm.pack(par, qft(), 0.03)
+    assert p[hm.IALPHA] == par.alpha          # the kernels see the area ratio
     rhs, jac, _ = hm.MODELS[model]
     for _ in range(5):
         y = hm.initial_state(model, par, 3)
@@ -42,28 +33,16 @@ def test_jacobian_matches_central_differences(model, xv_sign, p_lam, rng):
             y[2] = rng.uniform(3e6, 14e6)
             y[3] = rng.uniform(3e6, 14e6)
         else:
-            y[2] = rng.uniform(-8e6, 8e6)
+            y[2] = rng.uniform(-8e6, 8e6)       # z1's pressure drop stays > 0 here for alpha = 1 and 0.6
         ixv = 4 if model == "full" else 3
         y[ixv] = xv_sign * rng.uniform(1e-5, 2e-4)
         y[ixv + 1] = rng.uniform(-0.01, 0.01)
         y[ixv + 2:] = rng.uniform(-1e-4, 1e-4, 3) * np.array([1, 1e-2, 1e-4])
         J = np.empty((y.size, y.size))
         jac(0.0, y, p, J)
-        Jfd = _fd_jac(rhs, y, p)
+        Jfd = fd_jac(rhs, y, p)
         scale = np.abs(J).max(axis=1, keepdims=True) + 1e-300
         np.testing.assert_allclose(J / scale, Jfd / scale, atol=2e-6)
-
-
-def test_single_rod_full_model_jacobian(rng):
-    par = nominal().replace(alpha=0.6, V02=200e-6)
-    p = hm.pack(par, qft(), 0.02)
-    rhs, jac, _ = hm.MODELS["full"]
-    y = np.array([0.02, 0.1, 9e6, 6e6, 5e-5, 0.0, 1e-5, 1e-7, 1e-9])
-    J = np.empty((9, 9))
-    jac(0.0, y, p, J)
-    Jfd = _fd_jac(rhs, y, p)
-    scale = np.abs(J).max(axis=1, keepdims=True)
-    np.testing.assert_allclose(J / scale, Jfd / scale, atol=2e-6)
 
 
 def test_equations_against_hand_formulas():
@@ -82,9 +61,17 @@ def test_equations_against_hand_formulas():
         Kvw / math.sqrt(2) * math.sqrt(15.2e6), rel=1e-15)
     assert z1(2e6, -1e-5, par.Ps, 0.0, par.Kv, par.w, 1.0, 0.0)[0] == pytest.approx(
         Kvw / math.sqrt(2) * math.sqrt(19.2e6), rel=1e-15)
+    # single rod, alpha = 0.6: Kv w / sqrt(1 + alpha^3) * sqrt((1 + alpha) Ps/2 + sgn(xv) ((1 - alpha) Ps/2 - PL))
+    assert z1(2e6, 1e-5, par.Ps, 0.0, par.Kv, par.w, 0.6, 0.0)[0] == pytest.approx(
+        Kvw / math.sqrt(1.216) * math.sqrt(13.76e6 + 3.44e6 - 2e6), rel=1e-14)
+    assert z1(2e6, -1e-5, par.Ps, 0.0, par.Kv, par.w, 0.6, 0.0)[0] == pytest.approx(
+        Kvw / math.sqrt(1.216) * math.sqrt(13.76e6 - 3.44e6 + 2e6), rel=1e-14)
     # Eq. 13b: beta/(V01 + A xp) + beta/(V02 - A xp); its derivative vanishes at mid-stroke
     val, der = z2(0.0, par.beta, par.V01, par.V02, par.A, par.A)
     assert val == pytest.approx(2 * par.beta / par.V01, rel=1e-15) and abs(der) < 1e-3 * val
+    # single rod: beta/(V01 + A1 xp) + alpha^2 beta/(V02 - A2 xp) with A2 = alpha A1
+    assert z2(0.01, par.beta, par.V01, 200e-6, par.A, 0.6 * par.A)[0] == pytest.approx(
+        par.beta / (par.V01 + par.A * 0.01) + 0.36 * par.beta / (200e-6 - 0.6 * par.A * 0.01), rel=1e-14)
     # with P1 + P2 = Ps the full model's P_L rate equals the reduced one (Eq. 9-10)
     PL, xv = 3e6, 1e-4
     P1, P2 = (par.Ps + PL) / 2, (par.Ps - PL) / 2
@@ -117,5 +104,5 @@ def test_pack_layout_and_initial_state():
     np.testing.assert_array_equal(p[hm.ICTRL:hm.ICTRL + 9], c.A.ravel())
     y0 = hm.initial_state("full", par, 3)
     np.testing.assert_array_equal(y0, [0, 0, 8.6e6, 8.6e6, 0, 0, 0, 0, 0])
-    assert hm.STATE_NAMES("reduced") == ("x_p", "v_p", "P_L", "x_v", "v_v", "x_c1", "x_c2", "x_c3")
-    assert hm.STATE_NAMES("full")[:4] == ("x_p", "v_p", "P_1", "P_2")
+    assert hm.state_names("reduced") == ("x_p", "v_p", "P_L", "x_v", "v_v", "x_c1", "x_c2", "x_c3")
+    assert hm.state_names("full")[:4] == ("x_p", "v_p", "P_1", "P_2")

@@ -1,4 +1,5 @@
-"""Monte Carlo ensembles: design, Lyapunov verdicts (both sides), the full-model region, resumability, Dask."""
+"""Monte Carlo ensembles: design, Lyapunov verdicts (both sides), the full-model region, the certificate lookup,
+resumability, Dask."""
 import dataclasses
 import json
 import signal
@@ -10,9 +11,10 @@ import h5py
 import numpy as np
 import pytest
 
+from certify.lookup import CertificateSet
+from hsim import ensemble as mc
 from hsim import lyapunov as hl
 from hsim.model import closed_loop as hm
-from hsim import montecarlo as mc
 from hsim.model.controller import qft
 from hsim.model.params import UNCERTAIN, nominal, ranges
 
@@ -59,12 +61,12 @@ def test_design_order_and_seed():
 
 def test_certified_box_trajectories_all_decrease(small_cert):
     path, cert = small_cert
-    certs = mc.CertificateSet.from_paths([path])
+    certs = CertificateSet.from_paths([path])
     s = mc.sample(SMALL_BOX, 20, seed=5)
     out = mc.simulate_checked({k: np.repeat(v, 3) for k, v in s.items()}, np.tile(mc.STEPS, 20), certificates=certs)
     assert np.all(out["verdict"] == mc.V_DECREASING)
     m = out["metrics"]
-    i = mc.METRICS.index
+    i = mc.METRIC_INDEX.__getitem__
     # the certificate's verified decay rate holds along every trajectory (Vdot <= -2 alpha V)
     assert np.all(m[:, i("min_decay_observed")] >= cert.decay_rate)
     assert np.all(m[:, i("V_end")] < 1e-8 * m[:, i("V0")])
@@ -74,17 +76,17 @@ def test_certified_box_trajectories_all_decrease(small_cert):
 def test_wrong_certificate_gives_violation(small_cert):
     _, cert = small_cert
     fake = dataclasses.replace(cert, P=np.eye(8))  # the identity is not a Lyapunov matrix of this loop
-    certs = mc.CertificateSet([fake])
+    certs = CertificateSet([fake])
     out = mc.simulate_checked({"k": [30e3]}, 0.04, certificates=certs)
     assert out["verdict"][0] == mc.V_VIOLATION
-    assert out["metrics"][0, mc.METRICS.index("n_vdot_violations")] > 0
+    assert out["metrics"][0, mc.METRIC_INDEX["n_vdot_violations"]] > 0
     # and independently of the integrator
-    f = mc.falsify(fake, 200, seed=1)
+    f = mc.falsify(certs, fake.ranges, 200, seed=1)
     assert f["n_violations"] > 0
 
 
 def test_uncertified_outside_every_certificate(small_cert):
-    certs = mc.CertificateSet.from_paths([small_cert[0]])
+    certs = CertificateSet.from_paths([small_cert[0]])
     out = mc.simulate_checked({"k": [60e3, 30e3]}, 0.02, certificates=certs)
     assert out["verdict"][0] == mc.V_UNCERT and out["cert_id"][0] == -1
     assert out["verdict"][1] == mc.V_DECREASING and out["cert_id"][1] == 0
@@ -99,13 +101,86 @@ def test_tampered_certificate_fails_to_load(small_cert, tmp_path):
         P[2, 2] *= -1
         fh["P"][...] = P
     with pytest.raises(ValueError, match=r"status 'unverified'"):
-        mc.CertificateSet.from_paths([path])
+        CertificateSet.from_paths([path])
 
 
 @pytest.mark.parametrize("model", ["reduced", "full"])
 def test_falsification_without_integrator(small_cert, model):
-    f = mc.falsify(small_cert[1], 300, seed=11, model=model)
+    f = mc.falsify(CertificateSet([small_cert[1]]), SMALL_BOX, 300, seed=11, model=model)
     assert f["n_checked"] == 300 and f["n_violations"] == 0 and f["max_vdot_over_v"] < 0
+
+
+def test_certificate_paths_are_refused(small_cert):
+    # hsim reads no certificate file: the caller builds the set (certify.lookup) and passes it
+    for given in (small_cert[0], [str(small_cert[0])]):
+        with pytest.raises(ValueError, match=r"`certificates` must be a certificate set, got the path"):
+            mc.simulate_checked({"k": [30e3]}, 0.02, certificates=given, n_eval=11, t_end=0.01)
+    with pytest.raises(ValueError, match=r"`certificates` must provide check_loop, describe, lookup"):
+        mc.run(_cfg(), "unused.h5", certificates=small_cert[1], progress=False)
+
+
+def test_metric_table():
+    from hsim.metrics import METRIC_NAMES
+    assert tuple(m.name for m in mc.METRICS[:4]) == METRIC_NAMES       # written by hsim.metrics.step_metrics
+    assert [mc.METRIC_INDEX[m.name] for m in mc.METRICS] == list(range(len(mc.METRICS)))
+    assert all(m.unit and m.description for m in mc.METRICS)
+
+
+@pytest.fixture(scope="module")
+def covers(tmp_path_factory):
+    """Coverage certificates: 8 boxes (P affine in k), one box with P affine in sqrt(Ps - Pr), beta and 1/m,
+    one of the paper preset, and the 8-box file with one certified box made pending (partial)."""
+    import shutil
+
+    import certify
+    from certify import cover
+    d = tmp_path_factory.mktemp("covers")
+    nom = {"Ps": 17.2e6, "beta": 689e6, "m": 12.3}
+    specs = {"boxes": ({"beta": (nom["beta"] * 0.84, nom["beta"] * 1.16), "k": (25e3, 35e3)}, "physical", ("k",)),
+             "phi": ({n: (v * 0.97, v * 1.03) for n, v in nom.items()}, "physical", ("sqrtPs", "beta", "minv")),
+             "paper": ({"k": (25e3, 35e3), "m": (nom["m"] * 0.95, nom["m"] * 1.05)}, "paper", ("k", "minv"))}
+    out = {}
+    for name, (box, preset, pc) in specs.items():
+        out[name] = d / f"{name}.h5"
+        cfg = cover.CoverConfig.make(box, preset=preset, p_coords=pc, min_width=1 / 8, decay_steps=0)
+        cover.run_cover(cfg, out[name], workers=0, progress=False)
+    out["partial"] = d / "partial.h5"
+    shutil.copy(out["boxes"], out["partial"])
+    with h5py.File(out["partial"], "r+") as f:
+        st = np.array(f["box_status"])
+        st[int(np.flatnonzero(st == cover.STATUS_CODES["certified"])[2])] = cover.STATUS_CODES["pending"]
+        f["box_status"][...] = st
+    certs = {k: certify.load(p) for k, p in out.items()}
+    assert len([b for b in certs["boxes"].boxes if b.status == "certified"]) == 8
+    assert certs["partial"].status == "partial"
+    return certs
+
+
+@pytest.mark.parametrize("name", ["boxes", "phi", "paper", "partial"])
+def test_coverage_lookup_is_the_scalar_api(covers, name):
+    """certify.lookup's vectorized P(theta) and sector bounds equal CoverCertificate.P / sector_bounds bit for
+    bit, on random points and on the corners of every box (shared faces: the first certified box)."""
+    c = covers[name]
+    parts = [mc.sample(c.ranges, 300, method="uniform", seed=3)] + [mc.box_corners(b.bounds) for b in c.boxes]
+    theta = {k: np.concatenate([p[k] for p in parts]) for k in UNCERTAIN}
+    found = CertificateSet([c]).lookup(theta)
+    reg = c.sector["region"]
+    n_hit = 0
+    for i in range(theta["k"].size):
+        t = {k: float(theta[k][i]) for k in UNCERTAIN}
+        try:
+            P = c.P(t)
+        except ValueError:                       # in no certified box (the partial file)
+            assert found.index[i] == -1 and not found.P[i].any()
+            continue
+        n_hit += 1
+        assert found.index[i] == 0
+        np.testing.assert_array_equal(found.P[i], P)
+        sb = c.sector_bounds(t)
+        assert [found.g1[i], found.g2[i], found.h1[i], found.h2[i]] == [sb["g1"], sb["g2"], sb["h1"], sb["h2"]]
+        assert (found.x_lo[i], found.x_hi[i], found.pl_frac[i]) == (reg["xp"][0], reg["xp"][1], reg["pl_frac"])
+        assert found.decay_rate[i] == c.box_of(t).decay_rate
+    assert n_hit > 250 and (name != "partial" or n_hit < theta["k"].size)
 
 
 def test_full_model_region_is_exact(small_cert):
@@ -157,7 +232,7 @@ def _cfg(**kw):
 
 
 def test_resume_after_interrupt_gives_identical_results(small_cert, tmp_path):
-    certs = mc.CertificateSet.from_paths([small_cert[0]])
+    certs = CertificateSet.from_paths([small_cert[0]])
     ref = mc.run(_cfg(), tmp_path / "ref.h5", certificates=certs, progress=False)
 
     def stop(i):
@@ -209,7 +284,7 @@ def test_dask_local_cluster_same_results(small_cert, tmp_path):
     """workers=2 (a LocalCluster of hsim.parallel.local_client) and an existing scheduler give the results of
     the in-process run, bit for bit."""
     from hsim.parallel import local_client
-    certs = mc.CertificateSet.from_paths([small_cert[0]])
+    certs = CertificateSet.from_paths([small_cert[0]])
     ref = mc.run(_cfg(), tmp_path / "local.h5", certificates=certs, progress=False)
     res = mc.run(_cfg(), tmp_path / "dask.h5", certificates=certs, workers=2, progress=False)
     with local_client(2) as client:

@@ -17,6 +17,7 @@ from certify.exact.linalg import hurwitz_exact, is_psd_exact
 from certify.model import coords
 from certify.model.sector import Region, sector_bounds
 from certify.model.tsmodel import qft_vertices
+from certify.pdlf.corners import corner_names, full_box, points
 from hsim.model import params as hp
 from hsim.model.valve import z1, z2
 
@@ -153,14 +154,14 @@ def test_frozen_loop_is_hurwitz_exactly(model):
 # ---------------------------------------------------------------------------
 def _alpha_star(model, box, r):
     """Largest alpha with -(L + sum delta M) - 2 alpha P > 0 at every checked corner (float)."""
-    fb = pdlf._full_box(model, box)
+    fb = full_box(model, box)
     pc = tuple(c for c in model.coords if np.any(r.Pk[c] != 0))
     merged = [tuple(p) for p in r.scaling["merged"]]
     s = np.ldexp(1.0, np.array(r.scaling["state_exponents"]))
     S = sum((0.25 * (fb[c][1] - fb[c][0]) ** 2) * r.Mk[c] for c in pc)
     best = math.inf
     fixed = {c: fb[c][0] for c in model.coords}
-    for v in pdlf._points(pdlf._corner_names(model, pc), fb, merged, fixed):
+    for v in points(corner_names(model, pc), fb, merged, fixed):
         P = r.P0 + sum(v[c] * r.Pk[c] for c in pc)
         A = model.evaluate(v)
         L = A.T @ P + P @ A + S
@@ -203,11 +204,11 @@ def test_slack_boundaries(model, certified):
 def test_P_moved_past_its_margin_fails(model, certified):
     box, r = certified
     pc = [c for c in model.coords if np.any(r.Pk[c] != 0)]
-    fb = pdlf._full_box(model, box)
+    fb = full_box(model, box)
     s = np.ldexp(1.0, np.array(r.scaling["state_exponents"]))
     # the corner with the smallest eigenvalue of P (in scaled coordinates, D P D)
     worst = None
-    for v in pdlf._points(pc, fb, []):
+    for v in points(pc, fb, []):
         P = r.P0 + sum(v[c] * r.Pk[c] for c in pc)
         w, U = np.linalg.eigh(P * s[:, None] * s[None, :])
         if worst is None or w[0] < worst[0]:
@@ -250,7 +251,7 @@ def test_widened_box_is_not_certified(model):
 def test_certified_P_is_a_lyapunov_function_inside(model, certified, rng):
     """Sampled interior points (parameters and sector values): P > 0 and A^T P + P A < 0 (float check)."""
     box, r = certified
-    fb = pdlf._full_box(model, box)
+    fb = full_box(model, box)
     s = np.ldexp(1.0, np.array(r.scaling["state_exponents"]))
     for _ in range(50):
         v = {c: float(rng.uniform(*fb[c])) for c in fb}

@@ -29,6 +29,12 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert "CONSTANT parameters only" in report and "also hold for time-varying ones" in report
     assert "incomplete:" not in report
+    # the Monte Carlo description is taken from the run (configuration and counts)
+    mcc = summary["mc_config"]
+    assert mcc == {"rtol": 1e-6, "t_end": 1.0, "n_eval": 1001, "steps": [0.02, 0.03, 0.04], "method": "sobol"}
+    assert ("(30 sobol samples + 64 box corners) x steps [0.02, 0.03, 0.04] m, seed 1, full model (Eq. 52), rtol "
+            "1e-06, 1 s, 1001 output points;") in report
+    assert "Fig. 2 steps (20, 30, 40 mm) proven to converge" in report
     for heading in ("## Verdict", "## Audit of the paper", "## Certificates", "## Coverage of Table 3",
                     "## Monte Carlo over Table 3", "## Region of attraction", "## Figures"):
         assert heading in report

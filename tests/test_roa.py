@@ -1,4 +1,4 @@
-"""Certified region of attraction (certify.roa, certify roa / roa-design).
+"""Certified region of attraction (certify.bounds, certify.roa, certify roa / roa-design).
 
 Boundaries are tested on both sides: the largest certified step passes the exact test
 and the next float fails it; c* is checked against an independent exact inverse and
@@ -16,17 +16,17 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from certify import roa
 from certify.model import coords
-from certify.certificate import load, save
+from certify.kinds import load, save
 from hsim_certify.cli.certify import main
+from hsim_certify.roa_plot import plot_roa, projection_ellipse
 from certify.exact.dyadic import ceil_float, floor_float
 from certify.exact.linalg import exact_inverse
-from certify.roa import (analyze, check_trajectory, cqlf_box_bound, design_roa, nominal_ranges,
-                         quadratic_step_bound, relative_box)
+from certify.bounds import cqlf_box_bound, quadratic_step_bound
+from certify.roa import analyze, check_trajectory, design_roa, nominal_ranges, relative_box
 from certify.model.sector import Region
 from hsim.model import params as hp
-from hsim.simulate import simulate, simulate_batch
+from hsim.simulation import simulate, simulate_batch
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 
@@ -408,7 +408,7 @@ def test_monte_carlo_outside_is_reported(box_design):
 def test_projection_ellipse_matches_support_function(box_design):
     P = box_design.analysis.P
     c = 0.7
-    pts = roa.projection_ellipse(P, c)
+    pts = projection_ellipse(P, c)
     Q = np.linalg.inv(P)
     # the extent of {e^T P e <= c} along x_p is sqrt(c (P^-1)_11), along P_L sqrt(c (P^-1)_33)
     assert np.max(pts[:, 0]) == pytest.approx(math.sqrt(c * Q[0, 0]), rel=1e-4)
@@ -417,7 +417,7 @@ def test_projection_ellipse_matches_support_function(box_design):
 
 def test_plot_roa_writes_png(box_design, tmp_path):
     out = tmp_path / "ellipse.png"
-    res = roa.plot_roa(box_design.analysis, out, n_traj=1, seed=3, t_end=0.5, extra_steps=(0.02,))
+    res = plot_roa(box_design.analysis, out, n_traj=1, seed=3, t_end=0.5, extra_steps=(0.02,))
     assert out.stat().st_size > 10_000
     cert = [t for t in res["trajectories"] if t["certified"]]
     assert cert and all(t["inside_region"] and t["max_rel_increase"] <= V_TOL for t in cert)

@@ -10,7 +10,7 @@ import hsim
 from hsim.model import closed_loop as hm
 from hsim.model.controller import QFT_DEN, QFT_NUM, Controller
 from hsim.model.params import nominal, ranges
-from hsim.simulate import default_atol
+from hsim.simulation import default_atol
 
 T3 = ranges("table3")
 # six parameter sets from Table 3: the all-low and all-high corners, two mixed corners, nominal, one interior point

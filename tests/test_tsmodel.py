@@ -8,7 +8,7 @@ from certify.model.sector import Region, sector_bounds
 from certify.model.tsmodel import (VertexModel, equilibrium, memberships, qft_vertices, single_rod_vertices,
                              vertex_eigs)
 from hsim.model.controller import Controller, qft
-from hsim.model.closed_loop import STATE_NAMES, pack, reduced_rhs
+from hsim.model.closed_loop import state_names, pack, reduced_rhs
 from hsim.model.params import nominal, ranges
 
 P0 = nominal()
@@ -32,7 +32,7 @@ def _rho(i, j, l, n, r, w):
 
 def test_qft_vertex_layout(m4):
     assert m4.vertices.shape == (64, 8, 8) and m4.vertices.dtype == np.float64
-    assert m4.state_names == STATE_NAMES("reduced", 3)
+    assert m4.state_names == state_names("reduced", 3)
     assert m4.model == "qft" and m4.preset == "physical"
     assert m4.ranges == ranges("table4")
     assert set(m4.sector) >= {"region", "g1", "g2", "h1", "h2"}

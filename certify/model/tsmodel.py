@@ -36,7 +36,7 @@ import numpy as np
 
 from hsim.model import params as _hp
 from hsim.model.controller import qft as _qft
-from hsim.model.closed_loop import STATE_NAMES as _state_names
+from hsim.model.closed_loop import state_names as _state_names
 from hsim.model.valve import z1 as _z1
 from hsim.model.valve import z2 as _z2
 

@@ -29,7 +29,7 @@ from numba import njit
 from hsim.ode import solve as _solve
 from hsim.model.valve import flows, z1, z1_arg, z2
 
-__all__ = ["pack", "initial_state", "STATE_NAMES", "MODELS", "GUARD_STROKE",
+__all__ = ["pack", "initial_state", "state_names", "MODELS", "GUARD_STROKE",
            "full_rhs", "full_jac", "full_guard", "reduced_rhs", "reduced_jac", "reduced_guard"]
 
 # ---- layout of the parameter vector p --------------------------------------
@@ -51,7 +51,7 @@ PLANT_STATES = {
 STATE_UNITS = {"x_p": "m", "v_p": "m/s", "P_1": "Pa", "P_2": "Pa", "P_L": "Pa", "x_v": "m", "v_v": "m/s"}
 
 
-def STATE_NAMES(model: str, nc: int = 3) -> tuple[str, ...]:
+def state_names(model: str, nc: int = 3) -> tuple[str, ...]:
     """State names of a closed loop, in the documented order."""
     return PLANT_STATES[model] + tuple(f"x_c{i + 1}" for i in range(nc))
 

@@ -60,7 +60,7 @@ def _nonneg_int(option, value, unit, minimum=0):
 
 def cmd_simulate(args):
     from hsim.plots import plot_step
-    from hsim.simulate import simulate
+    from hsim.simulation import simulate
     _check_outputs(args, [args.config] if args.config else [])
     _nonneg_int("--n-eval", args.n_eval, "output points", 2)
     params = _params_from(args)
@@ -151,7 +151,8 @@ def _mc_box(args, base, overrides):
 
 
 def cmd_mc(args):
-    from hsim import montecarlo as mc
+    from certify.lookup import CertificateSet
+    from hsim import ensemble as mc
     from hsim.model.params import apply_overrides, load_config, nominal, parse_overrides
     base = nominal()
     if str(args.ranges).endswith(".toml"):
@@ -163,7 +164,7 @@ def cmd_mc(args):
     cfg = mc.MCConfig(ranges=box, n=args.n, seed=args.seed, method=args.method, steps=tuple(args.steps),
                       t_end=args.t_end, n_eval=args.n_eval, rtol=args.rtol, chunk=args.chunk, store=args.store,
                       range_spec=str(args.ranges), base=base, max_steps=args.max_steps)
-    certs = mc.CertificateSet.from_paths(args.cert)
+    certs = CertificateSet.from_paths(args.cert)
     if not args.cert and not args.json:
         print("note: no --cert given: every trajectory is 'uncertified' (simulation and metrics only)",
               file=sys.stderr)

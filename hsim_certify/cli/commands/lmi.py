@@ -4,7 +4,7 @@
 :func:`certify.model.cases.alleyne_vertices` or :func:`certify.model.cases.haptic_vertices`),
 solves Eq. 32 with :func:`certify.lmi.certify_cqlf` and saves the certificate
 whatever its status (an infeasible or unverified file records why). ``verify``
-and ``show`` use the generic :func:`certify.certificate.load`, so they work for
+and ``show`` use the generic :func:`certify.load`, so they work for
 every registered certificate kind.
 
 Exit codes: 0 certified, 1 not certified, 2 bad input (a ``ValueError``, mapped
@@ -136,7 +136,7 @@ def _haptic_model(args):
 
 
 def cmd_lmi(args):
-    from certify.certificate import save
+    from certify.kinds import save
     from certify.lmi import certify_cqlf
 
     case = _choice("--case", args.case, CASES)
@@ -190,8 +190,8 @@ def cmd_lmi(args):
 # certify verify / show
 
 def _load(path):
-    """:func:`certify.certificate.load` (which rebuilds the model and re-verifies exactly), every kind."""
-    from certify.certificate import load
+    """:func:`certify.load` (which rebuilds the model and re-verifies exactly), every kind."""
+    from certify.kinds import load
 
     try:
         return load(path)

@@ -3,7 +3,7 @@
 ``roa FILE`` reads a certificate (a common-P ``cqlf`` file or a ``pdlf-cover``
 coverage file), computes in exact arithmetic the largest sublevel set of
 ``V = e^T P e`` inside the validity region and the largest step from rest whose
-initial error lies in it (:mod:`certify.roa`). With ``--x-pd S`` it answers
+initial error lies in it (:mod:`certify.roa`, :mod:`certify.bounds`). With ``--x-pd S`` it answers
 yes/no for that step. ``--json`` prints
 ``{"c_star": ..., "max_step": ..., "certified": true|false, ...}``.
 
@@ -59,7 +59,8 @@ def _text(an, rep, path, x_pd) -> str:
 
 
 def _roa(args) -> int:
-    from certify.roa import analyze, plot_roa
+    from certify.roa import analyze
+    from hsim_certify.roa_plot import plot_roa
 
     if args.x_pd is not None and not math.isfinite(args.x_pd):
         raise ValueError(f"`--x-pd` must be a finite step [m], got {args.x_pd!r}")
@@ -103,7 +104,7 @@ def _ranges(spec, rel):
 
 
 def _design(args) -> int:
-    from certify.certificate import save
+    from certify.kinds import save
     from certify.roa import design_roa
     from certify.model.sector import Region
 

@@ -20,17 +20,19 @@ study 1 (``certify.model.cases.alleyne_vertices()``), for both backends: status,
 alpha_bound, number of ``optimal_inaccurate`` and error levels. Results go to
 ``runs/bench/bench_lmi_corners.json`` / ``.md``.
 
+The vertex matrices are the library's Eq. 66 (:func:`certify.model.tsmodel._qft_matrix`, the one
+place it is written) evaluated at the corners of the premise box (g, h, k, d, m, k_sp).
+
 Usage::
 
-    .venv/bin/python scripts/bench_lmi.py [--repeats 5] [--out runs/bench]
-    .venv/bin/python scripts/bench_lmi.py --corners [--jobs 2] [--out runs/bench] [--tag after]
+    .venv/bin/python -m scripts.bench.lmi [--repeats 5] [--shrink-steps 8] [--out runs/bench]
+    .venv/bin/python -m scripts.bench.lmi --corners [--jobs 2] [--out runs/bench] [--tag after]
 """
 from __future__ import annotations
 
 import argparse
 import itertools
 import json
-import math
 import os
 import platform
 import statistics
@@ -40,37 +42,31 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import certify.lmi as lmi
+from certify.exact.checks import verify_cqlf
+from certify.lmi import solve_cqlf, spectral_abscissa_bound
+from certify.model.tsmodel import QFT_PREMISES as NAMES
+from certify.model.tsmodel import _controller_mats, _qft_consts, _qft_matrix
+from hsim.model.controller import qft
+from hsim.model.params import nominal
+from scripts.bench.common import RUNS_BENCH
 
-import certify.lmi as lmi  # noqa: E402
-from certify.exact.checks import verify_cqlf  # noqa: E402
-from certify.lmi import solve_cqlf, spectral_abscissa_bound  # noqa: E402
-from hsim.model.controller import qft  # noqa: E402
-
-NAMES = ("g", "h", "k", "d", "m", "ksp")
 UNITS = {"g": "m^2/s", "h": "Pa/m^3", "k": "N/m", "d": "N s/m", "m": "kg", "ksp": "m/V"}
 TABLE4 = {"g": (0.58, 1.52), "h": (5.89e12, 6.18e12), "k": (20e3, 36e3), "d": (200.0, 300.0),
           "m": (11.0, 11.4), "ksp": (25.1e-6, 30.7e-6)}
 BOX_CENTER = {"g": 1.0, "h": 5.9e12, "k": 30e3, "d": 250.0, "m": 12.3, "ksp": 28e-6}
 
 
-def qft_vertices(ranges, *, A=633e-6, wv=2 * math.pi * 150.0, xi=0.9):
-    """64 vertex matrices of Eq. 66 [SI] for ``ranges[name] = (lo, hi)`` (order: max first)."""
-    c = qft()
+def qft_vertices(ranges):
+    """The 64 vertex matrices of Eq. 66 [SI] at the corners of ``ranges[name] = (lo, hi)`` for the
+    premises g [m^2/s], h [Pa/m^3], k [N/m], d [N s/m], m [kg], ksp [m/V] (rho order of Eq. 60, max
+    first; the mass enters as 1/m), nominal fixed parameters and the controller of Eq. 53."""
+    consts = _qft_consts(nominal(), _controller_mats(qft()), np.float64)
     out = []
-    pairs = [(max(ranges[n]), min(ranges[n])) for n in NAMES]
-    for g, h, k, d, m, ksp in itertools.product(*pairs):
-        M = np.zeros((8, 8))
-        M[0, 1] = 1.0
-        M[1, 0], M[1, 1], M[1, 2] = -k / m, -d / m, A / m
-        M[2, 1], M[2, 3] = -A * h, h * g
-        M[3, 4] = 1.0
-        M[4, 3], M[4, 4] = -wv**2, -2.0 * xi * wv
-        M[4, 5:] = ksp * wv**2 * c.C.ravel()
-        M[5:, 0] = -c.B.ravel()
-        M[5:, 5:] = c.A
-        out.append(M)
+    for corner in itertools.product(*[(max(ranges[n]), min(ranges[n])) for n in NAMES]):
+        val = dict(zip(NAMES, corner))
+        val["m"] = 1.0 / val["m"]          # the premise coordinate of m is 1/m
+        out.append(_qft_matrix(val, consts))
     return np.array(out)
 
 
@@ -186,7 +182,7 @@ def corners_main(args, out):
 def render_corners_md(rep):
     res = rep["results"]
     labs = [lab for lab in res if lab != "case1"]
-    lines = ["# CQLF decay rate at the 64 Table 3 corners and case study 1 (scripts/bench_lmi.py --corners)", "",
+    lines = ["# CQLF decay rate at the 64 Table 3 corners and case study 1 (scripts/bench/lmi.py --corners)", "",
              f"Corner label: l/h (lower/upper end) for {', '.join(rep['names'])}. Wall time {rep['wall_seconds']:.0f} s "
              f"with {rep['jobs']} process(es).", ""]
     lines += ["| backend | certified | decay rate min / median / max [1/s] | decay / bound min / median | "
@@ -211,10 +207,10 @@ def render_corners_md(rep):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m scripts.bench.lmi", description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5, help="repeated solves / verifications per timing")
     ap.add_argument("--shrink-steps", type=int, default=8, help="bisection steps for the table4 shrink factor")
-    ap.add_argument("--out", default=str(ROOT / "runs" / "bench"), help="output directory")
+    ap.add_argument("--out", default=str(RUNS_BENCH), help="output directory")
     ap.add_argument("--corners", action="store_true", help="run only the Table 3 corner / case 1 section")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes for --corners")
     ap.add_argument("--tag", default="", help="suffix of the --corners output files")
@@ -289,7 +285,7 @@ def _ms(s):
 
 def render_md(rep):
     m, b, t = rep["machine"], rep["box"], rep["table4"]
-    lines = ["# CQLF LMI benchmark (scripts/bench_lmi.py)", "",
+    lines = ["# CQLF LMI benchmark (scripts/bench/lmi.py)", "",
              f"Python {m['python']}, cvxpy {m['cvxpy']}, Clarabel {m['clarabel']}, {m['cpus']} CPUs, "
              f"load average at start {m['loadavg_start'][0]:.2f}, at end {m['loadavg_end'][0]:.2f}.", "",
              "## 64-vertex 8 x 8 QFT box (+-0.5 %), feasibility at alpha = 5 1/s", "",

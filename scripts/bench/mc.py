@@ -2,16 +2,18 @@
 
 Measured in one run, side by side:
 
-* ours: ``hsim.montecarlo.simulate_checked`` (full model, 1 s step, rtol 1e-6, 1001 output
+* ours: ``hsim.ensemble.simulate_checked`` (full model, 1 s step, rtol 1e-6, 1001 output
   points, step metrics and the Lyapunov check against the Table 3 coverage certificate)
   on 1 and 2 numba threads; parallel efficiency t1 / (2 t2);
 * scipy: ``solve_ivp(method="LSODA")`` with the numba model functions wrapped in Python
   (analytic Jacobian, the same 1001 outputs), plus the same metrics (``hsim.metrics``) and
-  V = e^T P e along the trajectory in numpy, on a subset of the same trajectories;
+  V = e^T P e, dV/dt along the trajectory (``hsim.lyapunov.lyapunov_point`` called point by
+  point from Python), on a subset of the same trajectories;
 * memory: peak RSS of ``hsim mc`` processes (no stored trajectories) for growing N.
 
-Usage: ``python scripts/bench_mc.py [--n 1000] [--repeats 3] [--scipy-n 20] [--memory 2000,20000]
-[--cert FILE] [--out runs/bench]``. Writes ``mc.json`` and ``mc.md`` under ``--out``.
+Usage: ``python -m scripts.bench.mc [--n 1000] [--repeats 3] [--scipy-n 20] [--memory 2000,20000]
+[--cert FILE] [--out runs/bench]``. Writes ``mc.json`` and ``mc.md`` under ``--out``; the Table 3
+coverage certificate ``--cert`` is computed first if the file does not exist (~20 s).
 """
 from __future__ import annotations
 
@@ -26,22 +28,21 @@ from pathlib import Path
 import numba
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from hsim import montecarlo as mc  # noqa: E402
-
+from certify.lookup import CertificateSet
+from hsim import ensemble as mc
+from hsim.lyapunov import MODEL_FULL, lyapunov_point
+from hsim.metrics import step_info
 from hsim.model import closed_loop as models
-from hsim.metrics import step_info  # noqa: E402
-from hsim.model.params import nominal, ranges  # noqa: E402
-from hsim.simulate import default_atol  # noqa: E402
+from hsim.model.params import nominal, ranges
+from hsim.simulation import default_atol
+from scripts.bench.common import REPO, RUNS_BENCH, scipy_callbacks
 
 
 def ensure_certificate(path: Path) -> Path:
     if path.exists():
         return path
-    from certify import cover
-    info = cover.reproduce_coverage(path, ranges_spec="table3", preset="physical", workers=2, time_budget=240,
+    from hsim_certify.reproduce.coverage import reproduce_coverage
+    info = reproduce_coverage(path, ranges_spec="table3", preset="physical", workers=2, time_budget=240,
                                     progress=False, maps_dir=path.parent)
     if info["status"] != "certified":
         raise SystemExit(f"coverage certificate not certified: {info}")
@@ -59,39 +60,33 @@ def ours(samples, x_pd, certs, threads, repeats):
     return times, out
 
 
+def vdot_negative(y, p, P) -> bool:
+    """dV/dt < 0 [V-units/s] at every state row of ``y`` (full model, Eq. 64 error coordinates)."""
+    e, xabs, edot, mag = (np.empty(P.shape[0]) for _ in range(4))
+    dx = np.empty(y.shape[1])
+    return all(lyapunov_point(row, p, MODEL_FULL, P, e, xabs, edot, mag, dx)[1] < 0.0 for row in y)
+
+
 def scipy_lsoda(samples, x_pd, certs, n_sub):
+    """scipy LSODA, the step metrics and the V check on the first ``n_sub`` trajectories: (seconds, V ok)."""
     from scipy.integrate import solve_ivp
     from hsim.model.controller import qft
     base = nominal()
     c = qft()
-    Pm, sect, cid = certs.arrays({k: v[:n_sub] for k, v in samples.items()}, n_sub, base)
+    Pm = certs.lookup({k: v[:n_sub] for k, v in samples.items()}).P
     t_eval = np.linspace(0.0, 1.0, 1001)
     atol = default_atol("full", c, 1e-6)
+    vdot_negative(np.zeros((1, 9)), models.pack(base, c, float(x_pd[0])), Pm[0])   # compiled outside the timing
     t0 = time.perf_counter()
     verdict_ok = 0
     for i in range(n_sub):
         par = base.replace(**{k: float(v[i]) for k, v in samples.items()})
         p = models.pack(par, c, float(x_pd[i]))
         y0 = models.initial_state("full", par, 3)
-
-        def fun(t, y):
-            dy = np.empty(9)
-            models.full_rhs(t, y, p, dy)
-            return dy
-
-        def jac(t, y):
-            J = np.empty((9, 9))
-            models.full_jac(t, y, p, J)
-            return J
-
+        fun, jac = scipy_callbacks(models.full_rhs, models.full_jac, p, y0.size)
         r = solve_ivp(fun, (0.0, 1.0), y0, method="LSODA", rtol=1e-6, atol=atol, jac=jac, t_eval=t_eval)
         step_info(r.t, r.y[0], float(x_pd[i]))
-        y = r.y.T
-        e = np.column_stack([y[:, 0] - x_pd[i], y[:, 1], y[:, 2] - y[:, 3] - par.k * x_pd[i] / par.A, y[:, 4:]])
-        dy = np.array([fun(0.0, row) for row in y])
-        ed = np.column_stack([dy[:, :2], dy[:, 2] - dy[:, 3], dy[:, 4:]])
-        Vd = 2 * np.einsum("ni,ij,nj->n", e, Pm[i], ed)
-        verdict_ok += int(np.all(Vd < 0))
+        verdict_ok += int(vdot_negative(r.y.T, p, Pm[i]))
     return time.perf_counter() - t0, verdict_ok
 
 
@@ -114,19 +109,43 @@ def memory(ns, cert: Path, tmp: Path):
     return rows
 
 
+def render(res: dict, repeats: int) -> str:
+    """The markdown report: throughput table, efficiency and ratios, memory table."""
+    N = res["n_trajectories"]
+    per1 = res["ours"]["1"]["median_s"] / N
+    per2 = res["ours"]["2"]["median_s"] / N
+    sp = res["scipy"]["per_traj_s"]
+    lines = ["# Monte Carlo throughput (metrics and Lyapunov check included)", "",
+             f"{N} trajectories (Sobol seed 1 over Table 3 x 3 steps), full model, 1 s, rtol 1e-6, 1001 outputs, "
+             f"checked against `{res['cert']}`; {res['cpu_count']} CPUs, load average {res['loadavg_start'][0]:.2f} "
+             f"at start, {res['loadavg_end'][0]:.2f} at end. Median of {repeats} repeats.", "",
+             "| solver | threads | trajectories/s | per trajectory [ms] |", "|---|---|---|---|",
+             f"| ours | 1 | {1 / per1:.0f} | {per1 * 1e3:.3f} |",
+             f"| ours | 2 | {1 / per2:.0f} | {per2 * 1e3:.3f} |",
+             f"| scipy LSODA (numba rhs in Python) + same metrics and V | 1 | {1 / sp:.1f} | {sp * 1e3:.1f} |", "",
+             f"Parallel efficiency t1 / (2 t2) = {per1 / (2 * per2):.2f}; ours (2 threads) vs scipy per trajectory: "
+             f"{sp / per2:.0f}x; ours (1 thread) vs scipy: {sp / per1:.0f}x. "
+             f"Verdicts: {res['ours']['verdicts']}.", ""]
+    if res.get("memory"):
+        lines += ["| samples | trajectories | peak RSS [MB] | wall [s] | mc.h5 [MB] |", "|---|---|---|---|---|"]
+        lines += [f"| {r['n_samples']} | {r['n_trajectories']} | {r['peak_rss_MB']:.0f} | {r['wall_s']:.0f} | "
+                  f"{r['h5_MB']:.1f} |" for r in res["memory"]]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m scripts.bench.mc", description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=1000, help="parameter samples (x 3 steps = trajectories)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--scipy-n", type=int, default=20)
     ap.add_argument("--memory", default="2000,20000", help="comma-separated sample counts for the memory runs ('' skips)")
-    ap.add_argument("--cert", default="runs/bench/cover_table3.h5")
-    ap.add_argument("--out", default="runs/bench")
+    ap.add_argument("--cert", default=str(RUNS_BENCH / "cover_table3.h5"))
+    ap.add_argument("--out", default=str(RUNS_BENCH))
     args = ap.parse_args(argv)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     cert = ensure_certificate(Path(args.cert))
-    certs = mc.CertificateSet.from_paths([cert])
+    certs = CertificateSet.from_paths([cert])
     s = mc.sample(ranges("table3"), args.n, seed=1)
     samples = {k: np.repeat(v, 3) for k, v in s.items()}
     x_pd = np.tile(mc.STEPS, args.n)
@@ -146,25 +165,7 @@ def main(argv=None):
         with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
             res["memory"] = memory([int(x) for x in args.memory.split(",")], cert, Path(tmp))
     res["loadavg_end"] = os.getloadavg()
-    per1 = res["ours"]["1"]["median_s"] / N
-    per2 = res["ours"]["2"]["median_s"] / N
-    lines = ["# Monte Carlo throughput (metrics and Lyapunov check included)", "",
-             f"{N} trajectories (Sobol seed 1 over Table 3 x 3 steps), full model, 1 s, rtol 1e-6, 1001 outputs, "
-             f"checked against `{cert}`; {os.cpu_count()} CPUs, load average {res['loadavg_start'][0]:.2f} at start, "
-             f"{res['loadavg_end'][0]:.2f} at end. Median of {args.repeats} repeats.", "",
-             "| solver | threads | trajectories/s | per trajectory [ms] |", "|---|---|---|---|",
-             f"| ours | 1 | {1 / per1:.0f} | {per1 * 1e3:.3f} |",
-             f"| ours | 2 | {1 / per2:.0f} | {per2 * 1e3:.3f} |",
-             f"| scipy LSODA (numba rhs in Python) + same metrics and V | 1 | {1 / res['scipy']['per_traj_s']:.1f} | "
-             f"{res['scipy']['per_traj_s'] * 1e3:.1f} |", "",
-             f"Parallel efficiency t1 / (2 t2) = {per1 / (2 * per2):.2f}; ours (2 threads) vs scipy per trajectory: "
-             f"{res['scipy']['per_traj_s'] / per2:.0f}x; ours (1 thread) vs scipy: {res['scipy']['per_traj_s'] / per1:.0f}x. "
-             f"Verdicts: {res['ours']['verdicts']}.", ""]
-    if res.get("memory"):
-        lines += ["| samples | trajectories | peak RSS [MB] | wall [s] | mc.h5 [MB] |", "|---|---|---|---|---|"]
-        lines += [f"| {r['n_samples']} | {r['n_trajectories']} | {r['peak_rss_MB']:.0f} | {r['wall_s']:.0f} | "
-                  f"{r['h5_MB']:.1f} |" for r in res["memory"]]
-    md = "\n".join(lines) + "\n"
+    md = render(res, args.repeats)
     (out_dir / "mc.json").write_text(json.dumps(res, indent=1, default=str))
     (out_dir / "mc.md").write_text(md)
     print(md)

@@ -22,7 +22,7 @@ certificates ``runs/roa/*.h5`` (usable with ``certify roa FILE``).
 
 Usage::
 
-    .venv/bin/python scripts/roa_sweep.py [--out runs/roa] [--quick] [--seed 20261214]
+    .venv/bin/python -m scripts.reproduce.roa_sweep [--out runs/roa] [--quick] [--seed 20261214]
 """
 from __future__ import annotations
 
@@ -37,17 +37,18 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from certify.bounds import quadratic_step_bound
+from certify.certificate import package_version
+from certify.kinds import save
+from certify.lmi import solve_cqlf
+from certify.model.sector import Region
+from certify.model.tsmodel import qft_vertices
+from certify.roa import check_trajectory, design_roa, nominal_ranges, relative_box
+from hsim.model import params as hp
+from hsim.simulation import simulate_batch
+from hsim_certify.roa_plot import plot_roa
 
-from certify.certificate import package_version, save  # noqa: E402
-from certify.lmi import solve_cqlf  # noqa: E402
-from certify.roa import (check_trajectory, design_roa, nominal_ranges, plot_roa,  # noqa: E402
-                         quadratic_step_bound, relative_box)
-from certify.model.sector import Region  # noqa: E402
-from certify.model.tsmodel import qft_vertices  # noqa: E402
-from hsim.model import params as hp  # noqa: E402
-from hsim.simulate import simulate_batch  # noqa: E402
+ROOT = Path(__file__).resolve().parents[2]
 
 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 
@@ -211,7 +212,7 @@ def plot_sweep(results, path):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m scripts.reproduce.roa_sweep", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "runs" / "roa"))
     ap.add_argument("--quick", action="store_true", help="small grids (a minute)")
     ap.add_argument("--seed", type=int, default=20261214, help="seed of the Monte Carlo samples")
@@ -312,7 +313,7 @@ def main(argv=None) -> int:
     plot_sweep(results, out / "sweep.png")
 
     # markdown
-    md = ["# Certified region of attraction: sweep of the validity region (scripts/roa_sweep.py)", "",
+    md = ["# Certified region of attraction: sweep of the validity region (scripts/reproduce/roa_sweep.py)", "",
           f"hsim-certify {results['version']}, Python {results['python']}, seed {args.seed}, "
           f"{'quick' if args.quick else 'full'} grids, {results['seconds']:.0f} s.", "",
           "Every number is the largest step x_pd [m] from rest whose initial error lies in the largest sublevel set "

@@ -19,7 +19,7 @@ full coverage with those required decay rates for both split rules.
 
 Usage::
 
-    .venv/bin/python scripts/bench_cover.py [--configs default,decay3,paper] [--workers 1,2] [--out runs/bench]
+    .venv/bin/python -m scripts.bench.cover [--configs default,decay3,paper] [--workers 1,2] [--out runs/bench]
         [--relaxations] [--rules 3,4] [--rule-workers 2]
 """
 from __future__ import annotations
@@ -28,29 +28,18 @@ import argparse
 import json
 import os
 import platform
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
+from hsim.model.params import UNCERTAIN
+from scripts.bench.common import RUNS_BENCH, jsonable, machine_info, md_table
 
 CONFIGS = {
     "default": dict(decay_steps=4),
     "decay3": dict(decay_rate=3.0, decay_steps=0),
     "paper": dict(preset="paper", decay_steps=4),
 }
-
-
-def _machine():
-    try:
-        from _bench_common import machine_info
-        return machine_info()
-    except Exception:  # pragma: no cover - helper module absent or incomplete
-        return {"platform": platform.platform(), "os_cpu_count": os.cpu_count(), "python": sys.version.split()[0],
-                "loadavg_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
 
 
 def _cluster_startup(n):
@@ -79,7 +68,7 @@ def run(configs, workers, out_dir):
             out = tmp / f"{name}_{w}.h5"
             load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
             t = time.perf_counter()
-            res = cover.run_cover(cfg, out, workers=w, progress=False, restart=True, time_budget=None)
+            cover.run_cover(cfg, out, workers=w, progress=False, restart=True, time_budget=None)
             wall = time.perf_counter() - t
             cert = cover.load_cover(out)
             decays = [b.decay_rate for b in cert.boxes if b.status == "certified"]
@@ -119,6 +108,7 @@ RELAX_METHODS = {
 def relaxations():
     """One PDLF solve per (box, method): status, solver status, cones, seconds."""
     from certify import pdlf
+    from certify.model import coords
     from hsim.model import params as hp
 
     model = pdlf.qft_poly_model()
@@ -150,12 +140,12 @@ def split_rules(decays, workers):
             cfg = cover.CoverConfig.make("table3", decay_rate=float(a), rule=rule, decay_steps=0)
             out = tmp / f"rule_{a}_{rule}.h5"
             t = time.perf_counter()
-            res = cover.run_cover(cfg, out, workers=workers, progress=False, restart=True, time_budget=None)
+            cover.run_cover(cfg, out, workers=workers, progress=False, restart=True, time_budget=None)
             cert = cover.load_cover(out)
             splits = {}
             for nd in cert.nodes:
                 if nd.status == "split":
-                    name = cover._NAMES[int(nd.info["split_dim"])]
+                    name = UNCERTAIN[int(nd.info["split_dim"])]
                     splits[name] = splits.get(name, 0) + 1
             rows.append({"decay_rate": a, "rule": rule, "coverage": cert.coverage, "counts": cert.counts,
                          "lmi_solves": cert.counts["lmi_solves"], "wall_seconds": time.perf_counter() - t,
@@ -165,7 +155,6 @@ def split_rules(decays, workers):
 
 
 def write(rows, machine, out_dir, relax=None, rules=None):
-    from _bench_common import jsonable, md_table
     out_dir.mkdir(parents=True, exist_ok=True)
     data = {"machine": machine, "rows": rows, "loadavg_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
     (out_dir / "cover.json").write_text(json.dumps(jsonable(data), indent=2))
@@ -176,7 +165,7 @@ def write(rows, machine, out_dir, relax=None, rules=None):
              f"{r['counts']['undecided'] + r['counts']['pending']}",
              r["lmi_solves"], r["sum_task_solve_seconds"], r["decay_rate_min"]] for r in rows]
     la = machine.get("loadavg_start")
-    md = ["# `certify cover` benchmark (scripts/bench_cover.py)", "",
+    md = ["# `certify cover` benchmark (scripts/bench/cover.py)", "",
           f"{machine.get('cpu_model') or platform.processor()}, {machine.get('os_cpu_count')} CPUs, "
           f"Python {machine.get('python')}; load average at start {la[0] if la else '-'} "
           f"(other jobs share this machine: wall times are indicative).", "",
@@ -215,10 +204,10 @@ def write(rows, machine, out_dir, relax=None, rules=None):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m scripts.bench.cover", description=__doc__.split("\n")[0])
     ap.add_argument("--configs", default="default,decay3,paper")
     ap.add_argument("--workers", default="1,2")
-    ap.add_argument("--out", default=str(ROOT / "runs" / "bench"))
+    ap.add_argument("--out", default=str(RUNS_BENCH))
     ap.add_argument("--relaxations", action="store_true", help="also one solve per (box, relaxation)")
     ap.add_argument("--rules", default="", help="comma-separated required decay rates for the split-rule comparison")
     ap.add_argument("--rule-workers", type=int, default=2)
@@ -228,7 +217,7 @@ def main(argv=None):
     if bad:
         raise SystemExit(f"unknown config(s) {bad}; choose from {sorted(CONFIGS)}")
     workers = [int(w) for w in args.workers.split(",")]
-    machine = _machine()
+    machine = machine_info()
     rows = run(configs, workers, Path(args.out)) if configs else []
     relax = relaxations() if args.relaxations else None
     rules = split_rules([float(a) for a in args.rules.split(",") if a.strip()], args.rule_workers) \

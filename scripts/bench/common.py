@@ -1,4 +1,4 @@
-"""Helpers shared by the benchmark scripts (``scripts/bench_*.py``).
+"""Helpers shared by the benchmark scripts (``scripts/bench/``).
 
 What lives here, and the rules it implements:
 
@@ -12,6 +12,8 @@ What lives here, and the rules it implements:
   sample lasts at least ``target`` seconds and timer resolution does not
   matter. The summary is the median over rounds; ratios between two callables
   are the median of the per-round ratios (:func:`paired_ratio`).
+* :func:`run_snippet` - a code snippet timed in a fresh process (start-up, compile, cache).
+* :func:`scipy_callbacks` - the numba model kernels as ``solve_ivp`` callbacks (the one wrapper).
 * Error measures and log-log interpolation of work-precision curves.
 * Markdown formatting and JSON-safe conversion.
 
@@ -21,6 +23,7 @@ called.
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import math
 import os
 import platform
@@ -32,7 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
+#: Where every benchmark writes its results by default.
+RUNS_BENCH = REPO / "runs" / "bench"
 
 # ---------------------------------------------------------------------------
 # machine and software
@@ -95,6 +100,26 @@ def threading_layer() -> str | None:
         return numba.threading_layer()
     except ValueError:
         return None
+
+
+def run_snippet(code: str, env: dict, extra_args=()) -> dict:
+    """Run ``python -c code`` in a fresh process (cwd: the repository, so ``scripts`` imports).
+
+    Returns the process wall time [s], the return code, the JSON object of every stdout line
+    starting with ``BENCH_JSON ``, the stderr tail on failure and the whole stderr as ``_stderr``.
+    """
+    t = time.perf_counter()
+    r = subprocess.run([sys.executable, *extra_args, "-c", code], env=env, capture_output=True, text=True,
+                       cwd=REPO, timeout=600)
+    wall = time.perf_counter() - t
+    res = {"process_wall_s": wall, "returncode": r.returncode}
+    for line in r.stdout.splitlines():
+        if line.startswith("BENCH_JSON "):
+            res.update(json.loads(line[len("BENCH_JSON "):]))
+    if r.returncode != 0:
+        res["stderr_tail"] = r.stderr[-2000:]
+    res["_stderr"] = r.stderr
+    return res
 
 
 # ---------------------------------------------------------------------------
@@ -187,6 +212,29 @@ def paired_ratio(num_times, den_times) -> float:
     """Median over rounds of ``num[r] / den[r]`` (both measured in the same round)."""
     r = [a / b for a, b in zip(num_times, den_times) if a and b and math.isfinite(a) and math.isfinite(b)]
     return float(np.median(r)) if r else float("nan")
+
+
+# ---------------------------------------------------------------------------
+# the model as scipy callbacks
+# ---------------------------------------------------------------------------
+
+
+def scipy_callbacks(rhs, jac, p: np.ndarray, n: int):
+    """``(fun, jac)`` for :func:`scipy.integrate.solve_ivp` calling the numba kernels of
+    :mod:`hsim.model.closed_loop` (``rhs(t, y, p, dy)``, ``jac(t, y, p, J)``) with the packed
+    parameters ``p``; ``n`` states. Every call returns a fresh array: scipy keeps references to
+    returned arrays, so reusing one buffer would corrupt its state."""
+    def fun(t, y):
+        dy = np.empty(n)
+        rhs(t, y, p, dy)
+        return dy
+
+    def jacf(t, y):
+        J = np.empty((n, n))
+        jac(t, y, p, J)
+        return J
+
+    return fun, jacf
 
 
 # ---------------------------------------------------------------------------

@@ -184,7 +184,7 @@ def simulate(params: Params | None = None, x_pd: float = 0.04, t_end: float = 1.
                       stats=stats, t_last=sol.t_last, x_last=sol.y_last, model=model, x_pd=x_pd, params=params,
                       controller=controller, rtol=float(rtol), atol=np.broadcast_to(np.asarray(atol, float),
                                                                                     y0.shape).copy(),
-                      state_names=_m.STATE_NAMES(model, controller.order))
+                      state_names=_m.state_names(model, controller.order))
 
 
 # ---- batches ------------------------------------------------------------------
@@ -336,4 +336,4 @@ def simulate_batch(samples, x_pd, t_end: float = 1.0, *, t_eval=None, model: str
                        t_last=out["t_last"], x_last=out["y_last"], stats=stats, samples=samples, x_pd=x_pd,
                        model=model, base=base, controller=controller, rtol=float(rtol),
                        atol=np.broadcast_to(np.asarray(atol, float), (Y0.shape[1],)).copy(),
-                       state_names=_m.STATE_NAMES(model, controller.order))
+                       state_names=_m.state_names(model, controller.order))

@@ -1,0 +1,235 @@
+"""The coverage driver: :func:`run_cover` (the box tree on Dask, resumable).
+
+Determinism: the tree is a function of the box results only; results are ordered by box id,
+never by completion order, so the tree does not depend on the number of workers (a
+``time_budget`` can only leave more or fewer boxes *pending*; ``max_boxes`` stops at the same
+boxes on any machine).
+
+Distribution: boxes run as :mod:`dask.distributed` tasks (:func:`certify.cover.box.solve_box`),
+on a ``LocalCluster`` started by :func:`run_cover` or on an existing scheduler.
+
+Files: the complete coverage certificate is rewritten (:func:`certify.cover.store.write_cover`:
+temporary file in the target directory, ``os.replace``) after every batch of finished boxes, so
+an interrupted run (``kill -9`` included) always leaves the previous complete, readable file; a
+restart with the same configuration skips every finished box.
+"""
+from __future__ import annotations
+
+import math
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+
+from hsim.io import remove_stale_temps
+from hsim.parallel import local_client
+
+import certify.cover.store as _store
+from certify.cover.box import _children, solve_box
+from certify.cover.certificate import _box_volume
+from certify.cover.config import CoverConfig, _model_of
+from certify.cover.plot import plot_coverage
+
+__all__ = ["run_cover", "CoverRun", "incomplete_note"]
+
+
+@dataclass
+class CoverRun:
+    """Outcome of :func:`run_cover` (the written file plus run statistics)."""
+
+    path: Path
+    coverage: float
+    counts: dict
+    lmi_solves: int
+    seconds: float
+    complete: bool
+    workers: int | str
+    resumed: int
+    levels: int
+    stopped_by: str = ""
+
+    def to_dict(self) -> dict:
+        return {"path": str(self.path), "coverage": self.coverage, "counts": self.counts,
+                "lmi_solves": self.lmi_solves, "seconds": self.seconds, "complete": self.complete,
+                "workers": self.workers, "resumed_boxes": self.resumed, "levels": self.levels,
+                "stopped_by": self.stopped_by}
+
+
+def incomplete_note(stopped_by: str) -> str:
+    """What a report says about a coverage stage that a budget stopped ("" if none did)."""
+    if stopped_by == "time":
+        return "incomplete: stopped by its time budget; rerun to resume"
+    if stopped_by == "boxes":
+        return "incomplete: stopped by its box budget (--max-boxes); raise it and rerun to resume"
+    return ""
+
+
+def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None = None,
+              time_budget: float | None = None, max_boxes: int | None = None, progress: bool = True,
+              restart: bool = False, plot=None, write_interval: float = 2.0, client=None) -> CoverRun:
+    """Cover ``cfg.ranges`` with certified boxes, writing ``out`` after every batch.
+
+    Parameters
+    ----------
+    cfg : CoverConfig
+    out : path
+        HDF5 coverage file; if it exists and was written for the same configuration,
+        its finished boxes are kept and skipped (resume).
+    workers : int
+        Local Dask workers (:func:`hsim.parallel.local_client`: one thread each, no dashboard,
+        an orderly shutdown); 0 runs in-process.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (then ``workers`` is ignored).
+    time_budget : float, optional
+        Seconds after which no further box is started; unfinished boxes stay *pending*
+        (reported, resumable). The result then depends on the machine's speed: prefer
+        ``max_boxes``.
+    max_boxes : int, optional
+        Count budget: at most this many box solves in the file (resumed ones included).
+        Boxes are solved level by level in box-id order, so the result does not depend
+        on the machine's speed or the number of workers.
+    progress : bool
+        tqdm progress bar on stderr.
+    restart : bool
+        Ignore (overwrite) an existing file.
+    plot : path, optional
+        Coverage map PNG written at the end.
+    client : distributed.Client, optional
+        Use this client (tests).
+    """
+    t_start = time.perf_counter()
+    out = Path(out)
+    if max_boxes is not None and (isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1):
+        raise ValueError(f"`max_boxes` must be an integer >= 1 (box solves), got {max_boxes!r}")
+    if time_budget is not None and not (isinstance(time_budget, (int, float)) and math.isfinite(time_budget)
+                                        and time_budget > 0):
+        raise ValueError(f"`time_budget` must be a finite number of seconds > 0, got {time_budget!r}")
+    model = _model_of(cfg)
+    nodes: dict = {}
+    resumed = 0
+    if out.parent.exists():
+        remove_stale_temps(out)
+    if out.exists() and not restart:
+        for rec in _store._read_nodes(out, cfg):
+            nodes[(rec["level"], rec["index"])] = rec
+            resumed += rec["status"] != "pending"
+    if not nodes:
+        nodes[(0, 0)] = {"level": 0, "index": 0, "theta": dict(cfg.ranges), "status": "pending"}
+    # expand split nodes whose children are missing (a file written mid-level)
+    for key in sorted(list(nodes)):
+        nd = nodes[key]
+        if nd["status"] == "split":
+            for ch in _children(nd):
+                k2 = (ch["level"], ch["index"])
+                if k2 not in nodes:
+                    nodes[k2] = dict(ch, status="pending")
+    cfgd = cfg.to_dict()
+    meta = {"workers": scheduler or workers, "time_budget": time_budget, "max_boxes": max_boxes}
+    last_write = [0.0]
+    stopped = [""]
+
+    def write(final=False):
+        m = dict(meta, complete=final and not any(nd["status"] == "pending" for nd in nodes.values()),
+                 wall_seconds=time.perf_counter() - t_start, stopped_by=stopped[0])
+        _store.write_cover(_store._pack(cfg, model, list(nodes.values()), m), out)   # patched by tests
+        last_write[0] = time.perf_counter()
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(nodes), initial=resumed, unit="box", desc="certify cover", dynamic_ncols=True)
+
+    def finish(res):
+        key = (res["level"], res["index"])
+        nodes[key] = res
+        if bar is not None:
+            cov = sum(_box_volume(nd["theta"], cfg.ranges) for nd in nodes.values() if nd.get("status") == "certified")
+            bar.set_postfix(coverage=f"{100 * cov:.2f}%")
+            bar.update(1)
+
+    def expand(res):
+        if res["status"] == "split":
+            for ch in _children(res):
+                nodes[(ch["level"], ch["index"])] = dict(ch, status="pending")
+                if bar is not None:
+                    bar.total += 1
+                    bar.refresh()
+
+    stack = ExitStack()
+    cl = client
+    levels = 0
+    budget_hit = False
+    try:
+        has_work = any(nd["status"] == "pending" for nd in nodes.values())
+        if (workers or scheduler) and cl is None and has_work:
+            cl = stack.enter_context(local_client(workers, scheduler=scheduler))
+        write()
+        while True:
+            pending = sorted(k for k, nd in nodes.items() if nd["status"] == "pending")
+            if not pending:
+                break
+            if time_budget is not None and time.perf_counter() - t_start >= time_budget:
+                budget_hit, stopped[0] = True, "time"
+                break
+            if max_boxes is not None:
+                left_boxes = max_boxes - sum(1 for nd in nodes.values() if nd["status"] != "pending")
+                if left_boxes <= 0:
+                    budget_hit, stopped[0] = True, "boxes"
+                    break
+                pending = pending[:left_boxes]
+            levels += 1
+            batch_results = []
+            if cl is None:
+                for k in pending:
+                    if time_budget is not None and time.perf_counter() - t_start >= time_budget:
+                        budget_hit, stopped[0] = True, "time"
+                        break
+                    nd = nodes[k]
+                    r = solve_box(cfgd, nd["level"], nd["index"], nd["theta"], threads=0)
+                    finish(r)
+                    batch_results.append(r)
+                    if time.perf_counter() - last_write[0] >= write_interval:
+                        write()
+            else:
+                from distributed import wait
+                futs = [cl.submit(solve_box, cfgd, nodes[k]["level"], nodes[k]["index"], nodes[k]["theta"], 1,
+                                  pure=False, key=f"cover-box-{k[0]}-{k[1]}-{cfg.key()[:8]}-{time.time_ns()}")
+                        for k in pending]
+                not_done = set(futs)
+                while not_done:
+                    left = None if time_budget is None else time_budget - (time.perf_counter() - t_start)
+                    if left is not None and left <= 0.0:
+                        budget_hit, stopped[0] = True, "time"
+                        for f2 in not_done:
+                            f2.cancel()
+                        break
+                    tmo = write_interval if left is None else max(0.05, min(write_interval, left))
+                    try:
+                        done, not_done = wait(not_done, timeout=tmo, return_when="FIRST_COMPLETED")
+                    except TimeoutError:
+                        done = set()
+                    for fut in sorted(done, key=lambda f: f.key):
+                        r = fut.result()
+                        finish(r)
+                        batch_results.append(r)
+                    if done and time.perf_counter() - last_write[0] >= write_interval:
+                        write()
+            # the tree grows only after the level, in box-id order (determinism)
+            for r in sorted(batch_results, key=lambda x: (x["level"], x["index"])):
+                expand(r)
+            write()
+            if budget_hit:
+                break
+        if not stopped[0] and max_boxes is not None and any(nd["status"] == "pending" for nd in nodes.values()):
+            stopped[0] = "boxes"
+        write(final=True)
+    finally:
+        if bar is not None:
+            bar.close()
+        stack.close()
+    cert = _store.load_cover(out)
+    if plot:
+        plot_coverage(cert, plot)
+    return CoverRun(path=out, coverage=cert.coverage, counts=cert.counts, lmi_solves=cert.counts["lmi_solves"],
+                    seconds=time.perf_counter() - t_start, complete=bool(cert.extra.get("complete")),
+                    workers=scheduler or workers, resumed=resumed, levels=levels, stopped_by=stopped[0])

@@ -1,0 +1,140 @@
+"""Which dimension of a box to halve (:func:`choose_split`; rules ``lyapunov``, ``widest``, ``roa``).
+
+docs/pdlf.md Sec. 6-7 compares the rules. Only float estimates are used here: a split
+choice never decides a status, it only shapes the tree (a function of the box alone, so
+the tree does not depend on the number of workers).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from hsim.model.params import UNCERTAIN as _NAMES
+
+from certify import pdlf as _pdlf
+from certify.cover.config import CoverConfig
+from certify.model import coords as _coords
+
+__all__ = ["choose_split"]
+
+
+def _normalized_widths(theta_box, root):
+    out = {}
+    for n in _NAMES:
+        W = root[n][1] - root[n][0]
+        out[n] = (theta_box[n][1] - theta_box[n][0]) / W if W > 0 else 0.0
+    return out
+
+
+def _splittable(theta_box, cfg, model):
+    dep = model.support()
+    wn = _normalized_widths(theta_box, cfg.ranges)
+    out = []
+    for n in _NAMES:
+        coords = [c for c, info in _coords.COORDS.items() if info[0] == n and c in model.coords]
+        if not coords or coords[0] not in dep:
+            continue
+        if wn[n] > cfg.min_width * (1.0 + 1e-12):
+            out.append(n)
+    return out, wn
+
+
+def _roa_step_float(P0, Pk, theta_box, cfg: CoverConfig, model) -> float:
+    """Float estimate of the largest step the box bound of :func:`certify.bounds.pdlf_box_bound`
+    certifies for this P on ``theta_box`` (split scores only; never a decision)."""
+    coords = [c for c in model.coords if c in Pk and np.any(Pk[c] != 0.0)]
+    phi = _coords.phi_box(theta_box, model.base.Pr, model.coords)
+    A = model.base.A
+    kaps = sorted({float(theta_box["k"][0]) / A, float(theta_box["k"][1]) / A})
+    W, q = -math.inf, {0: -math.inf, 2: -math.inf}
+    for bits in range(2 ** len(coords)):
+        P = np.array(P0, dtype=np.float64)
+        for j, c in enumerate(coords):
+            P = P + phi[c][(bits >> j) & 1] * Pk[c]
+        d = np.sqrt(np.abs(np.diag(P))) + 1e-300
+        Pn = P / d[:, None] / d[None, :]
+        try:
+            Qn = np.linalg.inv(0.5 * (Pn + Pn.T))
+        except np.linalg.LinAlgError:
+            return 0.0
+        if np.linalg.eigvalsh(0.5 * (Pn + Pn.T))[0] <= 0.0:
+            return 0.0
+        for i in (0, 2):
+            q[i] = max(q[i], Qn[i, i] / d[i] ** 2)
+        for kk in kaps:
+            W = max(W, P[0, 0] + 2.0 * kk * P[0, 2] + kk * kk * P[2, 2])
+    lo, hi = cfg.xp
+    fps = cfg.pl_frac * float(theta_box["Ps"][0])
+    best = math.inf
+    for kk in kaps:
+        for i, b0, b1 in ((0, hi, -1.0), (0, -lo, 1.0), (2, fps, -kk), (2, fps, kk)):
+            r = math.sqrt(max(W * q[i], 0.0))
+            if r - b1 > 0.0:
+                best = min(best, b0 / (r - b1))
+            if b1 < 0.0:
+                best = min(best, b0 / -b1)
+    return best if math.isfinite(best) else 0.0
+
+
+def _roa_split_scores(theta_box, cfg, model, cand, result) -> dict:
+    """Per candidate dimension: the float ROA step of the box's P on the worse of its two halves."""
+    scores = {}
+    for n in cand:
+        lo, hi = theta_box[n]
+        mid = 0.5 * (lo + hi)
+        worst = math.inf
+        for half in ((lo, mid), (mid, hi)):
+            tb = dict(theta_box)
+            tb[n] = half
+            worst = min(worst, _roa_step_float(result["P0"], result["Pk"], tb, cfg, model))
+        scores[n] = worst
+    return scores
+
+
+def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | None = None) -> int:
+    """Index (in :data:`hsim.model.params.UNCERTAIN`) of the dimension to halve, or -1 if none.
+
+    ``widest``: the largest width relative to the root box. ``lyapunov``: a common P of
+    the 4 frozen vertex matrices at the box centre is computed (scaled coordinates);
+    for every splittable dimension the frozen matrices with that dimension at its lower
+    and upper end (others at the centre) are formed, and the dimension whose ends give
+    the largest ``lambda_max(At^T Q + Q At)`` (the centre certificate violated most)
+    is chosen. ``roa`` (ROA mode): with the box's own P (``result["P0"]``, ``["Pk"]``, the
+    solution that failed the ROA target), the float estimate of the box bound of
+    :func:`certify.bounds.pdlf_box_bound` is evaluated on both halves of every splittable
+    dimension; the dimension whose worse half has the largest certified step is chosen if
+    it improves on the whole box by more than 1e-4 (relative), otherwise (or without a P)
+    the ``lyapunov`` rule decides. Ties go to the first dimension in UNCERTAIN order.
+    """
+    cand, wn = _splittable(theta_box, cfg, model)
+    if not cand:
+        return -1
+    if cfg.rule == "roa" and result is not None and result.get("P0") is not None and cfg.roa_step is not None:
+        base_step = _roa_step_float(result["P0"], result["Pk"], theta_box, cfg, model)
+        scores = _roa_split_scores(theta_box, cfg, model, cand, result)
+        best = max(cand, key=lambda n: (scores[n], -_NAMES.index(n)))
+        if scores[best] > base_step * (1.0 + 1e-4):
+            return _NAMES.index(best)
+    if cfg.rule == "widest":
+        best = max(cand, key=lambda n: (wn[n], -_NAMES.index(n)))
+        return _NAMES.index(best)
+    centre = {n: 0.5 * (theta_box[n][0] + theta_box[n][1]) for n in _NAMES}
+    Vc = _pdlf.frozen_vertices(centre, model)
+    sc, Q = _pdlf._scaling(Vc, dict(_pdlf.DEFAULT_SOLVER_OPTS, max_threads=1))
+    if Q is None:
+        best = max(cand, key=lambda n: (wn[n], -_NAMES.index(n)))
+        return _NAMES.index(best)
+    scores = {}
+    for n in cand:
+        worst = -math.inf
+        for end in (0, 1):
+            th = dict(centre)
+            th[n] = theta_box[n][end]
+            for A in sc.A(_pdlf.frozen_vertices(th, model)):
+                L = A.T @ Q + Q @ A
+                worst = max(worst, float(np.linalg.eigvalsh(0.5 * (L + L.T))[-1]))
+        scores[n] = worst
+    best = max(cand, key=lambda n: (scores[n], -_NAMES.index(n)))
+    return _NAMES.index(best)

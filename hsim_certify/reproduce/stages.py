@@ -1,0 +1,209 @@
+"""The stages of the main job that compute: audit, certificates, coverage, Monte Carlo, region of attraction."""
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hsim.io import code_version
+from hsim_certify.reproduce.report import fmt, write_report, write_summary
+
+__all__ = ["reproduce", "MAX_BOXES", "ROA_COVER_STEPS"]
+
+#: Count budget of every coverage stage of the main job [box solves]. The stages need 1 (Table 3),
+#: 2 (Table 4 at 10.5 mm) and 6 (Table 3 at 6 mm) boxes (docs/roa.md Sec. 8); the budget only guards
+#: against a configuration that partitions without end. A count, not a time: the main job gives the
+#: same answer on a slow or loaded machine.
+MAX_BOXES = 64
+#: Design steps [m] of the ROA-targeted coverages of the main job (docs/roa.md Sec. 8: the largest
+#: steps measured to be certified by a few boxes, so that the stage stays within about 3 minutes).
+ROA_COVER_STEPS = {"table4": 0.0105, "table3": 0.006}
+
+
+def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_BOXES, cover_budget=None,
+              fresh=False, progress=True, log=print, roa_cover=None) -> dict:
+    """Run the main job; returns a summary dict (also written as ``<out>/summary.json``).
+
+    ``n`` random Monte Carlo samples of Table 3 (``seed``), ``workers`` Dask workers of the
+    coverage stages. ``max_boxes``: count budget of each coverage stage (box solves,
+    :data:`MAX_BOXES`). ``cover_budget``: optional time budget of each coverage stage [s]
+    (default None: none); a stage it stops is reported as "incomplete: stopped by its time
+    budget; rerun to resume". ``roa_cover``: mapping range-set name -> design step [m] of the
+    ROA-targeted coverages (default :data:`ROA_COVER_STEPS`; ``{}`` runs none).
+    """
+    from hsim.model.params import range_box_volume_fraction
+
+    out = Path(out_dir)
+    if fresh and out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    timings = {}
+    summary = {"seed": seed, "n": n, "version": code_version(), "max_boxes": max_boxes, "cover_budget_s": cover_budget}
+
+    t0 = time.perf_counter()
+    findings = audit(out)
+    timings["audit"] = time.perf_counter() - t0
+    summary["audit"] = {"n_findings": len(findings), "n_not_holding": sum(1 for f in findings if not f["holds"])}
+    log(f"[reproduce] audit: {len(findings)} findings ({timings['audit']:.1f} s)")
+
+    t0 = time.perf_counter()
+    certs = common_p_certificates(out, log)
+    timings["certificates"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    cover_info = coverage(out, workers=workers, time_budget=cover_budget, max_boxes=max_boxes, progress=progress)
+    log(f"[reproduce] coverage of Table 3: {cover_info['status']}, volume fraction {cover_info['coverage']:.6g}"
+        f"{'; ' + cover_info['incomplete'] if cover_info['incomplete'] else ''} ({time.perf_counter() - t0:.1f} s)")
+    timings["coverage"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    cfg, s3, res, figs = monte_carlo_table3(out, certs, cover_info, n=n, seed=seed, progress=progress)
+    timings["mc_table3"] = time.perf_counter() - t0
+    log(f"[reproduce] Monte Carlo Table 3: {s3['verdicts']} ({timings['mc_table3']:.1f} s)")
+
+    t0 = time.perf_counter()
+    s4 = monte_carlo_table4_paper(out, certs, n=n, seed=seed, progress=progress)
+    timings["mc_table4_paper"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    roa = region_of_attraction(out, certs, cover_info, log, steps=cfg.steps, workers=workers, progress=progress,
+                               roa_cover=ROA_COVER_STEPS if roa_cover is None else roa_cover, max_boxes=max_boxes,
+                               time_budget=cover_budget)
+    timings["roa"] = time.perf_counter() - t0
+
+    timings["total"] = time.perf_counter() - t_start
+    summary.update({"timings_s": timings, "mc_table3": s3, "mc_table4_paper_cert": s4, "figures": figs, "roa": roa,
+                    "certificates": {k: {"path": str(p), "status": c.status, "decay_rate": c.decay_rate,
+                                         "reason": c.reason, "preset": c.preset} for k, (p, c) in certs.items()},
+                    "coverage": cover_info, "mc_config": {"rtol": cfg.rtol, "t_end": cfg.t_end, "n_eval": cfg.n_eval,
+                                                          "steps": list(cfg.steps), "method": cfg.method}})
+    write_report(out, summary, findings, certs, cover_info, res, range_box_volume_fraction)
+    write_summary(out, summary)
+    return summary
+
+
+def audit(out: Path) -> list[dict]:
+    """1. The audit of the paper's printed numbers (``<out>/audit``)."""
+    from certify.audit import run_audit
+    return run_audit(out / "audit")
+
+
+def common_p_certificates(out: Path, log) -> dict:
+    """2. Common-P certificates, saved under ``<out>/cert`` and re-loaded: name -> (path, certificate)."""
+    import certify
+    from certify.lmi import certify_cqlf
+    from certify.model.tsmodel import qft_vertices
+    from hsim.model.params import UNCERTAIN, nominal, ranges
+
+    nom = nominal()
+    small = {k: (getattr(nom, k) * 0.995, getattr(nom, k) * 1.005) for k in UNCERTAIN}
+    cert_specs = [("qft_table4_physical", ranges("table4"), "physical"),
+                  ("qft_table4_paper", ranges("table4"), "paper"),
+                  ("qft_nominal_0p5pct_physical", small, "physical")]
+    certs = {}
+    for name, box, preset in cert_specs:
+        cert = certify_cqlf(qft_vertices(box, preset=preset))
+        path = out / "cert" / f"{name}.h5"
+        certify.save(cert, path)
+        certs[name] = (path, certify.load(path))
+        log(f"[reproduce] {name}: {cert.status} (decay rate {fmt(cert.decay_rate)} 1/s) {cert.reason}")
+    return certs
+
+
+def coverage(out: Path, *, workers, time_budget, max_boxes, progress) -> dict:
+    """3. The coverage of Table 3 by parameter-dependent certificates (``<out>/cover/table3.h5``)."""
+    from hsim_certify.reproduce.coverage import reproduce_coverage
+    return reproduce_coverage(out / "cover" / "table3.h5", ranges_spec="table3", preset="physical", workers=workers,
+                              time_budget=time_budget, max_boxes=max_boxes, progress=progress,
+                              maps_dir=out / "cover")
+
+
+def monte_carlo_table3(out: Path, certs: dict, cover_info: dict, *, n, seed, progress):
+    """4. Monte Carlo over Table 3 with the physical certificates, and its figures.
+
+    Returns (configuration, summary, results, figure files).
+    """
+    from certify.lookup import CertificateSet
+    from hsim import ensemble, plots
+    from hsim.model.params import ranges
+
+    use = []
+    if cover_info["status"] == "certified":
+        use.append(Path(cover_info["out"]))
+    use += [p for name, (p, c) in certs.items() if c.status == "certified" and c.preset == "physical"]
+    cfg = ensemble.MCConfig(ranges=ranges("table3"), n=n, seed=seed, range_spec="table3")
+    mc_dir = out / "mc_table3"
+    if mc_dir.exists():
+        shutil.rmtree(mc_dir)
+    s3 = ensemble.run(cfg, mc_dir, certificates=CertificateSet.from_paths(use), progress=progress)
+    res = ensemble.load_results(s3["out"])
+    figs = (plots.plot_fig2(res, out / "figures" / "fig2") + plots.plot_lyapunov(res, out / "figures" / "lyapunov")
+            + plots.plot_histograms(res, out / "figures" / "metrics")
+            + plots.plot_samples(res, out / "figures" / "samples"))
+    return cfg, s3, res, figs
+
+
+def monte_carlo_table4_paper(out: Path, certs: dict, *, n, seed, progress) -> dict | None:
+    """4b. Table 4 against the paper-preset certificate (what the paper's P claims physically); None if that
+    certificate is not certified."""
+    from certify.lookup import CertificateSet
+    from hsim import ensemble
+    from hsim.lyapunov import EXIT_NAMES
+    from hsim.model.params import ranges
+
+    path, cert = certs["qft_table4_paper"]
+    if cert.status != "certified":
+        return None
+    cfg4 = ensemble.MCConfig(ranges=ranges("table4"), n=max(100, n // 10), seed=seed, range_spec="table4", store=10)
+    d4 = out / "mc_table4_paper_cert"
+    if d4.exists():
+        shutil.rmtree(d4)
+    s4 = ensemble.run(cfg4, d4, certificates=CertificateSet.from_paths([path]), progress=progress)
+    r4 = ensemble.load_results(s4["out"])
+    codes, counts = np.unique(r4["exit_code"], return_counts=True)
+    s4["exit_bounds"] = {EXIT_NAMES[int(c)]: int(k) for c, k in zip(codes, counts)}
+    t_exit = r4["exit_time"][np.isfinite(r4["exit_time"])]
+    s4["exit_time_max"] = float(t_exit.max()) if t_exit.size else None
+    return s4
+
+
+def region_of_attraction(out, certs, cover_info, log, *, steps, workers=2, progress=False, roa_cover=None,
+                         max_boxes=MAX_BOXES, time_budget=None) -> list[dict]:
+    """5. Largest certified step (exact, reduced model) for the certificates of this run, an ROA-designed P
+    at the nominal point and ROA-targeted coverages; ``steps`` [m] (those of the Monte Carlo, Fig. 2) are
+    decided one by one."""
+    import certify
+    from hsim_certify.reproduce.coverage import reproduce_roa_coverage
+    from certify.roa import analyze, design_roa, nominal_ranges
+    rows = []
+    items = [(name, path, "") for name, (path, c) in certs.items() if c.status == "certified"]
+    if cover_info["status"] in ("certified", "partial"):
+        items.append(("coverage of Table 3", Path(cover_info["out"]), cover_info["incomplete"]))
+    design = design_roa(nominal_ranges())
+    dpath = out / "cert" / "roa_nominal_designed.h5"
+    certify.save(design.certificate, dpath)
+    items.append(("nominal point, P designed for the largest step (Boyd et al. 1994, Sec. 5.2)", dpath, ""))
+    for rs, step in (roa_cover or {}).items():
+        path = out / "cover" / f"{rs}_roa.h5"
+        info = reproduce_roa_coverage(path, rs, step, workers=workers, time_budget=time_budget, max_boxes=max_boxes,
+                                      progress=progress)
+        why = "" if info["certified"] else f" - why not: {info['incomplete'] or '; '.join(info['reasons'])}"
+        log(f"[reproduce] ROA-targeted coverage of {rs} for {1e3 * step:g} mm: {info['status']}, step certified: "
+            f"{info['certified']} ({info['boxes']} boxes, {info['lmi_solves']} LMI solves, {info['seconds']:.1f} s)"
+            f"{why}")
+        items.append((f"{rs.replace('table', 'Table ')} coverage, P(theta) designed for {1e3 * step:g} mm "
+                      "(docs/roa.md Sec. 8)", path, info["incomplete"]))
+    for name, path, incomplete in items:
+        a = analyze(path)
+        rep = a.report(min(steps))
+        rows.append({"certificate": name, "file": str(path), "max_step_m": a.max_step(1), "proof": bool(rep["proof"]),
+                     "fig2_steps": {str(x): bool(a.ok(x)) for x in steps},
+                     "bound_m": rep.get("quadratic_bound"), "incomplete": incomplete,
+                     "reasons": list(rep["reasons"]), "coverage": a.coverage,
+                     "parameters": "constant"})
+        log(f"[reproduce] ROA {name}: largest certified step {a.max_step(1) * 1e3:.3f} mm (proof: {rep['proof']})"
+            + (f" - {incomplete}" if incomplete else ""))
+    return rows

@@ -1,0 +1,1 @@
+"""Benchmarks and reproduction scripts; run from the repository root with ``python -m scripts.<...>`` (scripts/README.md)."""

@@ -1,0 +1,1 @@
+"""Benchmarks: timings of the integrator, the LMI, Monte Carlo and the coverage (scripts/README.md)."""
