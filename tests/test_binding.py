@@ -24,7 +24,8 @@ from certify.kinds import load, save
 from certify.exact.checks import verify_cqlf
 from certify.lmi import certify_cqlf
 from certify.model.rebuild import vertex_radius
-from certify.model.sector import sector_bounds, sector_enclosure
+from certify.model.enclosure import sector_enclosure
+from certify.model.sector import sector_bounds
 from certify.model.tsmodel import qft_vertices
 from hsim.model import params as hp
 

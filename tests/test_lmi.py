@@ -2,11 +2,10 @@
 
 Small cases have analytic answers (stated next to each test). The realistic 8 x 8 sets
 are the QFT closed loop of Eq. 66 with the controller of Eq. 53 (hsim.model.controller.qft),
-built by the library's one closed-loop matrix (certify.model.tsmodel._qft_matrix) at the
+built by the library's one closed-loop matrix (certify.model.tsmodel.premise_vertices) at the
 corners of boxes of the premises g, h, k, d, m, k_sp; that matrix is checked here against
 the Jacobian of the nonlinear reduced model (Eq. 11) by central differences.
 """
-import itertools
 import math
 from types import SimpleNamespace
 
@@ -17,7 +16,7 @@ import certify.lmi as lmi
 from certify.certificate import Certificate
 from certify.exact.checks import verify_cqlf
 from certify.lmi import CQLFResult, certify_cqlf, scale_vertices, solve_cqlf, spectral_abscissa_bound
-from certify.model.tsmodel import QFT_PREMISES, _controller_mats, _qft_consts, _qft_matrix
+from certify.model.tsmodel import premise_vertices
 from hsim.model.closed_loop import pack, reduced_rhs
 from hsim.model.controller import qft
 from hsim.model.params import nominal
@@ -25,16 +24,8 @@ from hsim.model.valve import z1, z2
 
 
 def qft_vertices(ranges):
-    """The 64 vertex matrices of Eq. 66 [SI] at the corners of ``ranges[premise] = (a, b)`` for
-    g [m^2/s], h [Pa/m^3], k [N/m], d [N s/m], m [kg], ksp [m/V]; rho order of Eq. 60 (max first),
-    the mass entering as 1/m; nominal fixed parameters, controller of Eq. 53."""
-    consts = _qft_consts(nominal(), _controller_mats(qft()), np.float64)
-    out = []
-    for corner in itertools.product(*[(max(ranges[s]), min(ranges[s])) for s in QFT_PREMISES]):
-        val = dict(zip(QFT_PREMISES, corner))
-        val["m"] = 1.0 / val["m"]          # the premise coordinate of m is 1/m
-        out.append(_qft_matrix(val, consts))
-    return np.array(out)
+    """Eq. 66 at the corners of premise ranges (:func:`certify.model.tsmodel.premise_vertices`)."""
+    return premise_vertices(ranges)
 
 
 def box(center, rel):

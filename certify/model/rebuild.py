@@ -22,15 +22,15 @@ from hsim.io import plain
 
 from certify.model import cases
 
-from certify.model import tsmodel
+from certify.model import enclosure, tsmodel
 from certify.exact.rigorous import radius_matrix
 
 __all__ = ["BUILDERS", "rebuild", "vertex_radius", "check"]
 
 #: recipe ``builder`` -> (rebuild(recipe) -> VertexModel, enclosure(model) -> balls of the exact vertices)
 BUILDERS = {
-    "qft": (tsmodel.rebuild, tsmodel.enclosure),
-    "single-rod": (tsmodel.rebuild, tsmodel.enclosure),
+    "qft": (tsmodel.rebuild, enclosure.vertex_enclosure),
+    "single-rod": (tsmodel.rebuild, enclosure.vertex_enclosure),
     "alleyne": (cases.rebuild, cases.enclosure),
     "haptic": (cases.rebuild, cases.enclosure),
 }

@@ -400,6 +400,25 @@ def qft_vertices(ranges="table4", *, preset: str = "physical", region: Region = 
                 "base": base.to_dict(), "controller": ctrl.to_dict()})
 
 
+def premise_vertices(premise_ranges, *, base=None, controller=None) -> np.ndarray:
+    """The vertex matrices of Eq. 66 at the corners of given premise ranges, shape (64, n, n) [SI].
+
+    For checks against printed premise values (e.g. the paper's Eq. 61 sectors), without a sector
+    computation: ``premise_ranges[s] = (a, b)`` for every s of :data:`QFT_PREMISES` (g [m^2/s],
+    h [Pa/m^3], k [N/m], d [N s/m], m [kg], ksp [m/V]); corners in the rho order of Eq. 60 with the
+    larger value first, the mass entering as 1/m. Fixed parameters ``base`` (default nominal) and
+    the controller (default Eq. 53) as in :func:`qft_vertices`.
+    """
+    base = _hp.nominal() if base is None else base
+    consts = _qft_consts(base, _controller_mats(_qft() if controller is None else controller), np.float64)
+    out = []
+    for corner in itertools.product(*[(max(premise_ranges[s]), min(premise_ranges[s])) for s in QFT_PREMISES]):
+        val = dict(zip(QFT_PREMISES, corner))
+        val["m"] = 1.0 / val["m"]          # the premise coordinate of m is 1/m
+        out.append(_qft_matrix(val, consts))
+    return np.array(out)
+
+
 def _theta_value(theta, name, model):
     lo, hi = model.ranges[name]
     if name in theta:
@@ -484,52 +503,6 @@ def vertex_eigs(model: VertexModel) -> np.ndarray:
     return np.array([np.max(np.linalg.eigvals(A).real) for A in model.vertices])
 
 
-# ---------------------------------------------------------------------------
-# rigorous enclosure of the vertex matrices
-
-def _premise_balls(model: VertexModel, sb: dict) -> list:
-    """Per premise (rho order) the balls of its coordinates at vertex 1 and 2 (as ``Premise.coordinates``)."""
-    from certify.exact.rigorous import ball
-
-    out = []
-    for sym, prem in model.premises:
-        if sym in ("g", "h"):
-            pair = (sb[f"{sym}1"], sb[f"{sym}2"])
-        else:
-            hi, lo = ball(prem.hi), ball(prem.lo)
-            pair = (1 / hi, 1 / lo) if prem.reciprocal else (hi, lo)
-        out.append((sym, pair))
-    return out
-
-
-def enclosure(model: VertexModel) -> np.ndarray:
-    """Balls containing the exact vertex matrices of a ``"qft"`` or ``"single-rod"`` model.
-
-    The same formulas as :func:`qft_vertices` / :func:`single_rod_vertices`
-    (:func:`_qft_matrix`, :func:`_single_rod_matrix`) evaluated in ball arithmetic
-    (:mod:`certify.exact.rigorous`) from the recorded parameters, with the sector bounds of
-    :func:`certify.model.sector.sector_enclosure`.
-
-    Returns
-    -------
-    (r, n, n) ndarray of ``flint.arb`` (object dtype), in rho order.
-    """
-    from certify.exact.rigorous import ball_params, precision
-    from certify.model.sector import sector_enclosure
-
-    if model.model not in ("qft", "single-rod"):
-        raise ValueError(f"tsmodel.enclosure: model must be 'qft' or 'single-rod', got {model.model!r}")
-    with precision():
-        sb = sector_enclosure(model.ranges, model.region, base=model.base, preset=model.preset)
-        bb = ball_params(model.base)
-        prem = _premise_balls(model, sb)
-        if model.model == "qft":
-            consts = _qft_consts(bb, _controller_mats(model.controller, balls=True), object)
-        out = []
-        for idx in itertools.product((0, 1), repeat=len(prem)):
-            val = {sym: pair[i] for (sym, pair), i in zip(prem, idx)}
-            out.append(_qft_matrix(val, consts) if model.model == "qft" else _single_rod_matrix(val, bb, object)[0])
-    return np.array(out, dtype=object)
 
 
 def rebuild(recipe: dict) -> VertexModel:
@@ -596,23 +569,3 @@ def qft_terms(base, controller) -> dict:
             raise ValueError(f"qft_terms: entry ({i}, {j}) of Eq. 66 is not a single monomial")
         out.setdefault(M, np.zeros(vals.shape[1:]))[i, j] = vals[M, i, j]
     return {subsets[m]: out[m] for m in sorted(out)}
-
-
-def qft_terms_enclosure(base, controller, terms: dict) -> dict:
-    """Balls of the exact coefficients of :func:`qft_terms` (same monomials, structural zeros exact).
-
-    Since every entry is a single monomial, the coefficient of S at an entry owned by S is
-    :func:`_qft_matrix` at the indicator point of S, evaluated in ball arithmetic.
-    """
-    from certify.exact.rigorous import ball_params, precision
-
-    out = {}
-    with precision():
-        consts = _qft_consts(ball_params(base), _controller_mats(controller, balls=True), object)
-        for S, C in terms.items():
-            A = _qft_matrix({s: 1 if s in S else 0 for s in QFT_PREMISES}, consts)
-            E = np.zeros(C.shape, dtype=object)
-            nz = C != 0.0
-            E[nz] = A[nz]
-            out[S] = E
-    return out

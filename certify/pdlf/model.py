@@ -45,8 +45,9 @@ from hsim.model.valve import z2 as _z2
 from certify.exact.dyadic import dyadic, dyadic_matrix, dyadic_sum
 from certify.model import coords as _coords
 from certify.model.coords import PAPER_COORDS, PHYSICAL_COORDS
-from certify.model.sector import PAPER_EQ61, PRESETS, Region, _z1_ball, _z2_ball, z2_stationary_point
-from certify.model.tsmodel import qft_terms, qft_terms_enclosure
+from certify.model.enclosure import qft_terms_enclosure, z1_ball, z2_ball
+from certify.model.sector import PAPER_EQ61, PRESETS, Region, z2_stationary_point
+from certify.model.tsmodel import qft_terms
 
 __all__ = ["SECTOR_PAD", "SectorBox", "sector_box", "check_sector_box", "rigor_reason", "term_radius",
            "PolyModel", "qft_poly_model", "frozen_vertices"]
@@ -185,12 +186,12 @@ def check_sector_box(sbox: SectorBox, *, base=None, ps_min=None) -> str:
             unit.Pr, unit.p_lam = ball(0), ball(0)
             pm = ball(ps_min)
             u_max = ball(sbox.region.pl_frac) * pm / (pm - bb.Pr)
-            s1 = [_z1_ball(unit, a * u_max, sg, ball(1)) for a in (-1, 1) for sg in (1.0, -1.0)]
+            s1 = [z1_ball(unit, a * u_max, sg, ball(1)) for a in (-1, 1) for sg in (1.0, -1.0)]
             lo, hi = sbox.region.xp
             xs = [ball(lo), ball(hi)]
             if lo < z2_stationary_point(base) < hi:
                 xs.append(z2_stationary_point(bb))
-            s2 = [_z2_ball(bb, x, ball(1)) for x in xs]
+            s2 = [z2_ball(bb, x, ball(1)) for x in xs]
             rng = [(bmin(vals), bmax(vals)) for vals in (s1, s2)]
     for k, name in enumerate(sbox.names):
         if not (Fraction(sbox.lo[k]) <= lower_fraction(rng[k][0]) and Fraction(sbox.hi[k]) >= upper_fraction(rng[k][1])):
@@ -209,7 +210,7 @@ def rigor_reason(model: "PolyModel") -> str:
 def term_radius(model: "PolyModel") -> dict:
     """Per monomial, a float bound ``R >= |C_exact - C|`` of the rounding in the stored coefficients.
 
-    The exact coefficients are enclosed by :func:`certify.model.tsmodel.qft_terms_enclosure`
+    The exact coefficients are enclosed by :func:`certify.model.enclosure.qft_terms_enclosure`
     from the recorded parameters and controller (:mod:`certify.exact.rigorous`). Cached on the model.
     """
     if "_term_radius" not in model.__dict__:

@@ -20,7 +20,7 @@ study 1 (``certify.model.cases.alleyne_vertices()``), for both backends: status,
 alpha_bound, number of ``optimal_inaccurate`` and error levels. Results go to
 ``runs/bench/bench_lmi_corners.json`` / ``.md``.
 
-The vertex matrices are the library's Eq. 66 (:func:`certify.model.tsmodel._qft_matrix`, the one
+The vertex matrices are the library's Eq. 66 (:func:`certify.model.tsmodel.premise_vertices`, the one
 place it is written) evaluated at the corners of the premise box (g, h, k, d, m, k_sp).
 
 Usage::
@@ -46,9 +46,7 @@ import certify.lmi as lmi
 from certify.exact.checks import verify_cqlf
 from certify.lmi import solve_cqlf, spectral_abscissa_bound
 from certify.model.tsmodel import QFT_PREMISES as NAMES
-from certify.model.tsmodel import _controller_mats, _qft_consts, _qft_matrix
-from hsim.model.controller import qft
-from hsim.model.params import nominal
+from certify.model.tsmodel import premise_vertices
 from scripts.bench.common import RUNS_BENCH
 
 UNITS = {"g": "m^2/s", "h": "Pa/m^3", "k": "N/m", "d": "N s/m", "m": "kg", "ksp": "m/V"}
@@ -58,16 +56,8 @@ BOX_CENTER = {"g": 1.0, "h": 5.9e12, "k": 30e3, "d": 250.0, "m": 12.3, "ksp": 28
 
 
 def qft_vertices(ranges):
-    """The 64 vertex matrices of Eq. 66 [SI] at the corners of ``ranges[name] = (lo, hi)`` for the
-    premises g [m^2/s], h [Pa/m^3], k [N/m], d [N s/m], m [kg], ksp [m/V] (rho order of Eq. 60, max
-    first; the mass enters as 1/m), nominal fixed parameters and the controller of Eq. 53."""
-    consts = _qft_consts(nominal(), _controller_mats(qft()), np.float64)
-    out = []
-    for corner in itertools.product(*[(max(ranges[n]), min(ranges[n])) for n in NAMES]):
-        val = dict(zip(NAMES, corner))
-        val["m"] = 1.0 / val["m"]          # the premise coordinate of m is 1/m
-        out.append(_qft_matrix(val, consts))
-    return np.array(out)
+    """Eq. 66 at the corners of premise ranges (:func:`certify.model.tsmodel.premise_vertices`)."""
+    return premise_vertices(ranges)
 
 
 def shrink(ranges, f):
