@@ -19,6 +19,7 @@ import pytest
 
 import certify
 from certify import cover, pdlf
+from certify.exact.linalg import hurwitz_exact
 from certify.model import coords
 from hsim_certify.cli.certify import main as cli_main
 from hsim.model import params as hp
@@ -208,7 +209,7 @@ def test_refuted_boxes_have_exact_witnesses(client, tmp_path):
         w = b.witness
         assert w["exact"] and w["eig"][0] >= 0 and b.contains(w["theta"])
         A = cert.vertices(w["theta"])[w["vertex"]]
-        assert not pdlf.hurwitz_exact(A)
+        assert not hurwitz_exact(A)
     with pytest.raises(ValueError, match="refuted"):
         cert.P(ref[0].witness["theta"])
     # a witness moved out of its box does not re-verify

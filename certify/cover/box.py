@@ -3,7 +3,7 @@ verification, decay-rate bisection, split choice) and the children of a split bo
 
 1. *refutation* (:func:`refute`): the frozen T-S vertex matrices ``A(phi(theta), s_w)`` at the
    box corners and centre are tested; a matrix with an eigenvalue of non-negative real part
-   (confirmed exactly by :func:`certify.pdlf.hurwitz_exact`) proves that no T-S certificate of
+   (confirmed exactly by :func:`certify.exact.linalg.hurwitz_exact`) proves that no T-S certificate of
    any kind can exist on the box. Such a box is split without an LMI solve; at the minimum
    width it is a *refuted* leaf with that witness;
 2. a PDLF search (:func:`certify.pdlf.solve_pdlf`); only a box whose stored claim passes
@@ -25,6 +25,7 @@ import numpy as np
 from hsim.model.params import UNCERTAIN as _NAMES
 
 from certify import pdlf as _pdlf
+from certify.exact.linalg import hurwitz_exact
 from certify.cover.config import CoverConfig, _model_of
 from certify.cover.split import choose_split
 from certify.cover.target import _roa_bound, roa_target
@@ -47,7 +48,7 @@ def refute(theta_box: Mapping, model) -> dict | None:
 
     The frozen vertex matrices at the corners and the centre of the box are tested in
     floats; a candidate with ``max Re eig >= -1e-9 |eig|`` is confirmed exactly
-    (:func:`certify.pdlf.hurwitz_exact`, Routh array of the exact characteristic
+    (:func:`certify.exact.linalg.hurwitz_exact`, Routh array of the exact characteristic
     polynomial). Returns ``{"theta", "vertex", "s", "eig", "exact": True}`` for the
     first confirmed matrix (corner order, then sector-vertex order).
     """
@@ -57,7 +58,7 @@ def refute(theta_box: Mapping, model) -> dict | None:
             ev = np.linalg.eigvals(A)
             j = int(np.argmax(ev.real))
             if ev[j].real >= -1e-9 * max(1.0, abs(ev[j])):
-                if not _pdlf.hurwitz_exact(A):
+                if not hurwitz_exact(A):
                     return {"theta": {k: float(v) for k, v in th.items()}, "vertex": w,
                             "s": [float(x) for x in model.sector.vertices()[w]],
                             "eig": [float(ev[j].real), float(ev[j].imag)], "exact": True}

@@ -14,6 +14,8 @@ import numpy as np
 from hsim.model.params import UNCERTAIN as _NAMES
 
 from certify import pdlf as _pdlf
+from certify.pdlf.solve import balanced_scaling
+from certify.conic import DEFAULT_SOLVER_OPTS
 from certify.cover.config import CoverConfig
 from certify.model import coords as _coords
 
@@ -122,7 +124,7 @@ def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | 
         return _NAMES.index(best)
     centre = {n: 0.5 * (theta_box[n][0] + theta_box[n][1]) for n in _NAMES}
     Vc = _pdlf.frozen_vertices(centre, model)
-    sc, Q = _pdlf._scaling(Vc, dict(_pdlf.DEFAULT_SOLVER_OPTS, max_threads=1))
+    sc, Q = balanced_scaling(Vc, dict(DEFAULT_SOLVER_OPTS, max_threads=1))
     if Q is None:
         best = max(cand, key=lambda n: (wn[n], -_NAMES.index(n)))
         return _NAMES.index(best)

@@ -3,7 +3,7 @@
 The model is rebuilt from the stored configuration and compared with the stored coefficients
 and sector; every box claimed certified is re-decided by :func:`certify.pdlf.verify_pdlf` (and,
 in ROA mode, by the exact ROA box bound), every refutation witness by
-:func:`certify.pdlf.hurwitz_exact`; certified boxes must not overlap; the coverage is their
+:func:`certify.exact.linalg.hurwitz_exact`; certified boxes must not overlap; the coverage is their
 exact volume fraction (docs/trust.md).
 """
 from __future__ import annotations
@@ -17,6 +17,7 @@ import numpy as np
 from hsim.model.params import UNCERTAIN as _NAMES
 
 from certify import pdlf as _pdlf
+from certify.exact.linalg import hurwitz_exact
 from certify.certificate import Kind
 from certify.cover.certificate import KIND, CoverCertificate, _box_volume_exact
 from certify.cover.target import _roa_bound
@@ -106,7 +107,7 @@ def _verify_cover(cert: CoverCertificate):
                 else:
                     if not ok_roa:
                         why = (f"the step roa_step = {cert.config.roa_step!r} m is not certified by the exact ROA "
-                               f"box bound (certify.roa.pdlf_box_bound)")
+                               f"box bound (certify.bounds.pdlf_box_bound)")
             if why:
                 b.status = "unverified"
                 b.reason = why
@@ -119,7 +120,7 @@ def _verify_cover(cert: CoverCertificate):
             counts["witnesses_checked"] += 1
             if w is not None and b.contains(w["theta"]) and 0 <= w["vertex"] < 4:
                 A = _pdlf.frozen_vertices(w["theta"], model)[w["vertex"]]
-                ok = not _pdlf.hurwitz_exact(A)
+                ok = not hurwitz_exact(A)
             if not ok:
                 b.status = "unverified"
                 b.reason = "refutation witness does not re-verify"

@@ -17,16 +17,13 @@ solve     the semidefinite program on a phi box (:func:`solve_pdlf`, :class:`Roa
 verify    the exact rational check of the conditions (:func:`verify_pdlf`), the only source
           of "certified" for a box
 """
-from certify.conic import DEFAULT_SOLVER_OPTS
-from certify.exact.linalg import hurwitz_exact
 from certify.pdlf.model import (SECTOR_PAD, SectorBox, check_sector_box, frozen_vertices, qft_poly_model,
                                 rigor_reason, sector_box, term_radius)
-from certify.pdlf.solve import DEFAULT_EPS, DEFAULT_P_COORDS, RoaTarget, _scaling, solve_pdlf
+from certify.pdlf.solve import DEFAULT_EPS, DEFAULT_P_COORDS, RoaTarget, balanced_scaling, solve_pdlf
 from certify.pdlf.verify import PDLFVerification, verify_pdlf
 
-# exactly the names used elsewhere through ``certify.pdlf`` (certify.cover uses ``_scaling``)
 __all__ = [
     "qft_poly_model", "frozen_vertices", "sector_box", "check_sector_box", "rigor_reason", "term_radius",
-    "SectorBox", "SECTOR_PAD", "solve_pdlf", "RoaTarget", "DEFAULT_EPS", "DEFAULT_P_COORDS", "_scaling",
-    "verify_pdlf", "PDLFVerification", "hurwitz_exact", "DEFAULT_SOLVER_OPTS",
+    "SectorBox", "SECTOR_PAD", "solve_pdlf", "RoaTarget", "DEFAULT_EPS", "DEFAULT_P_COORDS", "balanced_scaling",
+    "verify_pdlf", "PDLFVerification",
 ]

@@ -100,7 +100,7 @@ class RoaTarget:
     ``e0_j^T P(v) e0_j <= gamma`` for every listed initial error, and minimizes
     ``gamma + reg tau``. So ``gamma <= 1`` means (to solver accuracy) that every ``e0_j`` lies
     in ``{V <= 1}`` inside the faces at every corner. The exact decision is made elsewhere
-    (:func:`certify.roa.pdlf_box_bound`).
+    (:func:`certify.bounds.pdlf_box_bound`).
 
     Attributes
     ----------
@@ -144,7 +144,7 @@ def _is_thin(lo, hi):
     return not hi - lo > THIN * max(abs(lo), abs(hi))
 
 
-def _scaling(A_stack, opts):
+def balanced_scaling(A_stack, opts):
     """Power-of-two scaling: :func:`certify.lmi.scale_vertices`, then refined so that a common
     P of the given matrices has a unit-order diagonal (one small solve).
 
@@ -197,7 +197,7 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
         ``e0_j^T P(v) e0_j <= gamma``; the objective becomes ``gamma + reg tau`` and the
         normalization ``Q(v) >= I`` becomes ``Q(v) >= eps I`` (the ROA constraints fix the
         scale of P). The solver's ``gamma`` is returned in :attr:`PDLFResult.gamma`; the
-        exact ROA decision is :func:`certify.roa.pdlf_box_bound` on the result.
+        exact ROA decision is :func:`certify.bounds.pdlf_box_bound` on the result.
 
     Returns
     -------
@@ -240,7 +240,7 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
     if lyap_scaling:
         centre = dict(fixed)
         sv = points(list(model.svars), fs, [], centre)
-        sc, _ = _scaling(np.array([model.evaluate(v) for v in sv]), opts)
+        sc, _ = balanced_scaling(np.array([model.evaluate(v) for v in sv]), opts)
     else:
         sc = Scaling(*scale_vertices(Acorn)[1:])
     At = sc.A(Acorn)
