@@ -25,7 +25,7 @@ from collections.abc import Mapping
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["SvecBasis", "Builder", "basis", "solve", "solver_options", "mirror",
+__all__ = ["SvecBasis", "Builder", "basis", "solve", "solve_cvxpy", "solver_options", "mirror",
            "DEFAULT_SOLVER_OPTS", "STATUS", "SOLUTION_STATUSES"]
 
 #: Clarabel settings used unless overridden (Clarabel's own defaults, made explicit).
@@ -239,3 +239,26 @@ def solve(A, b, c, cones, opts: Mapping):
     status = STATUS.get(raw, f"solver_error ({raw})")
     x = np.asarray(sol.x, dtype=np.float64) if sol.x is not None else None
     return status, x, {"iterations": int(sol.iterations), "solver_seconds": float(sol.solve_time)}
+
+
+def solve_cvxpy(problem, opts: Mapping) -> tuple[str, dict]:
+    """Solve a (compiled, parametrized) cvxpy problem with Clarabel: the one cvxpy call of the project.
+
+    Returns ``(status, info)``: cvxpy's status word (``"solver_error"`` if Clarabel raised) and
+    ``{"iterations", "solver_seconds"}`` or ``{"error": message}``. cvxpy's "Solution may be
+    inaccurate" warning is not repeated: the status says it, and no status certifies anything
+    (only the exact check does).
+    """
+    import warnings
+
+    import cvxpy as cp
+
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+            problem.solve(solver=cp.CLARABEL, **opts)
+    except cp.error.SolverError as exc:
+        return "solver_error", {"error": str(exc)}
+    stats = problem.solver_stats
+    return str(problem.status), {"iterations": getattr(stats, "num_iters", None),
+                                 "solver_seconds": getattr(stats, "solve_time", None)}

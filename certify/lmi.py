@@ -98,7 +98,7 @@ import scipy.linalg
 from hsim.io import plain as _plain
 
 from certify import conic
-from certify.conic import DEFAULT_SOLVER_OPTS
+from certify.conic import DEFAULT_SOLVER_OPTS, solve_cvxpy
 from certify.exact.checks import Verification, _as_vertices, verify_cqlf
 
 __all__ = [
@@ -291,20 +291,15 @@ class _CvxpyLMI:
             raise RuntimeError("internal error: CQLF problem is not DPP")
 
     def solve(self, At, alpha_t, eps, opts):
-        cp = self.cp
         for a, v in zip(self.A, At):
             a.value = v
         self.alpha.value = float(alpha_t)
         self.eps.value = float(eps)
-        try:
-            self.problem.solve(solver=cp.CLARABEL, **opts)
-        except cp.error.SolverError as exc:
-            return "solver_error", None, {"error": str(exc)}
-        status = str(self.problem.status)
+        status, info = solve_cvxpy(self.problem, opts)
+        if status == "solver_error":
+            return status, None, info
         Pt = None if self.P.value is None else np.array(self.P.value, dtype=np.float64)
-        stats = self.problem.solver_stats
-        return status, Pt, {"iterations": getattr(stats, "num_iters", None),
-                            "solver_seconds": getattr(stats, "solve_time", None)}
+        return status, Pt, info
 
 
 @functools.lru_cache(maxsize=8)

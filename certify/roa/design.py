@@ -18,7 +18,6 @@ from __future__ import annotations
 import functools
 import math
 import time
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +26,7 @@ from hsim.model import params as _hp
 from hsim.model.controller import qft as _qft
 
 from certify.bounds import STATE_PL, STATE_XP, cqlf_box_bound, quadratic_step_bound
+from certify.conic import solve_cvxpy
 from certify.exact.checks import verify_cqlf
 from certify.exact.dyadic import floor_float
 from certify.model.sector import Region
@@ -78,7 +78,6 @@ class _RoaLMI:
         self.problem = cp.Problem(cp.Minimize(self.gamma + self.reg * self.t), cons)
 
     def solve(self, At, beta, E, eps, reg, opts):
-        cp = self.cp
         for a, v in zip(self.A, At):
             a.value = v
         for p, v in zip(self.beta, beta):
@@ -87,15 +86,11 @@ class _RoaLMI:
             p.value = v
         self.eps.value = eps
         self.reg.value = reg
-        try:
-            with warnings.catch_warnings():
-                # "Solution may be inaccurate": the status is recorded, and only the exact check certifies
-                warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=cp.CLARABEL, **opts)
-        except cp.error.SolverError as exc:
-            return "solver_error", None, str(exc)
+        status, info = solve_cvxpy(self.problem, opts)
+        if status == "solver_error":
+            return status, None, info["error"]
         Ph = None if self.P.value is None else np.array(self.P.value, dtype=np.float64)
-        return str(self.problem.status), Ph, ""
+        return status, Ph, ""
 
 
 @functools.lru_cache(maxsize=8)
