@@ -32,9 +32,28 @@ Writes are atomic: :func:`write_file` writes a temporary file in the target dire
 and moves it into place with ``os.replace``, so an interrupted save never leaves
 a partial file at the target path.
 
+Self-description (docs/file-format.md)
+--------------------------------------
+A file also says its coordinates, so that a reader without this code (MATLAB, Julia) can use it:
+for the QFT loop the root attributes ``state_units``, ``P_units`` (``P[i][j]`` in
+``1/(state_units[i] state_units[j])``, so ``V = e^T P e`` is dimensionless), ``x_eq`` and ``A``
+(``e = x - x_eq``, Eq. 64), ``theta_base``, and for every kind ``ranges_units``, ``axes`` of every
+dataset and the ``columns`` / ``units`` / ``names`` of tables and codes (:attr:`Kind.describe`).
+They are derived from the verified data when written; on load, those that are machine-readable
+(everything but the prose ``conventions``, ``error_coordinates``, ``lyapunov_function``,
+``P_formula`` and ``axes``) must equal what this code derives, else a claim loads as
+``unverified``. Files without them (older format) load as before.
+
+The interface of every kind (:class:`ClaimInterface`)
+-----------------------------------------------------
+``cert.P(theta)`` (or ``cert.P(beta=..., m=...)``), ``cert.point(theta)``,
+``cert.contains(theta)``, ``cert.box``, ``cert.status``, ``cert.coverage``, ``cert.state_units``,
+``cert.P_units``. For a common-P certificate ``cert.P`` is also the matrix itself
+(:class:`CommonP`: a read-only ndarray that can be called).
+
 Kinds: this module reads and writes any kind described by a :class:`Kind` value (datasets,
-exact verifier, class) and defines the common-P kind :data:`CQLF`; the table of every kind
-the project knows is :data:`certify.kinds.KINDS` (``certify.load`` / ``certify.save``).
+exact verifier, class, self-description) and defines the common-P kind :data:`CQLF`; the table
+of every kind the project knows is :data:`certify.kinds.KINDS` (``certify.load`` / ``certify.save``).
 There is no registration by import: :func:`read_file` and :func:`write_file` are told the
 kinds they may accept.
 """
@@ -49,11 +68,15 @@ from typing import Callable
 import h5py
 
 from hsim.io import atomic_h5
+from hsim.model import params as _hp
 import numpy as np
 
+from certify.claims import QFT_LOOP_MODELS, ClaimInterface, CommonP
+from certify.describe import _description_mismatch, _encode, describe_loop
 from certify.exact.checks import Verification, verify_cqlf
 
-__all__ = ["Certificate", "Kind", "CQLF", "read_file", "write_file", "package_version", "STATUSES", "loop_mismatch"]
+__all__ = ["Certificate", "Kind", "CQLF", "read_file", "write_file", "package_version",
+           "STATUSES", "loop_mismatch"]
 
 #: Allowed values of ``Certificate.status``: ``certified`` (the whole claimed set is proven),
 #: ``partial`` (a coverage file: the certified boxes are proven, the rest of the box is not),
@@ -83,13 +106,18 @@ def package_version() -> str:
 
 
 @dataclass
-class Certificate:
-    """A stability certificate and its provenance.
+class Certificate(ClaimInterface):
+    """A stability certificate and its provenance (kind ``"cqlf"``: one P for every vertex).
+
+    The interface every kind shares (:class:`ClaimInterface`): ``P(theta)``, ``point``,
+    ``contains``, ``box`` (= ``ranges``), ``status``, ``coverage`` (1.0 if certified, else 0.0),
+    ``state_units``, ``P_units``.
 
     Attributes
     ----------
-    P : ndarray, shape (n, n)
-        Lyapunov matrix in SI error coordinates (NaN-filled if the LMI had no solution).
+    P : CommonP, shape (n, n)
+        Lyapunov matrix in SI error coordinates (NaN-filled if the LMI had no solution), read-only;
+        ``P(theta)`` checks theta against the box and returns a copy (:class:`CommonP`).
     vertices : ndarray, shape (r, n, n)
         Vertex matrices ``A_rho`` [SI] the claim refers to.
     kind : str
@@ -146,10 +174,42 @@ class Certificate:
     recipe: dict = field(default_factory=dict)
     verification: Verification | None = None
 
+    def __setattr__(self, name, value):
+        if name == "P":             # the matrix is also the function theta -> P of every kind
+            value = CommonP(value, self)
+        super().__setattr__(name, value)
+
     @property
     def certified(self) -> bool:
         """True iff ``status == "certified"``."""
         return self.status == "certified"
+
+    # -- the common interface (ClaimInterface) --
+    @property
+    def box(self) -> dict:
+        """``name -> (lo, hi)`` [SI]: the parameter box the claim is about (``ranges``; the names of
+        :data:`hsim.model.params.UNCERTAIN` first, in that order)."""
+        names = [n for n in _hp.UNCERTAIN if n in self.ranges] + [n for n in self.ranges if n not in _hp.UNCERTAIN]
+        return {str(n): (float(self.ranges[n][0]), float(self.ranges[n][1])) for n in names}
+
+    def _proven(self) -> bool:
+        v = self.verification
+        return self.status == "certified" and v is not None and bool(v.ok)
+
+    def _proven_at(self, th) -> bool:
+        return self._proven()
+
+    @property
+    def coverage(self) -> float:
+        """1.0 if the common P is proven (status "certified", exactly verified), else 0.0."""
+        return 1.0 if self._proven() else 0.0
+
+    def _P_at(self, theta, kw) -> np.ndarray:
+        self.point(theta, **kw)
+        if not self._proven():
+            raise ValueError(f"the certificate is {self.status!r}{' (' + self.reason + ')' if self.reason else ''}: "
+                             "no P is proven")
+        return np.array(self.P)
 
     def scope(self) -> dict:
         """What the certificate proves, stated with its set: ``claim`` (one sentence), ``parameters``
@@ -225,11 +285,16 @@ class Kind:
     cls : type
         Class instantiated with the datasets and the common attributes as keyword
         arguments (a subclass of :class:`Certificate` can add fields for its datasets).
+    describe : callable or None
+        ``describe(cert) -> {"": root attributes, dataset name: its attributes}``: the
+        self-description written with the file (values: str, float, int or JSON data) and,
+        but for the prose ones, compared on load (module docstring).
     """
     name: str
     datasets: tuple
     verify: Callable[[Certificate], Verification]
     cls: type = Certificate
+    describe: Callable | None = None
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
@@ -252,8 +317,15 @@ def _verify_cqlf(cert: Certificate) -> Verification:
     return verify_cqlf(cert.P, cert.vertices, decay_rate=max(rate, 0.0), symmetrize=False, radius=radius)
 
 
+def _describe_cqlf(cert: Certificate) -> dict:
+    state = "error state (state_names)"
+    return {"": dict(describe_loop(cert), P_formula="P(theta) = P for every theta in ranges (one matrix)"),
+            "P": {"axes": [f"row i: {state}", f"column j: {state}; unit of [i, j]: P_units[i][j]"]},
+            "vertices": {"axes": ["vertex rho (Eq. 60 order)", f"row: {state}", f"column: {state}"]}}
+
+
 #: The common quadratic Lyapunov function certificate (Eq. 32).
-CQLF = Kind("cqlf", ("P", "vertices"), _verify_cqlf, Certificate)
+CQLF = Kind("cqlf", ("P", "vertices"), _verify_cqlf, Certificate, _describe_cqlf)
 
 
 def _kind(kind, kinds) -> Kind:
@@ -289,6 +361,10 @@ def _write(f: h5py.File, cert: Certificate, spec: Kind, attrs: dict) -> None:
         f.create_dataset(name, data=np.asarray(getattr(cert, name), dtype=np.float64))
     for key, val in attrs.items():
         f.attrs[key] = val
+    for where, desc in (spec.describe(cert) if spec.describe else {}).items():
+        target = f[where] if where else f
+        for key, val in desc.items():
+            target.attrs[key] = _encode(val)
 
 
 def write_file(cert: Certificate, path, kinds) -> Path:
@@ -404,6 +480,8 @@ def read_file(path, kinds) -> Certificate:
             raise ValueError(f"certificate {path} is missing {' and '.join(parts)}")
         data = {d: np.array(f[d], dtype=np.float64) for d in spec.datasets}
         attrs = {a: _read_attr(f, a, path) for a in _COMMON_ATTRS}
+        stored = {("", k): v for k, v in f.attrs.items()}
+        stored.update({(d, k): v for d in spec.datasets for k, v in f[d].attrs.items()})
         for a in _OPTIONAL_ATTRS:
             attrs[a] = _read_attr(f, a, path) if a in f.attrs else {}
     if attrs["status"] not in STATUSES:
@@ -423,7 +501,14 @@ def read_file(path, kinds) -> Certificate:
             why = str(exc)
         else:
             why = ver.reason
-        if ver is not None and ver.ok and ver.decay_rate_verified:
+        ok = ver is not None and ver.ok and ver.decay_rate_verified
+        if ok and spec.describe:
+            try:
+                why = _description_mismatch(stored, spec.describe(cert))
+            except ValueError as exc:
+                why = f"cannot derive the file's self-description: {exc}"
+            ok = not why
+        if ok:
             cert.verification = ver
             # a partial claim is never upgraded; a "certified" claim whose scope is incomplete is partial
             cert.status = "certified" if claimed == "certified" and ver.complete is True else "partial"
@@ -437,8 +522,6 @@ def read_file(path, kinds) -> Certificate:
     return cert
 
 
-#: ``model`` attribute of the certificates about the QFT position loop (Eqs. 58-66).
-QFT_LOOP_MODELS = ("qft", "qft-pdlf")
 
 
 def loop_mismatch(cert, base, controller) -> list[str]:

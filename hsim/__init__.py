@@ -1,8 +1,12 @@
 """hsim: numba-JIT stiff simulation of a valve-controlled hydraulic actuator under QFT control.
 
 Public API: :func:`simulate`, :func:`simulate_batch`, :class:`Trajectory`, :class:`BatchResult`,
-:func:`solve`, :func:`solve_batch`, :class:`Solution`, :mod:`params` (Table 3 in SI units),
-:class:`Controller`, :func:`qft` (Eq. 53).
+:class:`Status`, :func:`monte_carlo`, :class:`MonteCarloResult`, :func:`solve`, :func:`solve_batch`,
+:class:`Solution`, :mod:`params` (Table 3 in SI units), :class:`Controller`, :func:`as_controller`
+(python-control / scipy.signal systems, static gains, ...), :func:`qft` (Eq. 53).
+docs/python-api.md shows them in use, with the conventions: arrays are time-major
+(``x[t_index, state_index]``, the transpose of scipy's ``solve_ivp``) and statuses are
+:class:`Status` strings (integer codes in arrays).
 
 The names are resolved on first use (PEP 562), so importing a part of the library, e.g.
 ``hsim.model`` from the certificates, does not load the integrator or the simulation layer.
@@ -14,6 +18,10 @@ _PUBLIC = {
     "params": ("hsim.model.params", None),
     "Controller": ("hsim.model.controller", "Controller"),
     "qft": ("hsim.model.controller", "qft"),
+    "as_controller": ("hsim.model.controller", "as_controller"),
+    "Status": ("hsim.ode.common", "Status"),
+    "monte_carlo": ("hsim.ensemble.api", "monte_carlo"),
+    "MonteCarloResult": ("hsim.ensemble.api", "MonteCarloResult"),
     "simulate": ("hsim.simulation", "simulate"),
     "simulate_batch": ("hsim.simulation", "simulate_batch"),
     "Trajectory": ("hsim.simulation", "Trajectory"),

@@ -6,6 +6,8 @@
 * :func:`same_path` / :func:`check_output`: an output that is one of the inputs is refused; an
   existing output is only replaced with ``force``.
 * :func:`work_lock`: a lock file (owner PID inside) that keeps two runs out of one work directory.
+* :func:`describe_dataset` / :data:`CONVENTIONS`: datasets that describe themselves to readers that do
+  not know this code (MATLAB, Julia, h5dump): axes, SI units, column names, names of integer codes.
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ import numpy as np
 
 __all__ = ["atomic_path", "atomic_h5", "write_text_atomic", "plain", "json_default", "write_trajectory",
            "read_trajectory", "code_version", "remove_stale_temps", "pid_alive", "same_path", "check_output",
-           "work_lock", "LOCK_NAME"]
+           "work_lock", "LOCK_NAME", "describe_dataset", "CONVENTIONS", "CONTROLLER_STATE_UNIT"]
 
 
 def code_version() -> str:
@@ -261,26 +263,94 @@ def json_default(o):
     return repr(o)
 
 
+#: Root attribute ``conventions`` of the files written here: how their datasets describe themselves.
+CONVENTIONS = ("axes: JSON list naming the dimensions in HDF5 (C, row-major) order, as h5py and h5dump show "
+               "them; MATLAB h5read and Julia HDF5.jl show them reversed. unit: SI unit of every value ('-': "
+               "dimensionless). columns, units: JSON lists, one name and one SI unit per index of the axis "
+               "columns_axis (default: the last axis). "
+               "names: JSON object mapping each integer code (a decimal string) to its name. A root attribute A "
+               "with a unit has a sibling A_unit (A_units for a vector or a JSON object of values, with "
+               "A_columns naming a vector's entries). See docs/file-format.md (certificates) and docs/montecarlo.md "
+               "(simulation results).")
+#: Unit recorded for a controller state: it depends on the realization (``x_c' = A_c x_c + B_c e``).
+CONTROLLER_STATE_UNIT = "controller state"
+
+
+def describe_dataset(dset, axes, *, unit=None, columns=None, units=None, names=None) -> None:
+    """Label an HDF5 dataset (attributes, see :data:`CONVENTIONS`); the values are not touched.
+
+    Parameters
+    ----------
+    dset : h5py.Dataset
+    axes : sequence of str
+        One name per dimension, in HDF5 (C) order; attribute ``axes``.
+    unit : str, optional
+        SI unit of every value (``"-"``: dimensionless); attribute ``unit``.
+    columns, units : sequence of str, optional
+        Given together: the name and SI unit of each index of the last axis (a table); attributes
+        ``columns`` and ``units``.
+    names : mapping int -> str, optional
+        The name of each integer code (an enumeration); attribute ``names``, a JSON object whose
+        keys are the codes as decimal strings (``{"0": "decreasing", ...}``).
+
+    Raises
+    ------
+    ValueError
+        ``axes`` not one name per dimension, ``columns`` or ``units`` not one entry per index of the
+        last axis, or only one of them given.
+    """
+    axes = [str(a) for a in axes]
+    if len(axes) != dset.ndim:
+        raise ValueError(f"`axes` of {dset.name} must name each of its {dset.ndim} dimensions, got {axes!r}")
+    if (columns is None) != (units is None):
+        raise ValueError(f"`columns` and `units` of {dset.name} must be given together")
+    if columns is not None:
+        for field_, v in (("columns", columns), ("units", units)):
+            if dset.ndim == 0 or len(v) != dset.shape[-1]:
+                raise ValueError(f"`{field_}` of {dset.name} must have one entry per index of its last axis "
+                                 f"(shape {dset.shape}), got {len(v)}")
+        dset.attrs["columns"] = json.dumps([str(c) for c in columns])
+        dset.attrs["units"] = json.dumps([str(u) for u in units])
+    dset.attrs["axes"] = json.dumps(axes)
+    if unit is not None:
+        dset.attrs["unit"] = str(unit)
+    if names is not None:
+        dset.attrs["names"] = json.dumps({str(int(k)): str(v) for k, v in names.items()})
+
+
 def write_trajectory(traj, path) -> None:
-    """t, x, u datasets; state names, units, parameters, controller, tolerances, status as attributes."""
+    """t [s], x (time x state, SI), u [V] datasets, each labelled (:func:`describe_dataset`); state names and
+    units, parameters (with ``params_units``), controller, model, x_pd [m], rtol [-], the per-state atol
+    (``atol_columns``, ``atol_units``), status, stats and t_last [s] as root attributes."""
     from hsim.model.closed_loop import STATE_UNITS
+    from hsim.model.params import UNITS
+    names = list(traj.state_names)
+    units = [STATE_UNITS.get(s, CONTROLLER_STATE_UNIT) for s in names]
+    params = traj.params.to_dict()
     with atomic_h5(path) as fh:
-        fh.create_dataset("t", data=traj.t)
-        fh.create_dataset("x", data=traj.x)
-        fh.create_dataset("u", data=traj.u)
+        describe_dataset(fh.create_dataset("t", data=traj.t), ["time"], unit="s")
+        describe_dataset(fh.create_dataset("x", data=traj.x), ["time", "state"], columns=names, units=units)
+        describe_dataset(fh.create_dataset("u", data=traj.u), ["time"], unit="V")
         a = fh.attrs
-        a["state_names"] = json.dumps(list(traj.state_names))
-        a["state_units"] = json.dumps([STATE_UNITS.get(s, "controller state") for s in traj.state_names])
-        a["params"] = json.dumps(traj.params.to_dict())
+        a["state_names"] = json.dumps(names)
+        a["state_units"] = json.dumps(units)
+        a["params"] = json.dumps(params)
+        a["params_units"] = json.dumps({k: UNITS.get(k, "-") for k in params})
         a["controller"] = json.dumps(traj.controller.to_dict())
         a["model"] = traj.model
         a["x_pd"] = traj.x_pd
+        a["x_pd_unit"] = "m"
         a["rtol"] = traj.rtol
+        a["rtol_unit"] = "-"
         a["atol"] = np.asarray(traj.atol)
-        a["status"] = traj.status
+        a["atol_columns"] = json.dumps(names)
+        a["atol_units"] = json.dumps(units)
+        a["status"] = str(traj.status)           # the name (a Status member is a str)
         a["message"] = traj.message
         a["stats"] = json.dumps(traj.stats)
         a["t_last"] = traj.t_last
+        a["t_last_unit"] = "s"
+        a["conventions"] = CONVENTIONS
         a["version"] = code_version()
 
 
@@ -289,7 +359,8 @@ def read_trajectory(path) -> dict:
     with h5py.File(path, "r") as fh:
         out = {k: fh[k][()] for k in ("t", "x", "u")}
         for k, v in fh.attrs.items():
-            if k in ("state_names", "state_units", "params", "controller", "stats"):
+            if k in ("state_names", "state_units", "params", "params_units", "controller", "stats", "atol_columns",
+                     "atol_units"):
                 v = json.loads(v)
             out[k] = v
     return out

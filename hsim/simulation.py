@@ -5,6 +5,30 @@ Both run the Rodas5P kernel of :mod:`hsim.ode.rosenbrock` on the models of
 (``prange``), each exactly as ``simulate`` would, so results do not depend on
 the number of threads.
 
+Array shapes (the one convention of hsim, also of :func:`hsim.solve` and the HDF5 files):
+**time-major**, one row per output time, one column per state::
+
+    Trajectory.x    (n_t, n_states)      tr.x[:, 0] is x_p(t); tr.x[-1] the final state
+    Trajectory.u    (n_t,)
+    BatchResult.x   (N, n_t, n_states)   b.x[i, :, 0] is x_p(t) of sample i
+    BatchResult.u   (N, n_t)
+
+scipy's ``solve_ivp`` returns the transpose, ``y`` of shape (n_states, n_t): there
+``sol.y[0]`` is the first state over time, here ``tr.x[0]`` is the state at the first
+time (use ``tr.x.T`` for scipy's layout, ``tr.x[:, 0]`` for x_p). Time-major is what
+numpy (row-major) slicing, ``for row in tr.x``, pandas and the HDF5 files written by
+h5py (C order, datasets ``x`` of shape (n_t, n_states)) use; MATLAB ``h5read`` and
+Julia HDF5.jl show HDF5 arrays with the dimensions reversed, i.e. (n_states, n_t), the
+state-major layout of MATLAB's ``lsim`` / ``ode45`` transposed. See docs/python-api.md.
+
+Status: :attr:`Trajectory.status` is a :class:`hsim.ode.common.Status` (a string
+enumeration: ``tr.status == "success"``); :attr:`BatchResult.status` holds the integer
+codes (``b.statuses`` gives the members, ``b.success`` the mask).
+
+Controllers: ``controller=`` takes anything :func:`hsim.model.controller.as_controller`
+accepts (a :class:`Controller`, a static gain, python-control / scipy.signal systems,
+``(num, den)`` tuples, ...); default the QFT controller of Eq. 53.
+
 Default absolute tolerances (``atol=None``) are ``rtol`` times a scale per state:
 1 mm for x_p, 1 cm/s for v_p, 1e5 Pa for pressures, 1 um for x_v, 1 mm/s for v_v,
 and for each controller state the peak magnitude of its response to a 1 mm
@@ -19,19 +43,18 @@ import functools
 
 import numpy as np
 
+from hsim.metrics import RISE_TIME_LIMITS, SETTLING_TIME_THRESHOLD, control_step_info
 from hsim.model import closed_loop as _m
-from hsim.ode.common import (GUARD_STOP, MAX_RTOL, MAX_STEPS, NONFINITE, NOT_RUN, STATS_FIELDS, STEP_UNDERFLOW, SUCCESS,
-                     validate_rtol)
-from hsim.model.controller import Controller, qft
+from hsim.ode.common import GUARD_STOP, MAX_RTOL, MESSAGES, STATS_FIELDS, SUCCESS, Status, validate_rtol
+from hsim.model.controller import Controller, as_controller, qft
 from hsim.model.params import UNCERTAIN, UNITS, Params, nominal
 from hsim.ode.solve import solve, solve_batch
 
-__all__ = ["simulate", "simulate_batch", "Trajectory", "BatchResult", "default_atol", "STATUS_NAMES",
+__all__ = ["simulate", "simulate_batch", "Trajectory", "BatchResult", "default_atol", "STATUS_NAMES", "Status",
            "validate_samples", "DEFAULT_N_EVAL"]
 
-#: Status codes as names (``Trajectory.status`` / ``BatchResult.status_name``).
-STATUS_NAMES = {SUCCESS: "success", STEP_UNDERFLOW: "step-underflow", MAX_STEPS: "max-steps",
-                GUARD_STOP: "left-stroke", NONFINITE: "nonfinite", NOT_RUN: "not-run"}
+#: Status code -> name (a plain str: ``str(Status.from_code(code))``), for tables and file attributes.
+STATUS_NAMES = {s.code: s.value for s in Status}
 #: Default number of output points on [0, t_end].
 DEFAULT_N_EVAL = 1001
 _PLANT_SCALE = {"x_p": 1e-3, "v_p": 1e-2, "P_1": 1e5, "P_2": 1e5, "P_L": 1e5, "x_v": 1e-6, "v_v": 1e-3}
@@ -43,9 +66,10 @@ def _check_model(model):
         raise ValueError(f"`model` must be one of {sorted(_m.MODELS)}, got {model!r}")
 
 
-def default_atol(model: str, controller: Controller, rtol: float) -> np.ndarray:
+def default_atol(model: str, controller, rtol: float) -> np.ndarray:
     """Absolute tolerance vector: ``rtol`` times the state scales of the module docstring."""
     _check_model(model)
+    controller = as_controller(controller)
     plant = [_PLANT_SCALE[s] for s in _m.PLANT_STATES[model]]
     ctrl = _controller_scales(controller.A.tobytes(), controller.B.tobytes(), controller.order)
     return rtol * np.concatenate([plant, ctrl])
@@ -92,14 +116,15 @@ def _u(x, x_pd, controller, model):
 
 @dataclass
 class Trajectory:
-    """One closed-loop step response.
+    """One closed-loop step response (arrays time-major, see the module docstring).
 
     Attributes
     ----------
-    t : (n,) ndarray                 output times [s]
-    x : (n, n_states) ndarray        states in :attr:`state_names` order (SI)
-    u : (n,) ndarray                 valve voltage u_v [V]
-    status : str                     'success', 'left-stroke', 'step-underflow', 'max-steps', 'nonfinite'
+    t : (n_t,) ndarray               output times [s]
+    x : (n_t, n_states) ndarray      states in :attr:`state_names` order (SI); ``x[:, 0]`` is x_p [m]
+    u : (n_t,) ndarray               valve voltage u_v [V]
+    status : Status                  a string: 'success', 'left-stroke', 'step-underflow', 'max-steps',
+                                     'nonfinite' (``status.code``: the integer code)
     message : str
     stats : dict                     nsteps, nreject, nfev, njev, nlu, clamped_steps
     t_last : float                   time reached [s]
@@ -109,7 +134,7 @@ class Trajectory:
     t: np.ndarray
     x: np.ndarray
     u: np.ndarray
-    status: str
+    status: Status
     message: str
     stats: dict
     t_last: float
@@ -124,12 +149,30 @@ class Trajectory:
 
     @property
     def success(self) -> bool:
-        return self.status == "success"
+        return self.status == Status.SUCCESS
+
+    def step_info(self, SettlingTimeThreshold=SETTLING_TIME_THRESHOLD, RiseTimeLimits=RISE_TIME_LIMITS) -> dict:
+        """Step-response characteristics of x_p against the commanded step x_pd, as python-control names them.
+
+        Keys ``RiseTime`` [s], ``SettlingTime`` [s], ``SettlingMin`` [m], ``SettlingMax`` [m],
+        ``Overshoot`` [%], ``Undershoot`` [%], ``Peak`` [m], ``PeakTime`` [s], ``SteadyStateValue`` [m]
+        (= x_pd), with python-control's definitions on the output samples
+        (:func:`hsim.metrics.control_step_info`; the same numbers as
+        ``control.step_info(tr.x[:, 0], tr.t, None, tr.x_pd)``). A trajectory that did not reach
+        t_end (``not tr.success``) has ``SettlingTime`` NaN: it was not seen to settle.
+        ``SettlingTimeThreshold`` [-] in (0, 1), ``RiseTimeLimits`` [-] with 0 <= lo < hi <= 1.
+        """
+        info = control_step_info(self.t, self.x[:, 0], self.x_pd, SettlingTimeThreshold=SettlingTimeThreshold,
+                                 RiseTimeLimits=RiseTimeLimits)
+        if not self.success:
+            info["SettlingTime"] = float("nan")
+        return info
 
     def to_hdf5(self, path) -> None:
         """Write t, x, u with state names, parameters and tolerances as attributes (atomic)."""
         from hsim.io import write_trajectory
-        write_trajectory(self, path)
+        # h5py writes only an exact str as a string attribute, not a str subclass such as Status
+        write_trajectory(dataclasses.replace(self, status=str(self.status)), path)
 
 
 def _message(code, base_msg, t_last, x_last, t_out, params, model):
@@ -142,7 +185,7 @@ def _message(code, base_msg, t_last, x_last, t_out, params, model):
 
 
 def simulate(params: Params | None = None, x_pd: float = 0.04, t_end: float = 1.0, *, t_eval=None,
-             model: str = "full", rtol: float = 1e-6, atol=None, controller: Controller | None = None,
+             model: str = "full", rtol: float = 1e-6, atol=None, controller=None,
              max_steps: int = 200_000) -> Trajectory:
     """Step response of the closed loop from rest (see :mod:`hsim.model.closed_loop` for the state order).
 
@@ -161,14 +204,21 @@ def simulate(params: Params | None = None, x_pd: float = 0.04, t_end: float = 1.
     rtol, atol :
         Tolerances; ``rtol`` [-] in [100 eps, 0.1) (:data:`hsim.ode.common.MAX_RTOL`), ``atol=None`` uses
         :func:`default_atol`.
-    controller : Controller, optional
-        Default the QFT controller of Eq. 53.
+    controller : optional
+        Anything :func:`hsim.model.controller.as_controller` accepts: a :class:`Controller`, a static
+        gain [V/m], a python-control or scipy.signal SISO system, ``(num, den)``, ...; default the QFT
+        controller of Eq. 53.
+
+    Returns
+    -------
+    Trajectory
+        ``x`` of shape (n_t, n_states) (time-major), ``status`` a :class:`Status`.
     """
     params = nominal() if params is None else params
     if not isinstance(params, Params):
         raise ValueError(f"`params` must be a hsim.model.params.Params, got {type(params).__name__}")
     _check_model(model)
-    controller = qft() if controller is None else controller
+    controller = qft() if controller is None else as_controller(controller)
     x_pd = float(_check_xpd(x_pd, params))
     t_eval = _t_eval(t_end, t_eval)
     rtol = validate_rtol(rtol, upper=MAX_RTOL)
@@ -179,7 +229,7 @@ def simulate(params: Params | None = None, x_pd: float = 0.04, t_end: float = 1.
                 rtol=rtol, atol=atol, guard=guard, max_steps=max_steps, autonomous=True)
     stats = dict(sol.stats, clamped_steps=int(sol.counters[_m.COUNT_CLAMPED]))
     t_out = float(sol.t[-1]) if sol.t.size else None
-    return Trajectory(t=sol.t, x=sol.y, u=_u(sol.y, x_pd, controller, model), status=STATUS_NAMES[sol.status],
+    return Trajectory(t=sol.t, x=sol.y, u=_u(sol.y, x_pd, controller, model), status=Status.from_code(sol.status),
                       message=_message(sol.status, sol.message, sol.t_last, sol.y_last, t_out, params, model),
                       stats=stats, t_last=sol.t_last, x_last=sol.y_last, model=model, x_pd=x_pd, params=params,
                       controller=controller, rtol=float(rtol), atol=np.broadcast_to(np.asarray(atol, float),
@@ -228,14 +278,14 @@ def validate_samples(samples, base: Params) -> tuple[dict[str, np.ndarray], int]
 
 @dataclass
 class BatchResult:
-    """Step responses of N parameter samples.
+    """Step responses of N parameter samples (arrays time-major per sample, see the module docstring).
 
     Attributes
     ----------
-    t : (n,) ndarray                   output times [s]
-    x : (N, n, n_states) ndarray       states; rows after an early stop are NaN (see ``n_out``)
-    u : (N, n) ndarray                 valve voltage [V]
-    status : (N,) int ndarray          codes of :data:`STATUS_NAMES`
+    t : (n_t,) ndarray                 output times [s]
+    x : (N, n_t, n_states) ndarray     states; rows after an early stop are NaN (see ``n_out``)
+    u : (N, n_t) ndarray               valve voltage [V]
+    status : (N,) int ndarray          :class:`Status` codes (``statuses``: the members; ``success``: the mask)
     n_out : (N,) int ndarray           number of valid output rows
     t_last : (N,) ndarray              time reached [s]
     x_last : (N, n_states) ndarray     state at t_last
@@ -266,8 +316,16 @@ class BatchResult:
         return self.status.size
 
     @property
-    def status_name(self) -> np.ndarray:
-        return np.array([STATUS_NAMES[int(s)] for s in self.status])
+    def statuses(self) -> np.ndarray:
+        """(N,) object array of :class:`Status` members (``b.statuses == "success"`` compares names)."""
+        out = np.empty(self.status.size, dtype=object)
+        out[:] = [Status.from_code(c) for c in self.status]
+        return out
+
+    @property
+    def success(self) -> np.ndarray:
+        """(N,) bool: the trajectory reached t_end."""
+        return self.status == SUCCESS
 
     def params(self, i: int) -> Params:
         return dataclasses.replace(self.base, **{k: float(v[i]) for k, v in self.samples.items()})
@@ -276,10 +334,9 @@ class BatchResult:
         """Trajectory ``i`` as a :class:`Trajectory` (valid rows only)."""
         n = int(self.n_out[i])
         code = int(self.status[i])
-        from hsim.ode.common import MESSAGES
         p = self.params(i)
         t_out = float(self.t[n - 1]) if n else None
-        return Trajectory(t=self.t[:n], x=self.x[i, :n], u=self.u[i, :n], status=STATUS_NAMES[code],
+        return Trajectory(t=self.t[:n], x=self.x[i, :n], u=self.u[i, :n], status=Status.from_code(code),
                           message=_message(code, MESSAGES[code], self.t_last[i], self.x_last[i], t_out, p, self.model),
                           stats=dict(zip(self.stats_fields, (int(s) for s in self.stats[i]))),
                           t_last=float(self.t_last[i]), x_last=self.x_last[i], model=self.model,
@@ -297,7 +354,7 @@ def pack_batch(samples: dict, n: int, x_pd: np.ndarray, base: Params, controller
 
 
 def simulate_batch(samples, x_pd, t_end: float = 1.0, *, t_eval=None, model: str = "full", rtol: float = 1e-6,
-                   atol=None, base: Params | None = None, controller: Controller | None = None,
+                   atol=None, base: Params | None = None, controller=None,
                    max_steps: int = 200_000) -> BatchResult:
     """Step responses for N parameter samples, in parallel on all cores.
 
@@ -310,10 +367,15 @@ def simulate_batch(samples, x_pd, t_end: float = 1.0, *, t_eval=None, model: str
     t_end, t_eval, model, rtol, atol, controller : as in :func:`simulate`.
     base : Params, optional
         Default nominal.
+
+    Returns
+    -------
+    BatchResult
+        ``x`` of shape (N, n_t, n_states), ``status`` the (N,) integer :class:`Status` codes.
     """
     base = nominal() if base is None else base
     _check_model(model)
-    controller = qft() if controller is None else controller
+    controller = qft() if controller is None else as_controller(controller)
     samples, n = validate_samples(samples, base)
     x_pd = _check_xpd(x_pd, base)
     if x_pd.ndim == 0:

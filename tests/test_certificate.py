@@ -229,3 +229,26 @@ def test_realistic_certificate_round_trip_and_tamper(tmp_path):
     _tamper(tmp_path / "qft.h5", lambda f: f["vertices"].__setitem__(0, -f["vertices"][0]))
     bad = load(tmp_path / "qft.h5")
     assert bad.status == "unverified" and "stored vertex 0 (rho = 1) differs" in bad.reason
+
+
+def test_case_study_files_describe_only_what_is_known(tmp_path):
+    # case study 1 (Alleyne, Eq. 36): states e1, e2 of another model, a degenerate Ps range (the
+    # supply pressure of the case study): no QFT-loop coordinates are claimed, P(theta) needs no theta
+    cert = _alleyne()
+    path = save(cert, tmp_path / "a.h5")
+    with h5py.File(path, "r") as f:
+        assert {"state_units", "P_units", "x_eq", "A"}.isdisjoint(f.attrs)
+        assert json.loads(f.attrs["ranges_units"]) == {"Ps": "Pa"} and f.attrs["decay_rate_unit"] == "1/s"
+        assert len(json.loads(f["vertices"].attrs["axes"])) == 3
+    back = load(path)
+    assert back.state_units is None and back.P_units is None and back.coverage == 1.0
+    ps = back.box["Ps"][0]
+    assert back.box == {"Ps": (ps, ps)} and back.point() == {"Ps": ps}
+    assert back.P().tobytes() == np.asarray(back.P).tobytes() == np.asarray(cert.P).tobytes()
+    with pytest.raises(ValueError, match=r"theta\[`Ps`\] = .* \[Pa\] is outside the covered range"):
+        back.P(Ps=math.nextafter(ps, math.inf))
+    # a non-degenerate range and no recorded base: the name must be given
+    toy = _cert()
+    assert toy.P(a=1.0).tobytes() == np.eye(2).tobytes() and toy.contains(a=2.0) and not toy.contains(a=2.5)
+    with pytest.raises(ValueError, match=r"theta\[`a`\] \[-\] must be given: the certificate records no base value"):
+        toy.P()

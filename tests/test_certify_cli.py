@@ -127,21 +127,44 @@ def test_other_cases(tmp_path):
 def test_ranges_from_toml(tmp_path):
     toml = tmp_path / "box.toml"
     toml.write_text("[ranges]\nk = [25e3, 35e3]\n")
-    rc, res = run_json(["lmi", "--ranges", toml, "--decay-rate", 0.0, "--x-lim", -0.04, 0.04,
+    rc, res = run_json(["lmi", "--ranges", toml, "--decay-rate", 0.0, "--xp-range", -0.04, 0.04,
                         "--pl-frac", 0.6, "--out", tmp_path / "t.h5"])
     assert rc == 0, res
     assert res["ranges"]["k"] == [25e3, 35e3] and res["ranges"]["m"] == [12.3, 12.3]
+    with h5py.File(tmp_path / "t.h5", "r") as f:        # the region given on the command line is the one used
+        assert json.loads(f.attrs["extra"])["command"]["xp_range"] == [-0.04, 0.04]
+        assert json.loads(f.attrs["recipe"])["region"] == {"xp": [-0.04, 0.04], "pl_frac": 0.6}
+
+
+def test_lmi_ranges_nominal_is_the_frozen_nominal_point(tmp_path):
+    # the one degenerate box of hsim.model.params.nominal(), as in certify roa-design and hsim mc
+    rc, res = run_json(["lmi", "--ranges", "nominal", "--decay-rate", 0.0, "--out", tmp_path / "n.h5"])
+    assert rc == 0 and res["certified"] is True
+    assert res["ranges"] == {"Ps": [17.2e6, 17.2e6], "beta": [689e6, 689e6], "m": [12.3, 12.3], "d": [250.0, 250.0],
+                             "ksp": [28e-6, 28e-6], "k": [30e3, 30e3]}
+
+
+def test_old_region_flag_prints_a_deprecation_note_and_means_the_new_one(tmp_path):
+    argv = ["lmi", "--ranges", "nominal", "--decay-rate", 0.0, "--pl-frac", 0.6]
+    rc, out_new, err = run([*argv, "--xp-range", -0.04, 0.04, "--out", tmp_path / "new.h5", "--json"])
+    assert rc == 0 and err == ""
+    rc, out_old, err = run([*argv, "--x-lim", -0.04, 0.04, "--out", tmp_path / "old.h5", "--json"])
+    assert rc == 0 and err == "note: --x-lim is deprecated and will be removed; use --xp-range\n"
+    with h5py.File(tmp_path / "new.h5", "r") as a, h5py.File(tmp_path / "old.h5", "r") as b:
+        assert a.attrs["recipe"] == b.attrs["recipe"] and np.array_equal(a["P"], b["P"])
 
 
 @pytest.mark.parametrize("argv, field", [
-    (["lmi", "--x-lim", 0.05, -0.05], "--x-lim"),
+    (["lmi", "--xp-range", 0.05, -0.05], "--xp-range"),
     (["lmi", "--preset", "exact"], "--preset"),
     (["lmi", "--pl-frac", 1.2], "--pl-frac"),
     (["lmi", "--case", "haptic", "--pl-frac", 1.2], "--pl-frac"),
     (["lmi", "--case", "alleyne", "--pl-frac", 1.2], "--pl-frac"),
     (["lmi", "--case", "spool"], "--case"),
     (["lmi", "--ranges", "table5"], "--ranges"),
-    (["lmi", "--case", "alleyne", "--x-lim", -0.01, 0.01], "--x-lim"),
+    (["lmi", "--case", "alleyne", "--xp-range", -0.01, 0.01], "--xp-range"),
+    (["lmi", "--case", "haptic", "--xp-range", -0.01, 0.01], "--xp-range"),
+    (["lmi", "--case", "haptic", "--ranges", "table4"], "--ranges"),
     (["lmi", "--case", "qft", "--uncertain-ps", 13e6, 20e6], "--uncertain-ps"),
     (["lmi", "--case", "haptic", "--uncertain-ps", 18e6, 20e6], "--uncertain-ps"),   # excludes the nominal
     (["lmi", "--eps", -1.0], "--eps"),

@@ -404,8 +404,9 @@ def test_simulate_has_the_same_upper_tolerance_bound(rtol, capsys):
     (["--n", "-5"], "`--n` must be an integer >= 0"),
     (["--seed", "-1"], "`--seed` must be an integer >= 0"),
     (["--workers", "-1"], "`--workers` must be an integer >= 0"),
-    (["--cover-budget", "nan"], "`--cover-budget` must be a positive finite time [s]"),
-    (["--cover-budget", "0"], "`--cover-budget` must be a positive finite time [s]"),
+    (["--time-budget", "nan"], "`--time-budget` must be a positive finite time [s], or none (no budget), got 'nan'"),
+    (["--time-budget", "-1"], "`--time-budget` must be a positive finite time [s], or none (no budget), got '-1'"),
+    (["--cover-budget", "nan"], "use --time-budget"),                # the old name: a note, then the same rule
     (["--roa-cover", "table5=0.01"], "--roa-cover takes RANGES=STEP"),
 ])
 def test_reproduce_validates_its_arguments_first(bad, field, tmp_path, capsys):

@@ -24,6 +24,12 @@ ALLOWED = {
     "certify.model": ("certify.model", "certify.exact", "hsim.model", "hsim.io"),
     "certify": ("certify", "hsim.model", "hsim.io", "hsim.parallel"),
     "hsim_certify": ("hsim_certify", "hsim", "certify"),
+    # The explicit exception: `python -m hsim` / `python -m certify` run the application's command
+    # lines, so these two entry points (and only they) may import hsim_certify. They are never
+    # imported by the library (test_entry_points_are_not_imported_by_the_library), so `import hsim`
+    # and `import certify` still load no application code (the subprocess tests below).
+    "hsim.__main__": ("hsim", "hsim_certify.cli.hsim"),
+    "certify.__main__": ("certify", "hsim_certify.cli.certify"),
 }
 
 
@@ -78,6 +84,15 @@ def _imports(mod):
 
 
 GRAPH = {m: _imports(m) for m in MODULES}
+
+
+ENTRY_POINTS = ("hsim.__main__", "certify.__main__")
+
+
+def test_entry_points_are_not_imported_by_the_library():
+    """The exception of ALLOWED stays an exception: no module imports an entry point."""
+    bad = sorted(f"{m} imports {d}" for m, deps in GRAPH.items() for d in deps if d in ENTRY_POINTS)
+    assert all(e in MODULES for e in ENTRY_POINTS) and not bad, bad
 
 
 def _layer(mod):

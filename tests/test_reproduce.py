@@ -1,7 +1,9 @@
-"""The main job end to end (small Monte Carlo): every stage runs and the report states the verdicts."""
+"""The main job end to end (small Monte Carlo): every stage runs and the report states the verdicts; and the
+pieces of the report that need no run (cut cells, the rows of stages that did not complete)."""
 import json
 
 from hsim_certify.cli.hsim import main
+from hsim_certify.reproduce import report, stages
 
 
 def test_reproduce_end_to_end(tmp_path, capsys):
@@ -15,7 +17,7 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     # the Table 3 coverage certificate exists and covers every trajectory
     assert summary["coverage"]["status"] == "certified" and summary["coverage"]["coverage"] == 1.0
     # budgets are counts (the answer does not depend on the machine's speed) and nothing was cut short
-    assert summary["max_boxes"] == 64 and summary["cover_budget_s"] is None
+    assert summary["max_boxes"] == 64 and summary["time_budget_s"] is None
     assert summary["coverage"]["stopped_by"] == "" and summary["coverage"]["scope"]["parameters"] == "constant"
     assert all(r["incomplete"] == "" for r in summary["roa"])
     assert summary["mc_table3"]["verdicts"]["uncertified"] == 0
@@ -26,18 +28,78 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     # the ROA-targeted Table 3 coverage proves its design step exactly; the Fig. 2 steps are not proven
     row = next(r for r in summary["roa"] if r["certificate"].startswith("Table 3 coverage, P(theta) designed"))
     assert row["proof"] and row["max_step_m"] >= 0.005 and not any(row["fig2_steps"].values())
-    report = (out / "report.md").read_text()
-    assert "CONSTANT parameters only" in report and "also hold for time-varying ones" in report
-    assert "incomplete:" not in report
+    # every stage is recorded, and every one completed
+    assert len(summary["stages"]) == 5 + len(summary["roa"])
+    assert all(s["status"] == "complete" and s["why"] == "" for s in summary["stages"])
+    report_md = (out / "report.md").read_text()
+    assert "CONSTANT parameters only" in report_md and "also hold for time-varying ones" in report_md
+    assert "incomplete:" not in report_md and f"All {len(summary['stages'])} stages completed." in report_md
     # the Monte Carlo description is taken from the run (configuration and counts)
     mcc = summary["mc_config"]
     assert mcc == {"rtol": 1e-6, "t_end": 1.0, "n_eval": 1001, "steps": [0.02, 0.03, 0.04], "method": "sobol"}
     assert ("(30 sobol samples + 64 box corners) x steps [0.02, 0.03, 0.04] m, seed 1, full model (Eq. 52), rtol "
-            "1e-06, 1 s, 1001 output points;") in report
-    assert "Fig. 2 steps (20, 30, 40 mm) proven to converge" in report
-    for heading in ("## Verdict", "## Audit of the paper", "## Certificates", "## Coverage of Table 3",
-                    "## Monte Carlo over Table 3", "## Region of attraction", "## Figures"):
-        assert heading in report
-    for f in ("fig2.png", "fig2.pdf", "lyapunov.png", "metrics.png", "samples.png"):
+            "1e-06, 1 s, 1001 output points;") in report_md
+    assert "Fig. 2 steps (20, 30, 40 mm) proven to converge" in report_md
+    for heading in ("## How to read this report", "## Verdict", "## Audit of the paper", "## Certificates",
+                    "## Coverage of Table 3", "## Monte Carlo over Table 3", "## Region of attraction", "## Figures"):
+        assert heading in report_md
+    for f in ("fig2.png", "fig2.pdf", "lyapunov.png", "metrics.png", "samples.png", "roa_nominal.png"):
         assert (out / "figures" / f).stat().st_size > 1000
     assert json.loads((out / "audit" / "audit.json").read_text())
+    # the glossary explains every term the brief names, once, before the verdict
+    glossary = report_md[report_md.index("## How to read this report"):report_md.index("## Verdict")]
+    for term in ("preset physical / paper", "sector bounds", "c*", "PDLF", "coverage", "partial",
+                 "decreasing (vs certified)"):
+        assert glossary.count(f"* **{term}**: ") == 1, term
+    # the coverage is a table of the run's numbers, not a JSON dump
+    cov = summary["coverage"]
+    assert "```" not in report_md and '"lmi_solves"' not in report_md
+    assert "| coverage of Table 3 | value |" in report_md
+    assert f"| LMI solves | {cov['lmi_solves']} |" in report_md and "| certified volume fraction | 1 |" in report_md
+    assert (f"| boxes: certified / refuted / undecided / pending | {cov['counts']['certified']} / 0 / 0 / 0 |"
+            in report_md)
+    # audit cells: a long detail ends at a word with an ellipsis and a link to the full audit
+    findings = json.loads((out / "audit" / "audit.json").read_text())
+    findings = findings["findings"] if isinstance(findings, dict) else findings
+    long_one = next(i for i, f in enumerate(findings, 1) if len(" ".join(f["detail"].split())) > report.CELL_CHARS)
+    cut = report.shorten(findings[long_one - 1]["detail"],
+                         more=f"([full text](audit/audit.md), finding {long_one})")
+    assert f"| {long_one} | " in report_md and cut.replace("|", "\\|") in report_md
+    # the ROA figure of the nominal ROA-designed P is in the report, with the numbers of that row
+    fig = summary["roa_figure"]
+    nominal = next(r for r in summary["roa"] if r["certificate"].startswith("nominal point, P designed"))
+    assert fig["path"] == str(out / "figures" / "roa_nominal.png") and fig["x_pd"] == nominal["max_step_m"]
+    assert "![certified sublevel sets at the nominal point](figures/roa_nominal.png)" in report_md
+    assert fig["n_contradicting"] == 0 and fig["n_certified"] >= 1 and fig["seed"] == 1
+    assert f"largest certified step, {1e3 * nominal['max_step_m']:.2f} mm" in report_md
+
+
+def test_shorten_cuts_at_a_word_boundary():
+    n = report.CELL_CHARS
+    exact = "abcd " * ((n - 5) // 5) + "abcde"           # n characters, the last word "abcde"
+    assert len(exact) == n and report.shorten(exact, more="(link)") == exact          # at the limit: unchanged
+    longer = exact + "f"                                  # one character more: the last word is dropped whole
+    assert report.shorten(longer, more="(link)") == exact[:-len(" abcde")] + " … (link)"
+    assert report.shorten("x" * (n + 1)) == "x" * n + " …"                            # one word: cut inside it
+    assert report.shorten("a  b\n c") == "a b c"                                     # whitespace collapsed
+
+
+def test_verdict_table_names_the_stages_that_did_not_complete():
+    cover = {"incomplete": "incomplete: stopped by its time budget; rerun to resume"}
+    mc = {"n_failed": 2, "n_trajectories": 9, "failed": {"max-steps": 2}}
+    roa = [{"certificate": "Table 4 coverage", "incomplete": ""}]
+    rows = stages.stage_record(cover, mc, None, roa, {})
+    by = {r["stage"]: r for r in rows}
+    assert by["coverage of Table 3"] == {"stage": "coverage of Table 3", "status": "incomplete",
+                                         "why": cover["incomplete"]}
+    assert by["Monte Carlo over Table 3"]["why"] == "2 of 9 trajectories failed to integrate (max-steps 2)"
+    assert by["Monte Carlo over Table 4 against the paper's certificate"]["status"] == "not run"
+    assert by["ROA-targeted coverages"]["status"] == "not run"
+    assert by["region of attraction: Table 4 coverage"]["status"] == "complete"
+    table = report._not_complete({"stages": rows})
+    assert [r[0] for r in table] == ["stage: coverage of Table 3", "stage: Monte Carlo over Table 3",
+                                     "stage: Monte Carlo over Table 4 against the paper's certificate",
+                                     "stage: ROA-targeted coverages"]
+    assert table[0][1:] == ["**incomplete**", cover["incomplete"]]
+    ok = stages.stage_record({"incomplete": ""}, dict(mc, n_failed=0), dict(mc, n_failed=0), roa, {"table4": 0.01})
+    assert all(r["status"] == "complete" for r in ok) and report._not_complete({"stages": ok}) == []

@@ -1,5 +1,6 @@
 """Closed-loop step responses: accuracy against scipy Radau, Eq. 11 vs Eq. 52, guards, batches, bad input."""
 import itertools
+import json
 
 import numba
 import numpy as np
@@ -145,3 +146,95 @@ def test_cli_simulate(tmp_path, capsys):
 def test_bad_input(call, message):
     with pytest.raises(ValueError, match=message):
         call()
+
+
+# ---- step_info against python-control ---------------------------------------------------------------------
+
+import control  # noqa: E402  (python-control, from the `test` extra)
+
+EPS = np.finfo(float).eps
+_TIMES_AND_VALUES = ("RiseTime", "SettlingTime", "SettlingMin", "SettlingMax", "Undershoot", "Peak", "PeakTime",
+                     "SteadyStateValue")
+
+
+@pytest.mark.parametrize("case", [
+    dict(x_pd=0.04), dict(x_pd=0.02, model="reduced"), dict(x_pd=-0.03),
+    dict(x_pd=0.03, params=dict(k=0.0, m=13.7, beta=345e6)),                # Table 3 corner: softest, heaviest
+    dict(x_pd=0.02, num=np.array(QFT_NUM) * 3, t_end=0.5),                  # 3x the QFT gain: oscillatory
+    dict(x_pd=0.02, num=[-1.38e6, 6.9e7]),                                  # zero at s = +50: undershoot
+    dict(x_pd=0.04, thresholds=dict(SettlingTimeThreshold=0.05, RiseTimeLimits=(0.05, 0.95))),
+], ids=["nominal", "reduced", "negative", "corner", "oscillatory", "non-minimum-phase", "thresholds"])
+def test_step_info_equals_python_control(case):
+    """Same samples, same definitions: python-control's step_info of (t, x_p) with final value x_pd.
+
+    Times, extrema, undershoot and the final value are the same floating-point numbers (same sample indices,
+    comparisons that are exact in IEEE arithmetic: sign(y - c) equals the sign of the comparison y >= c).
+    The overshoot is 100 (peak - y_f) / y_f computed in another order (100 (d / y_f) here, (100 d) / y_f
+    there): at most 2 roundings apart, so it agrees to 2 eps relative.
+    """
+    ctrl = Controller.from_tf(case.get("num", QFT_NUM), QFT_DEN)
+    tr = hsim.simulate(nominal().replace(**case.get("params", {})), case["x_pd"], case.get("t_end", 1.0),
+                       model=case.get("model", "full"), controller=ctrl)
+    assert tr.success
+    kw = case.get("thresholds", {})
+    ours = tr.step_info(**kw)
+    ref = control.step_info(tr.x[:, 0], tr.t, None, tr.x_pd, **kw)
+    assert list(ours) == list(ref)
+    for k in _TIMES_AND_VALUES:
+        assert ours[k] == ref[k], k
+    assert ours["Overshoot"] == pytest.approx(ref["Overshoot"], rel=2 * EPS, abs=0)
+    assert ours["SteadyStateValue"] == case["x_pd"] and np.isfinite(ours["SettlingTime"])
+    if "num" in case:                          # the cases exercise overshoot and undershoot (measured: 7.4 %;
+        assert ours["Overshoot"] > 5.0         # 39 % and 4.4 %)
+        assert (ours["Undershoot"] > 1.0) == (case["num"][0] < 0)
+
+
+def test_step_info_where_python_control_cannot():
+    # a step the response never reaches (the run stops at t = 0.05 s, before 90 %): NaN, not IndexError
+    tr = hsim.simulate(None, 0.04, 0.05)
+    info = tr.step_info()
+    assert np.isnan(info["RiseTime"]) and np.isnan(info["SettlingMin"]) and info["Overshoot"] == 0.0
+    with pytest.raises(IndexError):
+        control.step_info(tr.x[:, 0], tr.t, None, tr.x_pd)
+    # a run that stopped early was not seen to settle; the other characteristics are those of its samples
+    bad = hsim.simulate(None, 0.02, 2.0, controller=Controller.from_tf(np.array(QFT_NUM) * 20, QFT_DEN))
+    assert bad.status == "left-stroke"
+    assert np.isnan(bad.step_info()["SettlingTime"]) and bad.step_info()["Peak"] == np.abs(bad.x[:, 0]).max()
+    with pytest.raises(ValueError, match=r"`SettlingTimeThreshold` must lie in \(0, 1\) \[-\], got 1.0"):
+        tr.step_info(SettlingTimeThreshold=1.0)
+
+
+# ---- the conventions: time-major arrays, Status -----------------------------------------------------------
+
+def test_arrays_are_time_major_like_hsim_solve():
+    te = np.linspace(0.0, 0.5, 51)
+    tr = hsim.simulate(None, 0.02, 0.5, t_eval=te)
+    assert tr.x.shape == (51, 9) and tr.u.shape == tr.t.shape == (51,)
+    sol = hsim.solve(*hm.MODELS["full"][:2], hm.initial_state("full", nominal(), 3), (0.0, 0.5), t_eval=te,
+                     p=hm.pack(nominal(), hsim.qft(), 0.02), rtol=1e-6, atol=default_atol("full", hsim.qft(), 1e-6),
+                     guard=hm.MODELS["full"][2], autonomous=True, max_steps=200_000)
+    np.testing.assert_array_equal(sol.y, tr.x)             # (n_t, n): the same layout and the same numbers
+    b = hsim.simulate_batch({"k": [30e3, 40e3]}, 0.02, 0.5, t_eval=te)
+    assert b.x.shape == (2, 51, 9) and b.u.shape == (2, 51)
+    np.testing.assert_array_equal(b.x[0], tr.x)
+
+
+def test_status_is_one_type():
+    from hsim.ode.common import GUARD_STOP, MAX_STEPS, NONFINITE, NOT_RUN, STEP_UNDERFLOW, SUCCESS
+    S = hsim.Status
+    names = {SUCCESS: "success", STEP_UNDERFLOW: "step-underflow", MAX_STEPS: "max-steps", GUARD_STOP: "left-stroke",
+             NONFINITE: "nonfinite", NOT_RUN: "not-run"}      # today's strings, unchanged
+    for code, name in names.items():
+        s = S.from_code(code)
+        assert s == name and str(s) == name and f"{s}" == name and s.code == code and S(name) is s
+        assert json.dumps({s: s}) == json.dumps({name: name}) and s != code
+    with pytest.raises(ValueError, match=r"unknown status code 7"):
+        S.from_code(7)
+    tr = hsim.simulate(None, 0.02, 0.2)
+    assert isinstance(tr.status, S) and tr.status == "success" and tr.success
+    short = hsim.simulate(None, 0.02, 1.0, max_steps=5)
+    assert short.status is S.MAX_STEPS and short.status == "max-steps" and not short.success
+    b = hsim.simulate_batch({"k": [30e3, 40e3]}, 0.02, 0.2)
+    assert b.status.dtype.kind == "i" and b.status.tolist() == [S.SUCCESS.code] * 2
+    assert b.statuses.tolist() == [S.SUCCESS] * 2 and (b.statuses == "success").all() and b.success.all()
+    assert b.trajectory(0).status is S.SUCCESS

@@ -273,3 +273,18 @@ def test_bad_problem():
         solve(lin_rhs, lin_jac, [np.nan], (0.0, 1.0), p=[-1.0])
     with pytest.raises(ValueError, match=r"`t_span` must be finite with t1 > t0 \[s\], got \(1.0, 0.0\)"):
         solve(lin_rhs, lin_jac, [1.0], (1.0, 0.0), p=[-1.0])
+
+
+def test_layout_is_time_major_the_transpose_of_solve_ivp():
+    """hsim.solve's y is (n_t, n) (row k: the state at t[k]); scipy's solve_ivp y is (n, n_t). Both within
+    1e-8 of the exact solution expm(A t) y0 at rtol 1e-10, atol 1e-12 (|y| <= 1)."""
+    from scipy.integrate import solve_ivp
+    A = np.array([[-1.0, 2.0], [-2.0, -1.0]])
+    y0 = np.array([1.0, 0.0])
+    te = np.linspace(0.0, 2.0, 11)
+    s = solve(lin_rhs, lin_jac, y0, (0.0, 2.0), t_eval=te, p=A.ravel(), rtol=1e-10, atol=1e-12, autonomous=True)
+    r = solve_ivp(lambda t, y: A @ y, (0.0, 2.0), y0, t_eval=te, rtol=1e-10, atol=1e-12, method="Radau")
+    exact = np.stack([expm(A * t) @ y0 for t in te])            # (n_t, n)
+    assert s.y.shape == exact.shape == (11, 2) and r.y.shape == (2, 11)
+    np.testing.assert_allclose(s.y, exact, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(r.y.T, exact, rtol=0, atol=1e-8)

@@ -5,10 +5,12 @@
 (:func:`certify.cover.verify._verify_cover`); the layout constants of the datasets
 (:data:`STATUS_CODES`, the witness and info columns) live here, next to the decoder.
 
-Queries: :meth:`CoverCertificate.box_of`, :meth:`~CoverCertificate.P` and
-:meth:`~CoverCertificate.sector_bounds` at one point, :meth:`~CoverCertificate.P_batch` and
-:meth:`~CoverCertificate.sector_batch` for arrays of points (the same operations, bit for bit),
-:meth:`~CoverCertificate.vertices`, :meth:`~CoverCertificate.scope`.
+Queries: the interface of every kind (:class:`certify.claims.ClaimInterface`: ``P(theta)``,
+``point``, ``contains``, ``box``, ``status``, ``coverage``, ``state_units``, ``P_units``),
+:meth:`CoverCertificate.box_of` and :meth:`~CoverCertificate.sector_bounds` at one point,
+:meth:`~CoverCertificate.P_batch` and :meth:`~CoverCertificate.sector_batch` for arrays of points
+(the same operations, bit for bit), :meth:`~CoverCertificate.vertices`, :meth:`~CoverCertificate.scope`.
+The file describes itself (:func:`describe_cover`, docs/file-format.md).
 """
 from __future__ import annotations
 
@@ -23,6 +25,8 @@ from hsim.model import params as _hp
 from hsim.model.params import UNCERTAIN as _NAMES
 
 from certify import pdlf as _pdlf
+from certify.claims import ClaimInterface
+from certify.describe import describe_loop
 from certify.cover.config import CoverConfig
 from certify.model import coords as _coords
 from certify.model.sector import Region
@@ -39,6 +43,56 @@ _INFO_FIELDS = ("n_solves", "solve_seconds", "verify_seconds", "split_dim", "tau
                 "roa_max_step")
 #: Number of ``box_info`` columns of files written before the ROA fields existed (still readable).
 _INFO_FIELDS_V1 = 11
+
+
+#: Unit of each column of ``box_info``.
+_INFO_UNITS = {"n_solves": "-", "solve_seconds": "s", "verify_seconds": "s", "split_dim": "-", "tau": "-",
+               "iterations": "-", "decay_bound": "1/s", "wall_seconds": "s", "min_eig_P": "mixed",
+               "max_lyapunov_eig": "mixed", "eps": "-", "roa_gamma": "-", "roa_max_step": "m"}
+#: Units of the sector variables (witness columns): z1 = sqrt(Ps - Pr) s1 [m^2/s], z2 = beta s2 [Pa/m^3];
+#: the paper preset's g = z1, h = z2.
+_SVAR_UNITS = {"s1": "m^2/(s*Pa^(1/2))", "s2": "1/m^3", "g": "m^2/s", "h": "Pa/m^3"}
+
+
+def describe_cover(cert) -> dict:
+    """Self-description of a coverage file (:attr:`certify.certificate.Kind.describe`): the root
+    attributes of :func:`certify.describe.describe_loop`, the phi coordinates of ``P(theta)``
+    (``phi_coordinates``, ``Pr``), and the axes, columns, units and code names of every dataset."""
+    coords = list(cert.coords)
+    phi_units = [_coords.COORDS[c][1] for c in coords]
+    svars = list(cert.extra["svars"])
+    names, units = list(_NAMES), [_hp.UNITS[n] for n in _NAMES]
+    state = "error state (state_names)"
+    mat = [f"row i: {state}", f"column j: {state}"]
+    root = dict(describe_loop(cert), coverage_unit="-", Pr=float(cert.base.Pr), Pr_unit="Pa",
+                phi_coordinates=[{"name": c, "theta": _coords.COORDS[c][0], "formula": _coords.COORDS[c][2],
+                                  "unit": _coords.COORDS[c][1]} for c in coords],
+                P_formula="P(theta) = P0 + sum_c phi_c(theta) Pk[c] of the first certified box (box order) with "
+                          "lo <= theta <= hi; the terms added one by one in phi_coordinates order, then "
+                          "P = (P + P^T) / 2; phi_c from the formula of phi_coordinates with Pr")
+    witness = names + ["vertex", *svars, "eig_re", "eig_im", "exact", "spectral_abscissa"]
+    witness_units = units + ["-", *(_SVAR_UNITS.get(v, "-") for v in svars), "1/s", "1/s", "-", "1/s"]
+    return {
+        "": root,
+        "box_id": {"axes": ["box", "field"], "columns": ["level", "index"], "units": ["-", "-"]},
+        "box_status": {"axes": ["box"], "names": {str(v): k for k, v in STATUS_CODES.items()}},
+        "box_theta": {"axes": ["box", "parameter (columns)", "bound: 0 lo, 1 hi"], "columns": names,
+                      "units": units, "columns_axis": 1},
+        "box_phi": {"axes": ["box", "phi coordinate (columns)", "bound: 0 lo, 1 hi"], "columns": coords,
+                    "units": phi_units, "columns_axis": 1},
+        "box_P0": {"axes": ["box"] + mat[:1] + [mat[1] + "; unit of [i, j]: P_units[i][j]"]},
+        "box_Pk": {"axes": ["box", "phi coordinate (columns)"] + mat, "columns": coords,
+                   "units": [f"P_units/({u})" for u in phi_units], "columns_axis": 1},
+        "box_Mk": {"axes": ["box", "phi coordinate (columns)"] + mat, "columns": coords,
+                   "units": [f"P_units/(s*({u})^2)" for u in phi_units], "columns_axis": 1},
+        "box_decay": {"axes": ["box"], "unit": "1/s"},
+        "box_merged": {"axes": ["box", "phi coordinate (columns)"], "columns": coords, "units": ["-"] * len(coords),
+                       "names": {"-1": "none", **{str(k): v for k, v in enumerate(svars)}}},
+        "box_witness": {"axes": ["box", "field (columns)"], "columns": witness, "units": witness_units},
+        "box_info": {"axes": ["box", "field (columns)"], "columns": list(_INFO_FIELDS),
+                     "units": [_INFO_UNITS[f] for f in _INFO_FIELDS]},
+        "model_terms": {"axes": ["monomial (extra.monomials)", "row", "column"]},
+    }
 
 
 class CoverBox:
@@ -108,17 +162,20 @@ def _box_volume(theta, root) -> float:
 
 
 @dataclass(eq=False)
-class CoverCertificate:
+class CoverCertificate(ClaimInterface):
     """A ``pdlf-cover`` certificate (what :func:`certify.load` returns for this kind).
 
     The dataclass fields are the stored datasets (``box_*``, ``model_terms``) and the
     common certificate attributes (``kind``, ``status``, ``ranges``, ``sector``,
     ``preset``, ``reason``, ``extra``, ``decay_rate`` = the smallest certified decay rate,
-    ...). Derived attributes:
+    ...). The interface every kind shares (:class:`certify.claims.ClaimInterface`):
+    ``P(theta)``, ``point``, ``contains``, ``box``, ``status``, ``coverage``, ``state_units``,
+    ``P_units``. Derived attributes:
 
     coverage : float
         Fraction of the volume of ``ranges`` (over its non-degenerate sides) covered by
-        boxes that passed exact re-verification (0 until verified).
+        boxes that passed exact re-verification; 0.0 until verified and whenever the file proves
+        nothing (status other than ``certified`` / ``partial``).
     boxes : list of CoverBox
         The leaves of the tree (certified, refuted, undecided, pending, unverified).
     nodes : list of CoverBox
@@ -179,7 +236,7 @@ class CoverCertificate:
         self.coords = tuple(ex["coords"])
         self.ranges = {k: (float(v[0]), float(v[1])) for k, v in self.ranges.items()}
         self.coverage_claimed = float(ex.get("coverage", float("nan")) or 0.0)
-        self.coverage = 0.0
+        self._volume = 0.0          # exact volume fraction of the re-verified boxes (set by the verifier)
         self._base = None
         self._build_nodes()
 
@@ -274,19 +331,24 @@ class CoverCertificate:
                                   if math.isfinite(v)))
         return c
 
+    # -- the common interface (ClaimInterface) ------------------------------
+    @property
+    def box(self) -> dict:
+        """``name -> (lo, hi)`` [SI] in :data:`hsim.model.params.UNCERTAIN` order: the box the file covers."""
+        return {n: self.ranges[n] for n in _NAMES}
+
+    @property
+    def coverage(self) -> float:
+        """Exactly verified volume fraction of :attr:`box`; 0.0 when nothing is proven."""
+        return self._volume if self.verified and self.status in ("certified", "partial") else 0.0
+
+    def _proven_at(self, th) -> bool:
+        b = self.box_of(th)
+        return self.coverage > 0.0 and b is not None and b.status == "certified"
+
     # -- queries ------------------------------------------------------------
     def _theta(self, theta: Mapping) -> dict:
-        base = self.base
-        out = {}
-        for n in _NAMES:
-            if n in theta:
-                out[n] = _coords.theta_float(n, theta[n])
-            else:
-                out[n] = float(getattr(base, n))
-        extra = set(theta) - set(_NAMES)
-        if extra:
-            raise ValueError(f"unknown parameter(s) {sorted(extra)}; expected names of {_NAMES}")
-        return out
+        return self._theta_of(theta, {})
 
     def _theta_arrays(self, theta: Mapping) -> dict:
         """theta as float64 arrays of one 1-D shape; missing names at their base value (ValueError naming
@@ -316,25 +378,22 @@ class CoverCertificate:
         cert = [b for b in hits if b.status == "certified"]
         return cert[0] if cert else hits[0]
 
-    def P(self, theta: Mapping) -> np.ndarray:
-        """Lyapunov matrix ``P(theta)`` (8 x 8, SI error coordinates) of the certified box containing theta.
+    def P(self, theta: Mapping | None = None, /, **kw) -> np.ndarray:
+        """Lyapunov matrix ``P(theta)`` (8 x 8, SI error coordinates, ``P_units``) of the certified box
+        containing theta; ``theta`` a mapping or keywords (``cert.P(beta=700e6, m=12.0)``).
 
-        ``P = P0 + sum_c phi_c(theta) Pk[c]`` (:func:`certify.model.coords.phi`), symmetrized; the
-        same operations as :meth:`P_batch`. Names missing from theta take their base value.
+        ``P = P0 + sum_c phi_c(theta) Pk[c]`` (:func:`certify.model.coords.phi`, terms in
+        :attr:`coords` order), then ``(P + P^T) / 2``; the same operations as :meth:`P_batch`. Names
+        missing from theta take their base value.
 
         Raises
         ------
         ValueError
-            theta outside the covered box (the message names the parameter and its
-            range), in a box that is not certified (refuted / undecided / pending /
+            theta outside the covered box (the message names the parameter, its value, its
+            unit and the box), in a box that is not certified (refuted / undecided / pending /
             unverified), or the certificate was not verified.
         """
-        th = self._theta(theta)
-        for n in _NAMES:
-            lo, hi = self.ranges[n]
-            if not lo <= th[n] <= hi:
-                raise ValueError(f"theta[`{n}`] = {th[n]!r} [{_hp.UNITS[n]}] is outside the covered range "
-                                 f"[{lo!r}, {hi!r}]")
+        th = self.point(theta, **kw)
         b = self.box_of(th)
         if b is None or b.status != "certified":
             st = "no box" if b is None else f"box {b.id} is {b.status}"

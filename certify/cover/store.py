@@ -3,7 +3,10 @@ of a run (:func:`_pack` to a :class:`~certify.cover.certificate.CoverCertificate
 back for resuming).
 
 Datasets ``box_*`` and ``model_terms`` (docs/pdlf.md Sec. 6); attributes ``coverage``, ``complete``,
-``config_key`` plus the common certificate attributes of :mod:`certify.certificate`.
+``config_key`` plus the common certificate attributes of :mod:`certify.certificate` and the
+self-description of :func:`certify.cover.certificate.describe_cover` (``phi_coordinates``, ``Pr``,
+``state_units``, ``P_units``, and the ``axes`` / ``columns`` / ``units`` / ``names`` of every dataset;
+docs/file-format.md).
 """
 from __future__ import annotations
 
@@ -21,7 +24,6 @@ from certify.cover.certificate import (_INFO_FIELDS, _WITNESS_LEN, KIND, STATUS_
                                        _box_volume_exact)
 from certify.cover.config import CoverConfig
 from certify.cover.verify import COVER
-from certify.model import coords as _coords
 
 __all__ = ["write_cover", "load_cover", "ConfigMismatch"]
 
@@ -79,9 +81,6 @@ def _pack(cfg: CoverConfig, model, nodes: list, meta: dict) -> CoverCertificate:
     counts = {s: sum(1 for nd in nodes if nd.get("status", "pending") == s) for s in STATUS_CODES}
     extra = {"config_key": cfg.key(), "coords": list(model.coords),
              "svars": list(model.svars), "monomials": [list(m) for m in model.terms],
-             "coordinates": {c: {"theta": _coords.COORDS[c][0], "unit": _coords.COORDS[c][1],
-                                 "definition": _coords.COORDS[c][2]} for c in model.coords},
-             "P_formula": "P(theta) = P0 + sum_k phi_k(theta) Pk[k]",
              "coverage": float(vol_cert), "counts": counts,
              "lmi_solves": int(sum((nd.get("info") or {}).get("n_solves", 0) for nd in nodes)), **meta}
     sector = model.sector.to_dict()

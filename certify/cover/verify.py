@@ -19,7 +19,7 @@ from hsim.model.params import UNCERTAIN as _NAMES
 from certify import pdlf as _pdlf
 from certify.exact.linalg import hurwitz_exact
 from certify.certificate import Kind
-from certify.cover.certificate import KIND, CoverCertificate, _box_volume_exact
+from certify.cover.certificate import KIND, CoverCertificate, _box_volume_exact, describe_cover
 from certify.cover.target import _roa_bound
 from certify.model import coords as _coords
 
@@ -140,7 +140,7 @@ def _verify_cover(cert: CoverCertificate):
                 overlap = True
                 break
     exact_cov = Fraction(0) if overlap else sum((_box_volume_exact(b.bounds, root) for b in cert_boxes), Fraction(0))
-    cert.coverage = float(exact_cov)
+    cert._volume = float(exact_cov)
     cert.verified = True
     if fails:
         return result(False, "; ".join(fails[:3]) + (f" (+{len(fails) - 3} more)" if len(fails) > 3 else ""))
@@ -150,11 +150,11 @@ def _verify_cover(cert: CoverCertificate):
     if not complete:
         c = {st: sum(1 for b in cert.boxes if b.status == st)
              for st in ("certified", "refuted", "undecided", "pending")}
-        cert.reason = (f"partial: exactly verified boxes cover a volume fraction {float(cert.coverage):.6g} of the "
+        cert.reason = (f"partial: exactly verified boxes cover a volume fraction {float(exact_cov):.6g} of the "
                        f"ranges ({c['certified']} certified, {c['refuted']} refuted, {c['undecided']} undecided, "
                        f"{c['pending']} pending); the claim holds for theta in the certified boxes only")
     return result(True, "", complete)
 
 
 #: The coverage certificate kind (``certify.kinds.KINDS``).
-COVER = Kind(KIND, CoverCertificate._DATASETS, _verify_cover, CoverCertificate)
+COVER = Kind(KIND, CoverCertificate._DATASETS, _verify_cover, CoverCertificate, describe_cover)

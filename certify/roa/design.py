@@ -139,8 +139,7 @@ class RoaDesign:
 
 def nominal_ranges(base=None) -> dict:
     """The frozen nominal point as a degenerate box name -> (v, v) (SI)."""
-    base = _hp.nominal() if base is None else base
-    return {n: (getattr(base, n), getattr(base, n)) for n in _hp.UNCERTAIN}
+    return _hp.ranges("nominal", base=base)
 
 
 def relative_box(rel: float, base=None) -> dict:

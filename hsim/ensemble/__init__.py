@@ -13,7 +13,11 @@ Certificates come from the caller as an object with ``check_loop``, ``describe``
 ``lookup`` (:mod:`~hsim.ensemble.certificates`); hsim never reads certificate files.
 The application passes :class:`certify.lookup.CertificateSet`. Without certificates
 any proper controller can be simulated (every trajectory is ``uncertified``).
+
+:func:`monte_carlo` (also ``hsim.monte_carlo``) is the one-call Python entry: it builds the
+:class:`MCConfig`, runs it and returns a :class:`MonteCarloResult`.
 """
+from hsim.ensemble.api import MonteCarloResult, monte_carlo
 from hsim.ensemble.config import STEPS, MCConfig
 from hsim.ensemble.design import box_corners, design, sample
 from hsim.ensemble.envelope import Envelope
@@ -23,6 +27,6 @@ from hsim.ensemble.kernel import (METRIC_INDEX, METRICS, V_DECREASING, V_FAILED,
                                   VERDICTS, simulate_checked)
 from hsim.ensemble.runner import run
 
-__all__ = ["MCConfig", "run", "load_results", "simulate_checked", "falsify", "sample", "box_corners", "design",
+__all__ = ["monte_carlo", "MonteCarloResult", "MCConfig", "run", "load_results", "simulate_checked", "falsify", "sample", "box_corners", "design",
            "Envelope", "VERDICTS", "METRICS", "METRIC_INDEX", "STEPS", "fingerprint",
            "V_DECREASING", "V_LEFT", "V_UNCERT", "V_VIOLATION", "V_FAILED"]

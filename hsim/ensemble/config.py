@@ -9,8 +9,8 @@ import numpy as np
 
 from hsim.ensemble.design import METHODS
 from hsim.ensemble.envelope import Envelope
-from hsim.model.controller import Controller, qft
-from hsim.model.params import UNCERTAIN, UNITS, Params, nominal
+from hsim.model.controller import Controller, as_controller, load_controller, qft
+from hsim.model.params import UNCERTAIN, UNITS, Params, load_config, nominal
 from hsim.ode.common import MAX_RTOL, validate_rtol
 
 __all__ = ["MCConfig", "STEPS"]
@@ -28,8 +28,12 @@ class MCConfig:
     points; ``rtol`` [-] in [100 eps, 0.1) as for :func:`hsim.simulate`; ``chunk``
     trajectories per chunk; ``store`` random samples (besides the corners) whose
     decimated trajectories (every ``decimate``-th point) are kept; ``controller``
-    the loop's controller (default Eq. 53); ``max_steps`` the integrator's step
-    limit per trajectory.
+    the loop's controller (default Eq. 53; anything
+    :func:`hsim.model.controller.as_controller` accepts, stored as a :class:`Controller`:
+    a static gain, python-control / scipy.signal systems, ``(num, den)``, ...; with
+    certificates it must be the 3-state controller they record); ``max_steps`` the
+    integrator's step limit per trajectory. :meth:`from_toml` reads ``ranges``, ``base``
+    and ``controller`` from a run configuration.
 
     ``ranges`` maps every name of :data:`hsim.model.params.UNCERTAIN` to ``(lo, hi)`` [SI]; a
     degenerate side (``lo == hi``) is a fixed parameter and must equal its value
@@ -63,8 +67,7 @@ class MCConfig:
             raise ValueError(f"`model` must be 'full' or 'reduced', got {self.model!r}")
         if not isinstance(self.base, Params):
             raise ValueError(f"`base` must be a hsim.model.params.Params, got {type(self.base).__name__}")
-        if not isinstance(self.controller, Controller):
-            raise ValueError(f"`controller` must be a hsim.model.controller.Controller, got {type(self.controller).__name__}")
+        object.__setattr__(self, "controller", qft() if self.controller is None else as_controller(self.controller))
         if self.base.alpha != 1.0:
             raise ValueError(f"the Lyapunov check needs a double-rod actuator: `alpha` must be 1 [-], got {self.base.alpha!r}")
         for name, rule in (("n", 0), ("seed", 0), ("chunk", 1), ("n_eval", 2), ("decimate", 1), ("store", 0),
@@ -126,6 +129,30 @@ class MCConfig:
         d["steps"] = tuple(d["steps"])
         d["envelope"] = Envelope.from_dict(d["envelope"])
         d["base"] = Params(**d["base"])
-        c = d["controller"]
-        d["controller"] = Controller.from_ss(c["A"], c["B"], c["C"], c["D"], name=c.get("name", "controller"))
+        d["controller"] = as_controller(d["controller"])
         return cls(**d)
+
+    @classmethod
+    def from_toml(cls, path, **fields) -> "MCConfig":
+        """The configuration of a run configuration file (TOML) and ``fields`` (any other field of the class).
+
+        ``[params]`` gives ``base``, ``[ranges]`` (required) ``ranges`` (names it omits are fixed
+        at the base value), ``[controller]`` (optional; ``num``/``den`` in descending powers of s
+        [V/m], ``A``/``B``/``C``/``D`` or ``gain``, :func:`hsim.model.controller.load_controller`)
+        the controller, and ``range_spec`` records the path. ``ranges``, ``base`` and
+        ``range_spec`` cannot be given in ``fields``; ``controller`` only if the file has no
+        ``[controller]`` table (else ``ValueError``: one source for the loop).
+        """
+        for k in ("ranges", "base", "range_spec"):
+            if k in fields:
+                raise ValueError(f"`{k}` comes from the run configuration {str(path)!r}; do not pass it as well")
+        base, box = load_config(path, allow_controller=True)
+        if box is None:
+            raise ValueError(f"{path}: no [ranges] table; a Monte Carlo run needs the uncertain ranges")
+        ctrl = load_controller(path)
+        if ctrl is not None:
+            if fields.get("controller") is not None:
+                raise ValueError(f"the controller is given twice: by `controller=` and by the [controller] table of "
+                                 f"{str(path)!r}; give one")
+            fields["controller"] = ctrl
+        return cls(ranges=box, base=base, range_spec=str(path), **fields)

@@ -9,7 +9,7 @@ from hsim.ensemble.certificates import as_certificates, kernel_arrays
 from hsim.ensemble.design import sample
 from hsim.lyapunov import MODEL_FULL, MODEL_REDUCED, lyapunov_point, region_exit, row_magnitudes, vdot_tolerance
 from hsim.model import closed_loop as _m
-from hsim.model.controller import Controller, qft
+from hsim.model.controller import Controller, as_controller, qft
 from hsim.model.params import UNCERTAIN, Params, nominal
 
 __all__ = ["falsify"]
@@ -37,7 +37,7 @@ def falsify(certificates, box, n: int, *, seed: int, model: str = "reduced", bas
     if model not in ("full", "reduced"):
         raise ValueError(f"`model` must be 'full' or 'reduced', got {model!r}")
     base = nominal() if base is None else base
-    controller = qft() if controller is None else controller
+    controller = qft() if controller is None else as_controller(controller)
     certificates = as_certificates(certificates)
     certificates.check_loop(base, controller)
     rng = np.random.default_rng(int(seed))

@@ -17,9 +17,13 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from hsim.ensemble.kernel import METRIC_INDEX, METRICS, VERDICTS, integration_failed
-from hsim.io import atomic_h5, code_version, write_text_atomic
+from hsim.ensemble.kernel import COUNTERS, DECIMATED, METRIC_INDEX, METRICS, VERDICTS, integration_failed
+from hsim.io import CONTROLLER_STATE_UNIT, CONVENTIONS, atomic_h5, code_version, describe_dataset, write_text_atomic
 from hsim.lyapunov import EXIT_NAMES
+from hsim.model.closed_loop import STATE_UNITS, state_names
+from hsim.model.params import UNCERTAIN, UNITS
+from hsim.ode.common import STATS_FIELDS
+from hsim.simulation import STATUS_NAMES, default_atol
 
 __all__ = ["fingerprint", "load_results"]
 
@@ -27,6 +31,8 @@ __all__ = ["fingerprint", "load_results"]
 PER_TRAJ = ("status", "n_out", "t_last", "stats", "counters", "metrics", "verdict", "exit_time", "exit_code",
             "cert_id")
 _ENV = METRIC_INDEX["in_envelope"]
+#: Codes of the result's ``kind`` dataset (:class:`hsim.ensemble.design.Design`).
+KIND_NAMES = {0: "corner", 1: "random"}
 
 
 def fingerprint(meta: dict) -> str:
@@ -143,7 +149,6 @@ def write_chunk(path: Path, i: int, a: int, b: int, res: dict, fp: str) -> None:
 
 def summary(verdict, status, in_envelope, n_traj, seconds) -> dict:
     """Verdict and status counts; ``n_failed`` / ``failed`` count the integration failures by status."""
-    from hsim.simulation import STATUS_NAMES
     counts = {name: int(np.sum(verdict == i)) for i, name in enumerate(VERDICTS)}
     st = {STATUS_NAMES[int(s)]: int(c) for s, c in zip(*np.unique(status, return_counts=True))}
     bad = integration_failed(status)
@@ -196,9 +201,8 @@ def consolidate(cfg, des, out_dir, final, nchunks, meta, n_done_now, seconds) ->
                 stored_idx.append(ch["stored_index"][()])
         fh.create_dataset("traj_index", data=np.concatenate(stored_idx) if stored_idx else np.zeros(0, int))
         fh.create_dataset("traj_t", data=np.linspace(0, cfg.t_end, cfg.n_eval)[::cfg.decimate])
-        fh["metrics"].attrs["names"] = json.dumps([m.name for m in METRICS])
-        fh["metrics"].attrs["units"] = json.dumps([m.unit for m in METRICS])
-        fh["traj"].attrs["columns"] = json.dumps(["x_p [m]", "u_v [V]", "V"])
+        fh["metrics"].attrs["names"] = json.dumps([m.name for m in METRICS])   # = columns; read by load_results
+        describe_result(fh, cfg, meta)
         out = summary(verdict, status, env, M, 0.0)
         out.update({"n": cfg.n, "n_trajectories": M, "seed": cfg.seed, "method": cfg.method,
                     "ranges": cfg.range_spec, "seconds_this_run": seconds,
@@ -212,6 +216,42 @@ def consolidate(cfg, des, out_dir, final, nchunks, meta, n_done_now, seconds) ->
         fh.attrs["version"] = code_version()
     out["out"] = str(final)
     return out
+
+
+def describe_result(fh, cfg, meta) -> None:
+    """Label every dataset of a consolidated result (:func:`hsim.io.describe_dataset`) and record the
+    tolerances; attributes only: no value and no fingerprint changes."""
+    T, S = ["trajectory"], ["stored"]
+    g = fh["samples"]
+    cols = [k for k in UNCERTAIN if k in g]          # the project's order of the uncertain parameters
+    g.attrs["columns"] = json.dumps(cols)
+    g.attrs["units"] = json.dumps([UNITS[k] for k in cols])
+    for k in cols:
+        describe_dataset(g[k], T, unit=UNITS[k])
+    certs = {i: (c.get("path") if isinstance(c, dict) else None) or f"certificate {i}"
+             for i, c in enumerate(meta["certificates"])}
+    for name, axes, kw in (
+            ("x_pd", T, {"unit": "m"}), ("kind", T, {"names": KIND_NAMES}), ("sample_id", T, {"unit": "-"}),
+            ("status", T, {"names": STATUS_NAMES}), ("n_out", T, {"unit": "-"}), ("t_last", T, {"unit": "s"}),
+            ("verdict", T, {"names": dict(enumerate(VERDICTS))}), ("exit_time", T, {"unit": "s"}),
+            ("exit_code", T, {"names": dict(enumerate(EXIT_NAMES))}), ("cert_id", T, {"names": {-1: "none", **certs}}),
+            ("stats", T + ["stat"], {"columns": STATS_FIELDS, "units": ["-"] * len(STATS_FIELDS)}),
+            ("counters", T + ["counter"], {"columns": COUNTERS, "units": ["-"] * len(COUNTERS)}),
+            ("metrics", T + ["metric"], {"columns": [m.name for m in METRICS], "units": [m.unit for m in METRICS]}),
+            ("traj", S + ["time", "quantity"], {"columns": [c.name for c in DECIMATED],
+                                                "units": [c.unit for c in DECIMATED]}),
+            ("traj_index", S, {"unit": "-"}), ("traj_t", ["time"], {"unit": "s"})):
+        describe_dataset(fh[name], axes, **kw)
+    fh["metrics"].attrs["descriptions"] = json.dumps([m.description for m in METRICS])
+    fh["traj"].attrs["descriptions"] = json.dumps([c.description for c in DECIMATED])
+    names = state_names(cfg.model, cfg.controller.order)
+    a = fh.attrs
+    a["rtol"] = cfg.rtol
+    a["rtol_unit"] = "-"
+    a["atol"] = default_atol(cfg.model, cfg.controller, cfg.rtol)     # as the kernel's (simulate_resolved)
+    a["atol_columns"] = json.dumps(list(names))
+    a["atol_units"] = json.dumps([STATE_UNITS.get(s, CONTROLLER_STATE_UNIT) for s in names])
+    a["conventions"] = CONVENTIONS
 
 
 def load_results(path) -> dict:

@@ -36,13 +36,14 @@ from hsim.lyapunov import (MODEL_FULL, MODEL_REDUCED, lyapunov_point, region_exi
                            vdot_tolerance)
 from hsim.metrics import RISE_TIME_LIMITS, SETTLING_TIME_THRESHOLD, step_metrics
 from hsim.model import closed_loop as _m
-from hsim.model.controller import Controller, qft
+from hsim.model.controller import Controller, as_controller, qft
 from hsim.model.params import Params, nominal
 from hsim.ode.common import GUARD_STOP, MAX_RTOL, NOT_RUN, STATS_FIELDS, SUCCESS, validate_rtol
 from hsim.ode.rosenbrock import GUARD_T, JAC_T, RHS_T, integrate
 from hsim.simulation import default_atol, pack_batch, validate_samples
 
-__all__ = ["simulate_checked", "simulate_resolved", "VERDICTS", "METRICS", "METRIC_INDEX", "Metric",
+__all__ = ["simulate_checked", "simulate_resolved", "VERDICTS", "METRICS", "METRIC_INDEX", "Metric", "DECIMATED",
+           "COUNTERS",
            "integration_failed", "V_DECREASING", "V_LEFT", "V_UNCERT", "V_VIOLATION", "V_FAILED"]
 
 VERDICTS = ("decreasing", "left-region", "uncertified", "violation", "failed")
@@ -50,7 +51,7 @@ V_DECREASING, V_LEFT, V_UNCERT, V_VIOLATION, V_FAILED = range(5)
 
 
 class Metric(NamedTuple):
-    """One column of the kernel's ``metrics`` array."""
+    """One column of a kernel output table (``metrics``, decimated rows): name, SI unit, description."""
 
     name: str
     unit: str
@@ -67,14 +68,22 @@ METRICS = (
     Metric("max_xv", "m", "max |x_v|"),
     Metric("peak_u", "V", "max |u_v|"),
     Metric("sum_pressure_drift", "-", "max |P_1 + P_2 - P_s - P_r| / (P_s - P_r) (full model; NaN: reduced)"),
-    Metric("V0", "V-units", "V at t = 0"),
-    Metric("V_end", "V-units", "V at the last output point"),
+    Metric("V0", "-", "V = e^T P e at t = 0 (dimensionless: P[i, j] in 1/(unit_i unit_j), Eq. 64)"),
+    Metric("V_end", "-", "V at the last output point"),
     Metric("min_decay_observed", "1/s", "min -Vdot / (2 V) over the points inside the region"),
     Metric("n_region_points", "-", "output points inside the validity region"),
     Metric("n_vdot_violations", "-", "points inside the region where Vdot exceeds its rounding bound"),
     Metric("n_v_increases", "-", "rises of V between points inside the region beyond the integration allowance"),
     Metric("in_envelope", "-", "1 if x_p / x_pd stayed inside the envelope, else 0"),
 )
+#: The columns of a decimated trajectory row (``dec``; ``traj`` of a result file), in order.
+DECIMATED = (
+    Metric("x_p", "m", "piston position"),
+    Metric("u_v", "V", "valve voltage"),
+    Metric("V", "-", "V = e^T P e of the certificate that applies (NaN: none)"),
+)
+#: Columns of the guard's ``counters`` (:data:`hsim.model.closed_loop.COUNT_CLAMPED`; the other slots unused).
+COUNTERS = tuple("clamped_steps" if i == _m.COUNT_CLAMPED else f"unused_{i}" for i in range(4))
 #: Metric name -> column of ``metrics``.
 METRIC_INDEX = {m.name: i for i, m in enumerate(METRICS)}
 # columns written by the kernel (module globals are compile-time constants for numba)
@@ -278,9 +287,7 @@ def simulate_checked(samples, x_pd, *, certificates=None, t_end=1.0, n_eval=1001
     left the validity region first.
     """
     base = nominal() if base is None else base
-    controller = qft() if controller is None else controller
-    if not isinstance(controller, Controller):
-        raise ValueError(f"`controller` must be a hsim.model.controller.Controller, got {type(controller).__name__}")
+    controller = qft() if controller is None else as_controller(controller)
     certificates = as_certificates(certificates)
     certificates.check_loop(base, controller)
     rtol = validate_rtol(rtol, upper=MAX_RTOL)
@@ -311,9 +318,9 @@ def simulate_resolved(samples, n, x_pd, cert_arrays, *, t_end, n_eval, rtol, mod
     n_dec = (int(n_eval) - 1) // int(decimate) + 1
     out = {
         "status": np.full(n, NOT_RUN, dtype=np.int64), "n_out": np.zeros(n, dtype=np.int64), "t_last": np.zeros(n),
-        "stats": np.zeros((n, len(STATS_FIELDS)), dtype=np.int64), "counters": np.zeros((n, 4), dtype=np.int64),
+        "stats": np.zeros((n, len(STATS_FIELDS)), dtype=np.int64), "counters": np.zeros((n, len(COUNTERS)), dtype=np.int64),
         "metrics": np.zeros((n, len(METRICS))), "verdict": np.zeros(n, dtype=np.int64), "exit_time": np.zeros(n),
-        "exit_code": np.zeros(n, dtype=np.int64), "dec": np.full((n, n_dec, 3), np.nan),  # NaN after an early stop
+        "exit_code": np.zeros(n, dtype=np.int64), "dec": np.full((n, n_dec, len(DECIMATED)), np.nan),  # NaN after an early stop
     }
     _mc_kernel(rhs, jac, guard, MODEL_FULL if model == "full" else MODEL_REDUCED, Y0, P, t_eval, float(rtol), atol,
                int(max_steps), Pm, cid, sect, env_lo, env_hi, int(decimate), out["status"], out["n_out"],

@@ -12,7 +12,9 @@ Uncertainty sets map each name of :data:`UNCERTAIN` to a closed interval
 ``(lo, hi)``. Named sets: ``table3`` (the QFT design ranges, Table 3) and
 ``table4`` (the ranges the paper certified, Table 4). A TOML file with a
 ``[ranges]`` table is accepted wherever a named set is; names it omits are fixed
-at the base value (its ``[params]`` table over the nominal point).
+at the base value (its ``[params]`` table over the nominal point). Its optional
+``[controller]`` table (``num``/``den``, ``A``/``B``/``C``/``D`` or ``gain``) is read by
+:func:`hsim.model.controller.load_controller`.
 """
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ from pathlib import Path
 
 __all__ = [
     "Params", "nominal", "ranges", "UNCERTAIN", "UNITS", "RANGE_SETS",
-    "load_config", "parse_overrides", "apply_overrides", "range_box_volume_fraction",
+    "load_config", "read_toml", "parse_overrides", "apply_overrides", "range_box_volume_fraction",
     "AlleyneParams", "HapticParams", "CASE1", "CASE2",
 ]
 
@@ -195,8 +197,8 @@ def ranges(spec="table3", *, base: Params | None = None) -> dict[str, tuple[floa
     Parameters
     ----------
     spec : str, path or mapping
-        ``"table3"``, ``"table4"``, a TOML file with a ``[ranges]`` table, or a
-        mapping name -> (lo, hi). Names not given are fixed at ``base`` (for a TOML
+        ``"table3"``, ``"table4"``, ``"nominal"`` (the degenerate box at ``base``: every
+        range ``(v, v)``), a TOML file with a ``[ranges]`` table, or a mapping name -> (lo, hi). Names not given are fixed at ``base`` (for a TOML
         file: its ``[params]`` over the nominal point).
     base : Params, optional
         Point that fixes the omitted names; default nominal.
@@ -212,13 +214,15 @@ def ranges(spec="table3", *, base: Params | None = None) -> dict[str, tuple[floa
         return _ranges_from_mapping(spec, base)
     if isinstance(spec, str) and spec in RANGE_SETS:
         return dict(RANGE_SETS[spec])
+    if isinstance(spec, str) and spec == "nominal":
+        return {n: (getattr(base, n), getattr(base, n)) for n in UNCERTAIN}
     path = Path(spec)
     if path.suffix == ".toml" or path.exists():
-        params, box = load_config(path)
+        params, box = load_config(path, allow_controller=True)   # the box does not depend on the controller
         if box is None:
             raise ValueError(f"{path}: no [ranges] table")
         return box
-    raise ValueError(f"unknown range set {spec!r}; expected 'table3', 'table4' or a TOML file with a [ranges] table")
+    raise ValueError(f"unknown range set {spec!r}; expected 'table3', 'table4', 'nominal' or a TOML file with a [ranges] table")
 
 
 def range_box_volume_fraction(inner: Mapping, outer: Mapping) -> float:
@@ -262,23 +266,37 @@ def parse_overrides(items) -> dict[str, float]:
     return out
 
 
-def load_config(path) -> tuple[Params, dict[str, tuple[float, float]] | None]:
-    """Read a run configuration (TOML): ``[params]`` overrides and optional ``[ranges]``.
-
-    The base point (nominal with ``[params]`` applied) must lie inside every range.
-    Unknown tables or names raise ``ValueError``.
-    """
+def read_toml(path) -> dict:
+    """The tables of a TOML file; a missing file or invalid TOML raises ``ValueError`` naming the path."""
     path = Path(path)
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
         raise ValueError(f"configuration file {str(path)!r} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: invalid TOML: {exc}") from None
-    unknown = set(data) - {"params", "ranges", "run"}
+
+
+def load_config(path, *, allow_controller: bool = False) -> tuple[Params, dict[str, tuple[float, float]] | None]:
+    """Read a run configuration (TOML): ``[params]`` overrides and optional ``[ranges]``.
+
+    The base point (nominal with ``[params]`` applied) must lie inside every range.
+    Unknown tables or names raise ``ValueError``. A ``[controller]`` table
+    (:func:`hsim.model.controller.load_controller` reads it) is refused unless
+    ``allow_controller``: a caller that simulates only its own controller must not
+    silently ignore the one the file asks for.
+    """
+    path = Path(path)
+    data = read_toml(path)
+    unknown = set(data) - {"params", "ranges", "run", "controller"}
     if unknown:
-        raise ValueError(f"{path}: unknown table(s) {sorted(unknown)}; expected [params], [ranges], [run]")
+        raise ValueError(f"{path}: unknown table(s) {sorted(unknown)}; expected [params], [ranges], [run], "
+                         "[controller]")
+    if "controller" in data and not allow_controller:
+        raise ValueError(f"{path}: this command does not read the [controller] table (it would simulate or "
+                         "certify another controller than the file names); remove the table or use a command "
+                         "that takes a controller (hsim.monte_carlo, MCConfig.from_toml)")
     params = apply_overrides(nominal(), data.get("params", {}))
     box = None
     if "ranges" in data:

@@ -1,12 +1,13 @@
-"""Pieces shared by the integrator kernels: status codes, norms, small dense LU."""
+"""Pieces shared by the integrator kernels: status codes and :class:`Status`, norms, small dense LU."""
 from __future__ import annotations
 
+import enum
 import math
 
 import numpy as np
 from numba import njit
 
-__all__ = ["SUCCESS", "STEP_UNDERFLOW", "MAX_STEPS", "GUARD_STOP", "NONFINITE", "MESSAGES",
+__all__ = ["SUCCESS", "STEP_UNDERFLOW", "MAX_STEPS", "GUARD_STOP", "NONFINITE", "NOT_RUN", "Status", "MESSAGES",
            "STATS_FIELDS", "MAX_RTOL", "MIN_RTOL", "validate_rtol", "validate_tolerances"]
 
 # status codes returned by the kernels (never exceptions inside numba)
@@ -16,6 +17,56 @@ MAX_STEPS = 2
 GUARD_STOP = 3
 NONFINITE = 4
 NOT_RUN = -1
+
+
+class Status(enum.StrEnum):
+    """How an integration ended: a string enumeration with an integer :attr:`code`.
+
+    A member *is* its name string (``enum.StrEnum``): ``Status.SUCCESS == "success"``,
+    ``str()``, ``format()``, JSON and dictionary keys give the name, so code written for
+    the strings keeps working. Arrays (``BatchResult.status``, Monte Carlo files, the
+    kernels) hold the integer codes; :meth:`from_code` and :attr:`code` convert.
+    A member never equals its code (``Status.SUCCESS != 0``): compare codes with codes
+    (``b.status == Status.SUCCESS.code``) and members with names.
+
+    ============== ==== =========================================================
+    name           code meaning
+    ============== ==== =========================================================
+    success        0    reached the end of the interval
+    step-underflow 1    the step size fell below the resolution of t
+    max-steps      2    the step limit (``max_steps``) was reached
+    left-stroke    3    the model's guard stopped the run (``GUARD_STOP``); the guards of
+                        :mod:`hsim.model.closed_loop` stop when the piston leaves the
+                        stroke or a chamber volume reaches 0
+    nonfinite      4    the initial right-hand side or Jacobian is not finite
+    not-run        -1   not integrated
+    ============== ==== =========================================================
+    """
+
+    SUCCESS = "success"
+    STEP_UNDERFLOW = "step-underflow"
+    MAX_STEPS = "max-steps"
+    LEFT_STROKE = "left-stroke"
+    NONFINITE = "nonfinite"
+    NOT_RUN = "not-run"
+
+    @property
+    def code(self) -> int:
+        """The integer code the kernels return."""
+        return _CODE[self]
+
+    @classmethod
+    def from_code(cls, code) -> "Status":
+        """The member of an integer code; ``ValueError`` for an unknown code."""
+        try:
+            return _BY_CODE[int(code)]
+        except (KeyError, TypeError, ValueError):
+            raise ValueError(f"unknown status code {code!r}; expected one of {sorted(_BY_CODE)}") from None
+
+
+_CODE = {Status.SUCCESS: SUCCESS, Status.STEP_UNDERFLOW: STEP_UNDERFLOW, Status.MAX_STEPS: MAX_STEPS,
+         Status.LEFT_STROKE: GUARD_STOP, Status.NONFINITE: NONFINITE, Status.NOT_RUN: NOT_RUN}
+_BY_CODE = {c: s for s, c in _CODE.items()}
 
 MESSAGES = {
     SUCCESS: "The solver successfully reached the end of the integration interval.",

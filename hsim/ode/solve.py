@@ -10,6 +10,19 @@ Problems are numba kernels that write in place (``p`` is a float64 parameter vec
 They are compiled once with the integrator's signatures (:func:`compile_problem`)
 and passed to the cached kernel as first-class functions, so compiled code is
 reused across processes (numba ``cache=True``).
+
+Array shapes: **time-major**, as everywhere in hsim (:mod:`hsim.simulation`)::
+
+    Solution.y            (n_t, n)      sol.y[k] is the state at sol.t[k]; sol.y[:, i] is state i over time
+    solve_batch()["y"]    (N, n_t, n)
+
+This is the transpose of scipy's ``solve_ivp``, whose ``y`` is (n, n_t): a scipy user's
+``sol.y[0]`` (first state over time) is ``sol.y[:, 0]`` here, and ``sol.y.T`` is scipy's layout.
+
+Status: ``Solution.status`` and ``solve_batch()["status"]`` are integer codes, as
+scipy's ``status`` (0 success, 1 step-size underflow, 2 max steps, 3 guard stop,
+4 non-finite start, -1 not run); :meth:`hsim.ode.common.Status.from_code` names them
+(code 3 is named after the actuator's guard, ``left-stroke``).
 """
 from __future__ import annotations
 
@@ -59,7 +72,7 @@ class Solution:
     Attributes
     ----------
     t : (n_out,) ndarray          output times actually reached [s]
-    y : (n_out, n) ndarray        solution at ``t``
+    y : (n_out, n) ndarray        solution at ``t`` (time-major: the transpose of solve_ivp's ``y``)
     status : int                  0 success, 1 step-size underflow, 2 max steps, 3 guard stop, 4 non-finite
     message : str
     t_last : float                time reached [s]

@@ -1,9 +1,11 @@
-"""The ``certify`` command line.
+"""The ``certify`` command line (also ``python -m certify``; ``certify --version``).
 
 Each command group lives in its own module under :mod:`hsim_certify.cli.commands` and
 exposes ``register(subparsers)``, adding sub-commands whose handlers take the
 parsed ``args`` and return an exit code. Modules are discovered automatically.
-Every command accepts ``--json`` and then prints one JSON object on stdout.
+Every command accepts ``--json`` and then prints one JSON object on stdout. Options shared
+with ``hsim`` (``--ranges``, ``--xp-range`` / ``--pl-frac``, ``--time-budget``, ``--seed``)
+mean the same in both command lines (:mod:`hsim_certify.cli.commands._common`).
 Exit codes: 0 success / certified, 1 ran but not certified, 2 bad input
 (ValueError, or an unreadable file: OSError).
 """
@@ -16,13 +18,16 @@ import pkgutil
 import sys
 
 from hsim_certify.cli import commands
+from hsim_certify.cli.commands import _common
 
 __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="certify", description="Stability certificates for the QFT hydraulic loop.")
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = argparse.ArgumentParser(prog="certify", allow_abbrev=False,
+                                 description="Stability certificates for the QFT hydraulic loop.")
+    _common.add_version(ap)
+    sub = _common.subparsers(ap)
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         if info.name.startswith("_"):
             continue

@@ -1,4 +1,7 @@
-"""The ``hsim`` command line. Every command accepts ``--json`` (one JSON object on stdout).
+"""The ``hsim`` command line (also ``python -m hsim``). Every command accepts ``--json`` (one JSON
+object on stdout); ``hsim --version`` prints the installed version. Options shared with ``certify``
+(``--ranges``, ``--seed``, ``--time-budget``, ``--param``) mean the same in both command lines
+(:mod:`hsim_certify.cli.commands._common`).
 
 Exit codes: 0 success; 1 ran but not certified / trajectories failed (``simulate``: the
 integration did not succeed; ``mc``: some trajectories failed to integrate); 2 bad input
@@ -19,22 +22,31 @@ from pathlib import Path
 import numpy as np
 
 from hsim.io import check_output, json_default, same_path
+from hsim_certify.cli.commands import _common as common
 
 __all__ = ["main"]
 
 
-def _emit(args, result: dict, text: str) -> None:
-    if getattr(args, "json", False):
-        print(json.dumps(result, default=json_default))
-    else:
-        print(text)
+_emit = common.emit       # strict JSON with --json (non-finite floats become null), as in certify
+
+
+def _controller(args, toml=None):
+    """The controller of ``--controller SPEC`` or of the ``[controller]`` table of the run configuration
+    ``toml``; None (Eq. 53) if neither names one; both: ``ValueError`` (one source for the loop)."""
+    from hsim.model.controller import load_controller, parse_controller
+    ctrl = parse_controller(args.controller) if args.controller is not None else None
+    in_file = load_controller(toml) if toml is not None else None
+    if ctrl is not None and in_file is not None:
+        raise ValueError(f"the controller is given twice: by --controller {args.controller!r} and by the "
+                         f"[controller] table of {str(toml)!r}; give one")
+    return ctrl if in_file is None else in_file
 
 
 def _params_from(args):
     from hsim.model.params import apply_overrides, load_config, nominal, parse_overrides
     params = nominal()
     if getattr(args, "config", None):
-        params, _ = load_config(args.config)
+        params, _ = load_config(args.config, allow_controller=True)   # the [controller] table: _controller
     return apply_overrides(params, parse_overrides(args.param))
 
 
@@ -58,29 +70,39 @@ def _nonneg_int(option, value, unit, minimum=0):
     return int(value)
 
 
+#: Units of the step metrics of :meth:`hsim.simulation.Trajectory.step_info` (python-control's names).
+_METRIC_UNITS = {"RiseTime": "s", "SettlingTime": "s", "SettlingMin": "m", "SettlingMax": "m", "Overshoot": "%",
+                 "Undershoot": "%", "Peak": "m", "PeakTime": "s", "SteadyStateValue": "m"}
+
+
 def cmd_simulate(args):
     from hsim.plots import plot_step
     from hsim.simulation import simulate
     _check_outputs(args, [args.config] if args.config else [])
     _nonneg_int("--n-eval", args.n_eval, "output points", 2)
     params = _params_from(args)
+    ctrl = _controller(args, args.config)
     t0 = time.perf_counter()
     t_eval = np.linspace(0.0, args.t_end, args.n_eval)
     traj = simulate(params, args.x_pd, args.t_end, t_eval=t_eval, model=args.model, rtol=args.rtol,
-                    atol=args.atol)
+                    atol=args.atol, controller=ctrl)
     seconds = time.perf_counter() - t0
     if args.out:
         traj.to_hdf5(args.out)
     if args.plot:
         plot_step(traj, args.plot)
     xp = traj.x[:, 0]
+    info = traj.step_info() if xp.size else {}
     res = {"status": traj.status, "message": traj.message, "model": traj.model, "x_pd": traj.x_pd,
+           "controller": traj.controller.name,
            "x_p_final": float(xp[-1]) if xp.size else None,
-           "x_p_max": float(xp.max()) if xp.size else None,
+           "x_p_max": float(xp.max()) if xp.size else None, "step_info": info,
            "stats": traj.stats, "rtol": traj.rtol, "seconds": seconds,
            "out": args.out, "plot": args.plot, "params": params.to_dict()}
+    metrics = ", ".join(f"{k} {v:.4g} {_METRIC_UNITS[k]}" for k, v in info.items())
     _emit(args, res, f"{traj.status}: {traj.message}\n  x_p(t_end) = {res['x_p_final']!r} m, "
                      f"max x_p = {res['x_p_max']!r} m, {traj.stats['nsteps']} steps, {seconds * 1e3:.1f} ms"
+                     + (f"\n  step metrics (python-control step_info, final value x_pd): {metrics}" if info else "")
                      + (f"\n  wrote {args.out}" if args.out else "") + (f"\n  wrote {args.plot}" if args.plot else ""))
     return 0 if traj.success else 1
 
@@ -90,8 +112,7 @@ def _check_reproduce_args(args):
     _nonneg_int("--n", args.n, "Monte Carlo samples")
     _nonneg_int("--seed", args.seed, "-")
     _nonneg_int("--workers", args.workers, "Dask worker processes; 0: in-process")
-    if args.cover_budget is not None and not (math.isfinite(args.cover_budget) and args.cover_budget > 0):
-        raise ValueError(f"`--cover-budget` must be a positive finite time [s], got {args.cover_budget!r}")
+    args.time_budget = common.time_budget(args.time_budget)
     if isinstance(args.max_boxes, bool) or not isinstance(args.max_boxes, int) or args.max_boxes < 1:
         raise ValueError(f"`--max-boxes` must be an integer >= 1 (box solves per coverage stage), got "
                          f"{args.max_boxes!r}")
@@ -122,7 +143,7 @@ def cmd_reproduce(args):
             roa_cover[name] = step
     from hsim_certify.reproduce import reproduce
     summary = reproduce(args.out_dir, n=args.n, seed=args.seed, workers=args.workers, max_boxes=args.max_boxes,
-                        cover_budget=args.cover_budget, progress=not args.no_progress, log=log, roa_cover=roa_cover)
+                        time_budget=args.time_budget, progress=not args.no_progress, log=log, roa_cover=roa_cover)
     v = summary["mc_table3"]["verdicts"]
     _emit(args, summary, f"report: {Path(args.out_dir) / 'report.md'} ({summary['timings_s']['total']:.0f} s); "
                          f"Monte Carlo verdicts {v}")
@@ -132,11 +153,10 @@ def cmd_reproduce(args):
     return 0
 
 
-def _mc_box(args, base, overrides):
+def _mc_box(args, box, base, overrides):
     """The box of --ranges with --param applied: a parameter the box varies cannot be overridden."""
     from hsim.model.params import UNCERTAIN, UNITS
-    from hsim.model.params import ranges as get_ranges
-    box = dict(get_ranges(args.ranges, base=base))
+    box = dict(box)
     for name in overrides:
         if name not in UNCERTAIN:
             continue
@@ -153,17 +173,17 @@ def _mc_box(args, base, overrides):
 def cmd_mc(args):
     from certify.lookup import CertificateSet
     from hsim import ensemble as mc
-    from hsim.model.params import apply_overrides, load_config, nominal, parse_overrides
-    base = nominal()
-    if str(args.ranges).endswith(".toml"):
-        base, _ = load_config(args.ranges)   # a run configuration's [params] are the base point
+    from hsim.model.params import apply_overrides, parse_overrides
+    box, base, _ = common.resolve_ranges(args.ranges, allow_controller=True)  # a file's [params]: the base point
+    ctrl = _controller(args, args.ranges if str(args.ranges) not in common.RANGE_NAMES else None)
     overrides = parse_overrides(args.param)
     base = apply_overrides(base, overrides)
-    box = _mc_box(args, base, overrides)
+    box = _mc_box(args, box, base, overrides)
     _nonneg_int("--workers", args.workers, "Dask worker processes; 0: numba threads here")
     cfg = mc.MCConfig(ranges=box, n=args.n, seed=args.seed, method=args.method, steps=tuple(args.steps),
                       t_end=args.t_end, n_eval=args.n_eval, rtol=args.rtol, chunk=args.chunk, store=args.store,
-                      range_spec=str(args.ranges), base=base, max_steps=args.max_steps)
+                      range_spec=str(args.ranges), base=base, max_steps=args.max_steps,
+                      **({} if ctrl is None else {"controller": ctrl}))
     certs = CertificateSet.from_paths(args.cert)
     if not args.cert and not args.json:
         print("note: no --cert given: every trajectory is 'uncertified' (simulation and metrics only)",
@@ -201,20 +221,32 @@ def cmd_mc(args):
     return 0
 
 
-def build_parser():
-    ap = argparse.ArgumentParser(prog="hsim", description="Simulate the QFT-controlled hydraulic actuator.")
-    sub = ap.add_subparsers(dest="command", required=True)
+def _add_controller(p, toml_option: str, note: str = "") -> None:
+    from hsim.model.controller import SPEC_SYNTAX
+    p.add_argument("--controller", default=None, metavar="SPEC",
+                   help=f"the loop's controller, input e = x_pd - x_p [m], output u_v [V]: {SPEC_SYNTAX}; default "
+                        f"qft (Eq. 53), or the [controller] table of the {toml_option} file" + note)
 
-    p = sub.add_parser("simulate", help="one closed-loop step response")
-    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                   help="override a parameter (SI units), repeatable, e.g. --param k=60e3")
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="hsim", allow_abbrev=False,
+                                 description="Simulate the QFT-controlled hydraulic actuator.")
+    common.add_version(ap)
+    sub = common.subparsers(ap)
+
+    p = sub.add_parser("simulate", help="one closed-loop step response and its step metrics")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help=common.param_help())
     p.add_argument("--config", help="run configuration (TOML) with a [params] table")
-    p.add_argument("--x-pd", type=float, default=0.04, help="position step [m] (default 0.04)")
+    p.add_argument("--x-pd", type=float, default=0.04, help="position step x_pd [m] (default 0.04)")
     p.add_argument("--t-end", type=float, default=1.0, help="final time [s] (default 1)")
     p.add_argument("--n-eval", type=int, default=1001, help="number of output points (default 1001)")
-    p.add_argument("--model", choices=("full", "reduced"), default="full")
-    p.add_argument("--rtol", type=float, default=1e-6)
-    p.add_argument("--atol", type=float, default=None, help="scalar absolute tolerance (default: per-state scales)")
+    _add_controller(p, "--config")
+    p.add_argument("--model", choices=("full", "reduced"), default="full",
+                   help="full (Eq. 52, default) or reduced (Eq. 11, the model the certificates are about)")
+    p.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance [-], in [100 eps, 0.1) (default 1e-6)")
+    p.add_argument("--atol", type=float, default=None,
+                   help="one absolute tolerance for every state [SI units of each state: m, m/s, Pa, ...] "
+                        "(default: rtol times per-state scales, README)")
     p.add_argument("--out", help="HDF5 output file (an existing file needs --force)")
     p.add_argument("--plot", help="PNG/PDF plot file (an existing file needs --force)")
     p.add_argument("--force", action="store_true", help="overwrite existing --out / --plot files")
@@ -222,19 +254,25 @@ def build_parser():
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("mc", help="Monte Carlo ensemble with Lyapunov cross-check")
-    p.add_argument("--ranges", default="table3", help="table3 (default), table4 or a TOML file with [ranges]")
+    common.add_ranges(p, "table3")
     p.add_argument("--n", type=int, default=2000, help="random parameter samples (default 2000); corners are added")
-    p.add_argument("--seed", type=int, required=True, help="random seed (recorded with the results)")
-    p.add_argument("--method", choices=("sobol", "lhs", "uniform"), default="sobol")
-    p.add_argument("--steps", type=float, nargs="+", default=[0.02, 0.03, 0.04], help="steps x_pd [m]")
-    p.add_argument("--t-end", type=float, default=1.0)
-    p.add_argument("--n-eval", type=int, default=1001)
-    p.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance, in [100 eps, 0.1) (default 1e-6)")
-    p.add_argument("--max-steps", type=int, default=200_000, help="integrator step limit per trajectory")
-    p.add_argument("--chunk", type=int, default=1024, help="trajectories per chunk")
-    p.add_argument("--store", type=int, default=40, help="random samples whose decimated trajectories are stored")
+    common.add_seed(p, "the random parameter samples")
+    p.add_argument("--method", choices=("sobol", "lhs", "uniform"), default="sobol",
+                   help="sampling: scrambled Sobol (default), Latin hypercube or uniform")
+    p.add_argument("--steps", type=float, nargs="+", default=[0.02, 0.03, 0.04],
+                   help="position steps x_pd [m] (default 0.02 0.03 0.04, Fig. 2)")
+    p.add_argument("--t-end", type=float, default=1.0, help="final time [s] (default 1)")
+    p.add_argument("--n-eval", type=int, default=1001, help="number of output points (default 1001)")
+    p.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance [-], in [100 eps, 0.1) (default 1e-6)")
+    p.add_argument("--max-steps", type=int, default=200_000,
+                   help="integrator step limit per trajectory (default 200000)")
+    p.add_argument("--chunk", type=int, default=1024, help="trajectories per chunk (default 1024)")
+    p.add_argument("--store", type=int, default=40,
+                   help="random samples whose decimated trajectories are stored (default 40)")
     p.add_argument("--cert", action="append", default=[], help="certificate file (repeatable)")
-    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="override a fixed parameter")
+    _add_controller(p, "--ranges", "; with --cert it must be the controller the certificates record")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help=common.param_help("override a parameter the box does not vary"))
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: run here on numba threads)")
     p.add_argument("--workers", type=int, default=0,
                    help="local Dask worker processes (default 0: run here on numba threads)")
@@ -244,24 +282,24 @@ def build_parser():
     p.add_argument("--force", action="store_true",
                    help="discard an existing result / work files of another configuration in --out")
     p.add_argument("--plots", default=None, help="directory for the figures (PNG and PDF)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_common(p)
     p.set_defaults(func=cmd_mc)
 
     p = sub.add_parser("reproduce", help="run the paper end to end on its defaults (the main job)")
-    p.add_argument("--out-dir", default="runs/paper")
+    p.add_argument("--out-dir", default="runs/paper", help="output directory (default runs/paper)")
     p.add_argument("--n", type=int, default=2000, help="Monte Carlo parameter samples over Table 3 (default 2000)")
-    p.add_argument("--seed", type=int, default=1, help="Monte Carlo seed (default 1)")
+    common.add_seed(p, "the Monte Carlo samples")
     p.add_argument("--workers", type=int, default=2, help="Dask workers for the coverage run (default 2)")
     p.add_argument("--max-boxes", type=int, default=64,
                    help="count budget of each coverage stage [box solves] (default 64; the stages need 1-6)")
-    p.add_argument("--cover-budget", type=float, default=None,
-                   help="optional time budget of each coverage stage [s] (default none: the answer then does not "
-                        "depend on the machine's speed; a stage it stops is reported as incomplete)")
+    common.add_time_budget(p, "each coverage stage")
+    p.add_argument("--cover-budget", dest="time_budget", action=common.Deprecated, new="--time-budget")
     p.add_argument("--roa-cover", action="append", default=None, metavar="RANGES=STEP",
-                   help="ROA-targeted coverage to run, e.g. table4=0.0105 (repeatable; default table4=0.0105 "
-                        "and table3=0.006; 'none' runs none)")
-    p.add_argument("--no-progress", action="store_true")
+                   help="ROA-targeted coverage to run: RANGES table3 or table4, STEP the step x_pd [m] it must "
+                        "prove, e.g. table4=0.0105 (repeatable; default table4=0.0105 and table3=0.006; "
+                        "'none' runs none)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     _add_common(p)
     p.set_defaults(func=cmd_reproduce)
     return ap

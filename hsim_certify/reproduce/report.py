@@ -1,7 +1,10 @@
-"""The report of the main job: ``<out>/report.md`` (verdict table, audit, certificates, coverage,
-Monte Carlo, region of attraction, figures, timings) and ``<out>/summary.json``.
+"""The report of the main job: ``<out>/report.md`` (glossary, verdict table with every stage that did
+not complete, audit, certificates, coverage, Monte Carlo, region of attraction with its figure,
+figures, timings) and ``<out>/summary.json``.
 
-Every number in the report is taken from the run's summary, configuration or results.
+Written for a reader who has not read the code: the terms are explained once at the top, results are
+tables, and a long audit text is cut at a word boundary with a link to the full audit. Every number in
+the report is taken from the run's summary, configuration or results.
 """
 from __future__ import annotations
 
@@ -12,7 +15,45 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_report", "write_summary", "fmt"]
+__all__ = ["write_report", "write_summary", "fmt", "shorten", "GLOSSARY"]
+
+#: The terms a reader of the report needs, in the order they are used (term, meaning).
+GLOSSARY = (
+    ("validity region", "the states the proofs are about: x_p in [-0.05, 0.05] m and |P_L| <= (2/3) P_s "
+                        "(recorded in every certificate); outside it a certificate claims nothing"),
+    ("sector bounds", "intervals [g2, g1] and [h2, h1] that must contain the nonlinear valve and "
+                      "compressibility terms z1, z2 over the validity region and the parameter box (Eqs. 13-22); "
+                      "with them the reduced model (Eq. 11) is exactly a blend of 64 linear vertex systems (the "
+                      "T-S model, Eqs. 58-66)"),
+    ("preset physical / paper", "where the sector bounds come from: `physical` computes them from the physics; "
+                                "`paper` uses the values printed in the paper (Eq. 61), which do not contain the "
+                                "physical z1, z2 (audit), so a `paper` certificate is a claim about that T-S model "
+                                "and not about the actuator"),
+    ("common P", "one quadratic Lyapunov function V = e^T P e for all 64 vertices (Eq. 32, the paper's method); "
+                 "it also holds for parameters that vary in time within the box"),
+    ("PDLF", "parameter-dependent Lyapunov function V = e^T P(theta) e with P affine in (beta, 1/m, k); it "
+             "proves stability for every constant parameter vector theta of a box, not for time-varying ones"),
+    ("coverage", "the fraction of the parameter box's volume lying in boxes whose PDLF passed the exact "
+                 "verification"),
+    ("certified", "an LMI solution whose inequalities were re-verified in exact rational arithmetic on a model "
+                  "rebuilt from the file's recipe, with a margin covering the rounding of the stored floats; "
+                  "nothing else makes a result certified"),
+    ("partial", "a coverage with boxes that are not proven: the claim holds on the certified boxes only"),
+    ("infeasible / unverified", "the solver found no P / a stored claim failed the exact re-verification"),
+    ("decay rate", "a rate alpha [1/s] with dV/dt <= -2 alpha V: the error decays at least like exp(-alpha t)"),
+    ("c*", "the largest level c for which the sublevel set {V <= c} lies inside the validity region; a step "
+           "x_pd from rest is proven to converge when V of its initial error is <= c* (region of attraction)"),
+    ("decreasing (vs certified)", "a Monte Carlo verdict: along one simulated full-model trajectory V decreased "
+                                  "at every output point inside the region. It is an observation about that "
+                                  "trajectory, not a proof; `certified` is a proof about the reduced model"),
+    ("left-region / uncertified / violation", "Monte Carlo verdicts: the trajectory left the certificate's "
+                                              "validity region (no claim there) / no certificate covers its "
+                                              "parameters / V increased inside the region of a certificate that "
+                                              "covers it: a contradiction of that certificate"),
+)
+
+#: Longest text of a table cell before it is cut at a word boundary [characters].
+CELL_CHARS = 160
 
 
 def md_table(rows, header):
@@ -33,10 +74,64 @@ def fmt(v, spec=".4g"):
         return str(v)
 
 
+def shorten(text, limit: int = CELL_CHARS, more: str = "") -> str:
+    """``text`` if it has at most ``limit`` characters, else cut at the last word boundary before
+    ``limit`` with an ellipsis and ``more`` (e.g. a link to the full text) appended."""
+    text = " ".join(str(text or "").split())
+    if len(text) <= limit:
+        return text
+    cut = text[:limit + 1].rsplit(" ", 1)[0] if " " in text[:limit + 1] else text[:limit]
+    return cut.rstrip(" ,;:(") + " …" + (f" {more}" if more else "")
+
+
+def _glossary() -> list[str]:
+    return (["## How to read this report", ""]
+            + [f"* **{term}**: {meaning}." for term, meaning in GLOSSARY] + [""])
+
+
+def _not_complete(summary) -> list[list[str]]:
+    """Verdict-table rows for every stage that did not complete (``summary["stages"]``, stages.py)."""
+    return [[f"stage: {s['stage']}", f"**{s['status']}**", s["why"]]
+            for s in summary.get("stages", []) if s["status"] != "complete"]
+
+
+def _coverage_table(ci: dict, out: Path) -> str:
+    c = ci["counts"]
+    budget = (f"count {ci['max_boxes']} box solves" if ci.get("max_boxes") else "no count budget") + "; " + (
+        f"time {fmt(ci['time_budget'])} s" if ci.get("time_budget") else "no time budget")
+    rows = [
+        ["status", ci["status"] + (f" ({ci['reason']})" if ci.get("reason") else "")],
+        ["certified volume fraction", fmt(ci["coverage"])],
+        ["boxes: certified / refuted / undecided / pending",
+         f"{c['certified']} / {c['refuted']} / {c['undecided']} / {c['pending']}"],
+        ["LMI solves", ci["lmi_solves"]],
+        ["certified decay rate, min - max [1/s]", f"{fmt(ci['decay_rate_min'])} - {fmt(ci['decay_rate_max'])}"],
+        ["sector bounds (preset)", ci["preset"]],
+        ["P(theta) affine in", ", ".join(ci["p_coords"]) or "nothing (common P)"],
+        ["parameter box", ci["ranges"] if isinstance(ci["ranges"], str) else
+         ", ".join(f"{k} [{fmt(a)}, {fmt(b)}]" for k, (a, b) in ci["ranges"].items())],
+        ["budgets", budget],
+        ["complete", "yes" if ci["complete"] else f"**no**: {ci['incomplete'] or ci['stopped_by']}"],
+        ["boxes resumed from an earlier run", ci["resumed_boxes"]],
+        ["run time [s]", f"{ci['seconds']:.1f} ({ci['workers']} workers)"],
+        ["file", f"`{_rel(ci['out'], out)}`"],
+    ]
+    return md_table(rows, ["coverage of Table 3", "value"])
+
+
+def _rel(path, out: Path) -> str:
+    p = Path(path)
+    try:
+        return str(p.relative_to(out))
+    except ValueError:
+        return str(p)
+
+
 def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> None:
     """Write ``<out>/report.md``; ``volfrac(box, of)`` is the volume fraction of a box in another."""
     from hsim.ensemble import METRIC_INDEX, METRICS
     from hsim.model.params import ranges
+    out = Path(out)
     t = summary["timings_s"]
     s3 = summary["mc_table3"]
     lines = [
@@ -46,9 +141,7 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
         f"{platform.node() or 'this machine'} ({os.cpu_count()} CPUs, Python {platform.python_version()}) "
         f"in {t['total']:.0f} s. Every number below comes from this run.",
         "",
-        "## Verdict",
-        "",
-    ]
+    ] + _glossary() + ["## Verdict", ""]
     v = s3["verdicts"]
     mcc = summary["mc_config"]
     steps_mm = ", ".join(f"{1e3 * x:g}" for x in mcc["steps"])
@@ -61,6 +154,7 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
         cover_detail = f"**{cover_info['incomplete']}**; " + cover_detail
     if cover_info["status"] != "certified" and cover_info["reason"]:
         cover_detail += f"; {cover_info['reason']}"
+    not_complete = _not_complete(summary)
     lines += [md_table([
         ["Paper's Table 4 certificate (printed sector values, `paper` preset)",
          certs["qft_table4_paper"][1].status,
@@ -79,27 +173,30 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
            "largest certified step: " + "; ".join(f"{r['certificate']}: {1e3 * r['max_step_m']:.2f} mm"
                                                   for r in summary["roa"] if r["proof"])
            + "".join(f"; {r['certificate']}: **{r['incomplete']}**" for r in summary["roa"] if r.get("incomplete"))]]
-         if summary.get("roa") else []), ["claim", "result", "detail"]), ""]
+         if summary.get("roa") else []) + not_complete, ["claim", "result", "detail"]), ""]
+    if "stages" in summary:
+        lines += [(f"{len(not_complete)} of {len(summary['stages'])} stages did not complete (the `stage:` rows "
+                   "above say why)." if not_complete else f"All {len(summary['stages'])} stages completed."), ""]
 
+    audit_link = "([full text](audit/audit.md), finding {})"
     lines += ["## Audit of the paper", "",
               f"{summary['audit']['n_findings']} findings, {summary['audit']['n_not_holding']} checks that do not hold "
-              f"(full report: `audit/audit.md`).", "",
-              md_table([[f["item"], f["check"], "yes" if f["holds"] else "**no**", f.get("detail", "")[:160]]
-                         for f in findings], ["item", "check", "holds", "detail"]), ""]
+              "(full report with every detail: [audit/audit.md](audit/audit.md), `audit/audit.json`).", "",
+              md_table([[i, f["item"], f["check"], "yes" if f["holds"] else "**no**",
+                         shorten(f.get("detail", ""), more=audit_link.format(i))]
+                        for i, f in enumerate(findings, 1)], ["#", "item", "check", "holds", "detail"]), ""]
 
     lines += ["## Certificates", "",
               md_table([[k, c.preset, c.status, fmt(c.decay_rate), fmt(getattr(c, "min_eig_P", None)),
-                          (c.reason or "")[:100], f"`{p.relative_to(out)}`"] for k, (p, c) in certs.items()],
-                        ["certificate", "preset", "status", "decay rate [1/s]", "min eig P", "reason", "file"]), "",
+                         shorten(c.reason, 100), f"`{p.relative_to(out)}`"] for k, (p, c) in certs.items()],
+                       ["certificate", "preset", "status", "decay rate [1/s]", "min eig P", "reason", "file"]), "",
               f"Table 4 is {100 * volfrac(ranges('table4'), ranges('table3')):.3f} % of the Table 3 volume.", ""]
 
     if cover_info:
         lines += ["## Coverage of Table 3", "", f"Proven: {cover_info['scope']['claim']}.", "",
-                  "```", json.dumps({k: v for k, v in cover_info.items()
-                                                                    if k not in ("maps",)}, indent=1, default=str),
-                  "```", ""]
+                  _coverage_table(cover_info, out), ""]
         for m in cover_info.get("maps", []):
-            lines.append(f"![coverage map]({Path(m).relative_to(out)})")
+            lines.append(f"![coverage map]({_rel(m, out)})")
         lines.append("")
 
     mets = res["metrics"]
@@ -148,14 +245,24 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                              for r in summary["roa"]],
                             ["certificate", "largest certified step [mm]", "proof", "Fig. 2 steps certified",
                              "bound X/2 [mm]"]), ""]
+        fig = summary.get("roa_figure")
+        if fig:
+            lines += [f"![certified sublevel sets at the nominal point]({_rel(fig['path'], out)})", "",
+                      "The common P designed for the nominal point (the row above): its certified sublevel set "
+                      f"{{V <= c*}} for its largest certified step, {1e3 * fig['x_pd']:.2f} mm, projected on "
+                      "(x_p, P_L) inside the validity region, with reduced-model trajectories from rest of that "
+                      f"step and of the Fig. 2 steps ({steps_mm} mm), which this P does not prove (seed "
+                      f"{fig['seed']}). Trajectories of a certified step along which V increased or that left the region: "
+                      f"{fig['n_contradicting']} of {fig['n_certified']}. The trajectories are an observation, not "
+                      "part of the proof.", ""]
     lines += ["## Figures", ""]
     for f in summary["figures"]:
         if f.endswith(".png"):
-            lines.append(f"![{Path(f).stem}]({Path(f).relative_to(out)})")
+            lines.append(f"![{Path(f).stem}]({_rel(f, out)})")
     lines += ["", "## Timings [s]", "", md_table([[k, f"{v:.1f}"] for k, v in t.items()], ["stage", "seconds"]), ""]
     (out / "report.md").write_text("\n".join(lines))
 
 
 def write_summary(out, summary) -> None:
     """Write ``<out>/summary.json``."""
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    (Path(out) / "summary.json").write_text(json.dumps(summary, indent=1, default=str))

@@ -1,4 +1,8 @@
-"""The stages of the main job that compute: audit, certificates, coverage, Monte Carlo, region of attraction."""
+"""The stages of the main job that compute: audit, certificates, coverage, Monte Carlo, region of attraction.
+
+:func:`reproduce` records in ``summary["stages"]`` every stage with its status (``complete``,
+``incomplete`` or ``not run``) and, unless complete, why; the report's verdict table names them.
+"""
 from __future__ import annotations
 
 import shutil
@@ -22,16 +26,16 @@ MAX_BOXES = 64
 ROA_COVER_STEPS = {"table4": 0.0105, "table3": 0.006}
 
 
-def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_BOXES, cover_budget=None,
+def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_BOXES, time_budget=None,
               fresh=False, progress=True, log=print, roa_cover=None) -> dict:
     """Run the main job; returns a summary dict (also written as ``<out>/summary.json``).
 
-    ``n`` random Monte Carlo samples of Table 3 (``seed``), ``workers`` Dask workers of the
-    coverage stages. ``max_boxes``: count budget of each coverage stage (box solves,
-    :data:`MAX_BOXES`). ``cover_budget``: optional time budget of each coverage stage [s]
-    (default None: none); a stage it stops is reported as "incomplete: stopped by its time
-    budget; rerun to resume". ``roa_cover``: mapping range-set name -> design step [m] of the
-    ROA-targeted coverages (default :data:`ROA_COVER_STEPS`; ``{}`` runs none).
+    ``n`` random Monte Carlo samples of Table 3 (``seed``, also the seed of the trajectories of
+    the ROA figure), ``workers`` Dask workers of the coverage stages. ``max_boxes``: count budget
+    of each coverage stage (box solves, :data:`MAX_BOXES`). ``time_budget``: optional time budget
+    of each coverage stage [s] (default None: none); a stage it stops is reported as "incomplete:
+    stopped by its time budget; rerun to resume". ``roa_cover``: mapping range-set name -> design
+    step [m] of the ROA-targeted coverages (default :data:`ROA_COVER_STEPS`; ``{}`` runs none).
     """
     from hsim.model.params import range_box_volume_fraction
 
@@ -41,7 +45,7 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     timings = {}
-    summary = {"seed": seed, "n": n, "version": code_version(), "max_boxes": max_boxes, "cover_budget_s": cover_budget}
+    summary = {"seed": seed, "n": n, "version": code_version(), "max_boxes": max_boxes, "time_budget_s": time_budget}
 
     t0 = time.perf_counter()
     findings = audit(out)
@@ -54,7 +58,7 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     timings["certificates"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    cover_info = coverage(out, workers=workers, time_budget=cover_budget, max_boxes=max_boxes, progress=progress)
+    cover_info = coverage(out, workers=workers, time_budget=time_budget, max_boxes=max_boxes, progress=progress)
     log(f"[reproduce] coverage of Table 3: {cover_info['status']}, volume fraction {cover_info['coverage']:.6g}"
         f"{'; ' + cover_info['incomplete'] if cover_info['incomplete'] else ''} ({time.perf_counter() - t0:.1f} s)")
     timings["coverage"] = time.perf_counter() - t0
@@ -69,13 +73,15 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     timings["mc_table4_paper"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    roa = region_of_attraction(out, certs, cover_info, log, steps=cfg.steps, workers=workers, progress=progress,
-                               roa_cover=ROA_COVER_STEPS if roa_cover is None else roa_cover, max_boxes=max_boxes,
-                               time_budget=cover_budget)
+    roa_cover = ROA_COVER_STEPS if roa_cover is None else roa_cover
+    roa, roa_fig = region_of_attraction(out, certs, cover_info, log, steps=cfg.steps, workers=workers,
+                                        progress=progress, roa_cover=roa_cover, max_boxes=max_boxes,
+                                        time_budget=time_budget, seed=seed)
     timings["roa"] = time.perf_counter() - t0
 
     timings["total"] = time.perf_counter() - t_start
     summary.update({"timings_s": timings, "mc_table3": s3, "mc_table4_paper_cert": s4, "figures": figs, "roa": roa,
+                    "roa_figure": roa_fig, "stages": stage_record(cover_info, s3, s4, roa, roa_cover),
                     "certificates": {k: {"path": str(p), "status": c.status, "decay_rate": c.decay_rate,
                                          "reason": c.reason, "preset": c.preset} for k, (p, c) in certs.items()},
                     "coverage": cover_info, "mc_config": {"rtol": cfg.rtol, "t_end": cfg.t_end, "n_eval": cfg.n_eval,
@@ -83,6 +89,30 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     write_report(out, summary, findings, certs, cover_info, res, range_box_volume_fraction)
     write_summary(out, summary)
     return summary
+
+
+def stage_record(cover_info: dict, s3: dict, s4: dict | None, roa: list[dict], roa_cover: dict) -> list[dict]:
+    """Every stage of the main job: ``{"stage", "status", "why"}`` with status ``complete``,
+    ``incomplete`` (stopped by a budget, or trajectories that failed to integrate) or ``not run``;
+    ``why`` is empty for a complete stage."""
+    def rec(stage, why="", status=None):
+        return {"stage": stage, "status": status or ("incomplete" if why else "complete"), "why": why}
+
+    def failed(s):
+        return "" if not s["n_failed"] else (f"{s['n_failed']} of {s['n_trajectories']} trajectories failed to "
+                                             "integrate (" + ", ".join(f"{k} {v}" for k, v in s["failed"].items())
+                                             + ")")
+
+    rows = [rec("audit of the paper"), rec("common-P certificates (Eq. 32)"),
+            rec("coverage of Table 3", cover_info["incomplete"]),
+            rec("Monte Carlo over Table 3", failed(s3))]
+    rows.append(rec("Monte Carlo over Table 4 against the paper's certificate",
+                    "the paper-preset Table 4 certificate is not certified", "not run") if s4 is None
+                else rec("Monte Carlo over Table 4 against the paper's certificate", failed(s4)))
+    rows += [rec(f"region of attraction: {r['certificate']}", r["incomplete"]) for r in roa]
+    if not roa_cover:
+        rows.append(rec("ROA-targeted coverages", "none requested (--roa-cover none)", "not run"))
+    return rows
 
 
 def audit(out: Path) -> list[dict]:
@@ -171,10 +201,12 @@ def monte_carlo_table4_paper(out: Path, certs: dict, *, n, seed, progress) -> di
 
 
 def region_of_attraction(out, certs, cover_info, log, *, steps, workers=2, progress=False, roa_cover=None,
-                         max_boxes=MAX_BOXES, time_budget=None) -> list[dict]:
+                         max_boxes=MAX_BOXES, time_budget=None, seed=1) -> tuple[list[dict], dict]:
     """5. Largest certified step (exact, reduced model) for the certificates of this run, an ROA-designed P
     at the nominal point and ROA-targeted coverages; ``steps`` [m] (those of the Monte Carlo, Fig. 2) are
-    decided one by one."""
+    decided one by one.
+
+    Returns the rows and the ROA figure of the nominal ROA-designed P (:func:`roa_figure`)."""
     import certify
     from hsim_certify.reproduce.coverage import reproduce_roa_coverage
     from certify.roa import analyze, design_roa, nominal_ranges
@@ -196,8 +228,11 @@ def region_of_attraction(out, certs, cover_info, log, *, steps, workers=2, progr
             f"{why}")
         items.append((f"{rs.replace('table', 'Table ')} coverage, P(theta) designed for {1e3 * step:g} mm "
                       "(docs/roa.md Sec. 8)", path, info["incomplete"]))
+    fig = {}
     for name, path, incomplete in items:
         a = analyze(path)
+        if path == dpath:
+            fig = roa_figure(a, out / "figures" / "roa_nominal.png", steps=steps, seed=seed)
         rep = a.report(min(steps))
         rows.append({"certificate": name, "file": str(path), "max_step_m": a.max_step(1), "proof": bool(rep["proof"]),
                      "fig2_steps": {str(x): bool(a.ok(x)) for x in steps},
@@ -206,4 +241,24 @@ def region_of_attraction(out, certs, cover_info, log, *, steps, workers=2, progr
                      "parameters": "constant"})
         log(f"[reproduce] ROA {name}: largest certified step {a.max_step(1) * 1e3:.3f} mm (proof: {rep['proof']})"
             + (f" - {incomplete}" if incomplete else ""))
-    return rows
+    return rows, fig
+
+
+def roa_figure(analysis, path: Path, *, steps, seed) -> dict:
+    """The certified sublevel sets of a common-P analysis on (x_p, P_L) with reduced-model trajectories of its
+    largest certified step and of ``steps`` [m] (``certify roa --plot``, :func:`hsim_certify.roa_plot.plot_roa`).
+
+    Returns ``path``, ``x_pd`` [m], ``c_star`` and the number of trajectories drawn and of the certified ones
+    that contradict the certificate (V increasing or leaving the region; 0 expected). The trajectories are an
+    observation, not part of the proof.
+    """
+    from hsim_certify.roa_plot import plot_roa
+
+    # a parameter point (the nominal box) needs no random parameter points: n_traj = 0
+    n_traj = 0 if all(lo == hi for lo, hi in analysis.ranges.values()) else 6
+    res = plot_roa(analysis, path, n_traj=n_traj, seed=seed, extra_steps=list(steps))
+    trajs = res["trajectories"]
+    bad = [t for t in trajs if t["certified"] and (t["max_rel_increase"] > 1e-6 or not t["inside_region"])]
+    return {"path": str(path), "x_pd": res["x_pd"], "c_star": res["c_star"], "seed": seed,
+            "n_trajectories": len(trajs), "n_certified": sum(1 for t in trajs if t["certified"]),
+            "n_contradicting": len(bad), "steps": [res["x_pd"], *map(float, steps)]}

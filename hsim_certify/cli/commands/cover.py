@@ -1,9 +1,12 @@
-"""``certify cover`` (PDLF coverage of a parameter box) and ``certify eval`` (P(theta) from a coverage file).
+"""``certify cover`` (PDLF coverage of a parameter box) and ``certify eval`` (P(theta) from any certificate file).
 
 Exit codes: ``cover`` 0 if the whole box is certified (coverage 1 and every box
-re-verified), 1 otherwise; ``eval`` 0 if theta lies in a certified box, 1 if it lies
-in a refuted / undecided / pending box; 2 for bad input (both); ``cover`` 130 if interrupted (Ctrl-C:
-the resume hint on stderr and, with ``--json``, ``{"status": "interrupted", ...}`` on stdout).
+re-verified), 1 otherwise; ``eval`` 0 if P(theta) is proven (``cert.contains(theta)``: a certified
+common P, or theta in a certified box of a coverage file), 1 if theta is in the certificate's box
+but nothing is proven there (a refuted / undecided / pending box, an infeasible or unverified
+file); 2 for bad input (both; for ``eval`` also theta outside the certificate's box); ``cover``
+130 if interrupted (Ctrl-C: the resume hint on stderr and, with ``--json``,
+``{"status": "interrupted", ...}`` on stdout).
 """
 from __future__ import annotations
 
@@ -16,9 +19,10 @@ import numpy as np
 
 from hsim.model import params as _hp
 
-from hsim_certify.cli.commands._common import add_json, emit
+from hsim_certify.cli.commands._common import (add_json, add_region, add_time_budget, emit, ranges_help,
+                                               resolve_ranges, time_budget)
 
-_DEFAULTS = {"preset": "physical", "workers": 2, "time_budget": 210.0, "min_width": 1.0 / 32.0,
+_DEFAULTS = {"preset": "physical", "workers": 2, "time_budget": None, "min_width": 1.0 / 32.0,
              "decay_rate": 0.0, "decay_steps": 4, "slack": "free", "rule": "lyapunov", "eps": None,
              "p_coords": None, "xp": None, "pl_frac": None, "max_level": None}
 
@@ -28,20 +32,18 @@ def register(subparsers) -> None:
         "cover", help="certify a parameter box (default Table 3) with parameter-dependent Lyapunov functions",
         description="Partition the uncertainty box into boxes with exactly verified parameter-dependent "
                     "Lyapunov functions P(theta) (certify.cover); writes one HDF5 coverage certificate.")
-    p.add_argument("--ranges", default=None, help="table3 (default), table4, or a TOML file with [ranges]")
+    p.add_argument("--ranges", default=None, metavar="RANGES", help=ranges_help("table3"))
     p.add_argument("--config", default=None, help="run configuration (TOML: [ranges], [params], [run])")
     p.add_argument("--preset", choices=("physical", "paper"), default=None, help="sector bounds (default physical)")
     p.add_argument("--out", default=None, help="coverage file (default runs/cover/<ranges>[_paper].h5)")
     p.add_argument("--workers", type=int, default=None, help="local Dask workers (default 2; 0: in-process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="use an existing Dask scheduler")
     p.add_argument("--min-width", type=float, default=None,
-                   help="do not split a dimension narrower than this fraction of its range (default 1/32)")
+                   help="do not split a dimension narrower than this fraction of its range [-] (default 1/32)")
     p.add_argument("--max-boxes", type=int, default=None, metavar="N",
                    help="count budget: at most N box solves in the file (resumed ones included); the result then "
                         "does not depend on the machine's speed")
-    p.add_argument("--time-budget", type=float, default=None,
-                   help="seconds after which unfinished boxes are left pending and the run stops "
-                        "(resumable; default 210; <= 0: none)")
+    add_time_budget(p, "the run (unfinished boxes are left pending)")
     p.add_argument("--decay-rate", type=float, default=None, help="decay rate every box must have [1/s] (default 0)")
     p.add_argument("--decay-steps", type=int, default=None,
                    help="bisection solves per certified box to raise its decay rate (default 4)")
@@ -56,11 +58,10 @@ def register(subparsers) -> None:
                         "convergence of the step X_PD from rest (docs/roa.md Sec. 8); changes the defaults to "
                         "--decay-steps 0, --rule roa, --p-coords sqrtPs,beta,k,minv,ksp")
     p.add_argument("--roa-reg", type=float, default=None,
-                   help="weight of the condition bound in the ROA objective (default 1e-5)")
-    p.add_argument("--eps", type=float, default=None, help="LMI margin in scaled coordinates (default 1e-5)")
-    p.add_argument("--xp", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                   help="validity region x_p interval [m] (default -0.05 0.05)")
-    p.add_argument("--pl-frac", type=float, default=None, help="validity region |P_L| <= f P_s (default 2/3)")
+                   help="weight of the condition bound in the ROA objective [-] (default 1e-5)")
+    p.add_argument("--eps", type=float, default=None,
+                   help="LMI margin [-] in power-of-two scaled coordinates (default 1e-5)")
+    add_region(p)
     p.add_argument("--max-level", type=int, default=None, help="depth limit of the box tree (default 40)")
     p.add_argument("--plot", default=None, help="coverage map PNG (default: the --out path with .png)")
     p.add_argument("--no-plot", action="store_true", help="do not write the coverage map")
@@ -69,12 +70,15 @@ def register(subparsers) -> None:
     add_json(p)
     p.set_defaults(func=cmd_cover)
 
-    p = subparsers.add_parser("eval", help="P(theta) and the sector bounds from a coverage certificate",
-                              description="Load a pdlf-cover file (re-verified exactly) and print P(theta); "
-                                          "unspecified parameters are at their nominal value.")
-    p.add_argument("file", help="coverage certificate (certify cover --out)")
+    p = subparsers.add_parser("eval", help="P(theta) from a certificate file of any kind",
+                              description="Load a certificate file (re-verified exactly) and print P(theta), the box "
+                                          "and what is proven; unspecified parameters are at the certificate's base "
+                                          "value. A common-P (cqlf) file has one P for its whole box.")
+    p.add_argument("file", help="certificate file (certify lmi / cover / roa-design --out)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                   help="uncertain parameter value (SI), repeatable, e.g. --param Ps=17e6")
+                   help="a parameter of the certificate's box, in SI units, repeatable, e.g. --param k=45e3; NAME "
+                        "is one of " + ", ".join(f"{n} [{_hp.UNITS[n]}]" for n in _hp.UNCERTAIN)
+                        + " (the others at the certificate's base value)")
     add_json(p)
     p.set_defaults(func=cmd_eval)
 
@@ -93,9 +97,11 @@ def _settings(args) -> tuple[dict, dict]:
         cfg.update(t)
     if args.ranges:
         cfg["ranges"] = args.ranges
+    if isinstance(cfg["ranges"], str):
+        resolve_ranges(cfg["ranges"])       # an unknown name fails here, naming --ranges and the accepted names
     cli = {"preset": args.preset, "min_width": args.min_width, "decay_rate": args.decay_rate,
            "decay_steps": args.decay_steps, "p_coords": args.p_coords, "slack": args.slack, "rule": args.rule,
-           "eps": args.eps, "xp": tuple(args.xp) if args.xp else None, "pl_frac": args.pl_frac,
+           "eps": args.eps, "xp": tuple(args.xp_range) if args.xp_range else None, "pl_frac": args.pl_frac,
            "max_level": args.max_level, "roa_step": args.roa_step, "roa_reg": args.roa_reg}
     for key, val in cli.items():
         if val is not None:
@@ -134,9 +140,8 @@ def cmd_cover(args) -> int:
     if "max_level" in cfg_kw:
         cfg_kw["max_level"] = int(cfg_kw["max_level"])
     ranges = cfg_kw.pop("ranges")
-    cfg = CoverConfig.make(ranges, **cfg_kw)
-    budget = run["time_budget"]
-    budget = None if budget is None or budget <= 0 else float(budget)
+    cfg = CoverConfig.make(resolve_ranges("nominal")[0] if ranges == "nominal" else ranges, **cfg_kw)
+    budget = time_budget(run["time_budget"])
     mb = run.get("max_boxes")
     if mb is not None and (isinstance(mb, bool) or not isinstance(mb, int) or mb < 1):
         raise ValueError(f"`--max-boxes` must be an integer >= 1 (box solves), got {mb!r}")
@@ -184,38 +189,51 @@ def _interrupted(args, out) -> int:
 
 
 def cmd_eval(args) -> int:
-    from certify.cover import load_cover
+    from certify.kinds import load
 
     theta = _hp.parse_overrides(args.param)
-    bad = set(theta) - set(_hp.UNCERTAIN)
-    if bad:
-        raise ValueError(f"--param takes the uncertain parameters {', '.join(_hp.UNCERTAIN)}; got {sorted(bad)}")
-    cert = load_cover(args.file)
-    th = cert._theta(theta)
-    for n in _hp.UNCERTAIN:
-        lo, hi = cert.ranges[n]
-        if not lo <= th[n] <= hi:
-            raise ValueError(f"`{n}` = {th[n]!r} [{_hp.UNITS[n]}] is outside the covered range [{lo!r}, {hi!r}]")
-    box = cert.box_of(th)
-    sb = cert.sector_bounds(th)
-    res = {"theta": th, "file_status": cert.status, "coverage": cert.coverage,
-           "box": None if box is None else {"id": list(box.id), "status": box.status,
-                                            "bounds": {k: list(v) for k, v in box.bounds.items()},
-                                            "decay_rate": box.decay_rate, "witness": box.witness},
-           "sector_bounds": sb}
-    if box is None or box.status != "certified":
-        st = "no box" if box is None else f"box {box.id} is {box.status}"
-        res["error"] = f"theta is not in a certified box ({st})"
-        emit(args, res, f"theta = {th}\n{res['error']}")
+    try:
+        cert = load(args.file)
+    except FileNotFoundError as exc:
+        raise ValueError(f"`FILE`: {exc}") from None
+    th = cert.point(theta)                    # ValueError (exit 2): unknown name, outside the certificate's box
+    scope = cert.scope()
+    res = {"theta": th, "kind": cert.kind, "file_status": cert.status, "coverage": cert.coverage,
+           "box": {"bounds": {k: list(v) for k, v in cert.box.items()}, "status": cert.status},
+           "scope": scope, "state_names": list(cert.state_names), "state_units": cert.state_units}
+    where = f"{cert.kind} certificate, status {cert.status}, box " + \
+        ", ".join(f"{n} in [{lo:.6g}, {hi:.6g}] {_hp.UNITS.get(n, '-')}" for n, (lo, hi) in cert.box.items())
+    rate = cert.decay_rate
+    if cert.kind == "pdlf-cover":
+        box = cert.box_of(th)
+        sb = cert.sector_bounds(th)
+        res["sector_bounds"] = sb
+        res["box"] = None if box is None else {"id": list(box.id), "status": box.status,
+                                               "bounds": {k: list(v) for k, v in box.bounds.items()},
+                                               "decay_rate": box.decay_rate, "witness": box.witness}
+        if box is not None:
+            rate = box.decay_rate
+            where += f"\nbox {box.id} ({box.status}): " + ", ".join(
+                f"{n} in [{lo:.6g}, {hi:.6g}]" for n, (lo, hi) in box.bounds.items())
+        where += (f"\nsector bounds g = [{sb['g2']:.6g}, {sb['g1']:.6g}] m^2/s, "
+                  f"h = [{sb['h2']:.6g}, {sb['h1']:.6g}] Pa/m^3")
+    else:
+        res["sector_bounds"] = {k: cert.sector[k] for k in ("g1", "g2", "h1", "h2") if k in cert.sector}
+    if not cert.contains(th):
+        why = ("nothing is proven by this file" if cert.coverage == 0.0 else
+               "theta is not in a certified box" + ("" if res["box"] is None else f" (box is {res['box']['status']})"))
+        res["error"] = f"{why}: status {cert.status!r}{' (' + cert.reason + ')' if cert.reason else ''}"
+        emit(args, res, f"theta = {th}\n{where}\n{res['error']}")
         return 1
     P = cert.P(th)
     res["P"] = P.tolist()
     res["min_eig_P"] = float(np.linalg.eigvalsh(P)[0])
-    np.set_printoptions(linewidth=160)
-    text = (f"theta = {th}\nbox {box.id} ({box.status}, decay rate {box.decay_rate:.4g} 1/s); "
-            f"sector bounds g = [{sb['g2']:.6g}, {sb['g1']:.6g}] m^2/s, h = [{sb['h2']:.6g}, {sb['h1']:.6g}] Pa/m^3\n"
-            f"P(theta) (state order {', '.join(cert.state_names)}):\n{np.array2string(P, precision=6)}")
-    if not math.isfinite(box.decay_rate):
-        text += "\n(decay rate not recorded)"
+    res["decay_rate"] = rate
+    units = cert.state_units or ["?"] * len(cert.state_names)
+    order = ", ".join(f"{n} [{u}]" for n, u in zip(cert.state_names, units))
+    text = (f"theta = {th}\n{where}\nproven: {scope['claim']}\n"
+            + (f"decay rate {rate:.4g} 1/s\n" if math.isfinite(rate) else "(decay rate not recorded)\n")
+            + f"P(theta), V = e^T P e (error state order {order}):\n"
+            + np.array2string(P, precision=6, max_line_width=160))
     emit(args, res, text)
     return 0

@@ -19,14 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
-from hsim_certify.cli.commands._common import add_json, emit
+from hsim_certify.cli.commands._common import add_json, add_region, emit, ranges_help, region_kwargs, resolve_ranges
 
 __all__ = ["register"]
 
 CASES = ("qft", "alleyne", "haptic")
 PRESETS = ("physical", "paper")
-NAMED_RANGES = ("table4", "table3")
 BACKENDS = ("cvxpy", "clarabel")
+#: Default box of ``--case qft``: Table 4, where the paper found one common P (Table 3 has none).
+QFT_RANGES = "table4"
 
 
 def _num(x):
@@ -61,44 +62,26 @@ def _not_for(args, case, options):
 def _region(args):
     from certify.model.sector import Region
 
-    kw = {}
-    if args.x_lim is not None:
-        kw["xp"] = tuple(args.x_lim)
-    if args.pl_frac is not None:
-        kw["pl_frac"] = args.pl_frac
     try:
-        return Region(**kw)
+        return Region(**region_kwargs(args))
     except ValueError as exc:
         msg = str(exc)
-        opt = "--x-lim" if msg.startswith("`xp`") else "--pl-frac"
+        opt = "--xp-range" if msg.startswith("`xp`") else "--pl-frac"
         raise ValueError(f"`{opt}`: {msg}") from None
 
 
 def _qft_model(args):
     from certify.model.tsmodel import qft_vertices
-    from hsim.model.params import load_config
 
     _not_for(args, "qft", [("--uncertain-ps", "uncertain_ps")])
-    spec = args.ranges or "table4"
     region = _region(args)
-    base = None
-    if spec in NAMED_RANGES:
-        box, label = spec, spec
-    else:
-        path = Path(spec)
-        if not path.exists():
-            raise ValueError(f"`--ranges` must be one of {', '.join(NAMED_RANGES)} or an existing TOML file, "
-                             f"got {spec!r}")
-        base, box = load_config(path)
-        if box is None:
-            raise ValueError(f"`--ranges` {spec!r}: the file has no [ranges] table")
-        label = path.stem
+    box, base, label = resolve_ranges(args.ranges or QFT_RANGES)
     try:
         model = qft_vertices(box, preset=args.preset, region=region, base=base)
     except ValueError as exc:
         msg = str(exc)
         if msg.startswith("`xp`"):
-            msg = f"`--x-lim`: {msg}"
+            msg = f"`--xp-range`: {msg}"
         elif msg.startswith("`pl_frac`"):
             msg = f"`--pl-frac`: {msg}"
         raise ValueError(msg) from None
@@ -108,7 +91,7 @@ def _qft_model(args):
 def _alleyne_model(args):
     from certify.model.cases import CASE1, alleyne_vertices
 
-    _not_for(args, "alleyne", [("--ranges", "ranges"), ("--x-lim", "x_lim"), ("--uncertain-ps", "uncertain_ps")])
+    _not_for(args, "alleyne", [("--ranges", "ranges"), ("--xp-range", "xp_range"), ("--uncertain-ps", "uncertain_ps")])
     params = CASE1
     if args.pl_frac is not None:
         params = dataclasses.replace(CASE1, pl_frac=args.pl_frac)
@@ -121,7 +104,7 @@ def _alleyne_model(args):
 def _haptic_model(args):
     from certify.model.cases import CASE2, haptic_vertices
 
-    _not_for(args, "haptic", [("--ranges", "ranges"), ("--x-lim", "x_lim")])
+    _not_for(args, "haptic", [("--ranges", "ranges"), ("--xp-range", "xp_range")])
     params = CASE2
     if args.pl_frac is not None:
         if not (math.isfinite(args.pl_frac) and 0.0 < args.pl_frac < 1.0):
@@ -159,7 +142,7 @@ def cmd_lmi(args):
         raise ValueError(msg) from None
     seconds = time.perf_counter() - t0
     out = Path(args.out) if args.out else Path("runs/cert") / f"{case}_{args.preset}_{label}.h5"
-    cert.extra["command"] = {"case": case, "preset": args.preset, "ranges": args.ranges, "x_lim": args.x_lim,
+    cert.extra["command"] = {"case": case, "preset": args.preset, "ranges": args.ranges, "xp_range": args.xp_range,
                              "pl_frac": args.pl_frac, "uncertain_ps": args.uncertain_ps,
                              "decay_rate": args.decay_rate, "eps": args.eps, "backend": args.backend}
     save(cert, out)
@@ -281,16 +264,15 @@ def register(subparsers) -> None:
     p.add_argument("--preset", default="physical",
                    help="physical (recomputed sector bounds / derived matrices) | paper (printed values); "
                         "default physical")
-    p.add_argument("--ranges", default=None,
-                   help="qft only: table4 | table3 | FILE.toml with a [ranges] table (default table4)")
+    p.add_argument("--ranges", default=None, metavar="RANGES",       # None: not given (other cases: an error)
+                   help="qft only: " + ranges_help(QFT_RANGES, "the box the paper certified with one common P; "
+                                                               "Table 3 has none, which is what certify cover is for"))
     p.add_argument("--out", default=None, help="certificate file (HDF5); default runs/cert/<case>_<preset>_<ranges>.h5")
     p.add_argument("--decay-rate", type=float, default=None, metavar="R",
-                   help="check one decay rate R [1/s] instead of maximizing it by bisection")
-    p.add_argument("--eps", type=float, default=None, metavar="E", help="LMI strictness margin (scaled units)")
-    p.add_argument("--x-lim", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                   help="qft only: validity region of x_p [m] (default -0.05 0.05)")
-    p.add_argument("--pl-frac", type=float, default=None, metavar="F",
-                   help="|P_L| <= F P_s, 0 < F < 1 (default 2/3)")
+                   help="check one decay rate R [1/s] instead of maximizing it by bisection (default: maximize)")
+    p.add_argument("--eps", type=float, default=None, metavar="E",
+                   help="LMI strictness margin [-] in power-of-two scaled coordinates (default 1e-6)")
+    add_region(p, applies="qft only")
     p.add_argument("--uncertain-ps", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="haptic only: uncertain supply pressure range [Pa], e.g. 13.8e6 22.6e6")
     p.add_argument("--backend", default="cvxpy", help="cvxpy (reference) | clarabel (direct)")

@@ -17,7 +17,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from hsim_certify.cli.commands._common import add_json, emit
+from hsim_certify.cli.commands._common import (add_json, add_region, add_seed, emit, ranges_help, region_kwargs,
+                                               resolve_ranges)
 
 __all__ = ["register"]
 
@@ -85,22 +86,13 @@ def _roa(args) -> int:
 
 
 def _ranges(spec, rel):
-    from certify.roa import nominal_ranges, relative_box
-    from hsim.model.params import RANGE_SETS, load_config
+    from certify.roa import relative_box
 
-    if spec == "nominal":
-        return (relative_box(rel) if rel else nominal_ranges()), None, "nominal" + (f"+-{rel:g}" if rel else "")
-    if rel:
+    if rel and spec != "nominal":
         raise ValueError("`--rel-width` applies only to `--ranges nominal`")
-    if spec in RANGE_SETS:
-        return spec, None, spec
-    path = Path(spec)
-    if not path.exists():
-        raise ValueError(f"`--ranges` must be nominal, {', '.join(RANGE_SETS)} or an existing TOML file, got {spec!r}")
-    base, box = load_config(path)
-    if box is None:
-        raise ValueError(f"`--ranges` {spec!r}: the file has no [ranges] table")
-    return box, base, path.stem
+    if rel:
+        return relative_box(rel), None, f"nominal+-{rel:g}"
+    return resolve_ranges(spec)
 
 
 def _design(args) -> int:
@@ -109,12 +101,7 @@ def _design(args) -> int:
     from certify.model.sector import Region
 
     box, base, label = _ranges(args.ranges, args.rel_width)
-    kw = {}
-    if args.x_lim is not None:
-        kw["xp"] = tuple(args.x_lim)
-    if args.pl_frac is not None:
-        kw["pl_frac"] = args.pl_frac
-    region = Region(**kw)
+    region = Region(**region_kwargs(args))
     d = design_roa(box, region=region, preset=args.preset, base=base, x_pd=args.x_pd, max_solves=args.max_solves)
     out = Path(args.out) if args.out else Path("runs/roa") / f"roa_{args.preset}_{label}.h5"
     res = {"out": None, "certified": d.certified, "max_step": d.max_step, "target": d.target,
@@ -125,7 +112,7 @@ def _design(args) -> int:
                 f"{d.solves[-1]['solver_status'] if d.solves else 'n/a'}")
         emit(args, res, text)
         return 1
-    d.certificate.extra["command"] = {"ranges": args.ranges, "rel_width": args.rel_width, "x_lim": args.x_lim,
+    d.certificate.extra["command"] = {"ranges": args.ranges, "rel_width": args.rel_width, "xp_range": args.xp_range,
                                       "pl_frac": args.pl_frac, "preset": args.preset, "x_pd": args.x_pd}
     save(d.certificate, out)
     rep = d.analysis.report(args.x_pd)
@@ -143,28 +130,30 @@ def _design(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("roa", help="certified region of attraction: which steps are proven to converge")
     p.add_argument("file", help="certificate file (cqlf or pdlf-cover)")
-    p.add_argument("--x-pd", type=float, default=None, metavar="S", help="step to decide [m]")
+    p.add_argument("--x-pd", type=float, default=None, metavar="S",
+                   help="step x_pd to decide [m] (default: report the largest certified step)")
     p.add_argument("--negative", action="store_true", help="largest step in the negative direction")
     p.add_argument("--plot", default=None, metavar="PNG",
                    help="plot the sublevel sets on (x_p, P_L) with reduced-model trajectories (common P only)")
     p.add_argument("--steps", default=None, metavar="S1,S2",
-                   help="with --plot: further steps to simulate, e.g. 0.02,0.03,0.04 (Fig. 2)")
+                   help="with --plot: further steps x_pd to simulate [m], e.g. 0.02,0.03,0.04 (Fig. 2)")
     p.add_argument("--n-traj", type=int, default=6, help="with --plot: random parameter points (default 6)")
-    p.add_argument("--seed", type=int, default=0, help="with --plot: seed of the random parameter points")
+    add_seed(p, "the random parameter points of --plot")
     add_json(p)
     p.set_defaults(func=_roa)
 
     q = sub.add_parser("roa-design", help="choose a common P that certifies the largest step (ROA LMI)")
-    q.add_argument("--ranges", default="nominal",
-                   help="nominal | table4 | table3 | TOML file with [ranges] (default nominal)")
+    q.add_argument("--ranges", default="nominal", metavar="RANGES",
+                   help=ranges_help("nominal", "one common P proves the largest step at a single parameter point; "
+                                               "for a whole box use certify cover --roa-step; docs/roa.md"))
     q.add_argument("--rel-width", type=float, default=None, metavar="R",
-                   help="with --ranges nominal: box v(1 -+ R) around nominal, e.g. 0.005")
-    q.add_argument("--preset", default="physical", help="physical | paper")
-    q.add_argument("--x-lim", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                   help="validity region x_p interval [m] (default -0.05 0.05)")
-    q.add_argument("--pl-frac", type=float, default=None, metavar="F", help="|P_L| <= F P_s (default 2/3)")
-    q.add_argument("--x-pd", type=float, default=None, metavar="S", help="design step [m] (default: maximize)")
-    q.add_argument("--max-solves", type=int, default=24, help="SDP solve budget (default 24)")
+                   help="with --ranges nominal: box v (1 -+ R) around the nominal value v of every uncertain "
+                        "parameter [-], e.g. 0.005")
+    q.add_argument("--preset", default="physical", help="sector bounds: physical (default) | paper")
+    add_region(q)
+    q.add_argument("--x-pd", type=float, default=None, metavar="S",
+                   help="design step x_pd [m] (default: maximize the certified step)")
+    q.add_argument("--max-solves", type=int, default=24, help="SDP solve budget [solves] (default 24)")
     q.add_argument("--out", default=None, help="certificate file (default runs/roa/roa_<preset>_<ranges>.h5)")
     add_json(q)
     q.set_defaults(func=_design)
