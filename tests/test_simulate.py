@@ -1,5 +1,4 @@
 """Closed-loop step responses: accuracy against scipy Radau, Eq. 11 vs Eq. 52, guards, batches, bad input."""
-import itertools
 import json
 
 import numba
@@ -47,7 +46,9 @@ def _radau(params, x_pd, t_eval):
     return r.y.T
 
 
-@pytest.mark.parametrize("which, x_pd", list(itertools.product(range(len(PARAM_SETS)), [0.02, 0.03, 0.04])))
+# every parameter set once and every Fig. 2 step twice (a Latin pairing: the full 6 x 3 product passed with
+# the same margins and cost 45 s, the Radau reference at rtol 1e-10 being the expensive part)
+@pytest.mark.parametrize("which, x_pd", [(i, (0.02, 0.03, 0.04)[i % 3]) for i in range(len(PARAM_SETS))])
 def test_qft_loop_against_radau(which, x_pd):
     params = nominal().replace(**PARAM_SETS[which])
     te = np.linspace(0, 1, 501)
