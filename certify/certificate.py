@@ -207,8 +207,9 @@ class Certificate(ClaimInterface):
     def _P_at(self, theta, kw) -> np.ndarray:
         self.point(theta, **kw)
         if not self._proven():
-            raise ValueError(f"the certificate is {self.status!r}{' (' + self.reason + ')' if self.reason else ''}: "
-                             "no P is proven")
+            why = self.reason or ("its status was not set by the exact check (load it with certify.load)"
+                                  if self.status == "certified" else "")
+            raise ValueError(f"the certificate is {self.status!r}{' (' + why + ')' if why else ''}: no P is proven")
         return np.array(self.P)
 
     def scope(self) -> dict:

@@ -318,9 +318,7 @@ class BatchResult:
     @property
     def statuses(self) -> np.ndarray:
         """(N,) object array of :class:`Status` members (``b.statuses == "success"`` compares names)."""
-        out = np.empty(self.status.size, dtype=object)
-        out[:] = [Status.from_code(c) for c in self.status]
-        return out
+        return Status.array(self.status)
 
     @property
     def success(self) -> np.ndarray:

@@ -64,9 +64,7 @@ class MonteCarloResult:
     @property
     def statuses(self) -> np.ndarray:
         """(M,) object array of :class:`hsim.Status` members."""
-        out = np.empty(self.status.size, dtype=object)
-        out[:] = [Status.from_code(c) for c in self.status]
-        return out
+        return Status.array(self.status)
 
     def __len__(self):
         return self.x_pd.size

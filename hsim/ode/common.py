@@ -63,6 +63,13 @@ class Status(enum.StrEnum):
         except (KeyError, TypeError, ValueError):
             raise ValueError(f"unknown status code {code!r}; expected one of {sorted(_BY_CODE)}") from None
 
+    @classmethod
+    def array(cls, codes) -> np.ndarray:
+        """(N,) object array of members for an array of integer codes."""
+        out = np.empty(np.asarray(codes).size, dtype=object)
+        out[:] = [cls.from_code(c) for c in np.asarray(codes).ravel()]
+        return out
+
 
 _CODE = {Status.SUCCESS: SUCCESS, Status.STEP_UNDERFLOW: STEP_UNDERFLOW, Status.MAX_STEPS: MAX_STEPS,
          Status.LEFT_STROKE: GUARD_STOP, Status.NONFINITE: NONFINITE, Status.NOT_RUN: NOT_RUN}
