@@ -40,6 +40,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import functools
+import math
 
 import numpy as np
 
@@ -48,7 +49,7 @@ from hsim.model import closed_loop as _m
 from hsim.ode.common import GUARD_STOP, MAX_RTOL, MESSAGES, STATS_FIELDS, SUCCESS, Status, validate_rtol
 from hsim.model.controller import Controller, as_controller, qft
 from hsim.model.params import UNCERTAIN, UNITS, Params, nominal
-from hsim.ode.solve import solve, solve_batch
+from hsim.ode.solve import validate_inputs, run_validated, solve_batch
 
 __all__ = ["simulate", "simulate_batch", "Trajectory", "BatchResult", "default_atol", "STATUS_NAMES", "Status",
            "validate_samples", "DEFAULT_N_EVAL"]
@@ -77,13 +78,28 @@ def default_atol(model: str, controller, rtol: float) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _controller_scales(A_bytes, B_bytes, nc):
-    """Peak |x_c,i| over 1 s of the response to a 1 mm error step (cached per realization)."""
-    import scipy.signal
+    """Peak |x_c,i| over 1 s of the response to a 1 mm error step (cached per realization).
+
+    The response is sampled at 2001 points with the exact zero-order-hold discretization
+    ``[[A dt, B dt], [0, 0]]`` -> expm, the algorithm and arithmetic of ``scipy.signal.step``
+    (``lsim(..., interp=False)``), written out so that simulating does not import
+    scipy.signal (about 0.5 s of start-up); the tests compare both bit for bit.
+    """
+    from scipy.linalg import expm  # numba's import of scipy.linalg.cython_blas has loaded scipy.linalg already
     A = np.frombuffer(A_bytes).reshape(nc, nc)
     B = np.frombuffer(B_bytes).reshape(nc, 1)
     t = np.linspace(0.0, 1.0, 2001)
-    _, y = scipy.signal.step((A, B, np.eye(nc), np.zeros((nc, 1))), T=t)
-    ctrl = 1e-3 * np.max(np.abs(np.reshape(y, (t.size, nc))), axis=0)
+    dt = t[1] - t[0]
+    M = np.vstack([np.hstack([A * dt, B * dt]), np.zeros((1, nc + 1))])
+    eMT = expm(M.T)
+    Ad, Bd = eMT[:nc, :nc], eMT[nc:, :nc]
+    x = np.zeros(nc)
+    u = np.ones(1)
+    peak = np.zeros(nc)
+    for _ in range(1, t.size):
+        x = x @ Ad + u @ Bd
+        np.maximum(peak, np.abs(x), out=peak)
+    ctrl = 1e-3 * peak
     return np.where(ctrl > 0, ctrl, 1e-12)
 
 
@@ -219,22 +235,64 @@ def simulate(params: Params | None = None, x_pd: float = 0.04, t_end: float = 1.
         raise ValueError(f"`params` must be a hsim.model.params.Params, got {type(params).__name__}")
     _check_model(model)
     controller = qft() if controller is None else as_controller(controller)
-    x_pd = float(_check_xpd(x_pd, params))
-    t_eval = _t_eval(t_end, t_eval)
+    x_pd = _check_xpd_scalar(x_pd, params)
     rtol = validate_rtol(rtol, upper=MAX_RTOL)
-    atol = default_atol(model, controller, rtol) if atol is None else atol
     rhs, jac, guard = _m.MODELS[model]
     y0 = _m.initial_state(model, params, controller.order)
-    sol = solve(rhs, jac, y0, (0.0, float(t_end)), t_eval=t_eval, p=_m.pack(params, controller, x_pd),
-                rtol=rtol, atol=atol, guard=guard, max_steps=max_steps, autonomous=True)
+    t1 = _t_end(t_end)
+    if t_eval is None and atol is None:  # the common case: validated arrays from the caches
+        t_eval, atol = _default_t_eval(t1), _default_atol_cached(model, controller, rtol)
+        if isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps < 1:
+            raise ValueError(f"`max_steps` must be a positive integer, got {max_steps!r}")
+        max_steps = int(max_steps)
+    else:
+        atol = default_atol(model, controller, rtol) if atol is None else atol
+        _, _, _, t_eval, rtol, atol, max_steps, _, _ = validate_inputs(
+            y0, (0.0, t1), _default_t_eval(t1) if t_eval is None else t_eval, rtol, atol, max_steps, None, None)
+    sol = run_validated(rhs, jac, guard, y0, 0.0, t1, t_eval, _m.pack(params, controller, x_pd), rtol, atol, 0.0,
+                        np.inf, max_steps, True, 4, True)
     stats = dict(sol.stats, clamped_steps=int(sol.counters[_m.COUNT_CLAMPED]))
     t_out = float(sol.t[-1]) if sol.t.size else None
     return Trajectory(t=sol.t, x=sol.y, u=_u(sol.y, x_pd, controller, model), status=Status.from_code(sol.status),
                       message=_message(sol.status, sol.message, sol.t_last, sol.y_last, t_out, params, model),
                       stats=stats, t_last=sol.t_last, x_last=sol.y_last, model=model, x_pd=x_pd, params=params,
-                      controller=controller, rtol=float(rtol), atol=np.broadcast_to(np.asarray(atol, float),
-                                                                                    y0.shape).copy(),
+                      controller=controller, rtol=float(rtol), atol=atol.copy(),
                       state_names=_m.state_names(model, controller.order))
+
+
+def _t_end(t_end) -> float:
+    try:
+        t_end = float(t_end)
+    except (TypeError, ValueError):
+        raise ValueError(f"`t_end` must be a positive finite time [s], got {t_end!r}") from None
+    if not (math.isfinite(t_end) and t_end > 0):
+        raise ValueError(f"`t_end` must be a positive finite time [s], got {t_end!r}")
+    return t_end
+
+
+def _check_xpd_scalar(x_pd, params: Params) -> float:
+    try:
+        x = float(x_pd)
+    except (TypeError, ValueError):
+        raise ValueError(f"`x_pd` must be a finite number [m], got {x_pd!r}") from None
+    half = 0.5 * params.L
+    if not math.isfinite(x):
+        raise ValueError(f"`x_pd` must be finite [m], got {x_pd!r}")
+    if not abs(x) < half:
+        raise ValueError(f"`x_pd` must lie inside the stroke (-{half}, {half}) [m], got {x_pd!r}")
+    return x
+
+
+@functools.lru_cache(maxsize=16)
+def _default_t_eval(t_end: float) -> np.ndarray:
+    """``DEFAULT_N_EVAL`` points on [0, t_end] [s]; shared: never handed out (results copy it)."""
+    return np.linspace(0.0, t_end, DEFAULT_N_EVAL)
+
+
+@functools.lru_cache(maxsize=64)
+def _default_atol_cached(model: str, controller: Controller, rtol: float) -> np.ndarray:
+    """:func:`default_atol`, shared: never handed out (results copy it)."""
+    return np.ascontiguousarray(default_atol(model, controller, rtol))
 
 
 # ---- batches ------------------------------------------------------------------
@@ -389,7 +447,7 @@ def simulate_batch(samples, x_pd, t_end: float = 1.0, *, t_eval=None, model: str
     if model == "full" and "Ps" in samples:
         Y0[:, 2] = Y0[:, 3] = 0.5 * (samples["Ps"] + base.Pr)
     out = solve_batch(rhs, jac, Y0, (0.0, float(t_end)), P, t_eval=t_eval, rtol=rtol, atol=atol, guard=guard,
-                      max_steps=max_steps, autonomous=True)
+                      max_steps=max_steps, autonomous=True, specialize=True)
     stats = np.concatenate([out["stats"], out["counters"][:, _m.COUNT_CLAMPED:_m.COUNT_CLAMPED + 1]], axis=1)
     x = out["y"]
     return BatchResult(t=t_eval, x=x, u=_u(x, x_pd, controller, model), status=out["status"], n_out=out["n_out"],

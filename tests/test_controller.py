@@ -232,3 +232,28 @@ def test_the_library_never_imports_python_control():
             "sys.exit(1 if 'control' in sys.modules else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+@pytest.mark.parametrize("num, den", [
+    ((2.76e6, 2.76e6 * 25.0), tuple(np.polymul([1.0, 16.0], [1.0, 108.0, 120.0**2]))),   # Eq. 53
+    ([1.0, 2.0, 3.0], [1.0, 4.0, 5.0, 6.0]), ([2.0], [1.0, 0.0]), ([3.0, 1.0], [1.0, 2.0]),
+    ([1e-3, 0.0, 5.0], [1.0, 0.1, 0.2]), ([-1.0, 1e5], [1.0, 1e3, 1e6]),
+    ([1.0, 2.0], [2.0, 3.0, 4.0]),          # not monic: scipy's path
+    ([1e-15, 1.0, 2.0], [1.0, 3.0, 4.0]),   # a leading coefficient scipy strips: scipy's path
+])
+def test_tf2ss_equals_scipy_bit_for_bit(num, den):
+    """Controller.from_tf realizes without importing scipy.signal where it can (start-up time): the
+    realization must be scipy.signal.tf2ss's, bit for bit."""
+    import warnings
+    import scipy.signal
+    from hsim.model.controller import _tf2ss
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, float)), "f")
+    den = np.asarray(den, float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", scipy.signal.BadCoefficients)
+        ref = scipy.signal.tf2ss(num, den)
+        got = _tf2ss(num, den)
+    for a, b in zip(got, ref):
+        assert a.shape == b.shape and a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)
+        assert np.array_equal(np.signbit(a), np.signbit(b))

@@ -239,3 +239,16 @@ def test_status_is_one_type():
     assert b.status.dtype.kind == "i" and b.status.tolist() == [S.SUCCESS.code] * 2
     assert b.statuses.tolist() == [S.SUCCESS] * 2 and (b.statuses == "success").all() and b.success.all()
     assert b.trajectory(0).status is S.SUCCESS
+
+
+def test_default_atol_controller_scales_equal_scipy_signal_step():
+    """The controller scales of default_atol are computed without scipy.signal (start-up time); they
+    must equal the peak |x_c| of scipy.signal.step's response to a 1 mm step bit for bit."""
+    import scipy.signal
+    from hsim.simulation import _controller_scales
+    from hsim.model.controller import qft
+    for c in (qft(), Controller.from_tf([1.0, 2.0, 3.0], [1.0, 4.0, 5.0, 6.0]), Controller.from_tf([2.0], [1.0, 0.0])):
+        t = np.linspace(0.0, 1.0, 2001)
+        _, y = scipy.signal.step((c.A, c.B, np.eye(c.order), np.zeros((c.order, 1))), T=t)
+        ref = 1e-3 * np.max(np.abs(np.reshape(y, (t.size, c.order))), axis=0)
+        np.testing.assert_array_equal(_controller_scales(c.A.tobytes(), c.B.tobytes(), c.order), ref)

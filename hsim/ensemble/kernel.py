@@ -24,11 +24,12 @@ then analysed at every output point:
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange, types
+from numba import njit, prange
 
 from hsim.ensemble.certificates import as_certificates, kernel_arrays
 from hsim.ensemble.envelope import Envelope
@@ -39,7 +40,7 @@ from hsim.model import closed_loop as _m
 from hsim.model.controller import Controller, as_controller, qft
 from hsim.model.params import Params, nominal
 from hsim.ode.common import GUARD_STOP, MAX_RTOL, NOT_RUN, STATS_FIELDS, SUCCESS, validate_rtol
-from hsim.ode.rosenbrock import GUARD_T, JAC_T, RHS_T, integrate
+from hsim.ode.specialize import bind, specialize
 from hsim.simulation import default_atol, pack_batch, validate_samples
 
 __all__ = ["simulate_checked", "simulate_resolved", "VERDICTS", "METRICS", "METRIC_INDEX", "Metric", "DECIMATED",
@@ -93,16 +94,6 @@ METRIC_INDEX = {m.name: i for i, m in enumerate(METRICS)}
 INTEGRATION_ALLOWANCE = 100.0
 _RISE_LO, _RISE_HI = RISE_TIME_LIMITS
 _SETTLING = SETTLING_TIME_THRESHOLD
-
-f8, i8 = types.float64, types.int64
-_MC_SIG = types.void(
-    RHS_T, JAC_T, GUARD_T, i8,                                  # model: rhs, jac, guard, MODEL_FULL / MODEL_REDUCED
-    f8[:, ::1], f8[:, ::1], f8[::1], f8, f8[::1], i8,           # Y0, packed parameters, t_eval, rtol, atol, max_steps
-    f8[:, :, ::1], i8[::1], f8[:, ::1],                         # certificates: P, index, region / sector
-    f8[::1], f8[::1], i8,                                       # envelope lo, hi; decimation
-    i8[::1], i8[::1], f8[::1], i8[:, ::1], i8[:, ::1],          # out: status, n_out, t_last, stats, counters
-    f8[:, ::1], i8[::1], f8[::1], i8[::1], f8[:, :, ::1])       # out: metrics, verdict, exit time, exit code, dec
-
 
 @njit(cache=True, error_model="numpy")
 def _u_of(x, p, off):
@@ -249,16 +240,16 @@ def _analyze(traj, loop, cert, check, out):
     return verdict, exit_code, exit_time
 
 
-@njit(_MC_SIG, parallel=True, cache=True, error_model="numpy")
-def _mc_kernel(rhs, jac, guard, model, Y0, Pp, t_eval, rtol, atol, max_steps, Pm, cid, sect, env_lo, env_hi, dec,
-               status, n_out, t_last, stats, counters, met, verdict, exit_time, exit_code, dec_out):
+def _mc_template(model, Y0, Pp, t_eval, rtol, atol, max_steps, Pm, cid, sect, env_lo, env_hi, dec, status, n_out,
+                 t_last, stats, counters, met, verdict, exit_time, exit_code, dec_out):
+    """The Monte Carlo kernel; ``INTEGRATE`` is the integrator specialized to the model (bound by :func:`_mc_kernel`)."""
     N = Y0.shape[0]
     n = Y0.shape[1]
     ne = t_eval.size
     for k in prange(N):
         Y = np.full((ne, n), np.nan)
         ylast = np.empty(n)
-        st, tl, no = integrate(rhs, jac, guard, Y0[k], t_eval[0], t_eval[ne - 1], t_eval, Pp[k], rtol, atol, 0.0,
+        st, tl, no = INTEGRATE(Y0[k], t_eval[0], t_eval[ne - 1], t_eval, Pp[k], rtol, atol, 0.0,  # noqa: F821
                                np.inf, max_steps, True, Y, stats[k], counters[k], ylast)
         status[k] = st
         n_out[k] = no
@@ -268,6 +259,13 @@ def _mc_kernel(rhs, jac, guard, model, Y0, Pp, t_eval, rtol, atol, max_steps, Pm
         verdict[k] = v
         exit_code[k] = ec
         exit_time[k] = et
+
+
+@functools.lru_cache(maxsize=None)
+def _mc_kernel(model: str, n: int):
+    """The Monte Carlo kernel of ``model`` with ``n`` states (compiled once, cached on disk)."""
+    rhs, jac, guard = _m.MODELS[model]
+    return bind(_mc_template, parallel=True, INTEGRATE=specialize(rhs, jac, guard, n))
 
 
 def simulate_checked(samples, x_pd, *, certificates=None, t_end=1.0, n_eval=1001, rtol=1e-6, model="full",
@@ -314,7 +312,6 @@ def simulate_resolved(samples, n, x_pd, cert_arrays, *, t_end, n_eval, rtol, mod
     if model == "full" and "Ps" in samples:
         Y0[:, 2] = Y0[:, 3] = 0.5 * (samples["Ps"] + base.Pr)
     env_lo, env_hi = (envelope or Envelope()).bounds(t_eval)
-    rhs, jac, guard = _m.MODELS[model]
     n_dec = (int(n_eval) - 1) // int(decimate) + 1
     out = {
         "status": np.full(n, NOT_RUN, dtype=np.int64), "n_out": np.zeros(n, dtype=np.int64), "t_last": np.zeros(n),
@@ -322,7 +319,7 @@ def simulate_resolved(samples, n, x_pd, cert_arrays, *, t_end, n_eval, rtol, mod
         "metrics": np.zeros((n, len(METRICS))), "verdict": np.zeros(n, dtype=np.int64), "exit_time": np.zeros(n),
         "exit_code": np.zeros(n, dtype=np.int64), "dec": np.full((n, n_dec, len(DECIMATED)), np.nan),  # NaN after an early stop
     }
-    _mc_kernel(rhs, jac, guard, MODEL_FULL if model == "full" else MODEL_REDUCED, Y0, P, t_eval, float(rtol), atol,
+    _mc_kernel(model, Y0.shape[1])(MODEL_FULL if model == "full" else MODEL_REDUCED, Y0, P, t_eval, float(rtol), atol,
                int(max_steps), Pm, cid, sect, env_lo, env_hi, int(decimate), out["status"], out["n_out"],
                out["t_last"], out["stats"], out["counters"], out["metrics"], out["verdict"], out["exit_time"],
                out["exit_code"], out["dec"])

@@ -26,7 +26,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hsim.ode import solve as _solve
 from hsim.model.valve import flows, z1, z1_arg, z2
 
 __all__ = ["pack", "initial_state", "state_names", "MODELS", "GUARD_STROKE",
@@ -224,8 +223,9 @@ def reduced_guard(t, y, p, counters):
     return 0
 
 
-#: model name -> (rhs, jac, guard), compiled with the integrator's signatures.
+#: model name -> (rhs, jac, guard). Compiled on first use: for the generic kernel with its signatures
+#: (:func:`hsim.ode.solve.compile_problem`), or inside a specialized kernel (:mod:`hsim.ode.specialize`).
 MODELS = {
-    "full": _solve.compile_problem(full_rhs, full_jac, full_guard),
-    "reduced": _solve.compile_problem(reduced_rhs, reduced_jac, reduced_guard),
+    "full": (full_rhs, full_jac, full_guard),
+    "reduced": (reduced_rhs, reduced_jac, reduced_guard),
 }

@@ -146,9 +146,7 @@ class Controller:
         if den.size == 1:
             # static gain: no controller state, u_v = D_c e
             return cls.from_ss(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), num[0] / den[0], name)
-        import scipy.signal  # imported here: scipy.signal costs ~1 s of import time
-        A, B, C, D = scipy.signal.tf2ss(num, den)
-        return cls.from_ss(A, B, C, D, name)
+        return cls.from_ss(*_tf2ss(num, den), name)
 
     def __eq__(self, other):
         if not isinstance(other, Controller):
@@ -191,6 +189,26 @@ class Controller:
     def to_dict(self) -> dict:
         return {"name": self.name, "A": self.A.tolist(), "B": self.B.ravel().tolist(),
                 "C": self.C.ravel().tolist(), "D": float(self.D[0, 0])}
+
+
+def _tf2ss(num, den):
+    """``scipy.signal.tf2ss(num, den)`` (controllable canonical form).
+
+    For a monic denominator and a numerator whose leading coefficient scipy would keep
+    (|num[0]| > 1e-14), the realization is written out here with scipy's arithmetic, so that
+    building a controller (``qft()`` in every process) does not import scipy.signal (about
+    0.5 s of start-up); the tests compare both bit for bit. Any other case calls scipy.
+    """
+    if den[0] == 1.0 and abs(num[0]) > 1e-14:
+        k = den.size
+        num = np.concatenate([np.zeros(k - num.size), num])
+        A = np.vstack([-den[1:][None, :], np.eye(k - 2, k - 1)])
+        B = np.eye(k - 1, 1)
+        C = num[None, 1:] - np.outer(num[:1], den[1:])
+        D = num[None, :1]
+        return A, B, C, D
+    import scipy.signal  # imported here: scipy.signal costs ~0.5-1 s of import time
+    return scipy.signal.tf2ss(num, den)
 
 
 @functools.cache

@@ -89,10 +89,12 @@ MESSAGES = {
 STATS_FIELDS = ("nsteps", "nreject", "nfev", "njev", "nlu")
 S_STEP, S_REJECT, S_FEV, S_JEV, S_LU = range(5)
 
-@njit(cache=True, error_model="numpy")
-def rms_norm(x, y0, y1, rtol, atol):
-    """sqrt(mean((x_i / (atol_i + rtol max(|y0_i|, |y1_i|)))^2))."""
-    n = x.size
+@njit(cache=True, error_model="numpy", inline="always")
+def rms_norm(x, y0, y1, rtol, atol, n):
+    """sqrt(mean((x_i / (atol_i + rtol max(|y0_i|, |y1_i|)))^2)) over the first ``n`` entries.
+
+    ``n`` is an argument (not ``x.size``) so a specialized kernel can make it a compile-time constant.
+    """
     s = 0.0
     for i in range(n):
         sc = atol[i] + rtol * max(abs(y0[i]), abs(y1[i]))
@@ -101,14 +103,14 @@ def rms_norm(x, y0, y1, rtol, atol):
     return math.sqrt(s / n)
 
 
-@njit(cache=True, error_model="numpy")
-def lu_factor(W, piv):
+@njit(cache=True, error_model="numpy", inline="always")
+def lu_factor(W, piv, n):
     """In-place LU with partial pivoting; returns False if a pivot is 0 or not finite.
 
     On return the strict lower triangle holds L (unit diagonal), the strict upper
     triangle U and the diagonal the reciprocals 1/U_kk, as :func:`lu_solve` expects.
+    ``W`` is (n, n); ``n`` is an argument so a specialized kernel can fix it at compile time.
     """
-    n = W.shape[0]
     for k in range(n):
         p = k
         big = abs(W[k, k])
@@ -136,14 +138,13 @@ def lu_factor(W, piv):
     return True
 
 
-@njit(cache=True, error_model="numpy")
-def lu_solve(W, piv, b):
+@njit(cache=True, error_model="numpy", inline="always")
+def lu_solve(W, piv, b, n):
     """Solve in place with the factors of :func:`lu_factor`.
 
     Column-oriented (axpy) substitution: independent updates instead of one
     dependent dot-product chain per row, which is what limits speed at n ~ 10.
     """
-    n = W.shape[0]
     for k in range(n):
         p = piv[k]
         if p != k:

@@ -14,6 +14,7 @@ The kernel never raises: it returns a status code (:mod:`hsim.ode.common`).
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -24,7 +25,7 @@ from hsim.ode.common import (GUARD_STOP, MAX_STEPS, NONFINITE, S_FEV, S_JEV, S_L
 from hsim.ode.stepsize import FAC_REJECT, accept_factor, reject_factor
 from hsim.ode.tableau import RODAS5P
 
-__all__ = ["integrate", "RHS_SIG", "JAC_SIG", "GUARD_SIG", "INTEGRATE_SIG"]
+__all__ = ["generic_kernel", "RHS_SIG", "JAC_SIG", "GUARD_SIG", "INTEGRATE_SIG"]  # and `integrate` (PEP 562)
 
 f8 = types.float64
 i8 = types.int64
@@ -65,10 +66,9 @@ def _flush(stats, nstep, nrej, nfev, njev, nlu):
     stats[S_LU] += nlu
 
 
-@njit(cache=True, error_model="numpy")
-def _initial_step(rhs, t0, y0, f0, p, rtol, atol, interval, ywork, fwork):
+@njit(cache=True, error_model="numpy", inline="always")
+def _initial_step(rhs, n, t0, y0, f0, p, rtol, atol, interval, ywork, fwork):
     """Hairer, Norsett & Wanner I, Sec. II.4 starting step (as scipy's select_initial_step)."""
-    n = y0.size
     d0 = 0.0
     d1 = 0.0
     for i in range(n):
@@ -94,17 +94,14 @@ def _initial_step(rhs, t0, y0, f0, p, rtol, atol, interval, ywork, fwork):
     return min(100.0 * h0, h1, interval)
 
 
-@njit(INTEGRATE_SIG, cache=True, error_model="numpy")
-def integrate(rhs, jac, guard, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_steps, autonomous,
-              Y, stats, counters, y_last):
-    """Integrate from t0 to t1; write the solution at ``t_eval`` into rows of ``Y``.
+@njit(cache=True, error_model="numpy", inline="always")
+def _integrate_impl(rhs, jac, guard, n, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_steps, autonomous,
+                    Y, stats, counters, y_last):
+    """The one body of both kernels (:func:`integrate`, :func:`hsim.ode.specialize.specialize`).
 
-    Returns ``(status, t_last, n_out)``: rows ``Y[:n_out]`` are filled, ``t_last``
-    is the time reached and ``y_last`` the state there (for a guard stop: the
-    first state the guard refused). ``stats`` accumulates
-    (nsteps, nreject, nfev, njev, nlu); ``counters`` belongs to the guard.
+    ``n`` is the state size: ``y0.size`` in the generic kernel, a compile-time constant in a
+    specialized one (where ``rhs``, ``jac``, ``guard`` are also constants, so their calls are direct).
     """
-    n = y0.size
     # tableau as local arrays: indexing a global tuple with a run-time index is slow
     a_ = np.array(_A)
     C_ = np.array(_C)
@@ -145,7 +142,7 @@ def integrate(rhs, jac, guard, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_
     if h0 > 0.0:
         h = min(h0, interval)
     else:
-        h = _initial_step(rhs, t0, y0, f0, p, rtol, atol, interval, ys, fs)
+        h = _initial_step(rhs, n, t0, y0, f0, p, rtol, atol, interval, ys, fs)
         nfev += 1
     h = min(h, hmax)
     err_prev = 1.0
@@ -180,7 +177,7 @@ def integrate(rhs, jac, guard, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_
                 W[i, j] = -J[i, j]
             W[i, i] += inv
         nlu += 1
-        if not lu_factor(W, piv):
+        if not lu_factor(W, piv, n):
             nrej += 1
             h *= FAC_REJECT
             after_reject = True
@@ -209,11 +206,11 @@ def integrate(rhs, jac, guard, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_
                 dh = d_[s] * h
                 for i in range(n):
                     U[s, i] += dh * ft[i]
-            lu_solve(W, piv, U[s])
+            lu_solve(W, piv, U[s], n)
         # stiffly accurate: y1 = (stage-8 point) + U_8
         for i in range(n):
             ynew[i] = ys[i] + U[_S - 1, i]
-        err = rms_norm(U[_S - 1], y, ynew, rtol, atol)
+        err = rms_norm(U[_S - 1], y, ynew, rtol, atol, n)
         if not math.isfinite(err):
             nrej += 1
             h *= FAC_REJECT
@@ -257,3 +254,31 @@ def integrate(rhs, jac, guard, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_
     y_last[:] = y
     _flush(stats, nstep, nrej, nfev, njev, nlu)
     return status, t, ie
+
+
+def _generic(rhs, jac, guard, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_steps, autonomous,
+             Y, stats, counters, y_last):
+    """Integrate from t0 to t1; write the solution at ``t_eval`` into rows of ``Y``.
+
+    Returns ``(status, t_last, n_out)``: rows ``Y[:n_out]`` are filled, ``t_last``
+    is the time reached and ``y_last`` the state there (for a guard stop: the
+    first state the guard refused). ``stats`` accumulates
+    (nsteps, nreject, nfev, njev, nlu); ``counters`` belongs to the guard.
+    ``rhs``, ``jac``, ``guard`` are first-class functions (any model, any size); the
+    specialized kernels of :mod:`hsim.ode.specialize` run the same body.
+    """
+    return _integrate_impl(rhs, jac, guard, y0.size, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_steps,
+                           autonomous, Y, stats, counters, y_last)
+
+
+@functools.cache
+def generic_kernel():
+    """The generic kernel (``integrate``), compiled with :data:`INTEGRATE_SIG` on first use: a process that
+    only runs specialized kernels never loads it (start-up time)."""
+    return njit(INTEGRATE_SIG, cache=True, error_model="numpy")(_generic)
+
+
+def __getattr__(name):  # PEP 562: ``integrate`` is built on first access
+    if name == "integrate":
+        return generic_kernel()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

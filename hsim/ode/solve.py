@@ -9,7 +9,10 @@ Problems are numba kernels that write in place (``p`` is a float64 parameter vec
 
 They are compiled once with the integrator's signatures (:func:`compile_problem`)
 and passed to the cached kernel as first-class functions, so compiled code is
-reused across processes (numba ``cache=True``).
+reused across processes (numba ``cache=True``). With ``specialize=True`` the
+integrator is instead compiled for this model and state size (:mod:`hsim.ode.specialize`):
+about 2x faster per step, bit-identical results, 5-10 s to compile the first time (then
+cached on disk when the model's functions live in a file).
 
 Array shapes: **time-major**, as everywhere in hsim (:mod:`hsim.simulation`)::
 
@@ -26,6 +29,7 @@ scipy's ``status`` (0 success, 1 step-size underflow, 2 max steps, 3 guard stop,
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -34,12 +38,13 @@ import numpy as np
 from numba import njit, prange, types
 
 from hsim.ode.common import MESSAGES, NOT_RUN, STATS_FIELDS, SUCCESS, validate_tolerances
-from hsim.ode.rosenbrock import GUARD_SIG, GUARD_T, JAC_SIG, JAC_T, RHS_SIG, RHS_T, integrate
+from hsim.ode.rosenbrock import GUARD_SIG, GUARD_T, JAC_SIG, JAC_T, RHS_SIG, RHS_T, generic_kernel
+from hsim.ode.specialize import bind, specialize as _specialize
 
-__all__ = ["solve", "solve_batch", "Solution", "compile_problem", "no_guard"]
+__all__ = ["solve", "solve_batch", "Solution", "compile_problem", "no_guard", "run_validated", "validate_inputs"]
 
 
-@njit(GUARD_SIG, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def no_guard(t, y, p, counters):
     """The default guard: never stops."""
     return 0
@@ -59,10 +64,11 @@ def _compiled(fn, sig, role):
     return fn
 
 
+@functools.lru_cache(maxsize=256)
 def compile_problem(rhs, jac, guard=None):
     """Compile ``rhs``, ``jac`` and ``guard`` for the integrator's signatures."""
     return (_compiled(rhs, RHS_SIG, "rhs"), _compiled(jac, JAC_SIG, "jac"),
-            no_guard if guard is None else _compiled(guard, GUARD_SIG, "guard"))
+            _compiled(no_guard if guard is None else guard, GUARD_SIG, "guard"))
 
 
 @dataclass
@@ -95,7 +101,9 @@ class Solution:
         return self.status == SUCCESS
 
 
-def _validate_common(y0, t_span, t_eval, rtol, atol, max_steps, h0, hmax):
+def validate_inputs(y0, t_span, t_eval, rtol, atol, max_steps, h0, hmax):
+    """The checks of :func:`solve` on its arguments; returns ``(y0, t0, t1, t_eval, rtol, atol, max_steps, h0,
+    hmax)`` as the kernels take them (contiguous float64 arrays, Python scalars) or raises ``ValueError``."""
     y0 = np.ascontiguousarray(y0, dtype=np.float64)
     if y0.ndim != 1 or y0.size == 0:
         raise ValueError(f"`y0` must be a non-empty 1-D array, got shape {y0.shape}")
@@ -136,7 +144,8 @@ def _as_p(p, name="p"):
 
 
 def solve(rhs, jac, y0, t_span, *, t_eval=None, p=None, rtol=1e-6, atol=1e-9, guard=None,
-          n_counters=4, max_steps=100_000, first_step=None, max_step=None, autonomous=False) -> Solution:
+          n_counters=4, max_steps=100_000, first_step=None, max_step=None, autonomous=False,
+          specialize=False) -> Solution:
     """Integrate ``y' = rhs(t, y, p)`` with Rodas5P (see :mod:`hsim.ode.rosenbrock`).
 
     Parameters
@@ -161,21 +170,35 @@ def solve(rhs, jac, y0, t_span, *, t_eval=None, p=None, rtol=1e-6, atol=1e-9, gu
     autonomous : bool
         If True the time derivative f_t is taken as zero (saves one rhs per step);
         if False (default) it is a forward difference.
+    specialize : bool
+        Run a kernel compiled for this model and size (:mod:`hsim.ode.specialize`): same results
+        bit for bit, about 2x faster per step, compiled on first use (5-10 s, then cached).
 
     Returns
     -------
     Solution
     """
     rhs, jac, guard = compile_problem(rhs, jac, guard)
-    y0, t0, t1, t_eval, rtol, atol, max_steps, h0, hmax = _validate_common(
+    y0, t0, t1, t_eval, rtol, atol, max_steps, h0, hmax = validate_inputs(
         y0, t_span, t_eval, rtol, atol, max_steps, first_step, max_step)
-    p = _as_p(p)
+    return run_validated(rhs, jac, guard, y0, t0, t1, t_eval, _as_p(p), rtol, atol, h0, hmax, max_steps,
+                         bool(autonomous), int(n_counters), bool(specialize))
+
+
+def run_validated(rhs, jac, guard, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_steps, autonomous, n_counters,
+                  specialize) -> Solution:
+    """:func:`solve` after validation (compiled kernels, contiguous float64 arrays, Python scalars): the
+    lean path of callers that validated their own inputs (:func:`hsim.simulate`)."""
     Y = np.full((t_eval.size, y0.size), np.nan)
     stats = np.zeros(len(STATS_FIELDS), dtype=np.int64)
-    counters = np.zeros(int(n_counters), dtype=np.int64)
+    counters = np.zeros(n_counters, dtype=np.int64)
     y_last = np.empty_like(y0)
-    status, t_last, n_out = integrate(rhs, jac, guard, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax,
-                                      max_steps, bool(autonomous), Y, stats, counters, y_last)
+    if specialize:
+        status, t_last, n_out = _specialize(rhs, jac, guard, y0.size)(
+            y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_steps, autonomous, Y, stats, counters, y_last)
+    else:
+        status, t_last, n_out = generic_kernel()(rhs, jac, guard, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax,
+                                                 max_steps, autonomous, Y, stats, counters, y_last)
     return Solution(t=t_eval[:n_out].copy(), y=Y[:n_out], status=int(status), message=MESSAGES[int(status)],
                     t_last=float(t_last), y_last=y_last,
                     stats=dict(zip(STATS_FIELDS, (int(s) for s in stats))), counters=counters)
@@ -188,9 +211,9 @@ _BATCH_SIG = types.void(RHS_T, JAC_T, GUARD_T, types.float64[:, ::1], types.floa
                         types.int64[:, ::1], types.float64[:, ::1])
 
 
-@njit(_BATCH_SIG, parallel=True, cache=True, error_model="numpy")
-def _batch_kernel(rhs, jac, guard, Y0, t0, t1, t_eval, P, rtol, atol, h0, hmax, max_steps, autonomous,
-                  Y, status, t_last, n_out, stats, counters, y_last):
+def _batch_generic(rhs, jac, guard, Y0, t0, t1, t_eval, P, rtol, atol, h0, hmax, max_steps, autonomous,
+                   Y, status, t_last, n_out, stats, counters, y_last):
+    integrate = INTEGRATE  # noqa: F821 (bound by _batch_kernel: the generic kernel)
     for k in prange(Y0.shape[0]):
         st, tl, no = integrate(rhs, jac, guard, Y0[k], t0, t1, t_eval, P[k], rtol, atol, h0, hmax,
                                max_steps, autonomous, Y[k], stats[k], counters[k], y_last[k])
@@ -199,12 +222,33 @@ def _batch_kernel(rhs, jac, guard, Y0, t0, t1, t_eval, P, rtol, atol, h0, hmax, 
         n_out[k] = no
 
 
+@functools.cache
+def _batch_kernel():
+    """The generic batch kernel, compiled with ``_BATCH_SIG`` on first use."""
+    return bind(_batch_generic, signature=_BATCH_SIG, parallel=True, INTEGRATE=generic_kernel())
+
+
+def _batch_template(Y0, t0, t1, t_eval, P, rtol, atol, h0, hmax, max_steps, autonomous, Y, status, t_last, n_out,
+                    stats, counters, y_last):
+    for k in prange(Y0.shape[0]):  # as _batch_kernel, with the specialized INTEGRATE (bound)
+        st, tl, no = INTEGRATE(Y0[k], t0, t1, t_eval, P[k], rtol, atol, h0, hmax,  # noqa: F821
+                               max_steps, autonomous, Y[k], stats[k], counters[k], y_last[k])
+        status[k] = st
+        t_last[k] = tl
+        n_out[k] = no
+
+
+@functools.lru_cache(maxsize=None)
+def _batch_specialized(rhs, jac, guard, n):
+    return bind(_batch_template, parallel=True, INTEGRATE=_specialize(rhs, jac, guard, n))
+
+
 def solve_batch(rhs, jac, Y0, t_span, P, *, t_eval=None, rtol=1e-6, atol=1e-9, guard=None, n_counters=4,
-                max_steps=100_000, first_step=None, max_step=None, autonomous=False) -> dict:
+                max_steps=100_000, first_step=None, max_step=None, autonomous=False, specialize=False) -> dict:
     """Integrate N independent problems in parallel (numba ``prange``).
 
-    ``Y0`` is (N, n) and ``P`` is (N, k); every other argument is as in :func:`solve`
-    and shared. Each trajectory is computed exactly as by :func:`solve`, so results
+    ``Y0`` is (N, n) and ``P`` is (N, k); every other argument (``specialize`` included) is as
+    in :func:`solve` and shared. Each trajectory is computed exactly as by :func:`solve`, so results
     do not depend on the number of threads.
 
     Returns a dict of arrays: ``y`` (N, m, n) with NaN after a trajectory stopped
@@ -216,7 +260,7 @@ def solve_batch(rhs, jac, Y0, t_span, P, *, t_eval=None, rtol=1e-6, atol=1e-9, g
     Y0 = np.ascontiguousarray(Y0, dtype=np.float64)
     if Y0.ndim != 2 or Y0.shape[0] == 0:
         raise ValueError(f"`Y0` must have shape (N, n) with N >= 1, got {Y0.shape}")
-    _, t0, t1, t_eval, rtol, atol, max_steps, h0, hmax = _validate_common(
+    _, t0, t1, t_eval, rtol, atol, max_steps, h0, hmax = validate_inputs(
         Y0[0], t_span, t_eval, rtol, atol, max_steps, first_step, max_step)
     if not np.all(np.isfinite(Y0)):
         bad = np.flatnonzero(~np.all(np.isfinite(Y0), axis=1))
@@ -237,8 +281,11 @@ def solve_batch(rhs, jac, Y0, t_span, P, *, t_eval=None, rtol=1e-6, atol=1e-9, g
         "counters": np.zeros((N, int(n_counters)), dtype=np.int64),
         "y_last": np.zeros((N, n)),
     }
-    _batch_kernel(rhs, jac, guard, Y0, t0, t1, t_eval, P, rtol, atol, h0, hmax, max_steps, bool(autonomous),
-                  out["y"], out["status"], out["t_last"], out["n_out"], out["stats"], out["counters"],
-                  out["y_last"])
+    args = (Y0, t0, t1, t_eval, P, rtol, atol, h0, hmax, max_steps, bool(autonomous), out["y"], out["status"],
+            out["t_last"], out["n_out"], out["stats"], out["counters"], out["y_last"])
+    if specialize:
+        _batch_specialized(rhs, jac, guard, n)(*args)
+    else:
+        _batch_kernel()(rhs, jac, guard, *args)
     out["t_eval"] = t_eval
     return out
