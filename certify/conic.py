@@ -241,13 +241,20 @@ def solve(A, b, c, cones, opts: Mapping):
     return status, x, {"iterations": int(sol.iterations), "solver_seconds": float(sol.solve_time)}
 
 
-def solve_cvxpy(problem, opts: Mapping) -> tuple[str, dict]:
+def solve_cvxpy(problem, opts: Mapping, *, warm_start: bool = True) -> tuple[str, dict]:
     """Solve a (compiled, parametrized) cvxpy problem with Clarabel: the one cvxpy call of the project.
 
     Returns ``(status, info)``: cvxpy's status word (``"solver_error"`` if Clarabel raised) and
     ``{"iterations", "solver_seconds"}`` or ``{"error": message}``. cvxpy's "Solution may be
     inaccurate" warning is not repeated: the status says it, and no status certifies anything
     (only the exact check does).
+
+    ``warm_start`` is cvxpy's flag (its default True): cvxpy then hands the new data of a
+    re-solved problem to the Clarabel solver object of the previous solve (``update``) instead of
+    building a new one, so the result depends on what that problem solved before in the process
+    (measured: the Table 4 paper-preset CQLF decay rate 2.7859 or 2.7883 1/s depending on whether
+    another vertex set was solved first). False builds a new solver each time, as the direct
+    Clarabel path does; :mod:`certify.lmi` passes False.
     """
     import warnings
 
@@ -256,7 +263,7 @@ def solve_cvxpy(problem, opts: Mapping) -> tuple[str, dict]:
     try:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
-            problem.solve(solver=cp.CLARABEL, **opts)
+            problem.solve(solver=cp.CLARABEL, warm_start=bool(warm_start), **opts)
     except cp.error.SolverError as exc:
         return "solver_error", {"error": str(exc)}
     stats = problem.solver_stats

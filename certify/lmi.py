@@ -31,19 +31,19 @@ the exact check of the SI matrices (below).
 Normalization and margins
 -------------------------
 The LMIs are homogeneous in P, so a normalization is needed. In the scaled
-coordinates the problem solved at a decay level ``alpha_t`` is
+coordinates the *conditioned* problem solved at a decay level ``alpha_t`` is
 
 .. math::
 
     \min_{P_t, t}\ t \quad\text{s.t.}\quad
     I \preceq P_t \preceq t I,\qquad
     A_{t,\rho}^T P_t + P_t A_{t,\rho} + 2\alpha_t P_t \preceq -\varepsilon I
-    \ \ (\rho = 1..r).
+    \ \ (\rho = 1..r),
 
-``Pt >= I`` fixes the scale (the margin on ``P > 0`` is then 1, in scaled
-units), minimizing ``t`` bounds the condition number of ``Pt`` (a well
-conditioned ``Pt`` is far from the boundary of the cone and survives rounding),
-and ``eps`` is the explicit strictness margin of the vertex LMIs, relative to
+and the *feasibility* problem is the same without ``t`` (no objective, no upper
+bound ``Pt <= t I``). ``Pt >= I`` fixes the scale (the margin on ``P > 0`` is then
+1, in scaled units), minimizing ``t`` bounds the condition number of ``Pt``, and
+``eps`` is the explicit strictness margin of the vertex LMIs, relative to
 ``lambda_min(Pt) >= 1`` and ``||At|| ~ 1``. The default ``eps = 1e-6`` is 100
 times Clarabel's feasibility tolerance (1e-8) so that a solution that is
 feasible to solver accuracy is still strictly feasible, and small enough not to
@@ -53,13 +53,42 @@ lowers the achievable decay rate by at most ``eps/2 = 5e-7`` in scaled units,
 ``eps/2 * 2**k`` [1/s] in SI (1e-3 1/s for the QFT vertices, k = 11). Both are
 recorded in the result.
 
+Objective (``objective=``)
+--------------------------
+``"auto"`` (default) solves the feasibility problem first and the conditioned
+one only when that gave no exactly verified P: after a candidate P that the exact
+check rejected or an ``optimal_inaccurate`` one, and, at the first level only (the
+one that decides "certified" or not), after any outcome but a clean
+``infeasible``. ``"feasibility"`` and ``"condition"`` use one problem only
+(``"condition"`` is the behaviour before issue 14). Why: minimizing ``t`` pushes
+the interior-point method to the boundary of the feasible set and doubles its
+iteration count (Table 4, paper preset, at alpha = 0: 30 against 12 iterations),
+while a solve without objective stops at a well-centred interior point. Measured
+on the 595 levels of the old bisections of 77 vertex sets (docs/lmi.md): the exact
+check passed on the feasibility solution at 372 levels and on the conditioned one
+at 365; the conditioned solve rescued one level the feasibility solve lost (a
+solver error at the top level of one Table 3 corner), and the feasibility solve
+never returned a P that the exact check rejected. Solver errors of the
+feasibility solve happen above the rate the old path certified (200 of 201), hence
+no fallback after them at bisection levels. This is what MATLAB ``feasp`` / YALMIP
+users expect of an LMI feasibility problem; ``"condition"`` is ``mincx``-like.
+
 Decay-rate maximization
 -----------------------
 The upper end of the search is the spectral-abscissa bound
 ``alpha_bound = min_rho(-max Re eig(A_rho))``: if ``A^T P + P A + 2 alpha P < 0``
-with ``P > 0`` then every eigenvalue of ``A`` has real part < -alpha. The
-bisection on ``alpha`` re-solves *one* compiled problem (``cvxpy.Parameter`` for
-``alpha``, ``eps`` and the scaled vertices; the product ``alpha * Pt`` is
+with ``P > 0`` then every eigenvalue of ``A`` has real part < -alpha. The lower
+end is the largest exactly verified level. With ``warm_start=True`` (default)
+every P the solver returns is also tested at the decay rate it attains itself,
+the generalized eigenvalue ``alpha(P) = min_rho lambda_min(-(A_rho^T P + P A_rho), 2P)``
+(Boyd et al., Sec. 5.1.1, the GEVP for fixed P; :func:`float_decay_rate`) rounded
+down by ``2**-20`` relative: if the exact check passes there, the bracket's lower
+end jumps to that rate instead of to the level that was solved (a P found at
+alpha = 0 already proves a positive rate). The bisection then goes on from the
+midpoint of the new bracket and stops when ``hi - lo <= bisection_tol * alpha_bound``.
+Clarabel has no warm start; fewer levels is the warm start. The bisection on the
+cvxpy backend re-solves *one* compiled problem per objective (``cvxpy.Parameter``
+for ``alpha``, ``eps`` and the scaled vertices; the product ``alpha * Pt`` is
 DPP-compliant), so the cvxpy canonicalization is paid once per shape (r, n) and
 process.
 
@@ -70,20 +99,24 @@ a tolerance (~1e-8) and approach the optimum from outside the feasible set as
 often as from inside (YALMIP note "Strict inequalities",
 https://yalmip.github.io/inside/strictinequalities/). Every candidate ``P`` is therefore mapped back to
 SI coordinates and checked exactly by :func:`certify.exact.checks.verify_cqlf`. A level
-counts only if the solver returned ``optimal`` *and* the exact check passed;
+counts only if the solver returned ``optimal`` *and* the exact check passed
+(at the level, or at the higher rate ``alpha(P)`` of the warm start);
 ``infeasible``, ``optimal_inaccurate``, solver errors and exactly-failing
 matrices are never reported as certified.
 
 Backends
 --------
 ``backend="cvxpy"`` (default, the reference) builds the problem with cvxpy and
-solves it with Clarabel; it keeps one compiled problem per shape (r, n) in a small
+solves it with Clarabel; it keeps one compiled problem per (r, n, objective) in a small
 module-level cache (so a sweep over vertex sets of the same shape compiles once; the
-cache is not thread-safe, so run parallel sweeps in separate processes).
+cache is not thread-safe, so run parallel sweeps in separate processes), and solves it
+with cvxpy's ``warm_start=False`` (:func:`certify.conic.solve_cvxpy`: with cvxpy's default
+the result would depend on what the cached problem solved before).
 ``backend="clarabel"`` assembles the same conic program directly with
 :mod:`certify.conic` (variables: the upper triangle of ``Pt`` column by column, then
 ``t``; Clarabel's svec) and skips cvxpy's compile and overhead. Both report cvxpy's
-status words (:data:`certify.conic.STATUS`).
+status words (:data:`certify.conic.STATUS`). Every solve is one entry of
+``CQLFResult.levels`` with its objective, iteration count and Clarabel time.
 """
 from __future__ import annotations
 
@@ -103,7 +136,8 @@ from certify.exact.checks import Verification, _as_vertices, verify_cqlf
 
 __all__ = [
     "solve_cqlf", "certify_cqlf", "CQLFResult", "Scaling", "scale_vertices", "solve_scaled",
-    "spectral_abscissa_bound", "DEFAULT_EPS", "DEFAULT_SOLVER_OPTS", "DEFAULT_BISECTION_TOL", "DEFAULT_MAX_BISECTION",
+    "spectral_abscissa_bound", "float_decay_rate", "OBJECTIVES", "FEASIBILITY_SOLVER_OPTS", "DEFAULT_EPS",
+    "DEFAULT_SOLVER_OPTS", "DEFAULT_BISECTION_TOL", "DEFAULT_MAX_BISECTION",
 ]
 
 #: Strictness margin of the vertex LMIs in scaled coordinates (Pt >= I, ||At|| ~ 1).
@@ -114,6 +148,17 @@ DEFAULT_BISECTION_TOL = 1e-2
 DEFAULT_MAX_BISECTION = 30
 
 _BACKENDS = ("cvxpy", "clarabel")
+#: ``objective=`` of :func:`solve_cqlf`: feasibility first with the conditioned fallback, or one problem only.
+OBJECTIVES = ("auto", "feasibility", "condition")
+#: Clarabel settings of the feasibility problem on top of :data:`DEFAULT_SOLVER_OPTS` (a user's
+#: ``solver_opts`` override them): with no objective the duality gap is only the size of the dual
+#: iterate and says nothing about the primal P (the exact check judges P); measured: 6 % fewer
+#: iterations over 77 vertex sets (12 -> 11 on Table 4), the same 74 certified, rates within 2e-5 1/s.
+FEASIBILITY_SOLVER_OPTS = {"tol_gap_abs": 1e-5, "tol_gap_rel": 1e-5}
+#: Relative step below the float generalized eigenvalue at which the warm start tests a P exactly
+#: (the float estimate's relative error is ~ cond(Pt) 1e-16; 2**-20 ~ 1e-6 covers cond(Pt) up to ~1e9
+#: and costs 1e-6 of the rate).
+_WARM_SHRINK = 2.0 ** -20
 
 
 # ---------------------------------------------------------------------------
@@ -150,16 +195,27 @@ class CQLFResult:
     verification : Verification or None
         Exact verification of `P` (at `decay_rate`).
     n_solves : int
-        Number of SDP solves.
+        Number of SDP solves (a level solved twice by ``objective="auto"`` counts 2).
     solve_seconds : list of float
         Wall-clock time of each solve, including the backend's overhead [s].
     solver_settings : dict
-        Solver name, backend and the Clarabel settings used.
+        Solver name, backend, objective, warm_start, the Clarabel settings used and,
+        under ``"feasibility"``, those that differ for the feasibility problem.
     levels : list of dict
-        One entry per solve: ``alpha`` [1/s], ``solver_status``, ``verified``
-        (bool or None if not checked), ``reason``, ``seconds``.
+        One entry per solve: ``alpha`` [1/s] (the level solved), ``objective``
+        (``"feasibility"`` or ``"condition"``), ``solver_status``, ``verified`` (bool or
+        None if not checked), ``alpha_verified`` [1/s] (the rate the exact check proved
+        for this P: ``alpha``, or the higher warm-start rate; NaN if none), ``reason``,
+        ``seconds`` (wall, backend overhead included), ``iterations`` and
+        ``solver_seconds`` (Clarabel's own time) [s].
     backend : str
         ``"cvxpy"`` or ``"clarabel"``.
+    objective : str
+        ``"auto"``, ``"feasibility"`` or ``"condition"`` (:data:`OBJECTIVES`).
+    distinct_vertices : int
+        Number of distinct vertex matrices: the LMIs of the feasibility problem
+        (identical vertices give identical LMIs; the conditioned problem keeps all r,
+        and the exact check always covers all of them).
     """
 
     P: np.ndarray | None
@@ -175,6 +231,8 @@ class CQLFResult:
     solver_settings: dict = field(default_factory=dict)
     levels: list = field(default_factory=list)
     backend: str = "cvxpy"
+    objective: str = "auto"
+    distinct_vertices: int = 0
 
     @property
     def certified(self) -> bool:
@@ -255,6 +313,27 @@ def scale_vertices(vertices):
     return sc.A(V), sc.e, sc.k
 
 
+def float_decay_rate(P, vertices) -> float:
+    """Largest alpha with ``A^T P + P A + 2 alpha P <= 0`` for every vertex, in floats [1/(time unit)].
+
+    ``min_rho lambda_min(-(A_rho^T P + P A_rho), 2 P)``: the generalized eigenvalue
+    problem of Boyd et al. (1994), Sec. 5.1.1, for a fixed P, computed as
+    ``lambda_min(L^-1 Q_rho L^-T) / 2`` with ``P = L L^T`` (Cholesky). The units are
+    those of the vertices (1/s for SI vertices, the scaled unit for ``At``). A float
+    estimate that chooses where the exact check is made, never a certificate; NaN if
+    P is not positive definite in floats.
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    try:
+        Li = scipy.linalg.solve_triangular(np.linalg.cholesky(P), np.eye(P.shape[0]), lower=True)
+    except np.linalg.LinAlgError:
+        return float("nan")
+    PA = np.einsum("ij,pjk->pik", P, V)
+    M = Li @ -(PA + np.swapaxes(PA, 1, 2)) @ Li.T
+    lam = np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))[:, 0]
+    return float(0.5 * np.min(lam))
+
+
 def spectral_abscissa_bound(vertices):
     """``(alpha_bound, worst)``: ``min_rho(-max Re eig A_rho)`` [1/s] and its vertex index.
 
@@ -271,22 +350,25 @@ def spectral_abscissa_bound(vertices):
 # backends: each returns (status, Pt or None, info) for given At, alpha_t, eps
 # ---------------------------------------------------------------------------
 class _CvxpyLMI:
-    """One compiled cvxpy problem per (r, n): vertices, alpha and eps are Parameters."""
+    """One compiled cvxpy problem per (r, n, objective): vertices, alpha and eps are Parameters."""
 
-    def __init__(self, r, n):
+    def __init__(self, r, n, objective="condition"):
         import cvxpy as cp
 
         self.cp = cp
         I = np.eye(n)
         self.P = cp.Variable((n, n), symmetric=True, name="Pt")
-        self.t = cp.Variable(name="t")
         self.alpha = cp.Parameter(nonneg=True, name="alpha_t")
         self.eps = cp.Parameter(nonneg=True, name="eps")
         self.A = [cp.Parameter((n, n), name=f"A{p}") for p in range(r)]
-        cons = [self.P >> I, self.P << self.t * I]
+        cons = [self.P >> I]
+        if objective == "condition":
+            self.t = cp.Variable(name="t")
+            cons.append(self.P << self.t * I)
         for a in self.A:
             cons.append(a.T @ self.P + self.P @ a + 2.0 * self.alpha * self.P + self.eps * I << 0)
-        self.problem = cp.Problem(cp.Minimize(self.t), cons)
+        goal = cp.Minimize(self.t) if objective == "condition" else cp.Minimize(0)
+        self.problem = cp.Problem(goal, cons)
         if not self.problem.is_dpp():  # pragma: no cover - structural guarantee
             raise RuntimeError("internal error: CQLF problem is not DPP")
 
@@ -295,19 +377,19 @@ class _CvxpyLMI:
             a.value = v
         self.alpha.value = float(alpha_t)
         self.eps.value = float(eps)
-        status, info = solve_cvxpy(self.problem, opts)
+        status, info = solve_cvxpy(self.problem, opts, warm_start=False)     # no history: conic.solve_cvxpy
         if status == "solver_error":
             return status, None, info
         Pt = None if self.P.value is None else np.array(self.P.value, dtype=np.float64)
         return status, Pt, info
 
 
-@functools.lru_cache(maxsize=8)
-def _cvxpy_lmi(r, n):
-    return _CvxpyLMI(r, n)
+@functools.lru_cache(maxsize=16)
+def _cvxpy_lmi(r, n, objective="condition"):
+    return _CvxpyLMI(r, n, objective)
 
 
-def solve_scaled(At, alpha_t, eps, opts):
+def solve_scaled(At, alpha_t, eps, opts, objective="condition"):
     """One solve of the scaled program (module docstring) assembled directly for Clarabel.
 
     Parameters
@@ -320,6 +402,9 @@ def solve_scaled(At, alpha_t, eps, opts):
         Strictness margin of the vertex LMIs.
     opts : mapping
         Clarabel settings (:func:`certify.conic.solver_options`).
+    objective : {"condition", "feasibility"}, optional
+        ``"condition"`` (default): minimize ``t`` with ``Pt <= t I``; ``"feasibility"``:
+        no objective and no ``t``.
 
     Returns
     -------
@@ -331,13 +416,15 @@ def solve_scaled(At, alpha_t, eps, opts):
     bld = conic.Builder(n)
     B = bld.B
     p = bld.matrix_var()
-    t = bld.scalar_var()
     bld.lmi([(p, B.S_id)], -np.eye(n))                                # Pt - I >= 0
-    bld.lmi([(p, -B.S_id), (t, B.s_I[:, None])], np.zeros((n, n)))   # t I - Pt >= 0
+    if objective == "condition":
+        t = bld.scalar_var()
+        bld.lmi([(p, -B.S_id), (t, B.s_I[:, None])], np.zeros((n, n)))   # t I - Pt >= 0
     for L in B.lyap(At, alpha_t):                                      # -(At^T Pt + Pt At + 2 alpha_t Pt) - eps I >= 0
         bld.lmi([(p, -L)], -eps * np.eye(n))
     c = np.zeros(bld.nvar)
-    c[t] = 1.0
+    if objective == "condition":
+        c[t] = 1.0
     A, b, cones = bld.assemble()
     status, x, info = conic.solve(A, b, c, cones, opts)
     Pt = B.smat(x[:B.m]) if status in conic.SOLUTION_STATUSES and x is not None else None
@@ -368,7 +455,8 @@ def _validate_vertices(vertices):
 
 
 def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFAULT_BISECTION_TOL,
-               max_bisection=DEFAULT_MAX_BISECTION, solver_opts=None, backend="cvxpy", radius=None):
+               max_bisection=DEFAULT_MAX_BISECTION, solver_opts=None, backend="cvxpy", radius=None,
+               objective="auto", warm_start=True):
     """Find and exactly verify a common quadratic Lyapunov function (Eq. 32).
 
     Parameters
@@ -386,15 +474,28 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
         check carries its margin (:func:`certify.exact.checks.verify_cqlf`).
     bisection_tol : float, optional
         Relative tolerance: bisection stops when ``hi - lo <= bisection_tol * alpha_bound``.
-        Default 1e-2 (about 7 solves; near the optimum each solve needs 40-50
-        interior-point iterations, so 1e-3 roughly doubles the cost for a 1 % gain).
+        Default 1e-2.
     max_bisection : int, optional
-        Maximum number of bisection solves after the ``alpha = 0`` solve. Default 30.
+        Maximum number of bisection levels after the first one (a level may take two
+        solves with ``objective="auto"``). Default 30.
     solver_opts : dict, optional
         Clarabel settings overriding :data:`DEFAULT_SOLVER_OPTS` (e.g. ``tol_feas``,
-        ``max_iter``, ``verbose``).
+        ``max_iter``, ``verbose``), and :data:`FEASIBILITY_SOLVER_OPTS` for the
+        feasibility problem.
     backend : {"cvxpy", "clarabel"}, optional
         ``"cvxpy"`` (reference) or ``"clarabel"`` (direct assembly, faster).
+    objective : {"auto", "feasibility", "condition"}, optional
+        ``"auto"`` (default): at each level the feasibility problem, then the
+        conditioned one (minimize the bound t of ``Pt <= t I``) if the first gave no
+        exactly verified P and ended neither ``infeasible`` nor, at a bisection level
+        after the first, without any candidate P (a solver error). ``"feasibility"``
+        or ``"condition"``: that problem only (``"condition"`` is the behaviour before
+        issue 14). See the module docstring.
+    warm_start : bool, optional
+        True (default): each verified P is also checked exactly at its own decay rate
+        :func:`float_decay_rate` (rounded down), and the bisection's lower end jumps
+        there. False: the lower end is the level solved (the behaviour before issue
+        14). Ignored when `decay_rate` is given.
 
     Returns
     -------
@@ -405,7 +506,8 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
     ValueError
         For vertices not of shape (r, n, n) with r, n >= 1, non-finite entries,
         non-positive `eps` or `bisection_tol`, negative `decay_rate`,
-        ``max_bisection < 0`` or an unknown backend.
+        ``max_bisection < 0``, an unknown backend or objective, or a non-bool
+        `warm_start`.
     """
     V = _validate_vertices(vertices)
     r, n, _ = V.shape
@@ -423,7 +525,15 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
         decay_rate = dr
     if backend not in _BACKENDS:
         raise ValueError(f"`backend` must be one of {_BACKENDS}, got {backend!r}")
+    if objective not in OBJECTIVES:
+        raise ValueError(f"`objective` must be one of {OBJECTIVES}, got {objective!r}")
+    if not isinstance(warm_start, (bool, np.bool_)):
+        raise ValueError(f"`warm_start` must be True or False, got {warm_start!r}")
+    lift = bool(warm_start) and decay_rate is None
     opts = conic.solver_options(solver_opts)
+    opts_of = {"condition": opts,
+               "feasibility": {**opts, **{kk: vv for kk, vv in FEASIBILITY_SOLVER_OPTS.items()
+                                          if kk not in (solver_opts or {})}}}
 
     At, e, k = scale_vertices(V)
     sc = Scaling(e, k)
@@ -432,21 +542,46 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
                "scaled_norm": float(max(np.linalg.norm(a, 2) for a in At)),
                "exact_similarity": exact_sim}
     alpha_bound, worst = spectral_abscissa_bound(V)
-    solve = _cvxpy_lmi(r, n).solve if backend == "cvxpy" else solve_scaled
+    # identical vertices give identical LMIs: the feasibility problem is solved on the distinct ones
+    # (first occurrence order); the conditioned problem on all r, as before issue 14 (measured: on
+    # the 4 distinct vertices of a frozen Table 3 corner it ends optimal_inaccurate far more often
+    # than on the 64 copies, docs/lmi.md). Every exact check runs on all r vertices.
+    keep = np.sort(np.unique(At.reshape(r, -1), axis=0, return_index=True)[1])
+    A_of = {"feasibility": At[keep], "condition": At}
+
+    def solver(obj):
+        """The backend's solve for one objective (a cvxpy problem is compiled on first use only)."""
+        if backend == "cvxpy":
+            return _cvxpy_lmi(len(A_of[obj]), n, obj).solve
+        return functools.partial(solve_scaled, objective=obj)
+    sequence = ("feasibility", "condition") if objective == "auto" else (objective,)
 
     levels, seconds = [], []
     last_P = [None]
 
-    def attempt(alpha_si):
-        """Solve at one level; returns (verified?, P_SI, Verification, solver status, reason)."""
+    def check(P_si, alpha_si, Pt):
+        """Exact check at the warm-start rate alpha(P) if above `alpha_si`, else (or if that fails) at `alpha_si`."""
+        if lift:
+            a_t = float_decay_rate(Pt, At) * (1.0 - _WARM_SHRINK)
+            cand = math.ldexp(a_t, k) if math.isfinite(a_t) else -1.0
+            if cand > alpha_si:
+                ver = verify_cqlf(P_si, V, decay_rate=cand, symmetrize=False, radius=radius)
+                if ver.ok and ver.decay_rate_verified:
+                    return ver, cand
+        ver = verify_cqlf(P_si, V, decay_rate=alpha_si, symmetrize=False, radius=radius)
+        return ver, (alpha_si if ver.ok and ver.decay_rate_verified else float("nan"))
+
+    def attempt(alpha_si, obj):
+        """One solve; returns (proved rate or NaN, P_SI, Verification, solver status, reason)."""
         alpha_t = math.ldexp(alpha_si, -k)
         t0 = time.perf_counter()
-        status, Pt, info = solve(At, alpha_t, eps, opts)
+        status, Pt, info = solver(obj)(A_of[obj], alpha_t, eps, opts_of[obj])
         dt = time.perf_counter() - t0
         seconds.append(dt)
-        P_si, ver, ok = None, None, False
+        P_si, ver, proved = None, None, float("nan")
         if Pt is not None and np.all(np.isfinite(Pt)):
-            P_si = sc.P_si(conic.mirror(Pt))
+            Pt = conic.mirror(Pt)
+            P_si = sc.P_si(Pt)
             last_P[0] = P_si
         if status != "optimal":
             why = f"solver returned {status} at alpha={alpha_si:g}"
@@ -455,19 +590,31 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
         elif P_si is None:
             why = f"solver returned optimal but no finite P at alpha={alpha_si:g}"
         else:
-            ver = verify_cqlf(P_si, V, decay_rate=alpha_si, symmetrize=False, radius=radius)
-            ok = ver.ok and ver.decay_rate_verified
-            why = "" if ok else f"P failed exact verification at alpha={alpha_si:g}: {ver.reason}"
-        levels.append({"alpha": alpha_si, "solver_status": status, "verified": (ok if ver is not None else None),
+            ver, proved = check(P_si, alpha_si, Pt)
+            why = "" if not math.isnan(proved) else f"P failed exact verification at alpha={alpha_si:g}: {ver.reason}"
+        levels.append({"alpha": alpha_si, "objective": obj, "solver_status": status,
+                       "verified": (not math.isnan(proved) if ver is not None else None), "alpha_verified": proved,
                        "reason": why, "seconds": dt, **{kk: vv for kk, vv in info.items() if kk != "error"}})
-        return ok, P_si, ver, status, why
+        return proved, P_si, ver, status, why
 
-    settings = {"solver": "CLARABEL", "backend": backend, **opts}
+    def level(alpha_si, first):
+        """The objectives of `sequence` in turn until one gives an exactly verified P or there is no
+        reason to go on: a clean ``infeasible``, or (bisection levels) no candidate P at all."""
+        for obj in sequence:
+            out = attempt(alpha_si, obj)
+            st = out[3]
+            if not math.isnan(out[0]) or st == "infeasible" or (not first and st not in conic.SOLUTION_STATUSES):
+                break
+        return out
+
+    settings = {"solver": "CLARABEL", "backend": backend, "objective": objective, "warm_start": bool(warm_start),
+                **opts, "feasibility": {kk: vv for kk, vv in opts_of["feasibility"].items() if opts.get(kk) != vv}}
 
     def result(status, reason, P, decay, ver):
         return CQLFResult(P=P, status=status, reason=reason, decay_rate=decay, alpha_bound=alpha_bound,
                           eps=eps, scaling=scaling, verification=ver, n_solves=len(seconds),
-                          solve_seconds=seconds, solver_settings=settings, levels=levels, backend=backend)
+                          solve_seconds=seconds, solver_settings=settings, levels=levels, backend=backend,
+                          objective=objective, distinct_vertices=len(keep))
 
     hurwitz_note = ""
     if alpha_bound <= 0.0:
@@ -475,8 +622,8 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
                         f"(float eigenvalues), so no CQLF can exist")
 
     first = 0.0 if decay_rate is None else decay_rate
-    ok, P0, ver0, st0, why0 = attempt(first)
-    if not ok:
+    proved, P0, ver0, st0, why0 = level(first, True)
+    if math.isnan(proved):
         status = "infeasible" if st0 == "infeasible" else "unverified"
         if decay_rate is not None and decay_rate >= alpha_bound > 0.0:
             why0 += f"; requested decay rate {decay_rate:g} >= spectral-abscissa bound {alpha_bound:g} [1/s]"
@@ -484,17 +631,17 @@ def solve_cqlf(vertices, *, eps=DEFAULT_EPS, decay_rate=None, bisection_tol=DEFA
     if decay_rate is not None:
         return result("certified", "", P0, decay_rate, ver0)
 
-    # bisection on [lo, hi] in SI units; lo is always an exactly verified level
-    lo, hi = 0.0, alpha_bound
+    # bisection on [lo, hi] in SI units; lo is always an exactly verified rate
+    lo, hi = proved, alpha_bound
     best_P, best_ver = P0, ver0
     count = 0
     while count < max_bisection and hi - lo > bisection_tol * alpha_bound:
         mid_t = 0.5 * (math.ldexp(lo, -k) + math.ldexp(hi, -k))
         mid = math.ldexp(mid_t, k)                    # exact: the solver sees alpha_t = mid / 2**k
         count += 1
-        ok, P_mid, ver_mid, _st, _why = attempt(mid)
-        if ok:
-            lo, best_P, best_ver = mid, P_mid, ver_mid
+        proved, P_mid, ver_mid, _st, _why = level(mid, False)
+        if not math.isnan(proved):
+            lo, best_P, best_ver = proved, P_mid, ver_mid
         else:
             hi = mid
     return result("certified", "", best_P, lo, best_ver)
@@ -558,6 +705,8 @@ def certify_cqlf(model, **opts):
         "solver_settings": res.solver_settings,
         "levels": res.levels,
         "backend": res.backend,
+        "objective": res.objective,
+        "distinct_vertices": res.distinct_vertices,
     }
     return Certificate(
         P=P, vertices=V, kind="cqlf", status=res.status, state_names=names, model=str(model.model),

@@ -1,4 +1,5 @@
-"""CQLF LMI (certify.lmi): scaling, status handling, decay-rate bisection, realistic QFT vertices.
+"""CQLF LMI (certify.lmi): scaling, status handling, objectives, warm start, decay-rate bisection,
+realistic QFT vertices.
 
 Small cases have analytic answers (stated next to each test). The realistic 8 x 8 sets
 are the QFT closed loop of Eq. 66 with the controller of Eq. 53 (hsim.model.controller.qft),
@@ -15,7 +16,8 @@ import pytest
 import certify.lmi as lmi
 from certify.certificate import Certificate
 from certify.exact.checks import verify_cqlf
-from certify.lmi import CQLFResult, certify_cqlf, scale_vertices, solve_cqlf, spectral_abscissa_bound
+from certify.lmi import (CQLFResult, certify_cqlf, float_decay_rate, scale_vertices, solve_cqlf,
+                         spectral_abscissa_bound)
 from certify.model.tsmodel import premise_vertices
 from hsim.model.closed_loop import pack, reduced_rhs
 from hsim.model.controller import qft
@@ -86,7 +88,7 @@ def test_single_vertex_decay_rate_reaches_spectral_bound():
     assert res.verification.ok and res.verification.decay_rate_verified
     assert verify_cqlf(res.P, [[[-1.0, 0.0], [0.0, -3.0]]], decay_rate=res.decay_rate).decay_rate_verified
     np.testing.assert_array_equal(res.P, res.P.T)
-    assert res.n_solves == len(res.solve_seconds) == len(res.levels) >= 2
+    assert res.n_solves == len(res.solve_seconds) == len(res.levels) >= 1
     assert res.solver_settings["solver"] == "CLARABEL" and res.solver_settings["tol_feas"] == 1e-8
 
 
@@ -153,8 +155,9 @@ class ScriptedLMI:
 
 
 def _scripted(monkeypatch, answers):
+    """Every solve (either objective) returns the next scripted answer."""
     fake = ScriptedLMI(answers)
-    monkeypatch.setattr(lmi, "_cvxpy_lmi", lambda r, n: fake)
+    monkeypatch.setattr(lmi, "_cvxpy_lmi", lambda r, n, objective="condition": fake)
     return fake
 
 
@@ -187,20 +190,183 @@ def test_solver_error_is_unverified(monkeypatch):
 
 def test_bisection_keeps_the_best_exactly_verified_level(monkeypatch):
     # level alpha=0: valid P; every later level: "optimal" with a P that fails exactly
+    # (warm start off: P = I would prove alpha = 1 - 2^-20 at once, below)
     fake = _scripted(monkeypatch, [("optimal", np.eye(2)), ("optimal", np.diag([1.0, -1.0]))])
-    res = solve_cqlf(MINUS_I, bisection_tol=0.1)
+    res = solve_cqlf(MINUS_I, bisection_tol=0.1, warm_start=False)
     assert res.certified and res.decay_rate == 0.0
     np.testing.assert_array_equal(res.P, np.eye(2))
     assert all(lv["verified"] is False for lv in res.levels[1:])
     assert len(fake.alphas) == res.n_solves and fake.alphas[1] == 0.5   # first midpoint of [0, 1]
+    # objective "auto": every failing level is solved twice, feasibility then condition
+    assert [lv["objective"] for lv in res.levels[:3]] == ["feasibility", "feasibility", "condition"]
 
 
 def test_bisection_treats_inaccurate_levels_as_failed(monkeypatch):
     _scripted(monkeypatch, [("optimal", np.eye(2)), ("optimal", np.eye(2)), ("optimal_inaccurate", np.eye(2))])
-    res = solve_cqlf(MINUS_I, bisection_tol=0.1)
+    res = solve_cqlf(MINUS_I, bisection_tol=0.1, warm_start=False)
     # level 0.5 verified (P = I certifies alpha < 1), then every further midpoint is inaccurate
     assert res.certified and res.decay_rate == 0.5
     assert [lv["solver_status"] for lv in res.levels[:3]] == ["optimal", "optimal", "optimal_inaccurate"]
+
+
+# ---------------------------------------------------------------------------
+# objectives: feasibility first, the conditioned fallback, both decided by the exact check
+# ---------------------------------------------------------------------------
+class _FeasibilityScripted:
+    """The feasibility solves scripted (answers in turn, the last repeated), the conditioned solve real."""
+
+    def __init__(self, monkeypatch, *answers):
+        real = lmi._cvxpy_lmi
+        self.fake = ScriptedLMI(answers)
+        monkeypatch.setattr(lmi, "_cvxpy_lmi",
+                            lambda r, n, objective="condition": self.fake if objective == "feasibility"
+                            else real(r, n, objective))
+
+
+DIAG13 = np.array([[[-1.0, 0.0], [0.0, -3.0]]])     # certifiable for every alpha < 1
+
+
+def test_feasibility_first_needs_one_solve_on_the_box(box_vertices, box_result):
+    # the +-0.5 % box at 5 1/s: the feasibility solution passes the exact check, no fallback
+    res = box_result
+    assert res.certified and res.objective == "auto" and res.n_solves == 1
+    assert res.levels[0]["objective"] == "feasibility" and res.levels[0]["verified"] is True
+    assert verify_cqlf(res.P, box_vertices, decay_rate=5.0, symmetrize=False).decay_rate_verified
+
+
+def test_feasibility_first_certifies_table4_paper_in_one_solve():
+    # the 64-vertex Table 4 solve of issue 14 (paper preset, alpha = 0): certified by the feasibility problem
+    from certify.model.tsmodel import qft_vertices as ts_qft
+
+    m = ts_qft("table4", preset="paper")
+    res = solve_cqlf(m.vertices, decay_rate=0.0, backend="clarabel")
+    assert res.certified and res.n_solves == 1 and res.levels[0]["objective"] == "feasibility"
+    assert res.distinct_vertices == 64 and res.verification.n_vertices == 64
+
+
+def test_fallback_runs_when_the_exact_check_rejects_the_feasibility_P(monkeypatch):
+    # constructed: the feasibility solve returns "optimal" with P = diag(1, -1), which the exact check
+    # rejects (pivot 2 = -1); the conditioned solve (real) then gives a P that passes
+    _FeasibilityScripted(monkeypatch, ("optimal", np.diag([1.0, -1.0])))
+    res = solve_cqlf(DIAG13, decay_rate=0.5)
+    assert res.certified and res.n_solves == 2 and res.decay_rate == 0.5
+    assert [(lv["objective"], lv["verified"]) for lv in res.levels] == [("feasibility", False), ("condition", True)]
+    assert "P is not positive definite (pivot 2 = -1)" in res.levels[0]["reason"]
+    assert verify_cqlf(res.P, DIAG13, decay_rate=0.5, symmetrize=False).decay_rate_verified
+
+
+def test_fallback_failing_too_is_not_certified(monkeypatch):
+    # both objectives give a P that the exact check rejects: unverified, with the last reason
+    _scripted(monkeypatch, [("optimal", np.diag([1.0, -1.0]))])
+    res = solve_cqlf(DIAG13, decay_rate=0.5)
+    assert res.status == "unverified" and res.n_solves == 2
+    assert [lv["objective"] for lv in res.levels] == ["feasibility", "condition"]
+
+
+@pytest.mark.parametrize("status, fallback", [("infeasible", False), ("infeasible_inaccurate", True),
+                                              ("optimal_inaccurate", True), ("solver_error", True)])
+def test_fallback_boundary(monkeypatch, status, fallback):
+    # a clean "infeasible" ends the level (the conditioned problem has the same feasible set); every
+    # other status without an exactly verified P is re-solved with the conditioned objective
+    _FeasibilityScripted(monkeypatch, (status, np.eye(2) if "optimal" in status else None))
+    res = solve_cqlf(DIAG13, decay_rate=0.5)
+    assert res.n_solves == (2 if fallback else 1)
+    assert res.certified == fallback
+    assert res.levels[0]["solver_status"] == status and res.levels[0]["verified"] is None
+
+
+@pytest.mark.parametrize("status, fallback", [("solver_error", False), ("infeasible_inaccurate", False),
+                                              ("optimal_inaccurate", True)])
+def test_fallback_boundary_at_bisection_levels(monkeypatch, status, fallback):
+    # after the first level the conditioned problem is tried only if the feasibility solve returned a
+    # candidate P (measured: its solver errors come above the optimum, docs/lmi.md); level 0 gives
+    # P = I (verified for diag(-1, -3) at 0), the one bisection level 0.5 then gets `status`
+    _FeasibilityScripted(monkeypatch, ("optimal", np.eye(2)), (status, np.eye(2) if "optimal" in status else None))
+    res = solve_cqlf(DIAG13, warm_start=False, max_bisection=1)
+    assert [lv["alpha"] for lv in res.levels] == [0.0] + [0.5] * (2 if fallback else 1)
+    assert res.certified and res.decay_rate == (0.5 if fallback else 0.0)
+
+
+def test_single_objectives_solve_one_problem_per_level():
+    for obj in ("feasibility", "condition"):
+        res = solve_cqlf(DIAG13, decay_rate=0.5, objective=obj, backend="clarabel")
+        assert res.certified and res.n_solves == 1 and res.levels[0]["objective"] == obj
+
+
+def test_cvxpy_backend_has_no_history():
+    # cvxpy's default warm_start=True re-uses the Clarabel solver of the previous solve of the same
+    # compiled problem (measured here: P differs by 1.8e-15 after solving another set in between);
+    # certify.lmi passes warm_start=False, so the same call gives bitwise the same P whatever came before
+    A = np.array([[[-1.0, 2.0], [0.0, -3.0]], [[-2.0, 0.0], [1.0, -1.0]]])
+    B = np.array([[[-5.0, 1.0], [-3.0, -0.5]], [[-1.0, 4.0], [0.0, -2.0]]])
+    first = solve_cqlf(A, decay_rate=0.3, objective="feasibility").P
+    solve_cqlf(B, decay_rate=0.3, objective="feasibility")
+    np.testing.assert_array_equal(solve_cqlf(A, decay_rate=0.3, objective="feasibility").P, first)
+
+
+# ---------------------------------------------------------------------------
+# warm start: the generalized-eigenvalue rate of each P, checked exactly
+# ---------------------------------------------------------------------------
+def test_float_decay_rate_analytic():
+    # P = I: alpha(P) = min_rho lambda_min(-(A + A^T)) / 2; diag(-1, -3) -> 1, with diag(-2, -0.5) -> 0.5
+    assert float_decay_rate(np.eye(2), DIAG13) == pytest.approx(1.0, rel=1e-15)
+    two = np.concatenate([DIAG13, np.diag([-2.0, -0.5])[None]])
+    assert float_decay_rate(np.eye(2), two) == pytest.approx(0.5, rel=1e-15)
+    # [[-1, 2], [0, -1]]: -(A + A^T) = [[2, -2], [-2, 2]] has eigenvalues 0 and 4 -> alpha = 0
+    assert float_decay_rate(np.eye(2), [[[-1.0, 2.0], [0.0, -1.0]]]) == pytest.approx(0.0, abs=1e-15)
+    # P = diag(1, 4), A = diag(-1, -3): the pencil (diag(2, 24), diag(2, 8)) has eigenvalues 1, 3 -> 1
+    assert float_decay_rate(np.diag([1.0, 4.0]), DIAG13) == pytest.approx(1.0, rel=1e-15)
+    assert math.isnan(float_decay_rate(np.diag([1.0, -1.0]), DIAG13))      # not PD
+
+
+def test_warm_start_shrink_is_exactly_on_the_right_side():
+    # A = -I, P = I: alpha(P) = 1 exactly; -(A^T P + P A + 2 alpha P) = 2 (1 - alpha) I is singular at 1
+    shrink = 1.0 - 2.0 ** -20
+    assert verify_cqlf(np.eye(2), MINUS_I, decay_rate=shrink).decay_rate_verified
+    assert not verify_cqlf(np.eye(2), MINUS_I, decay_rate=1.0).decay_rate_verified
+
+
+def test_warm_start_jumps_to_the_rate_of_the_first_P(monkeypatch):
+    # the first solve (alpha = 0) returns P = I for A = -I: verified at 1 - 2^-20, which is within
+    # bisection_tol of alpha_bound = 1, so no further level is solved
+    _scripted(monkeypatch, [("optimal", np.eye(2))])
+    res = solve_cqlf(MINUS_I, bisection_tol=0.1)
+    assert res.certified and res.decay_rate == 1.0 - 2.0 ** -20 and res.n_solves == 1
+    assert res.levels[0]["alpha"] == 0.0 and res.levels[0]["alpha_verified"] == res.decay_rate
+    assert res.verification.decay_rate == res.decay_rate and res.verification.decay_rate_verified
+    # without the warm start the same answers need the bisection: 0.5, 0.75, 0.875, 0.9375
+    cold = solve_cqlf(MINUS_I, bisection_tol=0.1, warm_start=False)
+    assert cold.decay_rate == 0.9375 and cold.n_solves == 5
+
+
+def test_warm_start_falls_back_to_the_level_when_its_rate_fails(monkeypatch):
+    # an over-estimated alpha(P) (2 > 1, the true rate of P = I for A = -I) fails the exact check; the
+    # level is then checked at the alpha solved (0), which passes
+    _scripted(monkeypatch, [("optimal", np.eye(2))])
+    monkeypatch.setattr(lmi, "float_decay_rate", lambda P, V: 2.0)
+    res = solve_cqlf(MINUS_I, bisection_tol=0.1, max_bisection=0)
+    assert res.certified and res.decay_rate == 0.0 and res.levels[0]["alpha_verified"] == 0.0
+
+
+def test_warm_start_real_solver_single_vertex():
+    # diag(-1, -3): bound 1; the warm start reaches it within the tolerance in fewer solves than without
+    warm = solve_cqlf(DIAG13, backend="clarabel")
+    cold = solve_cqlf(DIAG13, backend="clarabel", warm_start=False)
+    assert warm.certified and cold.certified
+    assert 1.0 - 1e-2 <= warm.decay_rate < 1.0 and 1.0 - 1e-2 <= cold.decay_rate < 1.0
+    assert warm.n_solves < cold.n_solves
+    assert verify_cqlf(warm.P, DIAG13, decay_rate=warm.decay_rate, symmetrize=False).decay_rate_verified
+
+
+def test_identical_vertices_are_solved_once_and_all_checked():
+    # 64 copies of diag(-1, -3) plus one diag(-2, -0.5): 2 distinct LMIs, the exact check on all 65
+    V = np.concatenate([np.repeat(DIAG13, 64, axis=0), np.diag([-2.0, -0.5])[None]])
+    res = solve_cqlf(V, decay_rate=0.25, backend="clarabel")
+    assert res.certified and res.distinct_vertices == 2
+    assert res.verification.n_vertices == 65 and len(res.verification.vertex_ok) == 65
+    # the same set with an unstable 66th vertex (+0.5): the float solve may not see it, the exact check must
+    bad = np.concatenate([V, np.diag([0.5, -1.0])[None]])
+    assert not verify_cqlf(res.P, bad).ok
 
 
 # ---------------------------------------------------------------------------
@@ -216,6 +382,8 @@ def test_bisection_treats_inaccurate_levels_as_failed(monkeypatch):
     ({"bisection_tol": -1e-3}, r"`bisection_tol` must be finite and > 0"),
     ({"max_bisection": -1}, r"`max_bisection` must be an integer >= 0, got -1"),
     ({"backend": "mosek"}, r"`backend` must be one of \('cvxpy', 'clarabel'\), got 'mosek'"),
+    ({"objective": "min_t"}, r"`objective` must be one of \('auto', 'feasibility', 'condition'\), got 'min_t'"),
+    ({"warm_start": 1}, r"`warm_start` must be True or False, got 1"),
     ({"solver_opts": {"tol_feass": 1e-9}}, r"`solver_opts` has unknown Clarabel setting\(s\) \['tol_feass'\]"),
 ])
 def test_solve_cqlf_rejects(kw, match):
@@ -268,15 +436,17 @@ def _scaled_lambda_max(res):
     return np.linalg.eigvalsh(s[:, None] * res.P * s[None, :])[-1]
 
 
-def test_box_direct_clarabel_agrees(box_vertices, box_result):
+def test_box_direct_clarabel_agrees(box_vertices):
     # both backends solve the same SDP (min t s.t. I <= Pt <= t I and the vertex LMIs at alpha = 5 1/s)
     # with Clarabel at tol_gap_rel = tol_feas = 1e-8 (certify.conic.DEFAULT_SOLVER_OPTS): the optimal
     # value t* = lambda_max(Pt) is unique, so the two agree to a few 1e-8 (measured 7.5e-9); 1e-6 allows
     # 100x that. (The minimizer Pt itself is not unique: measured 1e-3 apart, not compared.)
-    res = solve_cqlf(box_vertices, decay_rate=5.0, backend="clarabel")
-    assert res.certified and box_result.certified and res.decay_rate == box_result.decay_rate == 5.0
-    assert res.scaling == box_result.scaling
-    t_a, t_b = _scaled_lambda_max(box_result), _scaled_lambda_max(res)
+    ref = solve_cqlf(box_vertices, decay_rate=5.0, objective="condition")
+    res = solve_cqlf(box_vertices, decay_rate=5.0, backend="clarabel", objective="condition")
+    assert res.certified and ref.certified and res.decay_rate == ref.decay_rate == 5.0
+    assert [lv["objective"] for lv in res.levels + ref.levels] == ["condition"] * 2
+    assert res.scaling == ref.scaling
+    t_a, t_b = _scaled_lambda_max(ref), _scaled_lambda_max(res)
     assert t_b == pytest.approx(t_a, rel=1e-6)
     assert t_a > 10.0      # a non-trivial optimum (measured 20.06; Pt >= I alone gives t >= 1)
 

@@ -9,24 +9,50 @@ Eq. 53 (``hsim.model.controller.qft``), for
 * ``shrunk``: the table4 box shrunk towards its midpoint by the largest factor (found by
   bisection) for which Eq. 32 is certified.
 
-Measured: one feasibility solve (cvxpy after the first compile, and the direct Clarabel
-backend), the decay-rate bisection, and the exact verification of 64 8 x 8 vertices.
+Measured, old path against new path in the same run (issue 14; :data:`PATHS`: ``old`` =
+``objective="condition", warm_start=False``, the solver before issue 14; ``new`` = the defaults,
+feasibility first with the conditioned fallback and the warm-started bisection):
+
+* one solve at a fixed decay rate, in interleaved rounds (every round runs every case once, in
+  a rotated order): the 64-vertex Table 4 solve (paper preset, alpha = 0) and the box at
+  alpha = 5 1/s, both backends: Clarabel's own time (``solve_time``), iterations, time per
+  iteration, wall time with the backend's overhead;
+* the decay-rate maximization of Table 4 (paper preset), the box and the +-0.5 % nominal box
+  (physical preset): solves, iterations, Clarabel time, wall time, certified rate;
+* the exact verification of 64 8 x 8 vertices.
+
 Results go to ``runs/bench/bench_lmi.json`` and ``runs/bench/bench_lmi.md``.
+
+Section ``--settings`` (separate run): Clarabel settings (tolerances, ``direct_solve_method``,
+presolve, equilibration, regularization, iterative refinement, step fraction) on the 64-vertex
+Table 4 solve, both objectives, interleaved rounds: iterations, Clarabel time, exact check.
+Results go to ``runs/bench/bench_lmi_settings.json`` / ``.md``.
+
+Section ``--levels`` (separate run, ~5 min): on 77 vertex sets (Table 4 paper / physical, Table 3
+paper / physical, the +-0.5 % nominal box, the nominal plant, Table 4 shrunk to 0.25 / 0.5 / 0.75,
+case studies 1 and 2, the 64 frozen Table 3 corners, physical preset unless named), the old
+bisection, and at each of its levels the feasibility problem alone: solver status and exact check
+of both (the evidence for the fallback rule of ``objective="auto"``, docs/lmi.md); then the new
+path: solves, fallback solves, and the rate each exactly verified P proves above its level (the
+warm start). Results go to ``runs/bench/bench_lmi_levels.json`` / ``.md``.
 
 Section ``--corners`` (separate run): the decay-rate bisection at every one of the 64
 corners of the Table 3 box (frozen parameters: ``certify.model.tsmodel.qft_vertices`` with
 degenerate ranges, 64 vertices of which 4 are distinct, physical preset) and on case
-study 1 (``certify.model.cases.alleyne_vertices()``), for both backends: status, decay rate,
-alpha_bound, number of ``optimal_inaccurate`` and error levels. Results go to
-``runs/bench/bench_lmi_corners.json`` / ``.md``.
+study 1 (``certify.model.cases.alleyne_vertices()``), old and new path (``--backend``, default
+clarabel): status, decay rate, alpha_bound, solves, iterations, Clarabel time, number of
+``optimal_inaccurate`` and error levels. Results go to ``runs/bench/bench_lmi_corners.json`` / ``.md``.
 
 The vertex matrices are the library's Eq. 66 (:func:`certify.model.tsmodel.premise_vertices`, the one
 place it is written) evaluated at the corners of the premise box (g, h, k, d, m, k_sp).
 
 Usage::
 
-    .venv/bin/python -m scripts.bench.lmi [--repeats 5] [--shrink-steps 8] [--out runs/bench]
-    .venv/bin/python -m scripts.bench.lmi --corners [--jobs 2] [--out runs/bench] [--tag after]
+    .venv/bin/python -m scripts.bench.lmi [--repeats 7] [--shrink-steps 8] [--out runs/bench]
+    .venv/bin/python -m scripts.bench.lmi --quick [--repeats 15]     # the one-solve section only
+    .venv/bin/python -m scripts.bench.lmi --settings [--repeats 5]
+    .venv/bin/python -m scripts.bench.lmi --levels
+    .venv/bin/python -m scripts.bench.lmi --corners [--jobs 2] [--backend clarabel] [--tag after]
 """
 from __future__ import annotations
 
@@ -42,7 +68,8 @@ from pathlib import Path
 
 import numpy as np
 
-import certify.lmi as lmi
+from certify import lmi
+from certify.conic import DEFAULT_SOLVER_OPTS
 from certify.exact.checks import verify_cqlf
 from certify.lmi import solve_cqlf, spectral_abscissa_bound
 from certify.model.tsmodel import QFT_PREMISES as NAMES
@@ -53,6 +80,8 @@ UNITS = {"g": "m^2/s", "h": "Pa/m^3", "k": "N/m", "d": "N s/m", "m": "kg", "ksp"
 TABLE4 = {"g": (0.58, 1.52), "h": (5.89e12, 6.18e12), "k": (20e3, 36e3), "d": (200.0, 300.0),
           "m": (11.0, 11.4), "ksp": (25.1e-6, 30.7e-6)}
 BOX_CENTER = {"g": 1.0, "h": 5.9e12, "k": 30e3, "d": 250.0, "m": 12.3, "ksp": 28e-6}
+#: The two solver paths compared (keyword arguments of :func:`certify.lmi.solve_cqlf`).
+PATHS = {"old": {"objective": "condition", "warm_start": False}, "new": {"objective": "auto", "warm_start": True}}
 
 
 def qft_vertices(ranges):
@@ -70,23 +99,49 @@ def shrink(ranges, f):
 
 
 def stats(xs):
+    xs = [x for x in xs if x is not None]
+    if not xs:
+        return {"min": None, "median": None, "max": None, "n": 0}
     return {"min": min(xs), "median": statistics.median(xs), "max": max(xs), "n": len(xs)}
 
 
-def timed_solves(V, backend, repeats, alpha):
-    """Wall time per feasibility solve at ``alpha`` [1/s]; the first call (compile) reported apart."""
-    t0 = time.perf_counter()
-    first = solve_cqlf(V, decay_rate=alpha, backend=backend)
-    first_s = time.perf_counter() - t0
-    walls, inner, iters = [], [], []
-    for _ in range(repeats):
-        res = solve_cqlf(V, decay_rate=alpha, backend=backend)
-        assert res.status == first.status
-        walls.append(res.solve_seconds[0])
-        inner.append(res.levels[0].get("solver_seconds"))
-        iters.append(res.levels[0].get("iterations"))
-    return {"status": first.status, "first_call_seconds": first_s, "solve_seconds": stats(walls),
-            "clarabel_seconds": stats(inner), "iterations": stats(iters)}
+def _totals(res):
+    """Solves, iterations, Clarabel time [s] and wall time of the solves [s] of one CQLFResult."""
+    lv = res.levels
+    return {"n_solves": res.n_solves, "iterations": sum(int(x.get("iterations") or 0) for x in lv),
+            "clarabel_seconds": sum(float(x.get("solver_seconds") or 0.0) for x in lv),
+            "solve_wall_seconds": sum(res.solve_seconds),
+            "objectives": [x.get("objective") for x in lv]}
+
+
+def rounds(cases, repeats):
+    """Run every case ``repeats`` times in interleaved, rotated rounds (after one untimed warm-up
+    call each: cvxpy compile, caches); returns name -> list of :func:`_totals` plus status."""
+    out = {}
+    for name, fn in cases.items():
+        fn()
+        out[name] = []
+    names = list(cases)
+    for r in range(repeats):
+        k = r % len(names)
+        for name in names[k:] + names[:k]:
+            res = cases[name]()
+            out[name].append({**_totals(res), "status": res.status, "decay_rate": float(res.decay_rate)})
+    return out
+
+
+def summarize(runs):
+    """Per case: status, n_solves, iterations, Clarabel time and wall (median / min), time per iteration."""
+    out = {}
+    for name, rs in runs.items():
+        clar = [r["clarabel_seconds"] for r in rs]
+        per_it = [r["clarabel_seconds"] / r["iterations"] for r in rs if r["iterations"]]
+        out[name] = {"status": sorted({r["status"] for r in rs}), "n_solves": stats([r["n_solves"] for r in rs]),
+                     "iterations": stats([r["iterations"] for r in rs]), "clarabel_seconds": stats(clar),
+                     "solve_wall_seconds": stats([r["solve_wall_seconds"] for r in rs]),
+                     "seconds_per_iteration": stats(per_it), "objectives": rs[0]["objectives"],
+                     "decay_rate": rs[0]["decay_rate"]}
+    return out
 
 
 def find_shrink(ranges, steps, backend):
@@ -101,6 +156,169 @@ def find_shrink(ranges, steps, backend):
         hist.append({"f": mid, "status": res.status})
         lo, hi = (mid, hi) if res.certified else (lo, mid)
     return lo, hist
+
+
+def vertex_sets():
+    """name -> (vertices, radius or None): Table 4 paper preset (the model of the main job), the
+    +-0.5 % box of premise_vertices, the +-0.5 % nominal box (physical preset, main job)."""
+    from certify.model.rebuild import vertex_radius
+    from certify.model.tsmodel import qft_vertices as ts_qft
+    from hsim.model.params import UNCERTAIN, nominal
+
+    nom = nominal()
+    small = {k: (getattr(nom, k) * 0.995, getattr(nom, k) * 1.005) for k in UNCERTAIN}
+    m4 = ts_qft("table4", preset="paper")
+    mn = ts_qft(small, preset="physical")
+    return {"table4_paper": (m4.vertices, vertex_radius(m4)),
+            "box": (qft_vertices({n: (c * 0.995, c * 1.005) for n, c in BOX_CENTER.items()}), None),
+            "nominal_0p5pct": (mn.vertices, vertex_radius(mn))}
+
+
+# ---------------------------------------------------------------------------
+# --settings: Clarabel settings on the 64-vertex Table 4 solve
+# ---------------------------------------------------------------------------
+#: Each row on top of Clarabel's own defaults (certify.conic.DEFAULT_SOLVER_OPTS), for both objectives.
+SETTINGS = {
+    "default": {},
+    "tol 1e-7": {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7},
+    "tol 1e-6": {"tol_gap_abs": 1e-6, "tol_gap_rel": 1e-6, "tol_feas": 1e-6},
+    "gap 1e-5 (feasibility default)": dict(lmi.FEASIBILITY_SOLVER_OPTS),
+    "gap 1e-5, feas 1e-6": {"tol_gap_abs": 1e-5, "tol_gap_rel": 1e-5, "tol_feas": 1e-6},
+    "qdldl": {"direct_solve_method": "qdldl"},
+    "faer": {"direct_solve_method": "faer"},
+    "faer, 1 thread": {"direct_solve_method": "faer", "max_threads": 1},
+    "no presolve": {"presolve_enable": False},
+    "no equilibration": {"equilibrate_enable": False},
+    "no static regularization": {"static_regularization_enable": False},
+    "no dynamic regularization": {"dynamic_regularization_enable": False},
+    "no iterative refinement": {"iterative_refinement_enable": False},
+    "max_step_fraction 0.999": {"max_step_fraction": 0.999},
+    "no chordal decomposition": {"chordal_decomposition_enable": False},
+}
+
+
+def settings_main(args, out):
+    import clarabel
+
+    V, rad = vertex_sets()["table4_paper"]
+    cases = {}
+    for obj in ("feasibility", "condition"):
+        for name, o in SETTINGS.items():
+            o = {**DEFAULT_SOLVER_OPTS, **o}       # explicit: no FEASIBILITY_SOLVER_OPTS unless the row says so
+            cases[(obj, name)] = (lambda o=o, obj=obj: solve_cqlf(V, decay_rate=0.0, backend="clarabel", radius=rad,
+                                                               objective=obj, solver_opts=o))
+    load0 = os.getloadavg()
+    runs = rounds({f"{o} | {n}": fn for (o, n), fn in cases.items()}, args.repeats)
+    rep = {"clarabel": clarabel.__version__, "repeats": args.repeats, "loadavg_start": load0,
+           "loadavg_end": os.getloadavg(), "settings": {k: v for k, v in SETTINGS.items()},
+           "results": summarize(runs)}
+    (out / "bench_lmi_settings.json").write_text(json.dumps(rep, indent=2, default=float))
+    lines = ["# Clarabel settings on the 64-vertex Table 4 solve (scripts/bench/lmi.py --settings)", "",
+             f"Table 4, paper preset, alpha = 0, direct Clarabel backend, Clarabel {rep['clarabel']}; "
+             f"{args.repeats} interleaved rounds; load average {load0[0]:.2f} at start, "
+             f"{rep['loadavg_end'][0]:.2f} at end. Clarabel time = its own `solve_time`. "
+             "Certified = the exact check passed.", "",
+             "| objective | settings | status | iterations | Clarabel time min / median | per iteration median |",
+             "|---|---|---|---|---|---|"]
+    for name, r in rep["results"].items():
+        obj, sname = name.split(" | ")
+        c, pi = r["clarabel_seconds"], r["seconds_per_iteration"]
+        lines.append(f"| {obj} | {sname} | {', '.join(r['status'])} | {r['iterations']['median']:.0f} | "
+                     f"{_ms(c['min'])} / {_ms(c['median'])} | {1e3 * pi['median']:.2f} ms |")
+    md = "\n".join(lines) + "\n"
+    (out / "bench_lmi_settings.md").write_text(md)
+    print(md)
+
+
+# ---------------------------------------------------------------------------
+# --levels: feasibility vs condition at the levels of the old bisection, margins of the new path
+# ---------------------------------------------------------------------------
+def level_sets():
+    """The 77 vertex models of ``--levels``: ``[(name, group, VertexModel)]``."""
+    from certify.audit import _PS_RANGE
+    from certify.model.cases import alleyne_vertices, haptic_vertices
+    from certify.model.tsmodel import qft_vertices as ts_qft
+    from hsim.model.params import UNCERTAIN, nominal, ranges
+
+    nom = nominal()
+    small = {k: (getattr(nom, k) * 0.995, getattr(nom, k) * 1.005) for k in UNCERTAIN}
+    t4 = ranges("table4")
+    out = [("table4 paper", "table4 paper", ts_qft("table4", preset="paper")),
+           ("table4 physical", "other QFT boxes", ts_qft("table4")),
+           ("table3 paper", "other QFT boxes", ts_qft("table3", preset="paper")),
+           ("table3 physical", "other QFT boxes", ts_qft("table3")),
+           ("nominal +-0.5 %", "other QFT boxes", ts_qft(small)), ("nominal plant", "other QFT boxes", ts_qft({}))]
+    out += [(f"table4 shrunk {f}", "other QFT boxes", ts_qft(shrink(t4, f))) for f in (0.25, 0.5, 0.75)]
+    out += [("case1 derived", "case studies", alleyne_vertices()),
+            ("case1 printed", "case studies", alleyne_vertices(printed=True)),
+            ("case2 derived", "case studies", haptic_vertices()),
+            ("case2 derived, P_s range", "case studies", haptic_vertices(Ps_range=_PS_RANGE))]
+    _, corners = table3_corners()
+    out += [(f"corner {lab}", "Table 3 corners", ts_qft({n: (v, v) for n, v in pt.items()})) for lab, pt in corners]
+    return out
+
+
+def _lv_word(lv):
+    st = lv["solver_status"]
+    return f"{st}, exact check {'passed' if lv['verified'] else 'failed'}" if st == "optimal" else st
+
+
+def levels_main(args, out):
+    from collections import Counter
+
+    from certify.model.rebuild import vertex_radius
+
+    load0 = os.getloadavg()
+    t0 = time.perf_counter()
+    cross, rows, groups = Counter(), [], {}
+    for name, group, m in level_sets():
+        V, rad = m.vertices, vertex_radius(m)
+        old = solve_cqlf(V, radius=rad, backend="clarabel", **PATHS["old"])
+        best = max([lv["alpha"] for lv in old.levels if lv["verified"]], default=float("nan"))
+        for lv in old.levels:
+            f = solve_cqlf(V, radius=rad, decay_rate=lv["alpha"], backend="clarabel", objective="feasibility").levels[0]
+            cross[(_lv_word(lv), _lv_word(f))] += 1
+            rows.append({"set": name, "alpha": lv["alpha"], "old_best": best, "condition": _lv_word(lv),
+                         "feasibility": _lv_word(f), "feasibility_above_old_best": lv["alpha"] > best})
+        new = solve_cqlf(V, radius=rad, backend="clarabel", **PATHS["new"])
+        g = groups.setdefault(group, {"sets": 0, "solves": 0, "fallback": 0, "certified": 0, "optimal": 0,
+                                      "verified": 0, "at_warm_rate": 0, "margins": []})
+        g["sets"] += 1
+        g["solves"] += new.n_solves
+        g["certified"] += new.certified
+        g["fallback"] += sum(lv["objective"] == "condition" for lv in new.levels)
+        for lv in new.levels:
+            if lv["objective"] == "feasibility" and lv["solver_status"] == "optimal":
+                g["optimal"] += 1
+                if lv["verified"]:
+                    g["verified"] += 1
+                    g["at_warm_rate"] += lv["alpha_verified"] > lv["alpha"]
+                    g["margins"].append((lv["alpha_verified"] - lv["alpha"]) / new.alpha_bound)
+    errors = [r for r in rows if r["feasibility"].startswith("solver_error")]
+    rep = {"wall_seconds": time.perf_counter() - t0, "loadavg_start": load0, "loadavg_end": os.getloadavg(),
+           "crosstab": [{"condition": a, "feasibility": b, "levels": c} for (a, b), c in cross.most_common()],
+           "feasibility_solver_errors": len(errors),
+           "feasibility_solver_errors_above_old_best": sum(r["feasibility_above_old_best"] for r in errors),
+           "groups": groups, "rows": rows}
+    (out / "bench_lmi_levels.json").write_text(json.dumps(rep, indent=2, default=float))
+    lines = ["# Feasibility vs conditioned problem at the levels of the old bisection (scripts/bench/lmi.py --levels)",
+             "", f"{sum(g['sets'] for g in groups.values())} vertex sets, {len(rows)} levels, direct Clarabel backend; "
+             f"wall {rep['wall_seconds']:.0f} s, load average {load0[0]:.2f} at start, {rep['loadavg_end'][0]:.2f} "
+             "at end.", "", "| conditioned solve (old) | feasibility solve | levels |", "|---|---|---|"]
+    lines += [f"| {r['condition']} | {r['feasibility']} | {r['levels']} |" for r in rep["crosstab"]]
+    lines += ["", f"Feasibility solver errors: {len(errors)}, of which above the rate the old path certified: "
+              f"{rep['feasibility_solver_errors_above_old_best']}.", "",
+              "New path (defaults); margin = (rate proved by the P - level solved) / alpha_bound:",
+              "", "| group | sets | certified | solves | fallback solves | optimal feasibility solves | exactly verified | "
+              "at the warm-start rate | margin min / median / max |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, g in groups.items():
+        mg = g["margins"] or [float("nan")]
+        lines.append(f"| {name} | {g['sets']} | {g['certified']} | {g['solves']} | {g['fallback']} | {g['optimal']} | "
+                     f"{g['verified']} | {g['at_warm_rate']} | {min(mg):.2g} / {statistics.median(mg):.2g} / "
+                     f"{max(mg):.2g} |")
+    md = "\n".join(lines) + "\n"
+    (out / "bench_lmi_levels.md").write_text(md)
+    print(md)
 
 
 # ---------------------------------------------------------------------------
@@ -128,7 +346,8 @@ def corner_vertices(point):
 def _summarize(res, seconds):
     lv = res.levels
     return {"status": res.status, "decay_rate": float(res.decay_rate), "alpha_bound": float(res.alpha_bound),
-            "n_solves": res.n_solves, "seconds": seconds,
+            "seconds": seconds, **{k: v for k, v in _totals(res).items() if k != "objectives"},
+            "n_fallback": sum(x.get("objective") == "condition" for x in lv) if res.objective == "auto" else 0,
             "n_inaccurate": sum("inaccurate" in lv_["solver_status"] for lv_ in lv),
             "n_error": sum(lv_["solver_status"].startswith("solver_error") for lv_ in lv),
             "n_unverified_optimal": sum(lv_["solver_status"] == "optimal" and lv_["verified"] is False for lv_ in lv),
@@ -136,21 +355,22 @@ def _summarize(res, seconds):
 
 
 def _corner_job(job):
-    label, point, backend = job
+    label, point, path, backend = job
     V = corner_vertices(point) if point is not None else None
     if V is None:
         from certify.model.cases import alleyne_vertices
         V = alleyne_vertices().vertices
     t0 = time.perf_counter()
-    res = solve_cqlf(V, backend=backend)
-    return label, backend, _summarize(res, time.perf_counter() - t0)
+    res = solve_cqlf(V, backend=backend, **PATHS[path])
+    return label, path, _summarize(res, time.perf_counter() - t0)
 
 
 def corners_main(args, out):
     names, corners = table3_corners()
-    jobs = [(lab, pt, be) for be in ("cvxpy", "clarabel") for lab, pt in corners]
-    jobs += [("case1", None, be) for be in ("cvxpy", "clarabel")]
+    jobs = [(lab, pt, path, args.backend) for path in PATHS for lab, pt in corners]
+    jobs += [("case1", None, path, args.backend) for path in PATHS]
     t0 = time.perf_counter()
+    load0 = os.getloadavg()
     if args.jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
         with ProcessPoolExecutor(args.jobs) as ex:
@@ -159,9 +379,10 @@ def corners_main(args, out):
         rows = [_corner_job(j) for j in jobs]
     wall = time.perf_counter() - t0
     rep = {"names": names, "points": {lab: pt for lab, pt in corners}, "wall_seconds": wall, "jobs": args.jobs,
+           "backend": args.backend, "paths": PATHS, "loadavg_start": load0, "loadavg_end": os.getloadavg(),
            "results": {}}
-    for lab, be, summ in rows:
-        rep["results"].setdefault(lab, {})[be] = summ
+    for lab, path, summ in rows:
+        rep["results"].setdefault(lab, {})[path] = summ
     tag = f"_{args.tag}" if args.tag else ""
     (out / f"bench_lmi_corners{tag}.json").write_text(json.dumps(rep, indent=2, default=float))
     md = render_corners_md(rep)
@@ -173,42 +394,57 @@ def render_corners_md(rep):
     res = rep["results"]
     labs = [lab for lab in res if lab != "case1"]
     lines = ["# CQLF decay rate at the 64 Table 3 corners and case study 1 (scripts/bench/lmi.py --corners)", "",
-             f"Corner label: l/h (lower/upper end) for {', '.join(rep['names'])}. Wall time {rep['wall_seconds']:.0f} s "
-             f"with {rep['jobs']} process(es).", ""]
-    lines += ["| backend | certified | decay rate min / median / max [1/s] | decay / bound min / median | "
-              "inaccurate levels | error levels | solves | seconds per corner (median) |", "|---|---|---|---|---|---|---|---|"]
-    for be in ("cvxpy", "clarabel"):
-        rows = [res[lab][be] for lab in labs]
+             f"Corner label: l/h (lower/upper end) for {', '.join(rep['names'])}. Backend {rep['backend']}; "
+             f"paths {rep['paths']}. Wall time {rep['wall_seconds']:.0f} s with {rep['jobs']} process(es), "
+             f"load average {rep['loadavg_start'][0]:.2f} at start, {rep['loadavg_end'][0]:.2f} at end.", ""]
+    lines += ["| path | certified | decay rate min / median / max [1/s] | decay / bound min / median | "
+              "solves | iterations | Clarabel time [s] | fallback solves | inaccurate | errors | "
+              "seconds per corner (median) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for path in rep["paths"]:
+        rows = [res[lab][path] for lab in labs]
         dr = [r["decay_rate"] if r["status"] == "certified" else 0.0 for r in rows]
         frac = [d / r["alpha_bound"] for d, r in zip(dr, rows)]
-        lines.append(f"| {be} | {sum(r['status'] == 'certified' for r in rows)}/{len(rows)} | "
+        lines.append(f"| {path} | {sum(r['status'] == 'certified' for r in rows)}/{len(rows)} | "
                      f"{min(dr):.3f} / {statistics.median(dr):.3f} / {max(dr):.3f} | "
-                     f"{min(frac):.3f} / {statistics.median(frac):.3f} | {sum(r['n_inaccurate'] for r in rows)} | "
-                     f"{sum(r['n_error'] for r in rows)} | {sum(r['n_solves'] for r in rows)} | "
-                     f"{statistics.median(r['seconds'] for r in rows):.2f} |")
-    lines += ["", "| corner | alpha_bound [1/s] | cvxpy status | cvxpy decay [1/s] | inacc/err | "
-              "clarabel status | clarabel decay [1/s] | inacc/err |", "|---|---|---|---|---|---|---|---|"]
+                     f"{min(frac):.3f} / {statistics.median(frac):.3f} | {sum(r['n_solves'] for r in rows)} | "
+                     f"{sum(r['iterations'] for r in rows)} | {sum(r['clarabel_seconds'] for r in rows):.2f} | "
+                     f"{sum(r['n_fallback'] for r in rows)} | {sum(r['n_inaccurate'] for r in rows)} | "
+                     f"{sum(r['n_error'] for r in rows)} | {statistics.median(r['seconds'] for r in rows):.2f} |")
+    lines += ["", "| corner | alpha_bound [1/s] | old status | old decay [1/s] | old solves | old inacc/err | "
+              "new status | new decay [1/s] | new solves | new inacc/err |", "|---|---|---|---|---|---|---|---|---|---|"]
     for lab in labs + ["case1"]:
-        a, b = res[lab]["cvxpy"], res[lab]["clarabel"]
-        lines.append(f"| {lab} | {a['alpha_bound']:.4f} | {a['status']} | {a['decay_rate']:.4f} | "
-                     f"{a['n_inaccurate']}/{a['n_error']} | {b['status']} | {b['decay_rate']:.4f} | "
+        a, b = res[lab]["old"], res[lab]["new"]
+        lines.append(f"| {lab} | {a['alpha_bound']:.4f} | {a['status']} | {a['decay_rate']:.4f} | {a['n_solves']} | "
+                     f"{a['n_inaccurate']}/{a['n_error']} | {b['status']} | {b['decay_rate']:.4f} | {b['n_solves']} | "
                      f"{b['n_inaccurate']}/{b['n_error']} |")
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m scripts.bench.lmi", description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5, help="repeated solves / verifications per timing")
+    ap.add_argument("--repeats", type=int, default=7, help="interleaved rounds of each timed case")
     ap.add_argument("--shrink-steps", type=int, default=8, help="bisection steps for the table4 shrink factor")
     ap.add_argument("--out", default=str(RUNS_BENCH), help="output directory")
     ap.add_argument("--corners", action="store_true", help="run only the Table 3 corner / case 1 section")
+    ap.add_argument("--settings", action="store_true", help="run only the Clarabel settings section")
+    ap.add_argument("--quick", action="store_true", help="run only the one-solve section (old vs new)")
+    ap.add_argument("--levels", action="store_true", help="run only the per-level study (77 vertex sets)")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes for --corners")
+    ap.add_argument("--backend", default="clarabel", choices=("clarabel", "cvxpy"), help="backend of --corners")
     ap.add_argument("--tag", default="", help="suffix of the --corners output files")
     args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error(f"--repeats must be >= 1, got {args.repeats}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.corners:
         corners_main(args, out)
+        return
+    if args.settings:
+        settings_main(args, out)
+        return
+    if args.levels:
+        levels_main(args, out)
         return
 
     report = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
@@ -216,8 +452,43 @@ def main(argv=None):
     import clarabel
     import cvxpy
     report["machine"].update({"cvxpy": cvxpy.__version__, "clarabel": clarabel.__version__, "numpy": np.__version__})
+    sets = vertex_sets()
 
-    # --- feasibility of the table4 set, and the largest certified shrink of it ---------------
+    # --- one solve at a fixed rate, old vs new, both backends, interleaved rounds ------------------
+    fixed = {"table4_paper": 0.0, "box": 5.0}
+    cases = {}
+    for sname, alpha in fixed.items():
+        V, rad = sets[sname]
+        for backend in ("clarabel", "cvxpy"):
+            for path, kw in PATHS.items():
+                cases[f"{sname} | {backend} | {path}"] = (
+                    lambda V=V, rad=rad, alpha=alpha, backend=backend, kw=kw:
+                    solve_cqlf(V, decay_rate=alpha, backend=backend, radius=rad, **kw))
+    report["single"] = {"decay_rates": fixed, "repeats": args.repeats,
+                        "results": summarize(rounds(cases, args.repeats))}
+    if args.quick:
+        report["machine"]["loadavg_end"] = os.getloadavg()
+        md = render_md(report)
+        (out / "bench_lmi_quick.md").write_text(md)
+        print(md)
+        return
+
+    # --- decay-rate maximization, old vs new ---------------------------------------------------------
+    maxi = {}
+    for sname, (V, rad) in sets.items():
+        for backend in ("clarabel", "cvxpy"):
+            for path, kw in PATHS.items():
+                t0 = time.perf_counter()
+                r = solve_cqlf(V, backend=backend, radius=rad, **kw)
+                maxi[f"{sname} | {backend} | {path}"] = {
+                    "seconds": time.perf_counter() - t0, "status": r.status, "decay_rate": float(r.decay_rate),
+                    "alpha_bound": r.alpha_bound, **_totals(r),
+                    "levels": [{k: lv.get(k) for k in ("alpha", "objective", "solver_status", "verified",
+                                                       "alpha_verified", "iterations", "solver_seconds")}
+                               for lv in r.levels]}
+    report["maximize"] = maxi
+
+    # --- feasibility of the table4 set (premise_vertices sectors), and the largest certified shrink ---
     Vt = qft_vertices(TABLE4)
     t4 = {}
     for backend in ("cvxpy", "clarabel"):
@@ -226,8 +497,7 @@ def main(argv=None):
     t4["alpha_bound"] = spectral_abscissa_bound(Vt)[0]
     f, hist = find_shrink(TABLE4, args.shrink_steps, "clarabel")
     shrunk = shrink(TABLE4, f)
-    Vs = qft_vertices(shrunk)
-    rs = solve_cqlf(Vs, backend="clarabel")
+    rs = solve_cqlf(qft_vertices(shrunk), backend="clarabel")
     t4["shrink"] = {"factor": f, "history": hist, "ranges": shrunk, "status": rs.status,
                     "decay_rate": rs.decay_rate, "alpha_bound": rs.alpha_bound}
     t4["decay_vs_shrink"] = []
@@ -237,30 +507,16 @@ def main(argv=None):
                                       "alpha_bound": r.alpha_bound})
     report["table4"] = t4
 
-    # --- +-0.5 % box ------------------------------------------------------------------------
-    Vb = qft_vertices({n: (c * 0.995, c * 1.005) for n, c in BOX_CENTER.items()})
-    box = {"alpha_bound": spectral_abscissa_bound(Vb)[0]}
-    lmi._cvxpy_lmi.cache_clear()      # so that the first cvxpy call includes the compile
-    for backend in ("cvxpy", "clarabel"):
-        box[f"feasibility_{backend}"] = timed_solves(Vb, backend, args.repeats, alpha=5.0)
-    for backend in ("cvxpy", "clarabel"):
-        t0 = time.perf_counter()
-        r = solve_cqlf(Vb, backend=backend)
-        box[f"bisection_{backend}"] = {
-            "seconds": time.perf_counter() - t0, "status": r.status, "decay_rate": r.decay_rate,
-            "n_solves": r.n_solves, "bisection_tol": 1e-2,
-            "levels": [{k: lv[k] for k in ("alpha", "solver_status", "verified", "iterations", "seconds")}
-                       for lv in r.levels]}
-        best = r
+    # --- exact verification, 64 vertices 8 x 8 ----------------------------------------------------
+    Vb = sets["box"][0]
+    best = solve_cqlf(Vb, backend="clarabel")
     ver_s = []
     for _ in range(args.repeats):
         v = verify_cqlf(best.P, Vb, decay_rate=best.decay_rate)
         ver_s.append(v.seconds)
-    box["exact_verification"] = {"seconds": stats(ver_s), "ok": v.ok, "decay_rate_verified": v.decay_rate_verified,
-                                 "min_eig_P": v.min_eig_P, "max_vertex_eig": v.max_vertex_eig}
-    ver_plain = [verify_cqlf(best.P, Vb).seconds for _ in range(args.repeats)]
-    box["exact_verification_alpha0"] = {"seconds": stats(ver_plain)}
-    report["box"] = box
+    report["verification"] = {"seconds": stats(ver_s), "ok": v.ok, "decay_rate_verified": v.decay_rate_verified,
+                              "min_eig_P": v.min_eig_P, "max_vertex_eig": v.max_vertex_eig,
+                              "alpha0_seconds": stats([verify_cqlf(best.P, Vb).seconds for _ in range(args.repeats)])}
     report["machine"]["loadavg_end"] = os.getloadavg()
 
     (out / "bench_lmi.json").write_text(json.dumps(report, indent=2, default=float))
@@ -270,34 +526,45 @@ def main(argv=None):
 
 
 def _ms(s):
-    return f"{1e3 * s:.0f} ms"
+    return "-" if s is None else f"{1e3 * s:.0f} ms"
 
 
 def render_md(rep):
-    m, b, t = rep["machine"], rep["box"], rep["table4"]
+    m, sg = rep["machine"], rep["single"]
     lines = ["# CQLF LMI benchmark (scripts/bench/lmi.py)", "",
              f"Python {m['python']}, cvxpy {m['cvxpy']}, Clarabel {m['clarabel']}, {m['cpus']} CPUs, "
-             f"load average at start {m['loadavg_start'][0]:.2f}, at end {m['loadavg_end'][0]:.2f}.", "",
-             "## 64-vertex 8 x 8 QFT box (+-0.5 %), feasibility at alpha = 5 1/s", "",
-             "| backend | first call (incl. compile) | solve wall min / median / max | Clarabel time median | iterations |",
-             "|---|---|---|---|---|"]
-    for be in ("cvxpy", "clarabel"):
-        f = b[f"feasibility_{be}"]
-        s = f["solve_seconds"]
-        lines.append(f"| {be} | {_ms(f['first_call_seconds'])} | {_ms(s['min'])} / {_ms(s['median'])} / "
-                     f"{_ms(s['max'])} | {_ms(f['clarabel_seconds']['median'])} | {f['iterations']['median']:.0f} |")
-    lines += ["", "## Decay-rate bisection (bisection_tol = 1e-2)", "",
-              "| backend | total | solves | certified decay rate [1/s] | alpha_bound [1/s] |", "|---|---|---|---|---|"]
-    for be in ("cvxpy", "clarabel"):
-        r = b[f"bisection_{be}"]
-        lines.append(f"| {be} | {r['seconds']:.2f} s | {r['n_solves']} | {r['decay_rate']:.4f} | {b['alpha_bound']:.4f} |")
-    ev, e0 = b["exact_verification"], b["exact_verification_alpha0"]
-    lines += ["", "## Exact verification, 64 vertices 8 x 8", "",
+             f"load average at start {m['loadavg_start'][0]:.2f}, at end {m['loadavg_end'][0]:.2f}. "
+             f"Paths: {PATHS}.", "",
+             f"## One solve at a fixed decay rate, old vs new ({sg['repeats']} interleaved rounds)", "",
+             "Table 4 paper preset at alpha = 0 (the 64-vertex Table 4 solve of issue 14) and the +-0.5 % box at "
+             "alpha = 5 1/s. Clarabel time = Clarabel's own `solve_time`; wall = the backend call (assembly or "
+             "cvxpy included, exact check excluded).", "",
+             "| set | backend | path | status | solves | iterations | Clarabel time min / median | "
+             "per iteration | wall median |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, r in sg["results"].items():
+        sname, be, path = name.split(" | ")
+        c = r["clarabel_seconds"]
+        lines.append(f"| {sname} | {be} | {path} | {', '.join(r['status'])} | {r['n_solves']['median']:.0f} | "
+                     f"{r['iterations']['median']:.0f} | {_ms(c['min'])} / {_ms(c['median'])} | "
+                     f"{1e3 * r['seconds_per_iteration']['median']:.2f} ms | "
+                     f"{_ms(r['solve_wall_seconds']['median'])} |")
+    if "maximize" not in rep:
+        return "\n".join(lines) + "\n"
+    t = rep["table4"]
+    lines += ["", "## Decay-rate maximization (bisection_tol = 1e-2), old vs new", "",
+              "| set | backend | path | status | certified decay rate [1/s] | alpha_bound [1/s] | solves | "
+              "iterations | Clarabel time | wall (solves + exact checks) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in rep["maximize"].items():
+        sname, be, path = name.split(" | ")
+        lines.append(f"| {sname} | {be} | {path} | {r['status']} | {r['decay_rate']:.4f} | {r['alpha_bound']:.4f} | "
+                     f"{r['n_solves']} | {r['iterations']} | {r['clarabel_seconds']:.2f} s | {r['seconds']:.2f} s |")
+    ev = rep["verification"]
+    lines += ["", "## Exact verification, 64 vertices 8 x 8 (box)", "",
               f"* with decay rate: min {_ms(ev['seconds']['min'])}, median {_ms(ev['seconds']['median'])} "
               f"(ok = {ev['ok']}, decay verified = {ev['decay_rate_verified']})",
-              f"* Eq. 32 only: min {_ms(e0['seconds']['min'])}, median {_ms(e0['seconds']['median'])}",
+              f"* Eq. 32 only: min {_ms(ev['alpha0_seconds']['min'])}, median {_ms(ev['alpha0_seconds']['median'])}",
               f"* min eig P = {ev['min_eig_P']:.3e}, max vertex eig = {ev['max_vertex_eig']:.3e} (float estimates)",
-              "", "## Table 4 ranges", "",
+              "", "## Table 4 ranges with the premise_vertices sectors", "",
               f"* cvxpy: {t['cvxpy']['status']} ({t['cvxpy']['reason']}); clarabel: {t['clarabel']['status']}; "
               f"alpha_bound = {t['alpha_bound']:.4f} 1/s (every vertex Hurwitz)",
               f"* largest certified shrink towards the midpoints: factor {t['shrink']['factor']:.4f} "

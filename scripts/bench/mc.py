@@ -9,10 +9,13 @@ Measured in one run, side by side:
   (analytic Jacobian, the same 1001 outputs), plus the same metrics (``hsim.metrics``) and
   V = e^T P e, dV/dt along the trajectory (``hsim.lyapunov.lyapunov_point`` called point by
   point from Python), on a subset of the same trajectories;
-* memory: peak RSS of ``hsim mc`` processes (no stored trajectories) for growing N.
+* memory: peak RSS of ``hsim mc`` processes (no stored trajectories) for growing N;
+* ``--baseline REV``: the same ``simulate_checked`` call in a git worktree of commit REV and in
+  this tree, in alternating subprocesses (interleaved rounds, warm-up excluded): the speed-up
+  of this tree over REV, and whether both produce the same metrics and verdicts bit for bit.
 
 Usage: ``python -m scripts.bench.mc [--n 1000] [--repeats 3] [--scipy-n 20] [--memory 2000,20000]
-[--cert FILE] [--out runs/bench]``. Writes ``mc.json`` and ``mc.md`` under ``--out``; the Table 3
+[--cert FILE] [--baseline REV] [--out runs/bench]``. Writes ``mc.json`` and ``mc.md`` under ``--out``; the Table 3
 coverage certificate ``--cert`` is computed first if the file does not exist (~20 s).
 """
 from __future__ import annotations
@@ -21,6 +24,7 @@ import argparse
 import json
 import os
 import subprocess
+import tempfile
 import sys
 import time
 from pathlib import Path
@@ -109,6 +113,69 @@ def memory(ns, cert: Path, tmp: Path):
     return rows
 
 
+#: Run in a subprocess whose sys.path starts with one source tree: time simulate_checked there.
+_WORKER = r"""
+import hashlib, json, sys, time
+import numba, numpy as np
+from certify.lookup import CertificateSet
+from hsim import ensemble as mc
+from hsim.model.params import ranges
+n, threads, repeats, cert = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+numba.set_num_threads(threads)
+certs = CertificateSet.from_paths([cert])
+s = mc.sample(ranges("table3"), n, seed=1)
+samples = {k: np.repeat(v, 3) for k, v in s.items()}
+x_pd = np.tile(mc.STEPS, n)
+t = time.perf_counter(); mc.simulate_checked(samples, x_pd, certificates=certs); warm = time.perf_counter() - t
+times, cpus = [], []
+for _ in range(repeats):
+    t, c = time.perf_counter(), time.process_time()
+    out = mc.simulate_checked(samples, x_pd, certificates=certs)
+    times.append(time.perf_counter() - t)
+    cpus.append(time.process_time() - c)
+digest = hashlib.sha256(b"".join(np.ascontiguousarray(out[k]).tobytes()
+                                 for k in ("metrics", "verdict", "stats", "dec"))).hexdigest()
+print("RESULT " + json.dumps({"times": times, "cpus": cpus, "warmup_s": warm, "N": int(x_pd.size), "digest": digest,
+                              "verdicts": np.bincount(out["verdict"], minlength=5).tolist(), "module": mc.__file__}))
+"""
+
+
+def _worker(tree: Path, n: int, threads: int, repeats: int, cert: Path) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    r = subprocess.run([sys.executable, "-c", _WORKER, str(n), str(threads), str(repeats), str(cert)],
+                       capture_output=True, text=True, cwd=tree, env=env, timeout=3600)
+    line = next((x for x in r.stdout.splitlines() if x.startswith("RESULT ")), None)
+    if r.returncode != 0 or line is None:
+        raise SystemExit(f"baseline worker in {tree} failed (rc {r.returncode}):\n{r.stderr[-3000:]}")
+    return json.loads(line[len("RESULT "):])
+
+
+def baseline(rev: str, n: int, rounds: int, cert: Path, out_dir: Path) -> dict:
+    """This tree against a worktree of ``rev``: alternating subprocesses, per thread count; medians."""
+    commit = subprocess.run(["git", "rev-parse", rev], capture_output=True, text=True, cwd=REPO,
+                            check=True).stdout.strip()
+    tree = Path(tempfile.gettempdir()) / f"hsim_baseline_{commit[:10]}"
+    if not tree.exists():
+        subprocess.run(["git", "worktree", "add", "--detach", str(tree), commit], cwd=REPO, check=True,
+                       capture_output=True)
+    res = {"rev": rev, "commit": commit, "tree": str(tree), "n_trajectories": 3 * n, "rounds": rounds}
+    for threads in (1, 2):
+        runs = {"baseline": [], "this": []}
+        for _ in range(rounds):
+            for side, path in (("baseline", tree), ("this", REPO)):
+                runs[side].append(_worker(path, n, threads, 1, cert))
+        med = {k: float(np.median([r["times"][0] for r in v])) for k, v in runs.items()}
+        cpu = {k: float(np.median([r["cpus"][0] for r in v])) for k, v in runs.items()}
+        res[str(threads)] = {
+            "median_s": med, "traj_per_s": {k: 3 * n / v for k, v in med.items()},
+            "speedup": med["baseline"] / med["this"],
+            "paired_speedups": [b["times"][0] / t["times"][0] for b, t in zip(runs["baseline"], runs["this"])],
+            "median_cpu_s": cpu, "cpu_speedup": cpu["baseline"] / cpu["this"],
+            "same_results": len({r["digest"] for v in runs.values() for r in v}) == 1,
+            "verdicts": {k: v[0]["verdicts"] for k, v in runs.items()}}
+    return res
+
+
 def render(res: dict, repeats: int) -> str:
     """The markdown report: throughput table, efficiency and ratios, memory table."""
     N = res["n_trajectories"]
@@ -126,6 +193,18 @@ def render(res: dict, repeats: int) -> str:
              f"Parallel efficiency t1 / (2 t2) = {per1 / (2 * per2):.2f}; ours (2 threads) vs scipy per trajectory: "
              f"{sp / per2:.0f}x; ours (1 thread) vs scipy: {sp / per1:.0f}x. "
              f"Verdicts: {res['ours']['verdicts']}.", ""]
+    if res.get("baseline"):
+        b = res["baseline"]
+        lines += [f"Against commit `{b['commit'][:10]}` (`--baseline {b['rev']}`), {b['n_trajectories']} trajectories, "
+                  f"{b['rounds']} interleaved rounds of one subprocess per side (median):", "",
+                  "| threads | baseline trajectories/s | this tree trajectories/s | speed-up (wall) | speed-up (process CPU) "
+                  "| same metrics and verdicts |",
+                  "|---|---|---|---|---|---|"]
+        for th in ("1", "2"):
+            r = b[th]
+            lines.append(f"| {th} | {r['traj_per_s']['baseline']:.0f} | {r['traj_per_s']['this']:.0f} | "
+                         f"{r['speedup']:.2f} | {r['cpu_speedup']:.2f} | {'yes (bit for bit)' if r['same_results'] else 'NO'} |")
+        lines.append("")
     if res.get("memory"):
         lines += ["| samples | trajectories | peak RSS [MB] | wall [s] | mc.h5 [MB] |", "|---|---|---|---|---|"]
         lines += [f"| {r['n_samples']} | {r['n_trajectories']} | {r['peak_rss_MB']:.0f} | {r['wall_s']:.0f} | "
@@ -141,6 +220,9 @@ def main(argv=None):
     ap.add_argument("--memory", default="2000,20000", help="comma-separated sample counts for the memory runs ('' skips)")
     ap.add_argument("--cert", default=str(RUNS_BENCH / "cover_table3.h5"))
     ap.add_argument("--out", default=str(RUNS_BENCH))
+    ap.add_argument("--baseline", default=None, metavar="REV",
+                    help="also time a git worktree of commit REV against this tree (e.g. bf2f9b7)")
+    ap.add_argument("--baseline-rounds", type=int, default=5, help="interleaved rounds for --baseline")
     args = ap.parse_args(argv)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -164,6 +246,8 @@ def main(argv=None):
         import tempfile
         with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
             res["memory"] = memory([int(x) for x in args.memory.split(",")], cert, Path(tmp))
+    if args.baseline:
+        res["baseline"] = baseline(args.baseline, args.n, args.baseline_rounds, cert, out_dir)
     res["loadavg_end"] = os.getloadavg()
     md = render(res, args.repeats)
     (out_dir / "mc.json").write_text(json.dumps(res, indent=1, default=str))

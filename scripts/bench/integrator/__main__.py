@@ -51,8 +51,10 @@ def run(mode: str, cfg: dict, seed: int, skip: set) -> dict:
         mark("problem A")
         res["problem_a"] = problem_a(pa, cfg, nb)
         res["equal_accuracy"] = {m: equal_accuracy(res["problem_a"], m) for m in ("err_scaled_grid", "err_scaled_final")}
+        res["equal_accuracy_simulate"] = {m: equal_accuracy(res["problem_a"], m, "simulate")
+                                          for m in ("err_scaled_grid", "err_scaled_final")}
         log("overhead of the Python layer")
-        res["overhead"] = overhead(pa, cfg)
+        res["overhead"], res["overhead_min"] = overhead(pa, cfg)
     if "pure" not in skip:
         log("scipy LSODA with a plain-Python rhs (NUMBA_DISABLE_JIT=1 subprocess)")
         mark("pure python")

@@ -56,7 +56,7 @@ class Batch:
         t_eval = [T_END] if t_eval is None else t_eval
         return solve_batch(self.pa.rhs, self.pa.jac, self.Y0, (0.0, T_END), self.P, t_eval=t_eval,
                            rtol=self.rtol if rtol is None else rtol, atol=self.atol if atol is None else atol,
-                           guard=self.pa.guard, autonomous=True, max_steps=MAX_STEPS)
+                           guard=self.pa.guard, autonomous=True, max_steps=MAX_STEPS, specialize=True)
 
     def simulate_batch(self):
         pa = self.pa
@@ -241,7 +241,7 @@ atol = pa.atol(B.BATCH_RTOL)
 t_dense = np.linspace(0.0, B.T_END, 1001)
 def so():
     return hsim.solve_batch(pa.rhs, pa.jac, Y0, (0.0, B.T_END), P, t_eval=t_dense, rtol=B.BATCH_RTOL, atol=atol,
-                            guard=pa.guard, autonomous=True, max_steps=B.MAX_STEPS)
+                            guard=pa.guard, autonomous=True, max_steps=B.MAX_STEPS, specialize=True)
 def sb():
     return hsim.simulate_batch(samples, pa.x_pd, B.T_END, rtol=B.BATCH_RTOL, base=pa.params, controller=pa.ctrl)
 cases, setup = {{}}, {{}}

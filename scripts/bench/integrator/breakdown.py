@@ -1,4 +1,4 @@
-"""Per-step cost of ours: njit micro-loops over hsim's kernels (rhs, Jacobian, W = I/(h gamma) - J
+"""Per-step cost of ours (generic kernel): njit micro-loops over hsim's kernels (rhs, Jacobian, W = I/(h gamma) - J
 with LU, one LU solve) at a mid-transient state, combined with ours' counters at rtol = 1e-6."""
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def _loop_lu(J, inv, n_iter):
             for j in range(n):
                 W[i, j] = -J[i, j]
             W[i, i] += inv * (1.0 + 1e-15 * k)
-        lu_factor(W, piv)
+        lu_factor(W, piv, n)
         acc += W[n - 1, n - 1]
     return acc
 
@@ -68,13 +68,13 @@ def _loop_solve(J, inv, n_iter):
         for j in range(n):
             W[i, j] = -J[i, j]
         W[i, i] += inv
-    lu_factor(W, piv)
+    lu_factor(W, piv, n)
     b = np.empty(n)
     acc = 0.0
     for k in range(n_iter):
         for i in range(n):
             b[i] = 1.0 + i + 1e-15 * k
-        lu_solve(W, piv, b)
+        lu_solve(W, piv, b, n)
         acc += b[0]
     return acc
 
@@ -92,9 +92,11 @@ def per_step_breakdown(pa: ProblemA, a: dict, cfg: dict) -> dict:
     h_typ = T_END / max(row["solvers"]["ours-kernel"]["counters"]["nsteps"], 1)
     inv = 1.0 / (h_typ * float(RODAS5P.gamma))
     N = cfg["breakdown_n"]
-    kernel = problem_a_cases(pa, rtol, np.array([T_END]), None)["ours-kernel"][0]
+    cases = problem_a_cases(pa, rtol, np.array([T_END]), None)
+    # the pieces run with a run-time size, as in the generic kernel: they add up to that one
     pieces = {
-        "kernel": kernel,
+        "kernel": cases["ours-generic"][0],
+        "kernel (specialized)": cases["ours-kernel"][0],
         "rhs": lambda: _loop_rhs(pa.rhs, y, pa.p, N),
         "jac": lambda: _loop_jac(pa.jac, y, pa.p, N),
         "W + lu_factor": lambda: _loop_lu(J, inv, N),
@@ -102,7 +104,7 @@ def per_step_breakdown(pa: ProblemA, a: dict, cfg: dict) -> dict:
     }
     res = bc.interleaved(pieces, cfg["repeats"], cfg["target"])
     # process CPU time (single-threaded code): less sensitive to preemption than wall time
-    ns = {k: bc.median(v["cpu"]) / N * 1e9 for k, v in res.items() if k != "kernel"}
+    ns = {k: bc.median(v["cpu"]) / N * 1e9 for k, v in res.items() if not k.startswith("kernel")}
     c = row["solvers"]["ours-kernel"]["counters"]
     attempts = c["nsteps"] + c["nreject"]
     stages = RODAS5P.stages
@@ -111,6 +113,7 @@ def per_step_breakdown(pa: ProblemA, a: dict, cfg: dict) -> dict:
     total_ns = bc.median(res["kernel"]["cpu"]) * 1e9
     return {"rtol": rtol, "counters": c, "attempts": attempts, "stages": stages, "ns_per_call": ns,
             "kernel_ns": total_ns, "kernel_ns_per_attempt": total_ns / attempts,
+            "specialized_ns_per_attempt": bc.median(res["kernel (specialized)"]["cpu"]) * 1e9 / attempts,
             "parts_ns_per_solve": parts_ns,
             "other_ns_per_solve": total_ns - sum(parts_ns.values()),
             "jacobian_nonzeros": int(np.count_nonzero(J)), "n": pa.n}

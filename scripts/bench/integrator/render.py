@@ -123,16 +123,21 @@ def sweep_tables(res: dict, a: dict) -> list[str]:
 
 
 def equal_accuracy(res: dict, a: dict) -> list[str]:
-    """A7: the other solvers' time at ours' error, for both scaled error measures."""
+    """A7: the other solvers' time at ours' error, for both scaled error measures; A7s: the same against
+    ``hsim.simulate`` (1001 outputs, the whole Python layer)."""
     others = [s for s in a["solvers"] if s not in OURS]
     L = []
-    for measure, title in (("err_scaled_grid", "grid scaled error (A5)"),
-                           ("err_scaled_final", "final-time scaled error (A4)")):
-        L.append(f"\n### A7. At equal accuracy ({title}): other solver's time / ours-kernel time at the error "
+    cases = [(key, tag, who, measure, title)
+             for key, tag, who in (("equal_accuracy", "A7", "ours-kernel"),
+                                   ("equal_accuracy_simulate", "A7s", "hsim.simulate (1001 outputs)"))
+             for measure, title in (("err_scaled_grid", "grid scaled error (A5)"),
+                                    ("err_scaled_final", "final-time scaled error (A4)")) if key in res]
+    for key, tag, who, measure, title in cases:
+        L.append(f"\n### {tag}. At equal accuracy ({title}): other solver's time / {who} time at the error "
                  "ours reaches (log-log interpolation; '-' = outside the other solver's range; in brackets the "
                  "rtol it needs)\n")
         rows = []
-        for r in res["equal_accuracy"][measure]:
+        for r in res[key][measure]:
             row = [r["rtol_ours"], r["error"], _ms(r["time_ours_s"])]
             for s in others:
                 o = r["others"][s]
@@ -147,8 +152,17 @@ def overhead(res: dict) -> list[str]:
     ov = res.get("overhead")
     if not ov:
         return []
-    return ["\n### A8. Python-level overhead of ours at rtol = 1e-6 [ms] (median)\n",
-            bc.md_table(["call", "ms", "x kernel"], [[k, _ms(v), v / ov["ours-kernel"]] for k, v in ov.items()])]
+    mn = res.get("overhead_min") or {}
+    L = ["\n### A8. Python-level overhead of ours at rtol = 1e-6 [ms] (median and best of the interleaved rounds)\n",
+         bc.md_table(["call", "median ms", "x kernel", "best ms", "x kernel (best)"],
+                     [[k, _ms(v), v / ov["ours-kernel"], _ms(mn.get(k)),
+                       (mn[k] / mn["ours-kernel"]) if k in mn else None] for k, v in ov.items()])]
+    for src, what in ((ov, "medians"), (mn, "best rounds")):
+        k1001, sim = src.get("ours-kernel (1001 outputs)"), src.get("simulate() defaults (1001 outputs)")
+        if k1001 and sim:
+            L.append(f"\n`hsim.simulate()` (1001 outputs, validation, Trajectory) costs {100 * (sim / k1001 - 1):.1f} % "
+                     f"more than the specialized kernel it runs with the same 1001 outputs ({what}).\n")
+    return L
 
 
 def pure_python(res: dict) -> list[str]:
@@ -295,9 +309,14 @@ def breakdown(bd: dict) -> list[str]:
              bd["parts_ns_per_solve"][k] / bd["kernel_ns"]] for k in bd["ns_per_call"]]
     rows.append(["other (stage sums, norm, control, dense output)", None, None, 1e-6 * bd["other_ns_per_solve"],
                  bd["other_ns_per_solve"] / bd["kernel_ns"]])
-    rows.append(["kernel (measured)", None, bd["attempts"], 1e-6 * bd["kernel_ns"], 1.0])
+    rows.append(["generic kernel (measured)", None, bd["attempts"], 1e-6 * bd["kernel_ns"], 1.0])
     L.append(bc.md_table(["piece", "ns per call", "calls per solve", "ms per solve", "share"], rows))
-    L.append(f"\nKernel time per step attempt: {bd['kernel_ns_per_attempt'] / 1e3:.2f} us "
+    if "specialized_ns_per_attempt" in bd:
+        L.append(f"\nSpecialized kernel (what simulate runs): {bd['specialized_ns_per_attempt'] / 1e3:.2f} us per "
+                 f"step attempt, {bd['kernel_ns_per_attempt'] / bd['specialized_ns_per_attempt']:.2f}x faster than "
+                 "the generic one below (the pieces above are measured with a run-time size, as in the generic "
+                 "kernel).\n")
+    L.append(f"\nGeneric kernel time per step attempt: {bd['kernel_ns_per_attempt'] / 1e3:.2f} us "
              f"({bd['stages']} stages: {bd['stages'] - 1} rhs + 1 after acceptance, 1 Jacobian, 1 LU, "
              f"{bd['stages']} solves).\n")
     return L

@@ -16,8 +16,9 @@ from scipy.integrate import solve_ivp
 import hsim
 from hsim.model import closed_loop as models
 from hsim.ode.common import STATS_FIELDS
-from hsim.ode.rosenbrock import integrate
+from hsim.ode.rosenbrock import generic_kernel
 from hsim.ode.solve import solve
+from hsim.ode.specialize import specialize
 from scripts.bench.integrator.problems import MAX_STEPS, SCIPY_METHODS, T_END, ProblemA, scipy_functions
 
 INSTALL_HINT = ("numbalsoda is an optional, bench-only dependency. Install it into the venv with\n"
@@ -116,7 +117,9 @@ def _batch_loops(lsoda):
 
 
 def _ours(pa: ProblemA, rtol: float, t_grid: np.ndarray) -> dict:
-    """ours-kernel (the kernel with preallocated arrays, exactly what solve() calls) and ours-solve."""
+    """ours-kernel: the kernel specialized to the model (what simulate runs), with preallocated arrays;
+    ours-generic: the generic kernel (model as function values, what solve(specialize=False) runs);
+    ours-solve: solve(specialize=True), the validating Python layer over ours-kernel."""
     atol = pa.atol(rtol)
     n = pa.n
     te1 = np.array([T_END])
@@ -124,26 +127,36 @@ def _ours(pa: ProblemA, rtol: float, t_grid: np.ndarray) -> dict:
     st = np.zeros(len(STATS_FIELDS), dtype=np.int64)
     cn = np.zeros(4, dtype=np.int64)
     yl = np.empty(n)
+    fixed = specialize(pa.rhs, pa.jac, pa.guard, n)
+    generic = generic_kernel()
 
     def ours_kernel():
         st[:] = 0
         cn[:] = 0
-        return integrate(pa.rhs, pa.jac, pa.guard, pa.y0, 0.0, T_END, te1, pa.p, rtol, atol, 0.0, np.inf,
-                         MAX_STEPS, True, Y1, st, cn, yl)
+        return fixed(pa.y0, 0.0, T_END, te1, pa.p, rtol, atol, 0.0, np.inf, MAX_STEPS, True, Y1, st, cn, yl)
 
-    def ours_solve(t_eval=te1):
+    def ours_generic():
+        st[:] = 0
+        cn[:] = 0
+        return generic(pa.rhs, pa.jac, pa.guard, pa.y0, 0.0, T_END, te1, pa.p, rtol, atol, 0.0, np.inf,
+                       MAX_STEPS, True, Y1, st, cn, yl)
+
+    def ours_solve(t_eval=te1, specialized=True):
         return solve(pa.rhs, pa.jac, pa.y0, (0.0, T_END), t_eval=t_eval, p=pa.p, rtol=rtol, atol=atol,
-                     guard=pa.guard, autonomous=True, max_steps=MAX_STEPS)
+                     guard=pa.guard, autonomous=True, max_steps=MAX_STEPS, specialize=specialized)
 
     def ours_acc():
         s = ours_solve()
         g = ours_solve(t_grid)
         status, _, _ = ours_kernel()
         same = bool(np.array_equal(Y1[0], s.y[-1]))
+        gen = ours_solve(t_grid, specialized=False)
+        same_generic = bool(np.array_equal(gen.y, g.y) and gen.stats == g.stats)
         return s.y[-1], g.y, {**s.stats, "status": s.message, "kernel_equals_solve": same,
-                              "kernel_status": int(status)}
+                              "kernel_status": int(status), "generic_equals_specialized": same_generic}
 
-    return {"ours-kernel": (ours_kernel, None), "ours-solve": (ours_solve, ours_acc)}
+    return {"ours-kernel": (ours_kernel, None), "ours-generic": (ours_generic, None),
+            "ours-solve": (ours_solve, ours_acc)}
 
 
 def _simulate(pa: ProblemA, rtol: float) -> dict:

@@ -9,6 +9,7 @@ from scipy.integrate import solve_ivp
 import hsim
 from hsim.model.controller import qft
 from hsim.ode.solve import solve
+from hsim.ode.specialize import specialize
 from hsim.simulation import default_atol
 from scripts.bench import common as bc
 from scripts.bench.integrator.problems import (EXTRA_RTOLS, EXTRA_SOLVERS, MAX_STEPS, MODEL, SLOW_SOLVERS, T_END,
@@ -16,7 +17,7 @@ from scripts.bench.integrator.problems import (EXTRA_RTOLS, EXTRA_SOLVERS, MAX_S
 from scripts.bench.integrator.solvers import Numbalsoda, problem_a_cases
 
 #: Solvers the equal-accuracy comparison measures against ours-kernel (all but ours' own calls).
-OURS = ("ours-kernel", "ours-solve", "simulate")
+OURS = ("ours-kernel", "ours-generic", "ours-solve", "simulate")
 
 
 def reference(pa: ProblemA, cfg: dict, t_grid: np.ndarray) -> dict:
@@ -52,8 +53,9 @@ def _accuracy(cases: dict, ref: dict, pa: ProblemA) -> dict:
             continue
         y_final, y_grid, counters = acc_fn()
         acc[name] = {**errors(y_final, y_grid, ref["y_final"], ref["y_grid"], pa), "counters": counters}
-    if "ours-kernel" in cases:
-        acc = {"ours-kernel": dict(acc["ours-solve"]), **acc}
+    for k in ("ours-generic", "ours-kernel"):  # bit-identical to ours-solve (checked in its counters)
+        if k in cases:
+            acc = {k: dict(acc["ours-solve"]), **acc}
     return acc
 
 
@@ -105,16 +107,17 @@ def _curve(a: dict, solver: str, measure: str):
             [r["rtol"] for r in rows])
 
 
-def equal_accuracy(a: dict, measure: str) -> list[dict]:
-    """For each rtol of ours: the time every other solver needs for ours' error there."""
+def equal_accuracy(a: dict, measure: str, ours: str = "ours-kernel") -> list[dict]:
+    """For each rtol of ours: the time every other solver needs for ours' error there (``ours``: which of
+    ours is timed; ``simulate`` has ours-kernel's error, the same steps)."""
     others = [s for s in a["solvers"] if s not in OURS]
     curves = {s: _curve(a, s, measure) for s in others}
     rows = []
     for r in a["sweep"]:
-        if "ours-kernel" not in r["solvers"]:
+        if ours not in r["solvers"]:
             continue
         e = r["solvers"]["ours-kernel"][measure]
-        t_ours = r["solvers"]["ours-kernel"]["time_s"]["median"]
+        t_ours = r["solvers"][ours]["time_s"]["median"]
         row = {"rtol_ours": r["rtol"], "error": e, "time_ours_s": t_ours, "others": {}}
         for s in others:
             errs, times, rtols = curves[s]
@@ -131,8 +134,22 @@ def overhead(pa: ProblemA, cfg: dict) -> dict:
     rtol = 1e-6
     atol = pa.atol(rtol)
     cases = problem_a_cases(pa, rtol, np.array([T_END]), None)
+    te = np.linspace(0.0, T_END, 1001)
+    Y = np.empty((te.size, pa.n))
+    st = np.zeros(5, dtype=np.int64)
+    cn = np.zeros(4, dtype=np.int64)
+    yl = np.empty(pa.n)
+    fixed = specialize(pa.rhs, pa.jac, pa.guard, pa.n)
+
+    def kernel_1001():
+        st[:] = 0
+        cn[:] = 0
+        return fixed(pa.y0, 0.0, T_END, te, pa.p, rtol, atol, 0.0, np.inf, MAX_STEPS, True, Y, st, cn, yl)
+
     tests = {
         "ours-kernel": cases["ours-kernel"][0],
+        "ours-kernel (1001 outputs)": kernel_1001,
+        "ours-generic": cases["ours-generic"][0],
         "ours-solve": cases["ours-solve"][0],
         "simulate(t_eval=[1], atol=given, params/controller given)":
             lambda: hsim.simulate(pa.params, pa.x_pd, T_END, t_eval=[T_END], rtol=rtol, atol=atol,
@@ -142,5 +159,6 @@ def overhead(pa: ProblemA, cfg: dict) -> dict:
         "default_atol() alone": lambda: default_atol(MODEL, pa.ctrl, rtol),
         "qft() alone": qft,
     }
-    t = bc.interleaved(tests, cfg["repeats"], cfg["target"])
-    return {k: bc.median(v["times"]) for k, v in t.items()}
+    # small differences of close numbers: three times the rounds, and the best round of each call too
+    t = bc.interleaved(tests, 3 * cfg["repeats"], cfg["target"])
+    return {k: bc.median(v["times"]) for k, v in t.items()}, {k: min(v["times"]) for k, v in t.items()}
