@@ -16,6 +16,7 @@ import certify
 from certify import cover, pdlf
 from hsim_certify.cli.certify import main as cli_main
 from hsim_certify.reproduce.coverage import reproduce_roa_coverage
+from certify.cover.target import _roa_bound
 from certify.roa import analyze
 
 SMALL = {"beta": (689e6 * 0.98, 689e6 * 1.02), "m": (12.3 * 0.98, 12.3 * 1.02)}
@@ -136,3 +137,52 @@ def test_box_budget_stops_the_roa_stage_and_says_so(tmp_path):
     assert not info["certified"] and info["stopped_by"] == "boxes"
     assert info["incomplete"].startswith("incomplete: stopped by its box budget")
     assert info["status"] in ("partial", "unverified")
+
+
+# -- split rule `resolve` and the solver tolerance (docs/roa.md Sec. 8) ---------------------------------
+# Ps, d, k_sp over their Table 4 ranges, the rest nominal, step 12 mm. Measured (scripts in the report of
+# the change, Clarabel defaults): the whole box has solver gamma 1.364 (exact step of its P 10.37 mm); the
+# halves have gamma Ps 1.273 / 0.966, d 1.364 / 1.041, k_sp 1.240 / 1.364; the upper P_s half proves
+# 12.197 mm exactly. The resolve scores (cheap SDP) rank the better halves Ps 1.02 < d 1.30 < k_sp 1.53.
+PDK = {"Ps": (13.8e6, 18.6e6), "d": (200.0, 300.0), "ksp": (2.51e-05, 3.07e-05)}
+
+
+def test_resolve_rule_certifies_the_better_half_and_not_the_other(tmp_path):
+    cfg = cover.CoverConfig.make(PDK, roa_step=0.012, rule="resolve", max_level=1)
+    out = tmp_path / "resolve.h5"
+    cover.run_cover(cfg, out, workers=0, progress=False)
+    c = certify.load(out)                                    # exact re-verification
+    by_id = {nd.id: nd for nd in c.nodes}
+    assert by_id[(0, 0)].status == "split" and int(by_id[(0, 0)].info["split_dim"]) == 0      # P_s
+    assert by_id[(1, 1)].status == "certified" and by_id[(1, 1)].bounds["Ps"] == (16.2e6, 18.6e6)
+    assert by_id[(1, 0)].status == "undecided"              # gamma 1.27 > 1: no P of this form exists
+    assert c.coverage == 0.5 and c.status == "partial"
+    an = analyze(c)
+    assert not an.proof                                      # half the box is not covered
+    bb = _roa_bound(by_id[(1, 1)].P0, by_id[(1, 1)].Pk, by_id[(1, 1)].bounds, cfg, cfg.model())
+    assert bb.ok(0.012) and 0.012 <= bb.max_step(1) < 0.01685  # below the frozen nominal bound 16.85 mm
+
+
+def test_resolve_rule_never_certifies_beyond_the_frozen_bound(tmp_path):
+    # 20 mm exceeds the best frozen-point step at the nominal point (16.85 mm): splitting cannot help
+    cfg = cover.CoverConfig.make(SMALL, roa_step=0.02, rule="resolve", max_level=1)
+    out = tmp_path / "resolve_big.h5"
+    cover.run_cover(cfg, out, workers=0, progress=False)
+    c = certify.load(out)
+    assert c.counts["certified"] == 0 and c.coverage == 0.0 and c.counts["undecided"] == 2
+    assert c.nodes[0].status == "split"
+
+
+def test_resolve_needs_roa_step_and_solver_tol_is_validated():
+    with pytest.raises(ValueError, match=r"`rule` = 'resolve' needs `roa_step`"):
+        cover.CoverConfig.make(SMALL, rule="resolve")
+    for bad in (0.0, 1.0, float("nan"), True):
+        with pytest.raises(ValueError, match=r"`solver_tol` must be a tolerance in \(0, 1\)"):
+            cover.CoverConfig.make(SMALL, roa_step=STEP, solver_tol=bad)
+    cfg = cover.CoverConfig.make(SMALL, roa_step=STEP, solver_tol=1e-5)
+    assert cfg.solver_opts(1) == {"max_threads": 1, "tol_gap_abs": 1e-5, "tol_gap_rel": 1e-5,
+                                    "tol_feas": 1e-5 / 10.0}    # feasibility tolerance = solver_tol / 10
+    assert cover.CoverConfig.make(SMALL, roa_step=STEP).solver_opts(2) == {"max_threads": 2}
+    # the default keeps the keys of existing files (resume), a tolerance is part of the key
+    assert "solver_tol" not in cover.CoverConfig.make(SMALL, roa_step=STEP).to_dict()
+    assert cfg.key() != cover.CoverConfig.make(SMALL, roa_step=STEP).key()

@@ -106,7 +106,7 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
         return out
     phi = _coords.phi_box(theta_box, model.base.Pr, model.coords)
     out["phi"] = phi
-    opts = {"max_threads": int(threads)}
+    opts = cfg.solver_opts(threads)
     info = out["info"]
     target = roa_target(theta_box, cfg, model) if cfg.roa_step is not None else None
 

@@ -25,7 +25,7 @@ from certify.model.sector import PRESETS, Region
 __all__ = ["CoverConfig", "config_from_toml", "RULES", "ROA_P_COORDS", "DEFAULT_ROA_REG"]
 
 #: Split rules (docs/pdlf.md compares them; ``roa`` only with ``roa_step``, docs/roa.md Sec. 8).
-RULES = ("lyapunov", "widest", "roa")
+RULES = ("lyapunov", "widest", "roa", "resolve")
 #: Coordinates P(phi) is affine in by default in ROA mode (measured: docs/roa.md Sec. 8).
 ROA_P_COORDS = {"physical": ("sqrtPs", "beta", "k", "minv", "ksp"), "paper": ("k", "minv", "ksp")}
 #: Weight of the condition bound tau in the ROA objective gamma + reg tau (scaled coordinates).
@@ -59,9 +59,11 @@ class CoverConfig:
         LMI margin (scaled coordinates).
     min_width : float
         A dimension whose width is at most ``min_width`` times its root width is not split.
-    rule : {"lyapunov", "widest"}
-        Split rule: ``"lyapunov"``: the dimension at whose ends the common P of the box
-        centre is violated most; ``"widest"``: the widest in normalized terms.
+    rule : {"lyapunov", "widest", "roa", "resolve"}
+        Split rule (:func:`certify.cover.split.choose_split`): ``"lyapunov"``: the dimension at
+        whose ends the common P of the box centre is violated most; ``"widest"``: the widest in
+        normalized terms; ``"roa"`` and ``"resolve"`` (ROA mode only): the box's own P on the
+        halves, or the ROA SDP re-solved on the halves.
     max_level : int
         Depth limit of the tree (safety; boxes at it are undecided).
     roa_step : float or None
@@ -70,6 +72,13 @@ class CoverConfig:
         ROA constraints (then the ROA fields are not part of :meth:`to_dict` / :meth:`key`).
     roa_reg : float
         Weight of the condition bound in the ROA objective ``gamma + roa_reg tau``.
+    solver_tol : float or None
+        Clarabel stopping tolerance of the box SDPs [-] (relative/absolute duality gap; the
+        feasibility tolerance is ``solver_tol / 10``). None (default): Clarabel's 1e-8
+        (:data:`certify.conic.DEFAULT_SOLVER_OPTS`); then the field is not part of
+        :meth:`to_dict` / :meth:`key`. Only the speed changes: the exact verification decides
+        every box either way (1e-5 measured: 25-30 % fewer iterations, the same gamma to 4
+        digits, docs/roa.md Sec. 8).
     base : dict
         Fixed parameters (:class:`hsim.model.params.Params` fields; default nominal).
     controller : dict
@@ -90,6 +99,7 @@ class CoverConfig:
     max_level: int = 40
     roa_step: float | None = None
     roa_reg: float = DEFAULT_ROA_REG
+    solver_tol: float | None = None
     base: dict = field(default_factory=dict)
     controller: dict = field(default_factory=dict)
 
@@ -160,14 +170,26 @@ class CoverConfig:
                                  f"{self.pl_frac:.6g} P_s for some parameter of the box")
             if not (math.isfinite(self.roa_reg) and self.roa_reg >= 0.0):
                 raise ValueError(f"`roa_reg` must be finite and >= 0, got {self.roa_reg!r}")
-        elif self.rule == "roa":
-            raise ValueError("`rule` = 'roa' needs `roa_step` (a region-of-attraction target [m])")
+        elif self.rule in ("roa", "resolve"):
+            raise ValueError(f"`rule` = {self.rule!r} needs `roa_step` (a region-of-attraction target [m])")
         coords = _coords.PHYSICAL_COORDS if self.preset == "physical" else _coords.PAPER_COORDS
         if self.p_coords is not None:
             bad = [c for c in self.p_coords if c not in coords]
             if bad:
                 raise ValueError(f"`p_coords` must be among {coords} for the {self.preset} preset, got {bad}")
+        if self.solver_tol is not None:
+            t = self.solver_tol
+            if isinstance(t, bool) or not isinstance(t, (int, float)) or not (math.isfinite(t) and 0.0 < t < 1.0):
+                raise ValueError(f"`solver_tol` must be a tolerance in (0, 1) [-], got {t!r}")
         Region(tuple(self.xp), self.pl_frac)
+
+    def solver_opts(self, threads: int = 1) -> dict:
+        """Clarabel settings of the box SDPs (``max_threads`` = ``threads``; :attr:`solver_tol`)."""
+        opts = {"max_threads": int(threads)}
+        if self.solver_tol is not None:
+            t = float(self.solver_tol)
+            opts.update(tol_gap_abs=t, tol_gap_rel=t, tol_feas=t / 10.0)
+        return opts
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -176,6 +198,8 @@ class CoverConfig:
         d["p_coords"] = None if self.p_coords is None else list(self.p_coords)
         if self.roa_step is None:       # keep the keys of configurations without ROA target unchanged
             del d["roa_step"], d["roa_reg"]
+        if self.solver_tol is None:     # likewise for the solver tolerance
+            del d["solver_tol"]
         return d
 
     @classmethod
@@ -221,7 +245,7 @@ def config_from_toml(path) -> dict:
 
     ``[ranges]`` (as :func:`hsim.model.params.load_config`), ``[params]`` (fixed parameters)
     and ``[run]`` with any of: preset, xp, pl_frac, p_coords, slack, decay_rate,
-    decay_steps, eps, min_width, rule, max_level, roa_step, roa_reg, and the run options
+    decay_steps, eps, min_width, rule, max_level, roa_step, roa_reg, solver_tol, and the run options
     out, workers, time_budget, max_boxes, plot.
     """
     path = Path(path)
@@ -230,7 +254,8 @@ def config_from_toml(path) -> dict:
         data = tomllib.load(fh)
     run = dict(data.get("run", {}))
     allowed = {"preset", "xp", "pl_frac", "p_coords", "slack", "decay_rate", "decay_steps", "eps", "min_width",
-               "rule", "max_level", "roa_step", "roa_reg", "out", "workers", "time_budget", "max_boxes", "plot"}
+               "rule", "max_level", "roa_step", "roa_reg", "solver_tol", "out", "workers", "time_budget", "max_boxes",
+               "plot"}
     bad = set(run) - allowed
     if bad:
         raise ValueError(f"{path}: unknown [run] key(s) {sorted(bad)}; expected {sorted(allowed)}")

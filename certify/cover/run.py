@@ -5,6 +5,13 @@ never by completion order, so the tree does not depend on the number of workers 
 ``time_budget`` can only leave more or fewer boxes *pending*; ``max_boxes`` stops at the same
 boxes on any machine).
 
+Scheduling on Dask: with ``max_boxes`` the tree is expanded level by level (the boxes of a
+count budget are the first ``max_boxes`` in (level, index) order on any machine); without it a
+finished box's children are submitted at once (eager), shallower boxes first, so no worker
+waits at the end of a level for the slowest box of that level. The finished tree is the same
+(each box's split is a function of that box alone); only which boxes are still pending when a
+``time_budget`` expires depends on the order.
+
 Distribution: boxes run as :mod:`dask.distributed` tasks (:func:`certify.cover.box.solve_box`),
 on a ``LocalCluster`` started by :func:`run_cover` or on an existing scheduler.
 
@@ -64,9 +71,55 @@ def incomplete_note(stopped_by: str) -> str:
     return ""
 
 
+def _submit(cl, cfgd, nd, key8):
+    # shallower (larger) boxes first: with a time budget, coverage grows fastest that way
+    return cl.submit(solve_box, cfgd, nd["level"], nd["index"], nd["theta"], 1, pure=False,
+                     priority=-int(nd["level"]),
+                     key=f"cover-box-{nd['level']}-{nd['index']}-{key8}-{time.time_ns()}")
+
+
+def _eager(cl, cfg, cfgd, nodes, pending, finish, expand, write, write_interval, time_budget, t_start,
+           last_write, stopped) -> int:
+    """Run the pending boxes and every box they split into on ``cl`` until none is left or the
+    time budget is spent (then ``stopped[0] = "time"``, unfinished boxes stay pending).
+    Returns the number of tree levels touched."""
+    from distributed import wait
+
+    key8 = cfg.key()[:8]
+    running = {_submit(cl, cfgd, nodes[k], key8): k for k in pending}
+    seen = {k[0] for k in pending}
+    while running:
+        left = None if time_budget is None else time_budget - (time.perf_counter() - t_start)
+        if left is not None and left <= 0.0:
+            stopped[0] = "time"
+            for f in running:
+                f.cancel()
+            break
+        tmo = write_interval if left is None else max(0.05, min(write_interval, left))
+        try:
+            done, _ = wait(list(running), timeout=tmo, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            done = set()
+        for fut in sorted(done, key=lambda f: running[f]):
+            running.pop(fut)
+            r = fut.result()
+            finish(r)
+            expand(r)
+            if r["status"] == "split":
+                for ch in _children(r):
+                    k2 = (ch["level"], ch["index"])
+                    running[_submit(cl, cfgd, nodes[k2], key8)] = k2
+                    seen.add(k2[0])
+        if done and time.perf_counter() - last_write[0] >= write_interval:
+            write()
+    write()
+    return len(seen)
+
+
 def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None = None,
               time_budget: float | None = None, max_boxes: int | None = None, progress: bool = True,
-              restart: bool = False, plot=None, write_interval: float = 2.0, client=None) -> CoverRun:
+              restart: bool = False, plot=None, write_interval: float = 2.0, client=None,
+              eager: bool = True) -> CoverRun:
     """Cover ``cfg.ranges`` with certified boxes, writing ``out`` after every batch.
 
     Parameters
@@ -96,6 +149,9 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
         Coverage map PNG written at the end.
     client : distributed.Client, optional
         Use this client (tests).
+    eager : bool
+        On Dask without ``max_boxes``: submit a finished box's children at once (default) rather
+        than level by level (the scheduling before; same tree, benchmarks compare the two).
     """
     t_start = time.perf_counter()
     out = Path(out)
@@ -177,6 +233,13 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
                     budget_hit, stopped[0] = True, "boxes"
                     break
                 pending = pending[:left_boxes]
+            if cl is not None and max_boxes is None and eager:
+                # eager: a finished box's children are submitted at once (no barrier at the end of a
+                # level, so no worker waits for the slowest box of a level); same tree, see the docstring
+                levels = max(levels, _eager(cl, cfg, cfgd, nodes, pending, finish, expand, write, write_interval,
+                                            time_budget, t_start, last_write, stopped))
+                budget_hit = bool(stopped[0])
+                break
             levels += 1
             batch_results = []
             if cl is None:
@@ -192,9 +255,7 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
                         write()
             else:
                 from distributed import wait
-                futs = [cl.submit(solve_box, cfgd, nodes[k]["level"], nodes[k]["index"], nodes[k]["theta"], 1,
-                                  pure=False, key=f"cover-box-{k[0]}-{k[1]}-{cfg.key()[:8]}-{time.time_ns()}")
-                        for k in pending]
+                futs = [_submit(cl, cfgd, nodes[k], cfg.key()[:8]) for k in pending]
                 not_done = set(futs)
                 while not_done:
                     left = None if time_budget is None else time_budget - (time.perf_counter() - t_start)

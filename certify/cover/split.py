@@ -1,4 +1,4 @@
-"""Which dimension of a box to halve (:func:`choose_split`; rules ``lyapunov``, ``widest``, ``roa``).
+"""Which dimension of a box to halve (:func:`choose_split`; rules ``lyapunov``, ``widest``, ``roa``, ``resolve``).
 
 docs/pdlf.md Sec. 6-7 compares the rules. Only float estimates are used here: a split
 choice never decides a status, it only shapes the tree (a function of the box alone, so
@@ -95,6 +95,36 @@ def _roa_split_scores(theta_box, cfg, model, cand, result) -> dict:
     return scores
 
 
+#: Clarabel gap tolerance of the scoring SDPs of the ``resolve`` rule [-] (a ranking, never a decision).
+RESOLVE_TOL = 1e-3
+
+
+def _resolve_scores(theta_box, cfg, model, cand) -> dict:
+    """Per candidate dimension: ``(gamma of the better half, gamma of the worse half)`` of the ROA
+    SDP re-solved on each half (:func:`certify.pdlf.solve_pdlf` with the box's ROA target, no exact
+    check). Cheaper than the box SDP: P does not depend on ``sqrtPs`` (so the ``(sqrtPs, s1)``
+    product merge halves the corner LMIs) and the gap tolerance is :data:`RESOLVE_TOL`. A failed
+    solve scores ``inf``."""
+    from certify.cover.target import roa_target
+
+    pc = tuple(c for c in cfg.p_coords if c != "sqrtPs")
+    opts = {"max_threads": 1, "tol_gap_abs": RESOLVE_TOL, "tol_gap_rel": RESOLVE_TOL, "tol_feas": RESOLVE_TOL / 10.0}
+    scores = {}
+    for n in cand:
+        lo, hi = theta_box[n]
+        mid = 0.5 * (lo + hi)
+        g = []
+        for half in ((lo, mid), (mid, hi)):
+            tb = dict(theta_box)
+            tb[n] = half
+            phi = _coords.phi_box(tb, model.base.Pr, model.coords)
+            r = _pdlf.solve_pdlf(model, phi, p_coords=pc, slack=cfg.slack, eps=cfg.eps, solver_opts=opts,
+                                 verify=False, roa=roa_target(tb, cfg, model))
+            g.append(r.gamma if r.P0 is not None and math.isfinite(r.gamma) else math.inf)
+        scores[n] = (min(g), max(g))
+    return scores
+
+
 def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | None = None) -> int:
     """Index (in :data:`hsim.model.params.UNCERTAIN`) of the dimension to halve, or -1 if none.
 
@@ -108,12 +138,23 @@ def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | 
     :func:`certify.bounds.pdlf_box_bound` is evaluated on both halves of every splittable
     dimension; the dimension whose worse half has the largest certified step is chosen if
     it improves on the whole box by more than 1e-4 (relative), otherwise (or without a P)
-    the ``lyapunov`` rule decides. Ties go to the first dimension in UNCERTAIN order.
+    the ``lyapunov`` rule decides. ``resolve`` (ROA mode, after an SDP solution): the ROA SDP is
+    re-solved on both halves of every splittable dimension (:func:`_resolve_scores`, a cheaper SDP
+    than the box's) and the dimension with the smallest solver ``gamma`` on its better half is
+    chosen (then: on its worse half): the split that most nearly certifies one half at once
+    (``gamma <= 1``). If every scoring solve fails, the ``roa`` rule decides. Ties go to the first
+    dimension in UNCERTAIN order.
     """
     cand, wn = _splittable(theta_box, cfg, model)
     if not cand:
         return -1
-    if cfg.rule == "roa" and result is not None and result.get("P0") is not None and cfg.roa_step is not None:
+    has_p = result is not None and result.get("P0") is not None and cfg.roa_step is not None
+    if cfg.rule == "resolve" and has_p:
+        scores = _resolve_scores(theta_box, cfg, model, cand)
+        best = min(cand, key=lambda n: (scores[n], _NAMES.index(n)))
+        if math.isfinite(scores[best][0]):
+            return _NAMES.index(best)
+    if cfg.rule in ("roa", "resolve") and has_p:
         base_step = _roa_step_float(result["P0"], result["Pk"], theta_box, cfg, model)
         scores = _roa_split_scores(theta_box, cfg, model, cand, result)
         best = max(cand, key=lambda n: (scores[n], -_NAMES.index(n)))

@@ -17,10 +17,22 @@ With ``--relaxations`` it adds one LMI solve per (box, relaxation) on sub-boxes 
 Table 3 (common P, plain multi-convexity, slack, P coordinates); with ``--rules 3,4`` the
 full coverage with those required decay rates for both split rules.
 
+With ``--roa table4:0.012,table3:0.007`` the ROA-targeted coverage (``CoverConfig(roa_step=S)``,
+docs/roa.md Sec. 8) of each box and step under the time budget ``--roa-budget`` for each variant
+of ``--roa-variants`` (``peer``: rule ``roa``, Clarabel defaults, level-by-level scheduling - the
+code before the change; ``eager``: the same with eager scheduling; ``tol``: + ``solver_tol = 1e-5``;
+``resolve``: + rule ``resolve``). ``--roa-parallel`` runs the variants of one box at the same time
+(the same load for all: compare them within one such group). Each row: coverage, LMI solves,
+boxes per status, the summed per-box seconds (SDP solve, exact checks, split scoring) and the
+load average.
+
 Usage::
 
     .venv/bin/python -m scripts.bench.cover [--configs default,decay3,paper] [--workers 1,2] [--out runs/bench]
         [--relaxations] [--rules 3,4] [--rule-workers 2]
+        [--roa table4:0.012,table3:0.007] [--roa-variants peer,tol,resolve] [--roa-budget 600] [--roa-parallel]
+
+(``--configs ""`` skips the default configurations, e.g. for the ROA runs alone.)
 """
 from __future__ import annotations
 
@@ -154,7 +166,57 @@ def split_rules(decays, workers):
     return rows
 
 
-def write(rows, machine, out_dir, relax=None, rules=None):
+ROA_VARIANTS = {
+    "peer": ({}, False),
+    "eager": ({}, True),
+    "tol": ({"solver_tol": 1e-5}, True),
+    "resolve": ({"solver_tol": 1e-5, "rule": "resolve"}, True),
+}
+
+
+def _roa_one(ranges, step, variant, budget, workers, out):
+    """One ROA-targeted coverage run; the row of the table."""
+    from certify import cover
+
+    kw, eager = ROA_VARIANTS[variant]
+    cfg = cover.CoverConfig.make(ranges, roa_step=step, **kw)
+    load0 = os.getloadavg()[0]
+    t = time.perf_counter()
+    res = cover.run_cover(cfg, out, workers=workers, progress=False, restart=True, time_budget=budget, eager=eager)
+    wall = time.perf_counter() - t
+    cert = cover.load_cover(out)
+    done = [nd for nd in cert.nodes if nd.status in ("certified", "split", "undecided")]
+    tot = {k: sum(float(nd.info.get(k, 0.0)) for nd in done)
+           for k in ("solve_seconds", "verify_seconds", "wall_seconds")}
+    return {"ranges": ranges, "step": step, "variant": variant, "workers": workers, "budget_seconds": budget,
+            "wall_seconds": wall, "coverage": cert.coverage, "complete": res.complete, "counts": cert.counts,
+            "lmi_solves": cert.counts["lmi_solves"], "sum_solve_seconds": tot["solve_seconds"],
+            "sum_verify_seconds": tot["verify_seconds"],
+            "sum_other_seconds": tot["wall_seconds"] - tot["solve_seconds"] - tot["verify_seconds"],
+            "loadavg_start": load0, "loadavg_end": os.getloadavg()[0]}
+
+
+def roa_runs(specs, variants, budget, workers, parallel):
+    """ROA coverage per (box, step) and variant; ``parallel``: the variants of a box side by side."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    rows = []
+    tmp = Path(tempfile.mkdtemp(prefix="bench_roa_"))
+    for spec in specs:
+        ranges, step = spec.split(":")
+        jobs = [(ranges, float(step), v, budget, workers, tmp / f"{ranges}_{step}_{v}.h5") for v in variants]
+        if parallel:
+            with ProcessPoolExecutor(len(jobs)) as ex:
+                got = list(ex.map(_roa_one, *zip(*jobs)))
+        else:
+            got = [_roa_one(*j) for j in jobs]
+        for r in got:
+            print(json.dumps(r), flush=True)
+        rows += got
+    return rows
+
+
+def write(rows, machine, out_dir, relax=None, rules=None, roa=None):
     out_dir.mkdir(parents=True, exist_ok=True)
     data = {"machine": machine, "rows": rows, "loadavg_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
     (out_dir / "cover.json").write_text(json.dumps(jsonable(data), indent=2))
@@ -168,14 +230,15 @@ def write(rows, machine, out_dir, relax=None, rules=None):
     md = ["# `certify cover` benchmark (scripts/bench/cover.py)", "",
           f"{machine.get('cpu_model') or platform.processor()}, {machine.get('os_cpu_count')} CPUs, "
           f"Python {machine.get('python')}; load average at start {la[0] if la else '-'} "
-          f"(other jobs share this machine: wall times are indicative).", "",
-          "Table 3 box (Ps, beta, m, d, k_sp, k); every run starts its own `LocalCluster` "
-          "(start-up included in the wall time) and nothing is resumed.", "",
-          md_table(head, body), "",
-          "* `default`: physical sector bounds, P affine in (beta, 1/m, k), decay rate 0 required, "
-          "4 decay-rate bisection solves per certified box (the `certify cover` defaults).",
-          "* `decay3`: every box must carry a certified decay rate of 3 1/s.",
-          "* `paper`: the printed sector values of Eq. 61, P affine in (1/m, k)."]
+          f"(other jobs share this machine: wall times are indicative).", ""]
+    if rows:
+        md += ["Table 3 box (Ps, beta, m, d, k_sp, k); every run starts its own `LocalCluster` "
+               "(start-up included in the wall time) and nothing is resumed.", "",
+               md_table(head, body), "",
+               "* `default`: physical sector bounds, P affine in (beta, 1/m, k), decay rate 0 required, "
+               "4 decay-rate bisection solves per certified box (the `certify cover` defaults).",
+               "* `decay3`: every box must carry a certified decay rate of 3 1/s.",
+               "* `paper`: the printed sector values of Eq. 61, P affine in (1/m, k)."]
     if relax:
         methods = list(dict.fromkeys(r["method"] for r in relax))
         boxes = list(dict.fromkeys(r["box"] for r in relax))
@@ -198,7 +261,18 @@ def write(rows, machine, out_dir, relax=None, rules=None):
                           r["wall_seconds"], r["workers"], ", ".join(f"{k}: {v}" for k, v in r["splits"].items())]
                          for r in rules])]
         data["split_rules"] = rules
-    if relax or rules:
+    if roa:
+        md += ["", "## ROA-targeted coverage under a time budget (docs/roa.md Sec. 8)", "",
+               md_table(["box", "step [mm]", "variant", "workers", "budget [s]", "coverage [%]", "LMI solves",
+                         "certified / pending", "sum solve [s]", "sum exact checks [s]", "sum other (split) [s]",
+                         "load start / end"],
+                        [[r["ranges"], 1e3 * r["step"], r["variant"], r["workers"], r["budget_seconds"],
+                          100 * r["coverage"], r["lmi_solves"],
+                          f"{r['counts']['certified']} / {r['counts']['pending']}",
+                          r["sum_solve_seconds"], r["sum_verify_seconds"], r["sum_other_seconds"],
+                          f"{r['loadavg_start']:.1f} / {r['loadavg_end']:.1f}"] for r in roa])]
+        data["roa"] = roa
+    if relax or rules or roa:
         (out_dir / "cover.json").write_text(json.dumps(jsonable(data), indent=2))
     (out_dir / "cover.md").write_text("\n".join(md) + "\n")
 
@@ -211,6 +285,12 @@ def main(argv=None):
     ap.add_argument("--relaxations", action="store_true", help="also one solve per (box, relaxation)")
     ap.add_argument("--rules", default="", help="comma-separated required decay rates for the split-rule comparison")
     ap.add_argument("--rule-workers", type=int, default=2)
+    ap.add_argument("--roa", default="",
+                    help="comma-separated RANGES:STEP of ROA-targeted coverages, e.g. table4:0.012")
+    ap.add_argument("--roa-variants", default="peer,tol,resolve", help=f"among {sorted(ROA_VARIANTS)}")
+    ap.add_argument("--roa-budget", type=float, default=600.0, help="time budget per ROA run [s]")
+    ap.add_argument("--roa-workers", type=int, default=2)
+    ap.add_argument("--roa-parallel", action="store_true", help="run the variants of one box at the same time")
     args = ap.parse_args(argv)
     configs = [c.strip() for c in args.configs.split(",") if c.strip()]
     bad = [c for c in configs if c not in CONFIGS]
@@ -222,7 +302,15 @@ def main(argv=None):
     relax = relaxations() if args.relaxations else None
     rules = split_rules([float(a) for a in args.rules.split(",") if a.strip()], args.rule_workers) \
         if args.rules else None
-    write(rows, machine, Path(args.out), relax, rules)
+    roa = None
+    if args.roa:
+        variants = [v.strip() for v in args.roa_variants.split(",") if v.strip()]
+        bad = [v for v in variants if v not in ROA_VARIANTS]
+        if bad:
+            raise SystemExit(f"unknown ROA variant(s) {bad}; choose from {sorted(ROA_VARIANTS)}")
+        roa = roa_runs([x.strip() for x in args.roa.split(",") if x.strip()], variants, args.roa_budget,
+                       args.roa_workers, args.roa_parallel)
+    write(rows, machine, Path(args.out), relax, rules, roa)
     print(f"wrote {Path(args.out) / 'cover.md'} and cover.json")
 
 

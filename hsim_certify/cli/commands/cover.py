@@ -51,8 +51,12 @@ def register(subparsers) -> None:
                    help="comma-separated coordinates P is affine in, among sqrtPs,beta,k,d,minv,ksp "
                         "(default: beta,minv,k; paper: minv,k; \"\" = a common P)")
     p.add_argument("--slack", choices=("free", "plain"), default=None, help="convexity relaxation (default free)")
-    p.add_argument("--rule", choices=("lyapunov", "widest", "roa"), default=None,
-                   help="split rule (default lyapunov; with --roa-step: roa)")
+    p.add_argument("--rule", choices=("lyapunov", "widest", "roa", "resolve"), default=None,
+                   help="split rule (default lyapunov; with --roa-step: roa; resolve: rank the halves by a "
+                        "cheap re-solve, ROA mode only, docs/roa.md Sec. 8)")
+    p.add_argument("--solver-tol", type=float, default=None, metavar="TOL",
+                   help="Clarabel gap tolerance of the box SDPs [-] in (0, 1) (default Clarabel's 1e-8; the exact "
+                        "check decides every box either way; 1e-5 is faster, docs/roa.md Sec. 8)")
     p.add_argument("--roa-step", type=float, default=None, metavar="X_PD",
                    help="region-of-attraction target [m]: every certified box must also prove, exactly, "
                         "convergence of the step X_PD from rest (docs/roa.md Sec. 8); changes the defaults to "
@@ -102,7 +106,8 @@ def _settings(args) -> tuple[dict, dict]:
     cli = {"preset": args.preset, "min_width": args.min_width, "decay_rate": args.decay_rate,
            "decay_steps": args.decay_steps, "p_coords": args.p_coords, "slack": args.slack, "rule": args.rule,
            "eps": args.eps, "xp": tuple(args.xp_range) if args.xp_range else None, "pl_frac": args.pl_frac,
-           "max_level": args.max_level, "roa_step": args.roa_step, "roa_reg": args.roa_reg}
+           "max_level": args.max_level, "roa_step": args.roa_step, "roa_reg": args.roa_reg,
+           "solver_tol": args.solver_tol}
     for key, val in cli.items():
         if val is not None:
             cfg[key] = val
