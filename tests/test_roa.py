@@ -449,3 +449,20 @@ def test_cli_roa_design_and_bad_input(tmp_path, capsys):
     assert main(["roa-design", "--pl-frac", "1.5", "--json"]) == 2
     assert "pl_frac" in json.loads(capsys.readouterr().out)["error"]
     assert main(["roa-design", "--ranges", "table4", "--rel-width", "0.1", "--json"]) == 2
+
+
+def test_the_PL_face_binds_at_the_largest_step(nominal_design, tmp_path):
+    """scripts.reproduce.roa_faces (docs/roa.md Sec. 2): at the largest certified step the sublevel set through
+    the rest state touches the P_L <= f P_s face exactly (its P_L half-width equals the room to the face: that is
+    c*), the x_p face has room to spare, and a 40 mm step does not fit; the simulated P_L stays far inside."""
+    from scripts.reproduce.roa_faces import faces
+    path = tmp_path / "nominal.h5"
+    save(nominal_design.certificate, path)
+    r = faces(path)
+    first, last = r["rows"][0], r["rows"][-1]
+    assert r["binding_at_max_step"] == "P_L <= f P_s" and first["certified"]
+    assert first["halfwidth_PL_Pa"] == pytest.approx(first["room_PL_Pa"], rel=1e-9)
+    assert first["halfwidth_xp_m"] < first["room_xp_m"]
+    assert r["max_step_m"] < r["quadratic_bound_m"]            # the X/2 bound is not what binds
+    assert last["x_pd_m"] == 0.04 and not last["certified"] and last["halfwidth_PL_Pa"] > last["room_PL_Pa"]
+    assert all(w["simulated_max_abs_PL_Pa"] < 0.25 * w["halfwidth_PL_Pa"] for w in r["rows"])
