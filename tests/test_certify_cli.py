@@ -254,3 +254,18 @@ def test_audit_command_plumbing(tmp_path, monkeypatch):
     monkeypatch.setattr(certify.audit, "run_audit", lambda out_dir, backend="cvxpy": fake[:1])
     assert run(["audit", "--out-dir", tmp_path / "a"])[0] == 0
     assert run(["audit", "--backend", "mosek"])[0] == 2
+
+
+@pytest.mark.parametrize("flags, objective", [([], "feasibility"), (["--objective", "condition"], "condition")])
+def test_lmi_objective_flag_reaches_the_solver(tmp_path, flags, objective):
+    """`certify lmi --objective` selects the LMI (docs/lmi.md): at a fixed rate (one level) the default solves the
+    feasibility problem and certifies with it; `condition` solves the conditioned one; both exactly verified."""
+    path = tmp_path / "c.h5"
+    rc, res = run_json(["lmi", "--case", "qft", "--preset", "paper", "--ranges", "table4", "--decay-rate", 1.0,
+                        "--out", path, *flags])
+    assert rc == 0 and res["status"] == "certified"
+    cert = kinds.load(path)
+    assert cert.status == "certified"
+    assert [lv["objective"] for lv in cert.extra["levels"]] == [objective]
+    with pytest.raises(SystemExit):
+        run(["lmi", "--objective", "fastest", "--out", tmp_path / "x.h5"])

@@ -125,7 +125,7 @@ def cmd_lmi(args):
     case = _choice("--case", args.case, CASES)
     _choice("--preset", args.preset, PRESETS)
     _choice("--backend", args.backend, BACKENDS)
-    opts = {"backend": args.backend}
+    opts = {"backend": args.backend, "objective": args.objective, "warm_start": not args.no_warm_start}
     if args.decay_rate is not None:
         opts["decay_rate"] = args.decay_rate
     if args.eps is not None:
@@ -276,6 +276,13 @@ def register(subparsers) -> None:
     p.add_argument("--uncertain-ps", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="haptic only: uncertain supply pressure range [Pa], e.g. 13.8e6 22.6e6")
     p.add_argument("--backend", default="cvxpy", help="cvxpy (reference) | clarabel (direct)")
+    p.add_argument("--objective", choices=("auto", "feasibility", "condition"), default="auto",
+                   help="auto (default): the feasibility LMI first, the conditioned one (min t, Pt <= t I) only "
+                        "when no exactly verified P comes out; condition: the conditioned one only (before "
+                        "issue 14); docs/lmi.md")
+    p.add_argument("--no-warm-start", action="store_true",
+                   help="do not lift the bisection's lower end to the decay rate each verified P proves "
+                        "(the behaviour before issue 14)")
     add_json(p)
     p.set_defaults(func=cmd_lmi)
 
