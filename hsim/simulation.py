@@ -49,7 +49,7 @@ from hsim.model import closed_loop as _m
 from hsim.ode.common import GUARD_STOP, MAX_RTOL, MESSAGES, STATS_FIELDS, SUCCESS, Status, validate_rtol
 from hsim.model.controller import Controller, as_controller, qft
 from hsim.model.params import UNCERTAIN, UNITS, Params, nominal
-from hsim.ode.solve import validate_inputs, run_validated, solve_batch
+from hsim.ode.solve import run_validated, solve_batch, validate_inputs, validate_max_steps
 
 __all__ = ["simulate", "simulate_batch", "Trajectory", "BatchResult", "default_atol", "STATUS_NAMES", "Status",
            "validate_samples", "DEFAULT_N_EVAL"]
@@ -104,12 +104,9 @@ def _controller_scales(A_bytes, B_bytes, nc):
 
 
 def _t_eval(t_end, t_eval):
-    t_end = float(t_end)
-    if not (np.isfinite(t_end) and t_end > 0):
-        raise ValueError(f"`t_end` must be a positive finite time [s], got {t_end!r}")
-    if t_eval is None:
-        return np.linspace(0.0, t_end, DEFAULT_N_EVAL)
-    return np.asarray(t_eval, dtype=float)
+    """Output times [s] of a batch: ``t_eval``, or a copy of the default grid on [0, t_end]."""
+    t_end = _t_end(t_end)
+    return _default_t_eval(t_end).copy() if t_eval is None else np.asarray(t_eval, dtype=float)
 
 
 def _check_xpd(x_pd, params: Params):
@@ -242,9 +239,7 @@ def simulate(params: Params | None = None, x_pd: float = 0.04, t_end: float = 1.
     t1 = _t_end(t_end)
     if t_eval is None and atol is None:  # the common case: validated arrays from the caches
         t_eval, atol = _default_t_eval(t1), _default_atol_cached(model, controller, rtol)
-        if isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps < 1:
-            raise ValueError(f"`max_steps` must be a positive integer, got {max_steps!r}")
-        max_steps = int(max_steps)
+        max_steps = validate_max_steps(max_steps)
     else:
         atol = default_atol(model, controller, rtol) if atol is None else atol
         _, _, _, t_eval, rtol, atol, max_steps, _, _ = validate_inputs(

@@ -32,6 +32,16 @@ ROA_P_COORDS = {"physical": ("sqrtPs", "beta", "k", "minv", "ksp"), "paper": ("k
 DEFAULT_ROA_REG = 1e-5
 
 
+def tolerance_opts(threads: int, tol: float | None) -> dict:
+    """Clarabel settings: ``max_threads`` and, if ``tol`` [-] is given, the gap tolerances ``tol`` and the
+    feasibility tolerance ``tol / 10`` (Clarabel's defaults otherwise)."""
+    opts = {"max_threads": int(threads)}
+    if tol is not None:
+        t = float(tol)
+        opts.update(tol_gap_abs=t, tol_gap_rel=t, tol_feas=t / 10.0)
+    return opts
+
+
 @dataclass(frozen=True)
 class CoverConfig:
     """What is covered and how (everything that determines the box tree).
@@ -185,11 +195,7 @@ class CoverConfig:
 
     def solver_opts(self, threads: int = 1) -> dict:
         """Clarabel settings of the box SDPs (``max_threads`` = ``threads``; :attr:`solver_tol`)."""
-        opts = {"max_threads": int(threads)}
-        if self.solver_tol is not None:
-            t = float(self.solver_tol)
-            opts.update(tol_gap_abs=t, tol_gap_rel=t, tol_feas=t / 10.0)
-        return opts
+        return tolerance_opts(threads, self.solver_tol)
 
     def to_dict(self) -> dict:
         d = asdict(self)

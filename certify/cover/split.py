@@ -16,7 +16,7 @@ from hsim.model.params import UNCERTAIN as _NAMES
 from certify import pdlf as _pdlf
 from certify.pdlf.solve import balanced_scaling
 from certify.conic import DEFAULT_SOLVER_OPTS
-from certify.cover.config import CoverConfig
+from certify.cover.config import CoverConfig, tolerance_opts
 from certify.model import coords as _coords
 
 __all__ = ["choose_split"]
@@ -108,7 +108,7 @@ def _resolve_scores(theta_box, cfg, model, cand) -> dict:
     from certify.cover.target import roa_target
 
     pc = tuple(c for c in cfg.p_coords if c != "sqrtPs")
-    opts = {"max_threads": 1, "tol_gap_abs": RESOLVE_TOL, "tol_gap_rel": RESOLVE_TOL, "tol_feas": RESOLVE_TOL / 10.0}
+    opts = tolerance_opts(1, RESOLVE_TOL)
     scores = {}
     for n in cand:
         lo, hi = theta_box[n]

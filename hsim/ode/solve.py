@@ -41,7 +41,8 @@ from hsim.ode.common import MESSAGES, NOT_RUN, STATS_FIELDS, SUCCESS, validate_t
 from hsim.ode.rosenbrock import GUARD_SIG, GUARD_T, JAC_SIG, JAC_T, RHS_SIG, RHS_T, generic_kernel
 from hsim.ode.specialize import bind, specialize as _specialize
 
-__all__ = ["solve", "solve_batch", "Solution", "compile_problem", "no_guard", "run_validated", "validate_inputs"]
+__all__ = ["solve", "solve_batch", "Solution", "compile_problem", "no_guard", "run_validated", "validate_inputs",
+           "validate_max_steps"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -101,6 +102,13 @@ class Solution:
         return self.status == SUCCESS
 
 
+def validate_max_steps(max_steps) -> int:
+    """``max_steps`` as an int >= 1 (a bool is refused), else ``ValueError``."""
+    if isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps < 1:
+        raise ValueError(f"`max_steps` must be a positive integer, got {max_steps!r}")
+    return int(max_steps)
+
+
 def validate_inputs(y0, t_span, t_eval, rtol, atol, max_steps, h0, hmax):
     """The checks of :func:`solve` on its arguments; returns ``(y0, t0, t1, t_eval, rtol, atol, max_steps, h0,
     hmax)`` as the kernels take them (contiguous float64 arrays, Python scalars) or raises ``ValueError``."""
@@ -125,15 +133,14 @@ def validate_inputs(y0, t_span, t_eval, rtol, atol, max_steps, h0, hmax):
     if t_eval[0] < t0 or t_eval[-1] > t1:
         raise ValueError(f"`t_eval` must lie within t_span [{t0}, {t1}] s, got [{t_eval[0]}, {t_eval[-1]}]")
     rtol, atol = validate_tolerances(rtol, atol, y0.size)
-    if int(max_steps) != max_steps or max_steps < 1:
-        raise ValueError(f"`max_steps` must be a positive integer, got {max_steps!r}")
+    max_steps = validate_max_steps(max_steps)
     h0 = 0.0 if h0 is None else float(h0)
     if not (h0 >= 0.0 and math.isfinite(h0)):
         raise ValueError(f"`first_step` must be positive [s], got {h0!r}")
     hmax = np.inf if hmax is None else float(hmax)
     if not hmax > 0:
         raise ValueError(f"`max_step` must be positive [s], got {hmax!r}")
-    return y0, t0, t1, t_eval, rtol, atol, int(max_steps), h0, hmax
+    return y0, t0, t1, t_eval, rtol, atol, max_steps, h0, hmax
 
 
 def _as_p(p, name="p"):
