@@ -167,3 +167,11 @@ def test_cache_name_follows_the_model_source(tmp_path, monkeypatch):
     sys.modules.pop("user_decay_model", None)
     assert names[0] != names[1]
     np.testing.assert_allclose(finals, np.exp([-1.0, -2.0]), rtol=1e-8)  # analytic solution y = exp(-k t)
+
+
+def test_specialize_flag_must_be_a_bool():
+    for bad in ("yes", 1, None):
+        with pytest.raises(ValueError, match="`specialize` must be True or False"):
+            solve(_vdp_rhs, _vdp_jac, [2.0, 0.0], (0.0, 0.1), p=[10.0], specialize=bad)
+        with pytest.raises(ValueError, match="`specialize` must be True or False"):
+            solve_batch(_vdp_rhs, _vdp_jac, [[2.0, 0.0]], (0.0, 0.1), [[10.0]], specialize=bad)

@@ -102,6 +102,12 @@ class Solution:
         return self.status == SUCCESS
 
 
+def _as_flag(value, name) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"`{name}` must be True or False, got {value!r}")
+    return bool(value)
+
+
 def validate_max_steps(max_steps) -> int:
     """``max_steps`` as an int >= 1 (a bool is refused), else ``ValueError``."""
     if isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps < 1:
@@ -189,7 +195,7 @@ def solve(rhs, jac, y0, t_span, *, t_eval=None, p=None, rtol=1e-6, atol=1e-9, gu
     y0, t0, t1, t_eval, rtol, atol, max_steps, h0, hmax = validate_inputs(
         y0, t_span, t_eval, rtol, atol, max_steps, first_step, max_step)
     return run_validated(rhs, jac, guard, y0, t0, t1, t_eval, _as_p(p), rtol, atol, h0, hmax, max_steps,
-                         bool(autonomous), int(n_counters), bool(specialize))
+                         bool(autonomous), int(n_counters), _as_flag(specialize, "specialize"))
 
 
 def run_validated(rhs, jac, guard, y0, t0, t1, t_eval, p, rtol, atol, h0, hmax, max_steps, autonomous, n_counters,
@@ -264,6 +270,7 @@ def solve_batch(rhs, jac, Y0, t_span, P, *, t_eval=None, rtol=1e-6, atol=1e-9, g
     :data:`STATS_FIELDS` order, ``counters`` (N, n_counters).
     """
     rhs, jac, guard = compile_problem(rhs, jac, guard)
+    specialize = _as_flag(specialize, "specialize")
     Y0 = np.ascontiguousarray(Y0, dtype=np.float64)
     if Y0.ndim != 2 or Y0.shape[0] == 0:
         raise ValueError(f"`Y0` must have shape (N, n) with N >= 1, got {Y0.shape}")
