@@ -500,6 +500,10 @@ def read_file(path, kinds) -> Certificate:
         except ValueError as exc:
             ver = None
             why = str(exc)
+        except (KeyError, IndexError, TypeError, AttributeError, ArithmeticError) as exc:
+            # malformed content the kind's checks did not anticipate: never certified, and said so
+            ver = None
+            why = f"the file's content cannot be checked ({type(exc).__name__}: {exc})"
         else:
             why = ver.reason
         ok = ver is not None and ver.ok and ver.decay_rate_verified

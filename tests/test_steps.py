@@ -34,6 +34,13 @@ def steps_file(tmp_path_factory):
     return path, cert
 
 
+def _set_head(f, col, value):
+    """Edit column ``col`` of the first record of ``rec_head`` in the open file ``f``."""
+    h = f["rec_head"][...]
+    h[0, col] = value
+    f["rec_head"][...] = h
+
+
 def _tampered(src, tmp_path, edit):
     dst = tmp_path / "bad.h5"
     shutil.copy(src, dst)
@@ -105,6 +112,17 @@ def test_simulated_trajectories_lie_in_the_tube(steps_file):
     (lambda f: f["node_X"].__setitem__((40, 0), f["node_X"][40, 0] + 1e-4), "contain the re-verified"),
     (lambda f: f["rec_P"].__setitem__((0, 0, 0), 1e-30), "terminal P"),
     (lambda f: f["rec_theta"].__setitem__((0, 5, 1), 31e3), "not inside"),
+    # the record's own claims, reported by step_summary() and terminal(), are re-derived, not trusted
+    (lambda f: _set_head(f, 3, 0.01), "entry time T"),
+    (lambda f: _set_head(f, 4, 10.0 * f["rec_head"][0, 4]), "terminal level c"),
+    (lambda f: _set_head(f, 4, np.nextafter(f["rec_head"][0, 4], np.inf)), "terminal level c"),
+    # the record table must tile the node datasets and name its step
+    (lambda f: _set_head(f, 6, 1e9), "do not match the datasets"),
+    (lambda f: _set_head(f, 5, 3.0), "do not continue"),
+    (lambda f: _set_head(f, 0, 7.0), "does not name its x_pd"),
+    (lambda f: _set_head(f, 9, np.nan), "non-finite"),
+    (lambda f: _set_head(f, 11, 2.0), "a certified node has split_dim"),
+    (lambda f: _set_head(f, 2, 99.0), "unknown node status"),
 ])
 def test_tampered_files_do_not_verify(steps_file, tmp_path, edit, why):
     path, _ = steps_file
@@ -242,3 +260,16 @@ def test_cli_refuses_bad_input_naming_the_option(argv, msg, tmp_path):
     r = subprocess.run([sys.executable, "-m", "certify", "steps", *argv, "--out", str(out), "--no-progress"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and msg in r.stderr and not out.exists()
+
+
+def test_an_unexpected_error_in_the_verifier_loads_as_unverified(steps_file, monkeypatch):
+    """Fail closed: an exception the checks did not anticipate is never 'certified', and the reason names it."""
+    import certify.steps.solve as solve
+
+    def broken(*a, **k):
+        raise IndexError("index 7 is out of bounds")
+
+    monkeypatch.setattr(solve, "check_record", broken)
+    cert = certify.load(steps_file[0])
+    assert cert.status == "unverified" and "IndexError: index 7" in cert.reason
+    assert cert.coverage == 0.0

@@ -193,6 +193,42 @@ class StepsCertificate(ClaimInterface):
                 "steps": self.steps, "status": self.status}
 
 
+def _table_reason(head, steps, n_nodes, n_segs) -> str:
+    """Why the record table ``rec_head`` is malformed ("" if it is not): finite integer-valued codes,
+    each record's step index naming its ``x_pd``, known node statuses, a certified node not split, and
+    the records' node rows tiling ``node_*`` (and their segments ``seg_*``) in order, without gaps
+    (a certified record: its K + 1 >= 2 tube nodes and K segments; any other: one NaN node)."""
+    col = {nm: j for j, nm in enumerate(_HEAD)}
+    ints = ("step", "status", "offset", "count", "level", "index", "split_dim")
+    if not np.all(np.isfinite(head[:, [col[c] for c in ints + ("x_pd",)]])):
+        return f"`rec_head` has a non-finite value in the columns {list(ints) + ['x_pd']}"
+    o = 0
+    for i, h in enumerate(head):
+        bad = [c for c in ints if h[col[c]] != np.round(h[col[c]])]
+        if bad:
+            return f"`rec_head` record {i}: column(s) {bad} must be integers, got {[float(h[col[c]]) for c in bad]}"
+        s, st, off, k = int(h[0]), float(h[2]), int(h[5]), int(h[6])
+        if not (0 <= s < len(steps) and steps[s] == float(h[1])):
+            return f"`rec_head` record {i}: step index {s} does not name its x_pd = {float(h[1])!r} m (steps {steps})"
+        if st not in _NODE_NAMES:
+            return f"`rec_head` record {i}: unknown node status code {st!r} (known: {NODE_CODES})"
+        if int(h[9]) < 0 or not (0 <= int(h[10]) < 2 ** min(int(h[9]), 62)):
+            return f"`rec_head` record {i}: tree position (level {int(h[9])}, index {int(h[10])}) is not a node"
+        if st == NODE_CODES["certified"] and int(h[11]) != -1:
+            return f"`rec_head` record {i}: a certified node has split_dim {int(h[11])}, expected -1"
+        kmin = 2 if st == NODE_CODES["certified"] else 1
+        if off != o or k < kmin or (st != NODE_CODES["certified"] and k != 1):
+            return (f"`rec_head` record {i}: node rows [{off}, {off + k}) do not continue the previous records' "
+                    f"(expected offset {o}, and {'>= 2 nodes for a certified' if kmin == 2 else '1 node for a'} "
+                    "record)")
+        o += k
+    n_rec_segs = sum(int(h[6]) - 1 for h in head)
+    if o != n_nodes or n_rec_segs != n_segs:
+        return (f"the records' rows ({o} nodes, {n_rec_segs} segments) do not match the datasets "
+                f"(`node_t`: {n_nodes}, `seg_lo`: {n_segs})")
+    return ""
+
+
 def _verify(cert: StepsCertificate):
     from certify.steps.solve import check_record
 
@@ -213,6 +249,9 @@ def _verify(cert: StepsCertificate):
     for name, shp in shapes.items():
         if getattr(cert, name).shape != shp:
             return result(False, f"dataset `{name}` has shape {getattr(cert, name).shape}, expected {shp}")
+    why = _table_reason(cert.rec_head, steps, len(cert.node_t), len(cert.seg_lo))
+    if why:
+        return result(False, why)
     root = cert.box
     cov = {}
     fails = []

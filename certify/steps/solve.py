@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from certify.exact.dyadic import floor_float
 import certify.steps.terminal as _term
 from certify.tube import engine as _eng
 
@@ -147,7 +148,7 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
         rec["seconds"] = time.perf_counter() - t_start
         return rec
     rec.update(status="certified", reason="", T=float(t[Tk]), ratio=ratio, t=t[:Tk + 1], X=X[:Tk + 1], F=F[:Tk + 1],
-               S=S[:Tk + 1], Sd=Sd[:Tk + 1], thc=thc, L=L, d=d, P=P, c=float(c), lo=np.concatenate(los), hi=np.concatenate(his),
+               S=S[:Tk + 1], Sd=Sd[:Tk + 1], thc=thc, L=L, d=d, P=P, c=floor_float(c), lo=np.concatenate(los), hi=np.concatenate(his),
                r=np.array(rs), seconds=time.perf_counter() - t_start, terminal_decay=float(term.decay_rate),
                corners=list(corners))
     return rec
@@ -181,6 +182,12 @@ def check_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     if not ver.ok:
         return f"terminal P: {ver.reason}"
     c = _term.terminal_level(rec["P"], region, box, base.A, x_pd)
+    # the record's own claims (reported by step_summary and terminal()) must be the re-derived ones
+    if not float(rec["c"]) == floor_float(c):
+        return (f"the record's terminal level c = {rec['c']!r} is not the exact level of its P on the region "
+                f"(rounded down: {floor_float(c)!r})")
+    if not float(rec["T"]) == float(t[-1]):
+        return f"the record's entry time T = {rec['T']!r} s is not the end of its tube ({float(t[-1])!r} s)"
     L = np.asarray(rec["L"], dtype=np.float64)
     if not np.array_equal(L, np.tril(L)):
         return "the metric factor L must be lower triangular"
