@@ -148,6 +148,10 @@ class Builder:
         self.rows.append(([(off, np.asarray(blk, dtype=np.float64).reshape(1, -1)) for off, blk in blocks],
                           np.array([float(const)]), "nn"))
 
+    def eq(self, blocks, k: int) -> None:
+        """``sum_blocks (block @ x_var) = 0`` (k rows); blocks: ``[(offset, (k, j) array)]``."""
+        self.rows.append(([(off, np.asarray(blk, dtype=np.float64)) for off, blk in blocks], np.zeros(int(k)), "eq"))
+
     def assemble(self):
         """``(A, b, cones)``: sparse A, vector b and the cones in row order, a list of
         ``("psd", n)`` / ``("nn", k)`` (consecutive scalar rows merged into one cone)."""
@@ -163,8 +167,10 @@ class Builder:
                 vals.append(-blk[nz])
             b.append(bvec)
             r0 += len(bvec)
-            if kind == "nn" and cones and cones[-1][0] == "nn":
-                cones[-1] = ("nn", cones[-1][1] + 1)
+            if kind in ("nn", "eq") and cones and cones[-1][0] == ("zero" if kind == "eq" else "nn"):
+                cones[-1] = (cones[-1][0], cones[-1][1] + len(bvec))
+            elif kind == "eq":
+                cones.append(("zero", len(bvec)))
             else:
                 cones.append(("psd", self.n) if kind == "psd" else ("nn", 1))
         A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(ri), np.concatenate(ci))),
@@ -230,7 +236,8 @@ def solve(A, b, c, cones, opts: Mapping):
 
     settings = _settings(opts)
     Pq = sp.csc_matrix((A.shape[1], A.shape[1]))
-    cl = [clarabel.PSDTriangleConeT(k) if kind == "psd" else clarabel.NonnegativeConeT(k) for kind, k in cones]
+    make = {"psd": clarabel.PSDTriangleConeT, "nn": clarabel.NonnegativeConeT, "zero": clarabel.ZeroConeT}
+    cl = [make[kind](k) for kind, k in cones]
     try:
         sol = clarabel.DefaultSolver(Pq, c, A, b, cl, settings).solve()
     except (RuntimeError, ValueError, ArithmeticError) as exc:

@@ -184,6 +184,37 @@ def test_certified_box_verifies_and_decay_boundary(model, certified):
     assert not above.decay_rate_verified and "not negative definite" in above.reason
 
 
+def test_lifted_and_coefficient_forms_solve_the_same_problem(model, certified):
+    """The lifted form (one matrix variable per P corner, tied by equalities) is the same SDP: at the
+    decay rate the lifted solve certified, the coefficient form certifies too, with the same objective (the
+    condition bound tau) to the solver's tolerance, and each corner LMI touches fewer variables."""
+    from certify import conic
+    box, r = certified
+    alpha = 0.5 * r.decay_rate
+    seen = []
+    orig = conic.solve
+
+    def spy(A, b, c, cones, opts):
+        seen.append(A)
+        return orig(A, b, c, cones, opts)
+
+    res = {}
+    for lift in (True, False):
+        conic.solve, seen[:] = spy, []
+        try:
+            res[lift] = pdlf.solve_pdlf(model, box, p_coords=("beta", "minv"), post_decay=False, decay_rate=alpha,
+                                        lift=lift)
+        finally:
+            conic.solve = orig
+        res[lift, "A"] = seen[-1].tocsr()
+    assert res[True].certified and res[False].certified
+    assert res[True].tau == pytest.approx(res[False].tau, rel=1e-5)
+    assert res[True].scaling["n_cones"] == res[False].scaling["n_cones"]
+    # the widest row of the lifted problem touches fewer variables than the coefficient form's
+    width = {k: int(np.diff(res[k, "A"].indptr).max()) for k in (True, False)}
+    assert width[True] < width[False]
+
+
 def test_slack_boundaries(model, certified):
     box, r = certified
     # without the slack the convexity condition fails (the free slack is what makes the box pass)

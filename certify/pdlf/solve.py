@@ -162,7 +162,7 @@ def balanced_scaling(A_stack, opts):
 
 def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "free", decay_rate: float = 0.0,
                eps: float = DEFAULT_EPS, solver_opts=None, verify: bool = True, post_decay: bool = True,
-               merge: bool = True, lyap_scaling: bool = True, roa: "RoaTarget | None" = None):
+               merge: bool = True, lyap_scaling: bool = True, roa: "RoaTarget | None" = None, lift: bool = True):
     """Search a PDLF on a phi box and verify it exactly.
 
     Parameters
@@ -191,6 +191,12 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
         Use the product structure of :func:`merge_pairs` (fewer corner LMIs).
     lyap_scaling : bool
         Refine the state scaling with a common P at the box centre.
+    lift : bool
+        Give Q(v) at each corner v of the P coordinates its own matrix variable, tied to the affine
+        coefficients by equality rows (default). The same problem with a sparser KKT system: every
+        corner LMI then touches 36 + 180 instead of 398 variables (Table 4, ROA mode); measured 1.2-1.6x
+        faster solves with the same iterations and optimum to 4 digits (docs/pdlf.md). False: the
+        coefficient form.
     roa : RoaTarget, optional
         Region-of-attraction constraints (docs/roa.md Sec. 8): at every corner ``v`` of the
         P coordinates ``P(v) >= c_k c_k^T / b_k^2`` (``{V <= 1}`` inside the faces) and
@@ -257,6 +263,21 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
     def tvals(v):
         return [0.0 if rad[c] == 0 else (v[c] - cen[c]) / rad[c] for c in pc]
 
+    lifted = {}
+    eye_m = np.eye(B.m)
+
+    def pblocks(tv, G):
+        """Blocks of ``G`` applied to Q(v) = Q0 + sum t_c Q_c: on the coefficients, or (``lift``) on one
+        matrix variable per corner v, tied to the coefficients by equalities."""
+        if not lift:
+            return [(q0, G)] + [(qv[c], t * G) for c, t in zip(pc, tv) if t != 0.0]
+        key = tuple(float(t) for t in tv)
+        if key not in lifted:
+            y = bld.matrix_var()
+            bld.eq([(y, eye_m), (q0, -eye_m)] + [(qv[c], -t * eye_m) for c, t in zip(pc, tv) if t != 0.0], B.m)
+            lifted[key] = y
+        return [(lifted[key], G)]
+
     # ROA data in scaled coordinates: P = D^-1 Q D^-1 / sigma (sigma a power of two), so that
     # P >= c c^T / b^2  <=>  Q >= ch ch^T with ch = sqrt(sigma) D c / b, and
     # e0^T P e0 = eh^T Q eh with eh = D^-1 e0 / sqrt(sigma)
@@ -273,23 +294,21 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
     #     constraints, which fix the scale); ROA: Q(v) >= ch ch^T, gamma >= eh^T Q(v) eh
     for v in points(list(pc), fs, [], fixed):
         tv = tvals(v)
-        pos = [(q0, B.S_id)] + [(qv[c], t * B.S_id) for c, t in zip(pc, tv)]
+        pos = pblocks(tv, B.S_id)
         bld.lmi(pos, -qlow * np.eye(n))
-        bld.lmi([(q0, -B.S_id)] + [(qv[c], -t * B.S_id) for c, t in zip(pc, tv)] + [(tau, B.s_I[:, None])],
-                np.zeros((n, n)))
+        bld.lmi(pblocks(tv, -B.S_id) + [(tau, B.s_I[:, None])], np.zeros((n, n)))
         if roa is not None:
             for h in ch:
                 bld.lmi(pos, -np.outer(h, h))
             for g in g_e:
-                bld.nonneg([(gam, np.ones((1, 1))), (q0, -g)] + [(qv[c], -t * g) for c, t in zip(pc, tv)], 0.0)
+                bld.nonneg([(gam, np.ones((1, 1)))] + pblocks(tv, -g), 0.0)
     if roa is not None and roa.gamma_max is not None:
         bld.nonneg([(gam, -np.ones((1, 1)))], float(roa.gamma_max))
     # (2) corner Lyapunov LMIs: -(At^T Q + Q At + 2 alpha Q + sum M) - eps I >= 0
     lyap = B.lyap(At) + (2.0 * alpha_t) * B.S_id
     constM = -(eps + len(pc) * Mfix) * np.eye(n)
     for v, Lb in zip(corners, lyap):
-        tv = tvals(v)
-        blocks = [(q0, -Lb)] + [(qv[c], -t * Lb) for c, t in zip(pc, tv) if t != 0.0]
+        blocks = pblocks(tvals(v), -Lb)
         blocks += [(mv[c], -B.S_id) for c in mv]
         bld.lmi(blocks, constM)
     # (3) convexity along each P coordinate: a_k + M_k >= eps I, M_k >= eps I
