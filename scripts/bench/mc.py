@@ -12,7 +12,8 @@ Measured in one run, side by side:
 * memory: peak RSS of ``hsim mc`` processes (no stored trajectories) for growing N;
 * ``--baseline REV``: the same ``simulate_checked`` call in a git worktree of commit REV and in
   this tree, in alternating subprocesses (interleaved rounds, warm-up excluded): the speed-up
-  of this tree over REV, and whether both produce the same metrics and verdicts bit for bit.
+  of this tree over REV, and whether both produce the same metrics and verdicts bit for bit; also this
+  tree without any certificate (no V check, metrics kept), the bound of that speed-up.
 
 Usage: ``python -m scripts.bench.mc [--n 1000] [--repeats 3] [--scipy-n 20] [--memory 2000,20000]
 [--cert FILE] [--baseline REV] [--out runs/bench]``. Writes ``mc.json`` and ``mc.md`` under ``--out``; the Table 3
@@ -122,7 +123,7 @@ from hsim import ensemble as mc
 from hsim.model.params import ranges
 n, threads, repeats, cert = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 numba.set_num_threads(threads)
-certs = CertificateSet.from_paths([cert])
+certs = CertificateSet.from_paths([cert]) if cert else None   # "": no certificate, the V check is skipped
 s = mc.sample(ranges("table3"), n, seed=1)
 samples = {k: np.repeat(v, 3) for k, v in s.items()}
 x_pd = np.tile(mc.STEPS, n)
@@ -160,10 +161,10 @@ def baseline(rev: str, n: int, rounds: int, cert: Path, out_dir: Path) -> dict:
                        capture_output=True)
     res = {"rev": rev, "commit": commit, "tree": str(tree), "n_trajectories": 3 * n, "rounds": rounds}
     for threads in (1, 2):
-        runs = {"baseline": [], "this": []}
+        runs = {"baseline": [], "this": [], "this_no_check": []}
         for _ in range(rounds):
-            for side, path in (("baseline", tree), ("this", REPO)):
-                runs[side].append(_worker(path, n, threads, 1, cert))
+            for side, path, c in (("baseline", tree, cert), ("this", REPO, cert), ("this_no_check", REPO, "")):
+                runs[side].append(_worker(path, n, threads, 1, c))
         med = {k: float(np.median([r["times"][0] for r in v])) for k, v in runs.items()}
         cpu = {k: float(np.median([r["cpus"][0] for r in v])) for k, v in runs.items()}
         res[str(threads)] = {
@@ -171,7 +172,8 @@ def baseline(rev: str, n: int, rounds: int, cert: Path, out_dir: Path) -> dict:
             "speedup": med["baseline"] / med["this"],
             "paired_speedups": [b["times"][0] / t["times"][0] for b, t in zip(runs["baseline"], runs["this"])],
             "median_cpu_s": cpu, "cpu_speedup": cpu["baseline"] / cpu["this"],
-            "same_results": len({r["digest"] for v in runs.values() for r in v}) == 1,
+            "speedup_no_check": med["baseline"] / med["this_no_check"],
+            "same_results": len({r["digest"] for k, v in runs.items() if k != "this_no_check" for r in v}) == 1,
             "verdicts": {k: v[0]["verdicts"] for k, v in runs.items()}}
     return res
 
@@ -198,13 +200,15 @@ def render(res: dict, repeats: int) -> str:
         lines += [f"Against commit `{b['commit'][:10]}` (`--baseline {b['rev']}`), {b['n_trajectories']} trajectories, "
                   f"{b['rounds']} interleaved rounds of one subprocess per side (median):", "",
                   "| threads | baseline trajectories/s | this tree trajectories/s | speed-up (wall) | speed-up (process CPU) "
-                  "| same metrics and verdicts |",
-                  "|---|---|---|---|---|---|"]
+                  "| same metrics and verdicts | this tree without the V check: trajectories/s (speed-up) |",
+                  "|---|---|---|---|---|---|---|"]
         for th in ("1", "2"):
             r = b[th]
             lines.append(f"| {th} | {r['traj_per_s']['baseline']:.0f} | {r['traj_per_s']['this']:.0f} | "
-                         f"{r['speedup']:.2f} | {r['cpu_speedup']:.2f} | {'yes (bit for bit)' if r['same_results'] else 'NO'} |")
-        lines.append("")
+                         f"{r['speedup']:.2f} | {r['cpu_speedup']:.2f} | {'yes (bit for bit)' if r['same_results'] else 'NO'} "
+                         f"| {r['traj_per_s']['this_no_check']:.0f} ({r['speedup_no_check']:.2f}) |")
+        lines += ["", "Without the V check: the same call with no certificate (step metrics kept, every verdict "
+                  "`uncertified`): what the integration and the metrics alone reach, the bound of the ratio above.", ""]
     if res.get("memory"):
         lines += ["| samples | trajectories | peak RSS [MB] | wall [s] | mc.h5 [MB] |", "|---|---|---|---|---|"]
         lines += [f"| {r['n_samples']} | {r['n_trajectories']} | {r['peak_rss_MB']:.0f} | {r['wall_s']:.0f} | "

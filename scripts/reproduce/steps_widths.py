@@ -1,0 +1,62 @@
+"""How wide may one parameter range be for one tube to certify a step? (docs/steps.md Sec. 3, issue 11)
+
+Each row widens one parameter of the ±0.5 % box around nominal (the others stay at ±0.5 %) and runs
+:func:`certify.steps.solve.certify_box` (the same call as ``certify steps``, one box, no split) for
+the step ``--x-pd``; it reports the outcome, the entry time T or the reason of the failure, and the
+wall time. Together with the Table 4 half-widths this estimates how many boxes a partition of Table 4
+would need (the product over the parameters of Table 4's width over the certifiable width).
+
+Usage: ``.venv/bin/python -m scripts.reproduce.steps_widths [--x-pd 0.04]
+[--specs "Ps=0.05 k=0.1 ..."] [--out runs/steps]`` -> ``steps_widths.md`` / ``steps_widths.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from certify.steps import StepOptions
+from certify.steps.solve import certify_box
+from hsim.model.controller import qft
+from hsim.model.params import UNCERTAIN, nominal
+
+DEFAULT_SPECS = "none Ps=0.05 Ps=0.15 k=0.1 k=0.27 d=0.2 m=0.018 beta=0.014 ksp=0.01"
+BASE_REL = 0.005
+
+
+def run(spec: str, x_pd: float) -> dict:
+    base = nominal()
+    rel = {n: BASE_REL for n in UNCERTAIN}
+    if spec != "none":
+        name, val = spec.split("=")
+        if name not in rel:
+            raise SystemExit(f"--specs: unknown parameter {name!r} (known: {list(UNCERTAIN)})")
+        rel[name] = float(val)
+    box = {n: (getattr(base, n) * (1.0 - r), getattr(base, n) * (1.0 + r)) for n, r in rel.items()}
+    t = time.perf_counter()
+    rec = certify_box(box, x_pd, base=base, controller=qft(), opts=StepOptions())
+    return {"spec": spec, "x_pd": x_pd, "relative_half_widths": rel, "status": rec["status"], "T": rec["T"],
+            "reason": rec["reason"], "seconds": time.perf_counter() - t}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--x-pd", type=float, default=0.04, help="step [m]")
+    ap.add_argument("--specs", default=DEFAULT_SPECS, help="'none' or NAME=REL (relative half-width), space-separated")
+    ap.add_argument("--out", default="runs/steps")
+    a = ap.parse_args(argv)
+    rows = [run(s, a.x_pd) for s in a.specs.split()]
+    lines = ["# One widened parameter range, one tube (reduced model, the other ranges ±0.5 %)", "",
+             f"Step {a.x_pd} m, `certify_box` with the default StepOptions (`python -m scripts.reproduce.steps_widths`).",
+             "", "| widened | status | T [s] | reason | wall [s] |", "|---|---|---|---|---|"]
+    lines += [f"| {r['spec']} | {r['status']} | {r['T']:.3g} | {r['reason'][:140]} | {r['seconds']:.1f} |" for r in rows]
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "steps_widths.json").write_text(json.dumps(rows, indent=1))
+    (out / "steps_widths.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
