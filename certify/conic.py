@@ -116,7 +116,7 @@ def mirror(X) -> np.ndarray:
 
 
 class Builder:
-    """Rows ``s = b - A x`` in PSD cones of size n and non-negative cones.
+    """Rows ``s = b - A x`` in PSD cones of size n, non-negative cones and zero cones (equalities).
 
     Variables are symmetric ``n x n`` matrices (``m`` entries each, :meth:`matrix_var`) and
     scalars (:meth:`scalar_var`); a block ``(offset, G)`` applies the dense ``(rows, k)``
@@ -154,7 +154,8 @@ class Builder:
 
     def assemble(self):
         """``(A, b, cones)``: sparse A, vector b and the cones in row order, a list of
-        ``("psd", n)`` / ``("nn", k)`` (consecutive scalar rows merged into one cone)."""
+        ``("psd", n)`` / ``("nn", k)`` / ``("zero", k)`` (consecutive rows of the same scalar kind merged
+        into one cone)."""
         ri, ci, vals, b = [], [], [], []
         r0 = 0
         cones = []
@@ -221,7 +222,7 @@ def solve(A, b, c, cones, opts: Mapping):
     Parameters
     ----------
     A : scipy.sparse matrix, b, c : 1-d arrays
-    cones : list of ("psd", n) or ("nn", k)
+    cones : list of ("psd", n), ("nn", k) or ("zero", k) (equality rows)
     opts : mapping
         Clarabel settings (:func:`solver_options`).
 
