@@ -273,3 +273,29 @@ def test_an_unexpected_error_in_the_verifier_loads_as_unverified(steps_file, mon
     cert = certify.load(steps_file[0])
     assert cert.status == "unverified" and "IndexError: index 7" in cert.reason
     assert cert.coverage == 0.0
+
+
+def test_a_table_mixing_statuses_tiles_and_verifies(steps_file, tmp_path):
+    """Records of other statuses (one NaN node each) before and after the certified one still tile the
+    datasets, so the file verifies; the same file with two offsets swapped does not."""
+    from certify.steps.file import pack, save
+
+    cert = certify.load(steps_file[0])
+    good = dict(cert.record(0), reason="")
+    other = [{"status": st, "x_pd": X_PD, "theta": good["theta"], "level": 1, "index": i, "split_dim": -1,
+              "reason": "synthetic"} for i, st in enumerate(("pending", "undecided"))]
+    mixed = pack([other[0], good, other[1]], steps=[X_PD], ranges=cert.box, base=cert.base,
+                 controller=cert.controller, opts=cert.options, state_names=cert.state_names)
+    assert [int(h[5]) for h in mixed.rec_head] == [0, 1, 1 + len(good["t"])]
+    save(mixed, tmp_path / "mixed.h5")
+    back = certify.load(tmp_path / "mixed.h5")
+    assert back.status == "certified" and back.coverage == 1.0, back.reason
+    assert np.array_equal(back.tube({"k": 30e3}, X_PD)[1], cert.tube({"k": 30e3}, X_PD)[1])
+
+    def swap(f):
+        h = f["rec_head"][...]
+        h[[0, 1], 5] = h[[1, 0], 5]
+        f["rec_head"][...] = h
+
+    bad = _tampered(tmp_path / "mixed.h5", tmp_path, swap)
+    assert bad.status == "unverified" and "do not continue" in bad.reason
