@@ -428,7 +428,7 @@ def reduced_tube():
     from certify.tube.engine import reach
 
     box = relative_box(0.005)
-    return box, reach(box, 0.04, t_end=0.3, segments=1500)
+    return box, reach(box, 0.04, t_end=0.3, segments=1500, jac_points=30)   # the metric of certify steps
 
 
 def test_reduced_tube_contains_independent_radau_trajectories(reduced_tube):
