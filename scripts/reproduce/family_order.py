@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
-from pathlib import Path
 
 import numpy as np
 
@@ -29,6 +27,7 @@ from certify.roa.design import relative_box
 from hsim.model import closed_loop as cl
 from hsim.model.params import nominal, ranges
 from hsim.simulation import simulate
+from scripts.reproduce.common import write_outputs
 
 NAMES = ("Ps", "beta", "m", "d", "ksp", "k")
 
@@ -109,12 +108,7 @@ def main(argv=None):
     ap.add_argument("--out", default="runs/steps")
     a = ap.parse_args(argv)
     rows = [probe(b.strip(), a.x_pd, a.w_step) for b in a.boxes.split(",") if b.strip()]
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "family_order.json").write_text(json.dumps(rows, indent=1))
-    md = render(rows)
-    (out / "family_order.md").write_text(md)
-    print(md)
+    write_outputs(a.out, "family_order", rows, render(rows))
 
 
 if __name__ == "__main__":

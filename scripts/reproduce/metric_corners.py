@@ -20,26 +20,16 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 
 from certify.tube import engine as E
 from hsim.model.controller import qft
 from hsim.model.params import nominal
+from scripts.reproduce.common import widened_box, write_outputs
 
 TIMES = (0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 1.0, 1.2, 1.5, 1.9)
-
-
-def _box(widen: str) -> dict:
-    base = nominal()
-    rel = {n: 0.005 for n in E.MODELS["reduced"].theta}
-    if widen != "none":
-        name, val = widen.split("=")
-        rel[name] = float(val)
-    return {n: (getattr(base, n) * (1.0 - r), getattr(base, n) * (1.0 + r)) for n, r in rel.items()}
 
 
 def all_corner_jacobians(X, p, box, points: int):
@@ -70,7 +60,7 @@ def main(argv=None):
     ap.add_argument("--points", type=int, default=20, help="points along the center for the all-corner metric")
     ap.add_argument("--out", default="runs/steps")
     a = ap.parse_args(argv)
-    box = _box(a.widen)
+    box, _ = widened_box(a.widen)
     t = np.linspace(0.0, a.t_end, a.segments + 1)
     X, F, S, Sd, thc, p, d, _ = E.propose("reduced", nominal(), qft(), a.x_pd, t, box, jac_points=None)
     rows = {}
@@ -98,11 +88,7 @@ def main(argv=None):
     for name, r in rows.items():
         cells = {s["t"]: f"r {s['r']:.3g}, lam {s['lam']:.3g}" for s in r["samples"]}
         lines.append(f"| {name} | {r['status']} | {r['seconds']:.0f} | " + " | ".join(cells.get(tt, "-") for tt in TIMES) + " |")
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metric_corners.json").write_text(json.dumps(rows, indent=1))
-    (out / "metric_corners.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_outputs(a.out, "metric_corners", rows, "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

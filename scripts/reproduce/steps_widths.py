@@ -12,30 +12,21 @@ Usage: ``.venv/bin/python -m scripts.reproduce.steps_widths [--x-pd 0.04]
 from __future__ import annotations
 
 import argparse
-import json
 import time
-from pathlib import Path
 
 from certify.steps import StepOptions
 from certify.steps.solve import certify_box
 from hsim.model.controller import qft
-from hsim.model.params import UNCERTAIN, nominal
+from hsim.model.params import nominal
+from scripts.reproduce.common import widened_box, write_outputs
 
 DEFAULT_SPECS = "none Ps=0.05 Ps=0.15 k=0.1 k=0.27 d=0.2 m=0.018 beta=0.014 ksp=0.01"
-BASE_REL = 0.005
 
 
 def run(spec: str, x_pd: float, t_max: float = 1.0) -> dict:
-    base = nominal()
-    rel = {n: BASE_REL for n in UNCERTAIN}
-    if spec != "none":
-        name, val = spec.split("=")
-        if name not in rel:
-            raise SystemExit(f"--specs: unknown parameter {name!r} (known: {list(UNCERTAIN)})")
-        rel[name] = float(val)
-    box = {n: (getattr(base, n) * (1.0 - r), getattr(base, n) * (1.0 + r)) for n, r in rel.items()}
+    box, rel = widened_box(spec)
     t = time.perf_counter()
-    rec = certify_box(box, x_pd, base=base, controller=qft(), opts=StepOptions(t_max=t_max))
+    rec = certify_box(box, x_pd, base=nominal(), controller=qft(), opts=StepOptions(t_max=t_max))
     return {"spec": spec, "x_pd": x_pd, "t_max": t_max, "relative_half_widths": rel, "status": rec["status"], "T": rec["T"],
             "reason": rec["reason"], "seconds": time.perf_counter() - t}
 
@@ -52,11 +43,7 @@ def main(argv=None):
              f"Step {a.x_pd} m, `certify_box` with StepOptions(t_max={a.t_max}) (`python -m scripts.reproduce.steps_widths`).",
              "", "| widened | status | T [s] | reason | wall [s] |", "|---|---|---|---|---|"]
     lines += [f"| {r['spec']} | {r['status']} | {r['T']:.3g} | {r['reason'][:140]} | {r['seconds']:.1f} |" for r in rows]
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "steps_widths.json").write_text(json.dumps(rows, indent=1))
-    (out / "steps_widths.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_outputs(a.out, "steps_widths", rows, "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

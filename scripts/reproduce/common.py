@@ -1,0 +1,39 @@
+"""Shared pieces of the reproduction scripts: the widened box around nominal, and writing ``.md`` / ``.json``."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from hsim.model.params import UNCERTAIN, nominal
+
+#: Relative half-width of every range of the main job's certified steps box (±0.5 % around nominal).
+BASE_REL = 0.005
+
+
+def widened_box(spec: str, base_rel: float = BASE_REL) -> tuple[dict, dict]:
+    """``(box, rel)``: every uncertain parameter at ``v (1 -+ base_rel)`` around nominal, one of them widened by
+    ``spec`` = ``"NAME=REL"`` (``"none"``: none). Raises SystemExit naming the spec, the value and the rule."""
+    base = nominal()
+    rel = {n: float(base_rel) for n in UNCERTAIN}
+    if spec != "none":
+        name, sep, val = spec.partition("=")
+        if not sep or name not in rel:
+            raise SystemExit(f"spec {spec!r}: must be 'none' or NAME=REL with NAME one of {list(UNCERTAIN)}")
+        try:
+            r = float(val)
+        except ValueError:
+            r = math.nan
+        if not (math.isfinite(r) and 0.0 <= r < 1.0):
+            raise SystemExit(f"spec {spec!r}: REL must be a relative half-width in [0, 1) [-], got {val!r}")
+        rel[name] = r
+    return {n: (getattr(base, n) * (1.0 - r), getattr(base, n) * (1.0 + r)) for n, r in rel.items()}, rel
+
+
+def write_outputs(out, name: str, data, md: str) -> None:
+    """Write ``<out>/<name>.json`` and ``<out>/<name>.md`` and print the markdown."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps(data, indent=1))
+    (out / f"{name}.md").write_text(md)
+    print(md)
