@@ -133,6 +133,24 @@ def test_tampered_files_do_not_verify(steps_file, tmp_path, edit, why):
         cert.tube({"k": 30e3}, X_PD)
 
 
+@pytest.mark.parametrize("value", [9, "x", None])
+def test_an_invalid_option_in_the_recipe_loads_as_unverified(steps_file, tmp_path, value):
+    """The recipe's options drive the re-verification (the tube is re-run with them): an option that
+    StepOptions refuses, or an unknown one, must not crash the loader nor pass."""
+    path, _ = steps_file
+
+    def edit(f):
+        r = json.loads(f.attrs["recipe"])
+        if value is None:
+            r["options"]["unknown_option"] = 1
+        else:
+            r["options"]["defect_split"] = value
+        f.attrs["recipe"] = json.dumps(r)
+
+    cert = _tampered(path, tmp_path, edit)
+    assert cert.status == "unverified" and cert.coverage == 0.0
+
+
 def test_a_widened_box_in_the_recipe_is_not_certified(steps_file, tmp_path):
     path, _ = steps_file
 
@@ -176,6 +194,13 @@ def test_options_and_steps_are_validated(tmp_path):
         StepOptions(t_max=float("nan"))
     with pytest.raises(ValueError, match="pl_frac"):
         StepOptions(pl_frac=1.0)
+    with pytest.raises(ValueError, match="`metric` must be one of"):
+        StepOptions(metric="all")
+    for bad in (0, 5, 2.0, True):
+        with pytest.raises(ValueError, match="defect_split"):
+            StepOptions(defect_split=bad)
+    assert StepOptions(defect_split=2).pieces(relative_box(0.005)) == (2,) * 6
+    assert StepOptions().to_dict()["metric"] == "corners" and StepOptions().to_dict()["defect_split"] == 1
     with pytest.raises(ValueError, match="steps"):
         run_steps(relative_box(0.005), [-0.01], tmp_path / "x.h5", progress=False)
     with pytest.raises(ValueError, match="stroke"):
@@ -254,6 +279,7 @@ def test_the_file_describes_itself(steps_file, tmp_path):
     (["--terminal-pl-frac", "1.5"], "`--terminal-pl-frac` must satisfy"),
     (["--max-boxes", "0"], "`max_boxes` must be an integer >= 1"),
     (["--workers", "-1"], "`workers` must be an integer >= 0"),
+    (["--defect-split", "9"], "`--defect-split` must be an integer in 1..4"),
 ])
 def test_cli_refuses_bad_input_naming_the_option(argv, msg, tmp_path):
     out = tmp_path / "x.h5"

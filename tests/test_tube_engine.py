@@ -37,10 +37,10 @@ from certify.tube.engine import design_metric, metric_factor, run_kernel
 INF = math.inf
 
 
-def _tube(model, t, X, F, S, Sd, thc, box, p, d, M):
+def _tube(model, t, X, F, S, Sd, thc, box, p, d, M, pieces=None):
     """run_kernel with the metric M (its float Cholesky factor L defines the norm: M = L L^T exactly)."""
     st, at, lo, hi, r, lam, eps, sd = run_kernel(model, t, X, F, S, Sd, np.asarray(thc, dtype=float), box, p,
-                                                 np.asarray(d, dtype=float), metric_factor(M))
+                                                 np.asarray(d, dtype=float), metric_factor(M), pieces=pieces)
     return {"status": st, "failed_at": at, "lo": lo, "hi": hi, "r": r, "lam": lam, "eps": eps, "sd": sd}
 
 
@@ -277,7 +277,7 @@ def _linear_center(thc, t):
     return X, F, S, Sd
 
 
-def _linear_tube(rel, metric="designed", corrupt=False):
+def _linear_tube(rel, metric="designed", corrupt=False, pieces=None):
     box = {"theta": (1.0 - rel, 1.0 + rel)}
     t = np.linspace(0.0, T_LIN, K_LIN + 1)
     X, F, S, Sd = _linear_center(1.0, t)
@@ -291,7 +291,7 @@ def _linear_tube(rel, metric="designed", corrupt=False):
         M, _ = design_metric([box["theta"][0] * A0, box["theta"][1] * A0], d, lam_lo=-2.0, iters=10)
     else:
         M = np.eye(2)
-    return t, box, _tube(tm.LINEAR, t, X, F, S, Sd, [1.0], box, tm.linear_pack(A0), d, M)
+    return t, box, _tube(tm.LINEAR, t, X, F, S, Sd, [1.0], box, tm.linear_pack(A0), d, M, pieces=pieces)
 
 
 def _flow(theta, times):
@@ -339,6 +339,34 @@ def test_linear_tube_contains_the_exact_flow(linear_tube, rng):
     for th in thetas:
         # 1e-12: allowance for expm's float error (|x| <= 1 m, relative error ~1e-15)
         _check_inside(t, tb["lo"], tb["hi"], lambda s, th=th: _flow(th, s), 1e-12)
+
+
+@pytest.mark.parametrize("pieces", [2, 3])
+def test_linear_tube_on_a_defect_grid_contains_the_exact_flow_and_is_not_wider(linear_tube, pieces, rng):
+    """The defect bounded sub-box by sub-box (each around its own center): still an enclosure of the exact
+    flow at both ends, the center and random theta, and no wider than the one-box tube (the remainder of each
+    sub-box's mean-value form is narrower; the sub-box centers' own defects are the true second-order ones)."""
+    t, box, tb1 = linear_tube
+    _, _, tb = _linear_tube(0.1, pieces=(pieces,))
+    assert tb["status"] == kern.OK, kern.FAIL.get(tb["status"])
+    for th in [box["theta"][0], box["theta"][1], 1.0] + list(rng.uniform(*box["theta"], size=10)):
+        _check_inside(t, tb["lo"], tb["hi"], lambda s, th=th: _flow(th, s), 1e-12)
+    assert np.max(tb["eps"]) <= np.max(tb1["eps"])
+    assert np.all(tb["hi"] - tb["lo"] <= (tb1["hi"] - tb1["lo"]) * (1 + 1e-12))
+
+
+def test_defect_grid_is_validated():
+    from certify.tube.engine import check_pieces
+
+    lo, hi = np.array([1.0, 2.0]), np.array([2.0, 2.0])
+    assert check_pieces(None, lo, hi).tolist() == [1, 1]
+    assert check_pieces((3, 1), lo, hi).tolist() == [3, 1]
+    for bad, rule in [((2,), "2 integers"), ((0, 1), "1..16"), ((True, 1), "1..16"), ((2.0, 1), "1..16"),
+                      ((17, 1), "1..16"), ((1, 2), "degenerate side")]:
+        with pytest.raises(ValueError, match=rule):
+            check_pieces(bad, lo, hi)
+    with pytest.raises(ValueError, match="at most 4096 sub-boxes"):
+        check_pieces((16,) * 4, np.zeros(4), np.ones(4))
 
 
 @pytest.mark.parametrize("rel, max_ratio", [(0.1, 9.0), (0.01, 2.5)])
@@ -431,22 +459,17 @@ def reduced_tube():
     return box, reach(box, 0.04, t_end=0.3, segments=1500, jac_points=30)   # the metric of certify steps
 
 
-def test_reduced_tube_contains_independent_radau_trajectories(reduced_tube):
-    """Five random theta in the +-0.5 % box (seeded): scipy Radau (rtol 1e-10, atol = 1e-10 x hsim's state
-    scales, analytic Jacobian) at every segment boundary and midpoint lies in the tube's boxes
-    (``reach(relative_box(0.005), 0.04, t_end=0.3, segments=1500)``, ~25 s of which ~20 s is the metric LMI).
-    Allowance for the integrator's error: 1e3 x atol per state; the measured smallest margin is > 3e5 x atol
-    in every state (and >= 1.6e-4 of the box width), so the allowance decides nothing."""
+def _radau_inside(box, tube, seed):
+    """Five random theta in the box (seeded): scipy Radau (rtol 1e-10, atol = 1e-10 x hsim's state scales,
+    analytic Jacobian) at every segment boundary and midpoint lies in the tube's boxes (allowance 1e3 x atol)."""
     from hsim.model import closed_loop as cl
     from hsim.model.controller import qft
     from hsim.model.params import nominal
     from hsim.simulation import default_atol
 
-    box, tube = reduced_tube
-    assert tube.ok, tube.message
     ctrl = qft()
     atol = default_atol("reduced", ctrl, 1e-10)
-    rng = np.random.default_rng(20261215)
+    rng = np.random.default_rng(seed)
     t = tube.t
     te = np.sort(np.concatenate([t, 0.5 * (t[:-1] + t[1:])]))
     for _ in range(5):
@@ -475,3 +498,74 @@ def test_reduced_tube_contains_independent_radau_trajectories(reduced_tube):
                 y = Y[row]
                 ok = np.all(tube.lo[k] - tol <= y) and np.all(y <= tube.hi[k] + tol)
                 assert ok, (theta, k, te[row], tube.lo[k], y, tube.hi[k])
+
+
+def test_reduced_tube_contains_independent_radau_trajectories(reduced_tube):
+    """``reach(relative_box(0.005), 0.04, t_end=0.3, segments=1500)`` (~25 s, ~20 s of it the metric LMI)
+    against :func:`_radau_inside`. The measured smallest margin is > 3e5 x atol in every state (and
+    >= 1.6e-4 of the box width), so the integrator allowance decides nothing."""
+    box, tube = reduced_tube
+    assert tube.ok, tube.message
+    _radau_inside(box, tube, 20261215)
+
+
+def test_reduced_tube_on_a_defect_grid_is_tighter_and_still_contains_radau(reduced_tube):
+    """The same center and metric, the defect bounded on the 2^6 grid of the box (each sub-box around its own
+    center): the largest defect bound falls (measured: to 0.64 of the one-box bound), the tube is nowhere
+    wider, and the independent Radau trajectories (other seeds) still lie inside."""
+    from certify.tube.engine import reach
+
+    box, tube = reduced_tube
+    grid = reach(box, 0.04, t_end=0.3, segments=1500, metric=(tube.M, tube.d), pieces=(2,) * 6)
+    assert grid.ok, grid.message
+    assert np.max(grid.eps) <= 0.7 * np.max(tube.eps)
+    assert np.all(grid.hi - grid.lo <= (tube.hi - tube.lo) * (1 + 1e-12))
+    _radau_inside(box, grid, 20261216)
+
+
+# ---------------------------------------------------------------------------
+# the cutting-plane metric design (a float proposal: tested against a known optimum)
+# ---------------------------------------------------------------------------
+
+def test_float_measure_is_the_symmetric_part_eigenvalue_in_the_metric():
+    """mu_M(J) = lambda_max(sym(L^T J L^-T)), M = L L^T: for M = I it is lambda_max((J + J^T) / 2), and it
+    is invariant under the similarity that maps the metric to the identity (J -> L^T J L^-T, M -> I)."""
+    from certify.tube.engine import float_measures
+
+    rng = np.random.default_rng(7)
+    J = rng.standard_normal((5, 4, 4))
+    d = np.ones(4)
+    ref = np.linalg.eigvalsh(0.5 * (J + np.swapaxes(J, 1, 2)))[:, -1]
+    np.testing.assert_allclose(float_measures(J, d, np.eye(4)), ref, rtol=1e-12)
+    B = rng.standard_normal((4, 4))
+    M = B @ B.T + 4 * np.eye(4)
+    L = np.linalg.cholesky(M)
+    Jt = L.T @ J @ np.linalg.inv(L).T
+    np.testing.assert_allclose(float_measures(J, d, M), float_measures(Jt, d, np.eye(4)), rtol=1e-10)
+
+
+def test_cutting_planes_reach_the_known_optimal_contraction_rate():
+    """Jacobians J_i = V diag(a_i) V^-1 share an eigenbasis, so the best rate over all of them is the largest
+    eigenvalue max_i max(a_i) = -1 1/s (attained by M = V^-T V^-1; no metric does better, since mu_M(J) is at
+    least the spectral abscissa). The working set starts from the strongly contracting ones only (rate -3):
+    the LMI on them alone leaves candidates far above the rate it designed for; the cutting planes must
+    find a metric within the slack of its own rate over *all* candidates, and near -1 (the back-off of
+    design_metric ends at 0.8 times the bisected rate: at most -0.8, at least the optimum -1)."""
+    from certify.tube.engine import design_metric, design_metric_cut, float_measures
+
+    rng = np.random.default_rng(11)
+    n = 4
+    V = np.eye(n) + 0.6 * rng.standard_normal((n, n))
+    Vi = np.linalg.inv(V)
+    a = [np.sort(rng.uniform(-3.0, -3.0 + 2.0 * s, n)) for s in np.linspace(0.0, 1.0, 60)]
+    a[-1][-1] = -1.0    # the binding eigenvalue
+    Js = np.array([V @ np.diag(ai) @ Vi for ai in a])
+    d = np.ones(n)
+    start = [0, 1, 2]
+    M0, lam0 = design_metric([Js[i] for i in start], d, lam_lo=-6.0, iters=8)
+    assert float_measures(Js, d, M0).max() > lam0 + 0.5       # the start set alone misses the binding ones
+    M, lam, worst, size = design_metric_cut(Js, d, start, rounds=8, add=8, iters=8, lam_lo=-6.0, re_iters=6)
+    assert worst == pytest.approx(float_measures(Js, d, M).max(), rel=1e-12)
+    assert worst <= lam + 0.1 * abs(lam) + 1e-9               # its own claim, over every candidate
+    assert -1.0 - 1e-6 <= worst <= -0.8 + 0.05                # the optimum -1, backed off by 0.8 (bisection step)
+    assert size < len(Js)                                     # a working set, not every candidate

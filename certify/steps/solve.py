@@ -44,6 +44,14 @@ class StepOptions:
         f [-]: the terminal region's |P_L| <= f P_s.
     jac_points : int
         Points along the center where the metric LMI imposes contraction.
+    metric : str
+        Which Jacobians the metric LMI takes at those points (:data:`certify.tube.engine.METRIC_DESIGNS`):
+        ``"corners"`` every corner of the box, by cutting planes (default); ``"extremes"`` the two extreme
+        corners only (cheaper, weaker on wide boxes: docs/steps.md Sec. 3).
+    defect_split : int
+        Pieces per parameter side of the grid on which the tube's defect is bounded sub-box by sub-box
+        (``pieces`` of :func:`certify.tube.engine.run_kernel`): 1 (default) one mean-value form around the
+        box's center; 2 halves the remainder's width at 2^q times the defect's cost (q = 6 parameters).
     """
 
     t_max: float = 1.0
@@ -52,22 +60,33 @@ class StepOptions:
     half_width: float = _term.DEFAULT_HALF_WIDTH
     pl_frac: float = DEFAULT_PL_FRAC
     jac_points: int = 30
+    metric: str = "corners"
+    defect_split: int = 1
 
     def __post_init__(self):
         for name, unit in (("t_max", "s"), ("check_every", "s"), ("half_width", "m")):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
                 raise ValueError(f"`{name}` must be a finite number > 0 [{unit}], got {v!r}")
-        for name in ("rate", "jac_points"):
+        for name in ("rate", "jac_points", "defect_split"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"`{name}` must be an integer >= 1, got {v!r}")
         if not (isinstance(self.pl_frac, (int, float)) and 0.0 < self.pl_frac < 1.0):
             raise ValueError(f"`pl_frac` must satisfy 0 < pl_frac < 1 [-], got {self.pl_frac!r}")
+        if self.defect_split > 4:
+            raise ValueError(f"`defect_split` must be an integer in 1..4 (pieces per side), got {self.defect_split!r}")
+        if self.metric not in _eng.METRIC_DESIGNS:
+            raise ValueError(f"`metric` must be one of {_eng.METRIC_DESIGNS}, got {self.metric!r}")
 
     def to_dict(self) -> dict:
         return {"t_max": float(self.t_max), "rate": int(self.rate), "check_every": float(self.check_every),
-                "half_width": float(self.half_width), "pl_frac": float(self.pl_frac), "jac_points": int(self.jac_points)}
+                "half_width": float(self.half_width), "pl_frac": float(self.pl_frac), "jac_points": int(self.jac_points),
+                "metric": str(self.metric), "defect_split": int(self.defect_split)}
+
+    def pieces(self, box: dict) -> tuple:
+        """The defect grid of a box (name -> (lo, hi)): ``defect_split`` on every non-degenerate side."""
+        return tuple(int(self.defect_split) if box[nm][1] > box[nm][0] else 1 for nm in _names())
 
 
 def _names():
@@ -102,7 +121,7 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
     K = max(1, int(round(opts.t_max * opts.rate)))
     t = np.linspace(0.0, float(opts.t_max), K + 1)
     X, F, S, Sd, thc, p, d, M = _eng.propose("reduced", base, controller, x_pd, t, box, jac_points=opts.jac_points,
-                                             iters=5)
+                                             iters=5, metric=opts.metric)
     if M is None:
         rec["reason"] = "no contraction metric found along the center (float LMI)"
         rec["seconds"] = time.perf_counter() - t_start
@@ -119,7 +138,7 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
         k1 = min(K, k0 + chunk)
         sl = slice(k0, k1 + 1)
         st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("reduced", t[sl], X[sl], F[sl], S[sl], Sd[sl], thc, box, p, d, L,
-                                                             r_init=r, corner_params=corners)
+                                                             r_init=r, corner_params=corners, pieces=opts.pieces(box))
         if st != 0:
             from certify.tube.kernel import FAIL
             kk = k0 + at
@@ -195,7 +214,7 @@ def check_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     p = cl.pack(base.replace(**dict(zip(names, thc))), controller, x_pd)
     corners = tuple(int(j) for j in rec.get("corners", _eng.MODELS["reduced"].affine))
     st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("reduced", t, X, F, S, Sd, thc, box, p, np.asarray(rec["d"]), L,
-                                                         corner_params=corners)
+                                                         corner_params=corners, pieces=opts.pieces(box))
     if st != 0:
         from certify.tube.kernel import FAIL
         return f"the tube does not re-verify: {FAIL[st]} on segment {at}"

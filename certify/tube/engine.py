@@ -51,6 +51,9 @@ class TubeModel:
 #: The built-in models: name -> TubeModel.
 MODELS = {"reduced": TubeModel(_red.f_box, _red.jac_box, _red.domain_ok, _red.THETA, _red.JX_MULTIAFFINE, _red.KINK)}
 
+#: Metric designs of :func:`propose`: the Jacobians at which the LMI imposes contraction.
+METRIC_DESIGNS = ("extremes", "corners")
+
 #: Default scale of each reduced-model state [SI], rounded to a power of two (controller states: their peak).
 _STATE_SCALE = {"x_p": 1e-3, "v_p": 1e-2, "P_L": 1e5, "x_v": 1e-6, "v_v": 1e-3}
 
@@ -233,13 +236,8 @@ def _jacobians(model, X, p, thl, thh, every: int, kink_tol: float = 5e-6):
     return out
 
 
-def design_metric(Js, d, *, lam_target=None, lam_lo=-40.0, iters=7):
-    """A contraction metric M (scaled coordinates) with J~^T M + M J~ <= 2 lam M at the given Jacobians
-    (J~ = D^-1 J D), bisecting lam; returns (M, lam) of the best feasible solve, or (None, nan).
-
-    M is a float *proposal*: Clarabel's ``optimal_inaccurate`` is accepted, because nothing is concluded from
-    it; the rigorous loop bounds the matrix measure of whatever M it is given (interval Cholesky).
-    """
+def _metric_lmi(Js, d):
+    """solve(lam) -> M or None: the float LMI  M >= I,  J~^T M + M J~ <= 2 lam M  at the Jacobians, min trace M."""
     import cvxpy as cp
 
     n = len(d)
@@ -262,24 +260,125 @@ def design_metric(Js, d, *, lam_target=None, lam_lo=-40.0, iters=7):
         Mv = 0.5 * (M.value + M.value.T)
         return Mv if np.all(np.linalg.eigvalsh(Mv) > 0) else None
 
-    if lam_target is not None:
-        M = solve(lam_target)
-        return M, lam_target
-    lo, hi = lam_lo, 0.0
-    best = (solve(hi), hi)
-    if best[0] is None:
-        return None, math.nan
+    return solve
+
+
+def _bisect(solve, lo, hi, iters):
+    """Bisect the rate in [lo, hi] (hi assumed feasible, checked): (M, feasible rate, infeasible bound) or (None, nan, lo)."""
+    M = solve(hi)
+    if M is None:
+        return None, math.nan, lo
+    best = (M, hi)
     for _ in range(iters):
         mid = 0.5 * (lo + hi)
-        M = solve(mid)
-        if M is None:
+        Mm = solve(mid)
+        if Mm is None:
             lo = mid
         else:
             hi = mid
-            best = (M, mid)
-    # back off from the edge: the tube needs the bound on a neighbourhood, not only at the samples
-    M = solve(0.8 * best[1])
-    return (M, 0.8 * best[1]) if M is not None else best
+            best = (Mm, mid)
+    return best[0], best[1], lo
+
+
+def _back_off(solve, M, lam):
+    """The tube needs the bound on a neighbourhood of the samples, not only at them: re-solve at 0.8 lam."""
+    Mb = solve(0.8 * lam)
+    return (Mb, 0.8 * lam) if Mb is not None else (M, lam)
+
+
+def design_metric(Js, d, *, lam_target=None, lam_lo=-40.0, iters=7):
+    """A contraction metric M (scaled coordinates) with J~^T M + M J~ <= 2 lam M at the given Jacobians
+    (J~ = D^-1 J D), bisecting lam; returns (M, lam) of the best feasible solve, or (None, nan).
+
+    M is a float *proposal*: Clarabel's ``optimal_inaccurate`` is accepted, because nothing is concluded from
+    it; the rigorous loop bounds the matrix measure of whatever M it is given (interval Cholesky).
+    """
+    solve = _metric_lmi(Js, d)
+    if lam_target is not None:
+        return solve(lam_target), lam_target
+    M, lam, _ = _bisect(solve, lam_lo, 0.0, iters)
+    if M is None:
+        return None, math.nan
+    return _back_off(solve, M, lam)
+
+
+def corner_jacobians(model, X, p, box, points: int, kink_tol: float = 5e-6):
+    """Float Jacobians at ``points`` nodes along X times every corner of the box (both one-sided ones
+    where the kink state is within ``kink_tol`` [SI] of zero). Returns the stack (n_cand, n, n), the node of
+    each and a mask of the two extreme corners (all parameters low, all high: :func:`propose`'s start)."""
+    tm = MODELS[model] if isinstance(model, str) else model
+    names = tm.theta
+    n, q = X.shape[1], len(names)
+    lo = np.array([float(box[nm][0]) for nm in names])
+    hi = np.array([float(box[nm][1]) for nm in names])
+    free = [j for j in range(q) if hi[j] > lo[j]]
+    Jl, Jh, Tl, Th = np.empty((n, n)), np.empty((n, n)), np.empty((n, q)), np.empty((n, q))
+    K = X.shape[0] - 1
+    nodes = set(np.unique(np.linspace(0, K, int(points)).astype(int)).tolist())
+    for k in range(K):      # the sign changes of the kink state: where the one-sided Jacobians differ
+        if tm.kink >= 0 and X[k, tm.kink] * X[k + 1, tm.kink] <= 0.0:
+            nodes.add(k)
+    out, at, ext = [], [], []
+    top = (1 << len(free)) - 1
+    for k in sorted(nodes):
+        x = np.ascontiguousarray(X[k])
+        branches = (1, 2) if tm.kink >= 0 and abs(x[tm.kink]) <= kink_tol else (0,)
+        for c in range(1 << len(free)):
+            th = lo.copy()
+            for b, j in enumerate(free):
+                if c >> b & 1:
+                    th[j] = hi[j]
+            for br in branches:
+                tm.jac_box(x, x, th, th, p, br, Jl, Jh, Tl, Th)
+                out.append(0.5 * (Jl + Jh))
+                at.append(k)
+                ext.append(c in (0, top))
+    return np.array(out), np.array(at), np.array(ext)
+
+
+def float_measures(Js, d, M) -> np.ndarray:
+    """Float matrix measures mu_M(D^-1 J D) = lambda_max(sym(L^T J~ L^-T)) of a stack of Jacobians [1/s]."""
+    L = np.linalg.cholesky(0.5 * (M + M.T))
+    Jt = Js * (d[None, :] / d[:, None])[None]
+    A = L.T @ Jt @ np.linalg.inv(L).T
+    return np.linalg.eigvalsh(0.5 * (A + np.swapaxes(A, 1, 2)))[:, -1]
+
+
+def design_metric_cut(Js, d, start, *, rounds: int = 4, add: int = 32, iters: int = 7, lam_lo: float = -40.0,
+                      re_iters: int = 3, slack: float = 0.1):
+    """A contraction metric for every Jacobian of the stack ``Js`` (n_cand, n, n) by cutting planes.
+
+    The LMI of :func:`design_metric` is solved on a working set (``start``: indices into ``Js``); then the
+    float measure of every candidate in the new metric is computed, and the ``add`` worst that exceed the
+    design rate lam by more than ``slack |lam|`` join the set, up to ``rounds`` bisections. Later rounds
+    bisect only between the previous round's infeasible rate (more constraints cannot make it feasible)
+    and the current metric's worst measure (feasible: that metric attains it), ``re_iters`` times. The last
+    metric is backed off like :func:`design_metric`'s. Returns (M, lam, worst float measure over all
+    candidates, size of the set M was designed on); the worst is within the slack of the design rate
+    unless the rounds ran out. (None, nan, nan, size) if the first LMI has no solution. A proposal only:
+    the tube loop decides.
+    """
+    work = sorted(set(int(i) for i in start))
+    lo, hi, it = lam_lo, 0.0, iters
+    M = lam = solve = None
+    used = 0
+    for _ in range(max(1, int(rounds))):
+        si = _metric_lmi(Js[work], d)
+        Mi, li, lo = _bisect(si, lo, hi, it)
+        if Mi is None:
+            break
+        M, lam, solve, used = Mi, li, si, len(work)
+        mu = float_measures(Js, d, M)
+        have = set(work)
+        new = [int(i) for i in np.argsort(-mu) if mu[i] > lam + slack * abs(lam) and int(i) not in have][:add]
+        if not new:
+            break
+        work = sorted(set(work) | set(new))
+        hi, it = min(0.0, float(mu.max())), re_iters
+    if M is None:
+        return None, math.nan, math.nan, len(work)
+    M, lam = _back_off(solve, M, lam)
+    return M, lam, float(float_measures(Js, d, M).max()), used
 
 
 def select_corners(model, X, thc, box, p, d, L, *, points: int = 12, rel: float = 0.05) -> tuple:
@@ -329,7 +428,34 @@ def metric_factor(M) -> np.ndarray:
     return np.ascontiguousarray(np.tril(L))
 
 
-def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init: float = 0.0, corner_params=None):
+#: Largest number of defect sub-boxes per segment (:func:`run_kernel`'s ``pieces``).
+MAX_SUBBOXES = 4096
+
+
+def check_pieces(pieces, tl, th) -> np.ndarray:
+    """The defect grid as (q,) int64: ``None`` -> all 1; each entry an integer in 1..16 (1 on a degenerate
+    side), at most :data:`MAX_SUBBOXES` sub-boxes, and the float grid edges ``tl + (th - tl) (i / m)``
+    (the kernel's) strictly increasing, so the sub-boxes tile the box. Raises ValueError naming the rule."""
+    q = len(tl)
+    if pieces is None:
+        return np.ones(q, dtype=np.int64)
+    pcs = [int(v) if isinstance(v, (int, np.integer)) and not isinstance(v, bool) else None for v in pieces]
+    if len(pcs) != q or any(v is None or not 1 <= v <= 16 for v in pcs):
+        raise ValueError(f"`pieces` must be {q} integers in 1..16 (sub-boxes per parameter), got {list(pieces)!r}")
+    if math.prod(pcs) > MAX_SUBBOXES:
+        raise ValueError(f"`pieces` {pcs}: at most {MAX_SUBBOXES} sub-boxes, got {math.prod(pcs)}")
+    for j, m in enumerate(pcs):
+        if m == 1:
+            continue
+        if not th[j] > tl[j]:
+            raise ValueError(f"`pieces`[{j}] = {m}: a degenerate side ({tl[j]!r} = {th[j]!r}) takes 1 piece")
+        edges = [tl[j]] + [tl[j] + (th[j] - tl[j]) * (i / m) for i in range(1, m)] + [th[j]]
+        if not all(a < b for a, b in zip(edges, edges[1:])):
+            raise ValueError(f"`pieces`[{j}] = {m}: the float grid of [{tl[j]!r}, {th[j]!r}] is not strictly increasing")
+    return np.array(pcs, dtype=np.int64)
+
+
+def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init: float = 0.0, corner_params=None, pieces=None):
     """The rigorous loop on given float data (the center, sensitivities and metric are only data).
 
     ``model``: a name of :data:`MODELS` or a :class:`TubeModel`; ``t`` (K+1,) [s]; ``X``, ``F`` (K+1, n)
@@ -341,8 +467,10 @@ def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init: float = 0.0, co
     metric of z is M = L L^T exactly (:func:`metric_factor` of a float M); ``r_init`` the radius at ``t[0]`` (0 from an exact start; a chunk continues
     the previous chunk's last radius); ``corner_params`` the parameters (indices) bounded at their corners
     in the matrix measure (default every multi-affine one, ``TubeModel.affine``; any subset of it is sound:
-    the others are intervals; :func:`select_corners` picks the ones that matter). Returns (status, failed_at,
-    lo, hi, r, lam, eps, sd).
+    the others are intervals; :func:`select_corners` picks the ones that matter); ``pieces`` (q ints >= 1,
+    default all 1) the grid on which the defect is bounded sub-box by sub-box, each around its own center
+    (the mean-value form's remainder shrinks with the square of the sub-box width: a tighter defect
+    for prod(pieces) times its cost; any grid is sound). Returns (status, failed_at, lo, hi, r, lam, eps, sd).
     """
     tm = MODELS[model] if isinstance(model, str) else model
     names = tm.theta
@@ -363,6 +491,7 @@ def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init: float = 0.0, co
     if any(j not in tm.affine for j in cps):
         raise ValueError(f"`corner_params` {cps} must be among the model's multi-affine parameters {tuple(tm.affine)}")
     corners = _k.corner_table(len(names), cps, tl, th)
+    pcs = check_pieces(pieces, tl, th)
     K = t.size - 1
     lo = np.full((K, n), np.nan)
     hi = np.full((K, n), np.nan)
@@ -372,35 +501,43 @@ def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init: float = 0.0, co
     fn = _compiled(tm, n)
     status, at = fn(np.ascontiguousarray(t), np.ascontiguousarray(X), np.ascontiguousarray(F), np.ascontiguousarray(S),
                     np.ascontiguousarray(Sd), thc, dtl, dth, tl, th,
-                    corners, p, d, L, Lil, Lih, sd, float(r_init), lo, hi, r, lam, eps)
+                    corners, pcs, p, d, L, Lil, Lih, sd, float(r_init), lo, hi, r, lam, eps)
     return int(status), int(at), lo, hi, r, lam, eps, sd
 
 
-def propose(model: str, base, controller, x_pd: float, t, box: dict, *, jac_points: int | None, iters: int = 7):
+def propose(model: str, base, controller, x_pd: float, t, box: dict, *, jac_points: int | None, iters: int = 7,
+            metric: str = "extremes"):
     """The float proposals of a tube (nothing here is trusted): the center and its sensitivities (:func:`center`),
     the model's parameter vector at theta_c, the state scale and, unless ``jac_points`` is None, a metric from
-    the LMI at ``jac_points`` points along the center (None if the LMI has no solution).
-    Returns (X, F, S, Sd, theta_c, p, d, M)."""
+    the LMI at ``jac_points`` points along the center (None if the LMI has no solution): ``metric="extremes"``
+    imposes contraction at the two extreme corners of the box, ``"corners"`` at every corner, by cutting planes
+    (:func:`design_metric_cut`, started from the extremes). Returns (X, F, S, Sd, theta_c, p, d, M)."""
     from hsim.model import closed_loop as cl
 
+    if metric not in METRIC_DESIGNS:
+        raise ValueError(f"`metric` must be one of {METRIC_DESIGNS}, got {metric!r}")
     names = MODELS[model].theta
     X, F, S, Sd, thc = center(model, base, controller, x_pd, t, box)
     p = cl.pack(base.replace(**dict(zip(names, thc))), controller, x_pd)
     d = state_scale(model, X, cl.state_names(model, controller.order))
     M = None
-    if jac_points is not None:
+    if jac_points is not None and metric == "extremes":
         thl = np.array([box[nm][0] for nm in names])
         thh = np.array([box[nm][1] for nm in names])
         Js = _jacobians(model, X, p, thl, thh, max(1, (len(t) - 1) // int(jac_points)))
         M, _ = design_metric(Js, d, iters=iters)
+    elif jac_points is not None:
+        Js, _, ext = corner_jacobians(model, X, p, box, int(jac_points))
+        M = design_metric_cut(Js, d, np.flatnonzero(ext), iters=iters)[0]
     return X, F, S, Sd, thc, p, d, M
 
 
 def reach(box: dict, x_pd: float, *, t_end: float = 1.0, segments: int = 20000, model: str = "reduced",
-          base=None, controller=None, metric=None, jac_points: int = 100) -> Tube:
+          base=None, controller=None, metric=None, jac_points: int = 100, pieces=None) -> Tube:
     """Tube of ``model`` from rest over [0, t_end] for every constant theta in ``box`` (name -> (lo, hi), SI).
 
-    ``segments`` uniform segments; ``metric`` (optional): an (M, d) pair to reuse.
+    ``segments`` uniform segments; ``metric`` (optional): an (M, d) pair to reuse; ``pieces``: the defect
+    grid of :func:`run_kernel`.
     """
     from hsim.model.controller import qft
     from hsim.model.params import nominal
@@ -422,7 +559,7 @@ def reach(box: dict, x_pd: float, *, t_end: float = 1.0, segments: int = 20000, 
         raise RuntimeError("no contraction metric found along the center")
     secs["center and metric"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    status, at, lo, hi, r, lam, eps, sd = run_kernel(model, t, X, F, S, Sd, thc, box, p, d, metric_factor(M))
+    status, at, lo, hi, r, lam, eps, sd = run_kernel(model, t, X, F, S, Sd, thc, box, p, d, metric_factor(M), pieces=pieces)
     secs["tube"] = time.perf_counter() - t0
     return Tube(t=t, lo=lo, hi=hi, r=r, lam=lam, eps=eps, status=status, failed_at=at, center=X, sens=S, theta_c=thc,
                 box=box, M=M, d=d, sd=sd, seconds=secs)

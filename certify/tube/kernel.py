@@ -179,7 +179,7 @@ def _tail(vl, vh, el, eh, gl, gh, jbl, jbh, jel, jeh, jgl, jgh, taul, tauh, t2l,
     return isub(vl, vh, cl, ch)
 
 
-def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, p, d, L, Lil, Lih, sd, r_init,
+def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Lil, Lih, sd, r_init,
              box_lo, box_hi, r_out, lam_out, eps_out):
     """The loop over segments (bound per model: F_BOX, JAC_BOX, DOMAIN, N, Q).
 
@@ -187,7 +187,10 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, p, d, L, Lil, Lih, 
     is the cubic Hermite interpolant of (X, F)), S (K+1, N, Q) sensitivities and Sd their derivatives (the
     sensitivity is the Hermite interpolant of (S, Sd)), thc/dtl/dth/tl/th (Q,), corners
     (C, Q) parameter boxes (lo, hi interleaved: corners[c, j] is 0 for lo, 1 for hi, 2 for the whole
-    interval) whose union of Jacobian hulls bounds the matrix measure (see :func:`corner_table`), p (model
+    interval) whose union of Jacobian hulls bounds the matrix measure (see :func:`corner_table`), pieces
+    (Q,) int >= 1: the defect is bounded on each of the prod(pieces) sub-boxes of a uniform grid of the
+    parameter box, each by the mean-value form around its own center (all ones: one box, around
+    theta_c), and the largest bound taken, p (model
     floats), d (N,) scale (powers of two), L (N, N) the metric M = L L^T of the scaled coordinates
     (float lower triangular: M is exact), [Lil, Lih] an enclosure of L^-1, sd (N,) (|y_i| <= r sd_i for
     |y|_M <= r, scaled), r_init (radius at t_0). Outputs: box_lo/box_hi (K, N) the
@@ -234,6 +237,32 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, p, d, L, Lil, Lih, 
     W = np.empty((4, n, n))
     cl_ = np.empty(q)
     ch_ = np.empty(q)
+    xcl = np.empty(n)
+    xch = np.empty(n)
+    CSl = np.empty((n, q))
+    CSh = np.empty((n, q))
+    asl = np.empty(n)
+    ash = np.empty(n)
+    bsl = np.empty(n)
+    bsh = np.empty(n)
+    esl = np.empty(n)
+    esh = np.empty(n)
+    gsl = np.empty(n)
+    gsh = np.empty(n)
+    ysl = np.empty(n)
+    ysh = np.empty(n)
+    sgl = np.empty(q)
+    sgh = np.empty(q)
+    ths = np.empty(q)
+    dsl = np.empty(q)
+    dsh = np.empty(q)
+    etl = np.empty(q)
+    eth = np.empty(q)
+    hul = np.empty(q)
+    huh = np.empty(q)
+    nsub = 1
+    for j in range(q):
+        nsub *= pieces[j]
     scale = np.empty((n, n))      # d_j / d_i: powers of two, exact
     for i in range(n):
         for j in range(n):
@@ -262,6 +291,7 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, p, d, L, Lil, Lih, 
         # the family's hull on the segment: c(tau) + S(tau) dth
         for i in range(n):
             xl_, xh_ = _poly3(al[i], ah[i], sl[i], sh[i], el[i], eh[i], ggl[i], ggh[i], taul, tauh, t2l, t2h, t3l, t3h)
+            xcl[i], xch[i] = xl_, xh_
             for j in range(q):
                 cl, ch = _poly3(SA[0, i, j], SA[1, i, j], SB[0, i, j], SB[1, i, j], SC[0, i, j], SC[1, i, j],
                                 SD[0, i, j], SD[1, i, j], taul, tauh, t2l, t2h, t3l, t3h)
@@ -271,41 +301,89 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, p, d, L, Lil, Lih, 
             xhh[i] = xh_
         if not DOMAIN(xhl, xhh, tl, th, p):  # noqa: F821 (bound)
             return FAIL_DOMAIN, k
-        # defect
-        F_BOX(al, ah, thc, thc, p, f0l, f0h)  # noqa: F821 (bound)
-        JAC_BOX(xhl, xhh, tl, th, p, 0, Jl, Jh, Tl, Th)  # noqa: F821 (bound)
-        # time part: (b - f(a)) + tau (2 e - [J] b) + tau^2 (3 g - [J] e) - tau^3 [J] g
-        mat_vec(Jl, Jh, sl, sh, tmpl, tmph)
-        mat_vec(Jl, Jh, el, eh, tm2l, tm2h)
-        mat_vec(Jl, Jh, ggl, ggh, tm3l, tm3h)
+        # defect: on each sub-box sigma of the parameter grid, the mean-value form around (a_s, theta_s),
+        # a_s = a + S_A ds (ds = theta_s - theta_c): the expansion of the module docstring with
+        # b, e, g shifted by S_B ds, S_C ds, S_D ds and dth replaced by eta = theta - theta_s on the sub-box
         for i in range(n):
-            vl_, vh_ = isub(sl[i], sh[i], f0l[i], f0h[i])
-            vl[i], vh[i] = _tail(vl_, vh_, el[i], eh[i], ggl[i], ggh[i], tmpl[i], tmph[i], tm2l[i], tm2h[i],
-                                 tm3l[i], tm3h[i], taul, tauh, t2l, t2h, t3l, t3h)
-        # parameter part: G(tau) dth, G = (S_B - [J] S_A - [J_th]) + tau (2 S_C - [J] S_B)
-        #                                  + tau^2 (3 S_D - [J] S_C) - tau^3 [J] S_D
-        for j in range(q):
+            for j in range(q):
+                CSl[i, j], CSh[i, j] = _poly3(SA[0, i, j], SA[1, i, j], SB[0, i, j], SB[1, i, j], SC[0, i, j],
+                                              SC[1, i, j], SD[0, i, j], SD[1, i, j], taul, tauh, t2l, t2h, t3l, t3h)
+        eps = 0.0
+        for sb in range(nsub):
+            idx = sb
+            for j in range(q):
+                m = pieces[j]
+                ij = idx % m
+                idx = idx // m
+                if m == 1:
+                    sgl[j], sgh[j] = tl[j], th[j]
+                    ths[j] = thc[j]
+                    dsl[j], dsh[j] = 0.0, 0.0
+                    etl[j], eth[j] = dtl[j], dth[j]
+                    hul[j], huh[j] = dtl[j], dth[j]
+                else:
+                    sgl[j] = tl[j] if ij == 0 else tl[j] + (th[j] - tl[j]) * (ij / m)
+                    sgh[j] = th[j] if ij == m - 1 else tl[j] + (th[j] - tl[j]) * ((ij + 1) / m)
+                    ths[j] = 0.5 * (sgl[j] + sgh[j])
+                    dsl[j], dsh[j] = isub(ths[j], ths[j], thc[j], thc[j])
+                    etl[j], eth[j] = down(sgl[j] - ths[j]), up(sgh[j] - ths[j])
+                    hul[j], huh[j] = down(sgl[j] - thc[j]), up(sgh[j] - thc[j])
             for i in range(n):
-                pa_l = pa_h = pb_l = pb_h = pc_l = pc_h = pd_l = pd_h = 0.0
-                for r_ in range(n):
-                    a1, a2 = imul(Jl[i, r_], Jh[i, r_], SA[0, r_, j], SA[1, r_, j])
-                    pa_l, pa_h = iadd(pa_l, pa_h, a1, a2)
-                    a1, a2 = imul(Jl[i, r_], Jh[i, r_], SB[0, r_, j], SB[1, r_, j])
-                    pb_l, pb_h = iadd(pb_l, pb_h, a1, a2)
-                    a1, a2 = imul(Jl[i, r_], Jh[i, r_], SC[0, r_, j], SC[1, r_, j])
-                    pc_l, pc_h = iadd(pc_l, pc_h, a1, a2)
-                    a1, a2 = imul(Jl[i, r_], Jh[i, r_], SD[0, r_, j], SD[1, r_, j])
-                    pd_l, pd_h = iadd(pd_l, pd_h, a1, a2)
-                cl, ch = isub(SB[0, i, j], SB[1, i, j], pa_l, pa_h)
-                cl, ch = isub(cl, ch, Tl[i, j], Th[i, j])
-                cl, ch = _tail(cl, ch, SC[0, i, j], SC[1, i, j], SD[0, i, j], SD[1, i, j], pb_l, pb_h, pc_l, pc_h,
-                               pd_l, pd_h, taul, tauh, t2l, t2h, t3l, t3h)
-                a1, a2 = imul(cl, ch, dtl[j], dth[j])
-                vl[i], vh[i] = iadd(vl[i], vh[i], a1, a2)
-        for i in range(n):  # scaled defect
-            vl[i] = vl[i] / d[i]
-            vh[i] = vh[i] / d[i]
-        eps = _norm_ub(vl, vh, L)
+                asl[i], ash[i] = al[i], ah[i]
+                bsl[i], bsh[i] = sl[i], sh[i]
+                esl[i], esh[i] = el[i], eh[i]
+                gsl[i], gsh[i] = ggl[i], ggh[i]
+                hxl, hxh = xcl[i], xch[i]
+                for j in range(q):
+                    if pieces[j] > 1:
+                        c1, c2 = imul(SA[0, i, j], SA[1, i, j], dsl[j], dsh[j])
+                        asl[i], ash[i] = iadd(asl[i], ash[i], c1, c2)
+                        c1, c2 = imul(SB[0, i, j], SB[1, i, j], dsl[j], dsh[j])
+                        bsl[i], bsh[i] = iadd(bsl[i], bsh[i], c1, c2)
+                        c1, c2 = imul(SC[0, i, j], SC[1, i, j], dsl[j], dsh[j])
+                        esl[i], esh[i] = iadd(esl[i], esh[i], c1, c2)
+                        c1, c2 = imul(SD[0, i, j], SD[1, i, j], dsl[j], dsh[j])
+                        gsl[i], gsh[i] = iadd(gsl[i], gsh[i], c1, c2)
+                    c1, c2 = imul(CSl[i, j], CSh[i, j], hul[j], huh[j])
+                    hxl, hxh = iadd(hxl, hxh, c1, c2)
+                ysl[i], ysh[i] = hxl, hxh
+            F_BOX(asl, ash, ths, ths, p, f0l, f0h)  # noqa: F821 (bound)
+            JAC_BOX(ysl, ysh, sgl, sgh, p, 0, Jl, Jh, Tl, Th)  # noqa: F821 (bound)
+            # time part: (b - f(a)) + tau (2 e - [J] b) + tau^2 (3 g - [J] e) - tau^3 [J] g
+            mat_vec(Jl, Jh, bsl, bsh, tmpl, tmph)
+            mat_vec(Jl, Jh, esl, esh, tm2l, tm2h)
+            mat_vec(Jl, Jh, gsl, gsh, tm3l, tm3h)
+            for i in range(n):
+                vl_, vh_ = isub(bsl[i], bsh[i], f0l[i], f0h[i])
+                vl[i], vh[i] = _tail(vl_, vh_, esl[i], esh[i], gsl[i], gsh[i], tmpl[i], tmph[i], tm2l[i], tm2h[i],
+                                     tm3l[i], tm3h[i], taul, tauh, t2l, t2h, t3l, t3h)
+            # parameter part: G(tau) eta, G = (S_B - [J] S_A - [J_th]) + tau (2 S_C - [J] S_B)
+            #                                  + tau^2 (3 S_D - [J] S_C) - tau^3 [J] S_D
+            for j in range(q):
+                for i in range(n):
+                    pa_l = pa_h = pb_l = pb_h = pc_l = pc_h = pd_l = pd_h = 0.0
+                    for r_ in range(n):
+                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SA[0, r_, j], SA[1, r_, j])
+                        pa_l, pa_h = iadd(pa_l, pa_h, a1, a2)
+                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SB[0, r_, j], SB[1, r_, j])
+                        pb_l, pb_h = iadd(pb_l, pb_h, a1, a2)
+                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SC[0, r_, j], SC[1, r_, j])
+                        pc_l, pc_h = iadd(pc_l, pc_h, a1, a2)
+                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SD[0, r_, j], SD[1, r_, j])
+                        pd_l, pd_h = iadd(pd_l, pd_h, a1, a2)
+                    cl, ch = isub(SB[0, i, j], SB[1, i, j], pa_l, pa_h)
+                    cl, ch = isub(cl, ch, Tl[i, j], Th[i, j])
+                    cl, ch = _tail(cl, ch, SC[0, i, j], SC[1, i, j], SD[0, i, j], SD[1, i, j], pb_l, pb_h, pc_l, pc_h,
+                                   pd_l, pd_h, taul, tauh, t2l, t2h, t3l, t3h)
+                    a1, a2 = imul(cl, ch, etl[j], eth[j])
+                    vl[i], vh[i] = iadd(vl[i], vh[i], a1, a2)
+            for i in range(n):  # scaled defect
+                vl[i] = vl[i] / d[i]
+                vh[i] = vh[i] / d[i]
+            es = _norm_ub(vl, vh, L)
+            if not math.isfinite(es):
+                return FAIL_STEP, k
+            eps = max(eps, es)
         if not math.isfinite(eps):
             return FAIL_STEP, k
         # contraction over the family's hull plus the ball of the a-priori radius rg

@@ -72,11 +72,13 @@ def _cmd(args) -> int:
             label = f"nominal_{args.rel_width:g}"
         try:
             opts = StepOptions(t_max=args.t_max, rate=args.rate, half_width=args.terminal_half_width,
-                               pl_frac=args.terminal_pl_frac)
+                               pl_frac=args.terminal_pl_frac, metric=args.metric,
+                               defect_split=args.defect_split)
         except ValueError as exc:     # name the command-line option, not the field
             msg = str(exc)
             for field, opt in (("t_max", "--t-max"), ("rate", "--rate"), ("half_width", "--terminal-half-width"),
-                               ("pl_frac", "--terminal-pl-frac")):
+                               ("pl_frac", "--terminal-pl-frac"), ("metric", "--metric"),
+                               ("defect_split", "--defect-split")):
                 msg = msg.replace(f"`{field}`", f"`{opt}`")
             raise ValueError(msg) from None
         path = Path(args.out or f"runs/steps/steps_{label}.h5")
@@ -124,6 +126,12 @@ def register(sub) -> None:
     p.add_argument("--terminal-pl-frac", type=float, default=d.pl_frac, metavar="F",
                    help=f"terminal region |P_L| <= F P_s [-] (default {d.pl_frac:g}; not the validity region's "
                         "--pl-frac of the LMI commands)")
+    p.add_argument("--metric", choices=("corners", "extremes"), default=d.metric,
+                   help=f"contraction-metric design: the LMI at every box corner by cutting planes, or at the two "
+                        f"extreme corners only (default {d.metric})")
+    p.add_argument("--defect-split", type=int, default=d.defect_split, metavar="N",
+                   help="bound the tube's defect on an N x ... x N grid of the parameter box, each sub-box around its "
+                        f"own center (tighter, N^6 times the defect's cost; default {d.defect_split})")
     p.add_argument("--out", default=None, help="certificate file (default runs/steps/steps_<ranges>.h5)")
     p.add_argument("--workers", type=int, default=0, help="local Dask workers, one box each (default 0: in-process)")
     p.add_argument("--max-boxes", type=int, default=64, metavar="N",
