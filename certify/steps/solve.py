@@ -51,7 +51,7 @@ class StepOptions:
     defect_split : int
         Pieces per parameter side of the grid on which the tube's defect is bounded sub-box by sub-box
         (``pieces`` of :func:`certify.tube.engine.run_kernel`): 1 (default) one mean-value form around the
-        box's center; 2 halves the remainder's width at 2^q times the defect's cost (q = 6 parameters).
+        box's center; 2 halves the remainder's width (2^6 sub-boxes: the tube loop ~4x slower, docs/steps.md Sec. 2).
     """
 
     t_max: float = 1.0

@@ -20,7 +20,9 @@ evaluation would lose::
 
 with ``[J] = [J_x], [J_th]`` interval Jacobians over the hull of the family on the segment: the defect is
 second order in the box width and in the segment length (plus, across the kink of the model, a first-order
-term that no linear family avoids: docs/steps.md). The radius obeys
+term that no linear family avoids: docs/steps.md). With a parameter grid (``pieces``) the same form is taken on
+every sub-box around its own center, the tau terms of G with the whole box's ``[J]`` (an enclosure of each
+sub-box's), and the largest bound kept. The radius obeys
 ``r(t_k+1) <= r_k exp(lam h) + eps h max(1, exp(lam h))`` (``lam``, ``eps`` the segment's bounds).
 
 Every bound is computed in the outward-rounded arithmetic of :mod:`certify.tube.interval`; float
@@ -241,6 +243,8 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
     xch = np.empty(n)
     CSl = np.empty((n, q))
     CSh = np.empty((n, q))
+    GTl = np.empty((n, q))
+    GTh = np.empty((n, q))
     asl = np.empty(n)
     ash = np.empty(n)
     bsl = np.empty(n)
@@ -308,6 +312,20 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
             for j in range(q):
                 CSl[i, j], CSh[i, j] = _poly3(SA[0, i, j], SA[1, i, j], SB[0, i, j], SB[1, i, j], SC[0, i, j],
                                               SC[1, i, j], SD[0, i, j], SD[1, i, j], taul, tauh, t2l, t2h, t3l, t3h)
+        if nsub > 1:    # tau (2 S_C - [J] S_B) + tau^2 (3 S_D - [J] S_C) - tau^3 [J] S_D over the whole box
+            JAC_BOX(xhl, xhh, tl, th, p, 0, Jl, Jh, Tl, Th)  # noqa: F821 (bound)
+            for j in range(q):
+                for i in range(n):
+                    pb_l = pb_h = pc_l = pc_h = pd_l = pd_h = 0.0
+                    for r_ in range(n):
+                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SB[0, r_, j], SB[1, r_, j])
+                        pb_l, pb_h = iadd(pb_l, pb_h, a1, a2)
+                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SC[0, r_, j], SC[1, r_, j])
+                        pc_l, pc_h = iadd(pc_l, pc_h, a1, a2)
+                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SD[0, r_, j], SD[1, r_, j])
+                        pd_l, pd_h = iadd(pd_l, pd_h, a1, a2)
+                    GTl[i, j], GTh[i, j] = _tail(0.0, 0.0, SC[0, i, j], SC[1, i, j], SD[0, i, j], SD[1, i, j], pb_l,
+                                                 pb_h, pc_l, pc_h, pd_l, pd_h, taul, tauh, t2l, t2h, t3l, t3h)
         eps = 0.0
         for sb in range(nsub):
             idx = sb
@@ -359,24 +377,37 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
                                      tm3l[i], tm3h[i], taul, tauh, t2l, t2h, t3l, t3h)
             # parameter part: G(tau) eta, G = (S_B - [J] S_A - [J_th]) + tau (2 S_C - [J] S_B)
             #                                  + tau^2 (3 S_D - [J] S_C) - tau^3 [J] S_D
-            for j in range(q):
-                for i in range(n):
-                    pa_l = pa_h = pb_l = pb_h = pc_l = pc_h = pd_l = pd_h = 0.0
-                    for r_ in range(n):
-                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SA[0, r_, j], SA[1, r_, j])
-                        pa_l, pa_h = iadd(pa_l, pa_h, a1, a2)
-                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SB[0, r_, j], SB[1, r_, j])
-                        pb_l, pb_h = iadd(pb_l, pb_h, a1, a2)
-                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SC[0, r_, j], SC[1, r_, j])
-                        pc_l, pc_h = iadd(pc_l, pc_h, a1, a2)
-                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SD[0, r_, j], SD[1, r_, j])
-                        pd_l, pd_h = iadd(pd_l, pd_h, a1, a2)
-                    cl, ch = isub(SB[0, i, j], SB[1, i, j], pa_l, pa_h)
-                    cl, ch = isub(cl, ch, Tl[i, j], Th[i, j])
-                    cl, ch = _tail(cl, ch, SC[0, i, j], SC[1, i, j], SD[0, i, j], SD[1, i, j], pb_l, pb_h, pc_l, pc_h,
-                                   pd_l, pd_h, taul, tauh, t2l, t2h, t3l, t3h)
-                    a1, a2 = imul(cl, ch, etl[j], eth[j])
-                    vl[i], vh[i] = iadd(vl[i], vh[i], a1, a2)
+            if nsub == 1:
+                for j in range(q):
+                    for i in range(n):
+                        pa_l = pa_h = pb_l = pb_h = pc_l = pc_h = pd_l = pd_h = 0.0
+                        for r_ in range(n):
+                            a1, a2 = imul(Jl[i, r_], Jh[i, r_], SA[0, r_, j], SA[1, r_, j])
+                            pa_l, pa_h = iadd(pa_l, pa_h, a1, a2)
+                            a1, a2 = imul(Jl[i, r_], Jh[i, r_], SB[0, r_, j], SB[1, r_, j])
+                            pb_l, pb_h = iadd(pb_l, pb_h, a1, a2)
+                            a1, a2 = imul(Jl[i, r_], Jh[i, r_], SC[0, r_, j], SC[1, r_, j])
+                            pc_l, pc_h = iadd(pc_l, pc_h, a1, a2)
+                            a1, a2 = imul(Jl[i, r_], Jh[i, r_], SD[0, r_, j], SD[1, r_, j])
+                            pd_l, pd_h = iadd(pd_l, pd_h, a1, a2)
+                        cl, ch = isub(SB[0, i, j], SB[1, i, j], pa_l, pa_h)
+                        cl, ch = isub(cl, ch, Tl[i, j], Th[i, j])
+                        cl, ch = _tail(cl, ch, SC[0, i, j], SC[1, i, j], SD[0, i, j], SD[1, i, j], pb_l, pb_h, pc_l,
+                                       pc_h, pd_l, pd_h, taul, tauh, t2l, t2h, t3l, t3h)
+                        a1, a2 = imul(cl, ch, etl[j], eth[j])
+                        vl[i], vh[i] = iadd(vl[i], vh[i], a1, a2)
+            else:   # the tau terms with the whole box's [J] (it encloses every sub-box's): computed once above
+                for j in range(q):
+                    for i in range(n):
+                        pa_l = pa_h = 0.0
+                        for r_ in range(n):
+                            a1, a2 = imul(Jl[i, r_], Jh[i, r_], SA[0, r_, j], SA[1, r_, j])
+                            pa_l, pa_h = iadd(pa_l, pa_h, a1, a2)
+                        cl, ch = isub(SB[0, i, j], SB[1, i, j], pa_l, pa_h)
+                        cl, ch = isub(cl, ch, Tl[i, j], Th[i, j])
+                        cl, ch = iadd(cl, ch, GTl[i, j], GTh[i, j])
+                        a1, a2 = imul(cl, ch, etl[j], eth[j])
+                        vl[i], vh[i] = iadd(vl[i], vh[i], a1, a2)
             for i in range(n):  # scaled defect
                 vl[i] = vl[i] / d[i]
                 vh[i] = vh[i] / d[i]

@@ -131,7 +131,7 @@ def register(sub) -> None:
                         f"extreme corners only (default {d.metric})")
     p.add_argument("--defect-split", type=int, default=d.defect_split, metavar="N",
                    help="bound the tube's defect on an N x ... x N grid of the parameter box, each sub-box around its "
-                        f"own center (tighter, N^6 times the defect's cost; default {d.defect_split})")
+                        f"own center (tighter; N^6 sub-boxes, 2: the tube ~4x slower; default {d.defect_split})")
     p.add_argument("--out", default=None, help="certificate file (default runs/steps/steps_<ranges>.h5)")
     p.add_argument("--workers", type=int, default=0, help="local Dask workers, one box each (default 0: in-process)")
     p.add_argument("--max-boxes", type=int, default=64, metavar="N",
