@@ -222,8 +222,6 @@ def test_a_failing_box_is_split_with_the_cover_tree_and_resumes(tmp_path):
     """+-1 % around nominal: the root's tube fails at 40 mm (measured: it leaves the domain at 0.3 s), so the
     tree splits it; under a count budget of one box the children stay pending and the file is partial with
     coverage 0; the same command resumes without solving the root again."""
-    import time
-
     from certify.steps.tree import SPLIT_PRIORITY, _split_dim
 
     path = tmp_path / "tree.h5"
@@ -231,21 +229,57 @@ def test_a_failing_box_is_split_with_the_cover_tree_and_resumes(tmp_path):
     assert cert.status == "unverified" and cert.coverage == 0.0       # nothing certified yet
     nodes = [cert.record(i) for i in range(len(cert.rec_head))]
     root = next(r for r in nodes if (r["level"], r["index"]) == (0, 0))
-    assert root["status"] == "split" and root["split_dim"] == 4             # k_sp first (SPLIT_PRIORITY)
+    assert root["status"] == "split" and root["split_dim"] == 4             # k_sp: the largest defect score
     assert sorted((r["level"], r["index"], r["status"]) for r in nodes if r["level"] == 1) == \
         [(1, 0, "pending"), (1, 1, "pending")]
     assert any(f["status"] == "split" and "tube" in f["reason"] for f in cert.extra["failures"])
     # what makes it fail: the time and the state whose tube is widest relative to its scale
     f = next(f for f in cert.extra["failures"] if f["status"] == "split")
     assert f["fail_state"] in cert.state_names and 0.0 < f["fail_time"] < 1.0 and "radius" in f["reason"]
-    t0 = time.perf_counter()
     again = run_steps(relative_box(0.01), [0.04], path, progress=False, max_boxes=1)
-    assert time.perf_counter() - t0 < 10.0 and len(again.rec_head) == len(cert.rec_head)
-    # the split rule: widest relative side, ties in SPLIT_PRIORITY order; nothing below min_width
+    assert len(again.rec_head) == len(cert.rec_head)
+    # not solved again: the root's bookkeeping (its solve time) is the stored one, bit for bit
+    root2 = next(again.record(i) for i in range(len(again.rec_head)) if again.record(i)["level"] == 0)
+    assert root2["seconds"] == root["seconds"]
+    # the split rule without scores: widest relative side, ties in SPLIT_PRIORITY order; nothing below min_width
+    names = ("Ps", "beta", "m", "d", "ksp", "k")
     box = relative_box(0.01)
-    assert _split_dim(box, box, 0.125) == ("Ps", "beta", "m", "d", "ksp", "k").index(SPLIT_PRIORITY[0])
+    assert _split_dim(box, box, 0.125) == names.index(SPLIT_PRIORITY[0])
     thin = {n: ((a + b) / 2 - (b - a) / 32, (a + b) / 2 + (b - a) / 32) for n, (a, b) in box.items()}
     assert _split_dim(thin, box, 0.125) is None
+    # with scores: the largest score among the sides still splittable; a non-finite score counts as the largest
+    sc = {n: 1.0 for n in names} | {"Ps": 5.0, "d": 3.0}
+    assert _split_dim(box, box, 0.125, sc) == names.index("Ps")
+    half_ps = dict(box, Ps=thin["Ps"])                       # Ps already below min_width: d is next
+    assert _split_dim(half_ps, box, 0.125, sc) == names.index("d")
+    assert _split_dim(box, box, 0.125, sc | {"m": float("nan")}) == names.index("m")
+    assert _split_dim(box, box, 0.125, {n: 0.0 for n in names}) == names.index(SPLIT_PRIORITY[0])   # ties
+
+
+def test_split_scores_are_the_second_order_defect_of_the_family(steps_file):
+    """split_scores on a certified record's own center: the defect of the first-order family with one parameter
+    moved is second order in the move (Taylor: delta = -1/2 dth^2 f_thth + O(dth^3)), so doubling a side around
+    the same center multiplies that parameter's score by 4: measured 4.000-4.020 for beta, m, d, k_sp, k
+    (asserted within 1 %). P_s grows faster (measured 5.87; asserted >= 3.9): the moved family crosses
+    x_v = 0 where the center does not, so the orifice law's kink adds a term that is not a smooth Taylor
+    term. A degenerate side scores 0."""
+    from certify.steps.solve import split_scores
+
+    path, cert = steps_file
+    rec = cert.record(0)
+    box = rec["theta"]
+    L = np.asarray(rec["L"])
+    args = (rec["X"], rec["F"], rec["S"], rec["Sd"], np.asarray(rec["thc"]))
+    kw = dict(base=cert.base, controller=cert.controller, x_pd=X_PD, upto=len(rec["t"]) - 1)
+    s1 = split_scores(*args, box, np.asarray(rec["d"]), L, **kw)
+    wide = {n: (2 * a - (a + b) / 2, 2 * b - (a + b) / 2) for n, (a, b) in box.items()}   # every side doubled
+    s2 = split_scores(*args, wide, np.asarray(rec["d"]), L, **kw)
+    assert set(s1) == set(box) and all(np.isfinite(v) and v > 0 for v in s1.values())
+    for n in ("beta", "m", "d", "ksp", "k"):
+        assert s2[n] / s1[n] == pytest.approx(4.0, rel=0.01), (n, s1[n], s2[n])
+    assert s2["Ps"] / s1["Ps"] >= 3.9
+    flat = dict(box, k=(box["k"][0], box["k"][0]))
+    assert split_scores(*args, flat, np.asarray(rec["d"]), L, **kw)["k"] == 0.0
 
 
 def test_other_commands_name_what_a_steps_file_is(steps_file):

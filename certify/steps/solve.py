@@ -19,7 +19,10 @@ from certify.exact.dyadic import floor_float
 import certify.steps.terminal as _term
 from certify.tube import engine as _eng
 
-__all__ = ["StepOptions", "certify_box", "check_record", "DEFAULT_PL_FRAC"]
+__all__ = ["StepOptions", "certify_box", "check_record", "split_scores", "DEFAULT_PL_FRAC", "SPLIT_RULES"]
+
+#: Split rules of the partition (:attr:`StepOptions.split_rule`).
+SPLIT_RULES = ("defect", "widest")
 
 #: f [-] of the terminal region |P_L| <= f P_s: narrow enough for a common P over Table 4, wide enough for
 #: the equilibrium load pressure k x_pd / A of every step of Fig. 2 (2.3 MPa at 40 mm, k = 36 kN/m).
@@ -52,6 +55,11 @@ class StepOptions:
         Pieces per parameter side of the grid on which the tube's defect is bounded sub-box by sub-box
         (``pieces`` of :func:`certify.tube.engine.run_kernel`): 1 (default) one mean-value form around the
         box's center; 2 halves the remainder's width (2^6 sub-boxes: the tube loop ~4x slower, docs/steps.md Sec. 2).
+    split_rule : str
+        Which side of a failed box the partition halves (:data:`SPLIT_RULES`): ``"defect"`` (default) the
+        parameter whose range alone gives the family the largest float defect along the center
+        (:func:`split_scores`; a terminal-set failure falls back to ``"widest"``); ``"widest"`` the widest
+        side relative to its centre value. A heuristic: it decides the partition, never a proof.
     """
 
     t_max: float = 1.0
@@ -62,6 +70,7 @@ class StepOptions:
     jac_points: int = 30
     metric: str = "corners"
     defect_split: int = 1
+    split_rule: str = "defect"
 
     def __post_init__(self):
         for name, unit in (("t_max", "s"), ("check_every", "s"), ("half_width", "m")):
@@ -76,13 +85,15 @@ class StepOptions:
             raise ValueError(f"`pl_frac` must satisfy 0 < pl_frac < 1 [-], got {self.pl_frac!r}")
         if self.defect_split > 4:
             raise ValueError(f"`defect_split` must be an integer in 1..4 (pieces per side), got {self.defect_split!r}")
+        if self.split_rule not in SPLIT_RULES:
+            raise ValueError(f"`split_rule` must be one of {SPLIT_RULES}, got {self.split_rule!r}")
         if self.metric not in _eng.METRIC_DESIGNS:
             raise ValueError(f"`metric` must be one of {_eng.METRIC_DESIGNS}, got {self.metric!r}")
 
     def to_dict(self) -> dict:
         return {"t_max": float(self.t_max), "rate": int(self.rate), "check_every": float(self.check_every),
                 "half_width": float(self.half_width), "pl_frac": float(self.pl_frac), "jac_points": int(self.jac_points),
-                "metric": str(self.metric), "defect_split": int(self.defect_split)}
+                "metric": str(self.metric), "defect_split": int(self.defect_split), "split_rule": str(self.split_rule)}
 
     def pieces(self, box: dict) -> tuple:
         """The defect grid of a box (name -> (lo, hi)): ``defect_split`` on every non-degenerate side."""
@@ -91,6 +102,34 @@ class StepOptions:
 
 def _names():
     return _eng.MODELS["reduced"].theta
+
+
+def split_scores(X, F, S, Sd, thc, box, d, L, *, base, controller, x_pd, upto: int, points: int = 200) -> dict:
+    """Per parameter (name -> float): the largest float defect |delta|_M of the first-order family along the
+    center (nodes 0..``upto``, about ``points`` of them) with only that parameter at either end of its side,
+    the others at the box's center: delta = x_k' + S_k' dth - f(x_k + S_k dth, theta). The defect is the
+    family's second-order error, which grows with the square of a side: halving the side with the largest
+    score shrinks the tube most (docs/steps.md Sec. 3). Float, a split heuristic only."""
+    from hsim.model import closed_loop as cl
+
+    names = _names()
+    rhs = cl.MODELS["reduced"][0]
+    fx = np.empty(X.shape[1])
+    ks = np.unique(np.linspace(0, max(0, int(upto)), int(points)).astype(int))
+    out = {}
+    for j, nm in enumerate(names):
+        worst = 0.0
+        lo, hi = box[nm]
+        for end in ((lo, hi) if hi > lo else ()):
+            th = np.array(thc, dtype=np.float64)
+            th[j] = end
+            pp = cl.pack(base.replace(**dict(zip(names, th))), controller, x_pd)
+            dth = th - thc
+            for k in ks:
+                rhs(0.0, X[k] + S[k] @ dth, pp, fx)
+                worst = max(worst, float(np.linalg.norm(L.T @ ((F[k] + Sd[k] @ dth - fx) / d))))
+        out[nm] = worst
+    return out
 
 
 def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions = StepOptions()) -> dict:
@@ -146,6 +185,8 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
             half = rad * sd * d                     # the ball's half-width per state [SI]
             i = int(np.argmax(rad * sd))            # the widest state relative to its scale
             name = cl.state_names("reduced", controller.order)[i]
+            rec["split_scores"] = split_scores(X, F, S, Sd, thc, box, d, L, base=base, controller=controller,
+                                               x_pd=x_pd, upto=kk)
             rec.update(reason=f"tube: {FAIL[st]} at t = {t[kk]:.4g} s (radius {rad:.3g} in the metric; widest "
                               f"relative to its scale: {name} +- {half[i]:.3g} {cl.STATE_UNITS.get(name, 'SI')})",
                        fail_time=float(t[kk]), fail_radius=rad, fail_state=name, fail_half_width=float(half[i]))
@@ -163,7 +204,8 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
             break
     if Tk is None:
         rec.update(reason=f"the tube did not enter the terminal set by t_max = {opts.t_max} s (max V / c = {ratio:.3g})",
-                   ratio=ratio)
+                   ratio=ratio, split_scores=split_scores(X, F, S, Sd, thc, box, d, L, base=base,
+                                                          controller=controller, x_pd=x_pd, upto=K))
         rec["seconds"] = time.perf_counter() - t_start
         return rec
     rec.update(status="certified", reason="", T=float(t[Tk]), ratio=ratio, t=t[:Tk + 1], X=X[:Tk + 1], F=F[:Tk + 1],

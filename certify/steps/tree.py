@@ -2,15 +2,17 @@
 
 :class:`StepJob` is the step certificates' problem for :func:`certify.cover.run.run_tree` (resume, Dask,
 count and time budgets, deterministic tree): one tree per step, the task :func:`step_box` certifies one box
-(:func:`certify.steps.solve.certify_box`) or names the dimension to split. Split rule (a heuristic, recorded):
-the widest side relative to its centre value, ties broken in the order of :data:`SPLIT_PRIORITY` (the
-parameters whose ranges widen the tube most, docs/steps.md Sec. 3); a side narrower than ``min_width`` of the
-root's is not split; a box with no side left is ``undecided``.
+(:func:`certify.steps.solve.certify_box`) or names the dimension to split. Split rule (a heuristic, recorded
+as ``StepOptions.split_rule``): ``defect`` the side whose parameter alone gives the family the largest float
+defect along the center (:func:`certify.steps.solve.split_scores`; after a terminal-set failure: ``widest``),
+``widest`` the widest side relative to its centre value; ties broken in the order of :data:`SPLIT_PRIORITY`;
+a side narrower than ``min_width`` of the root's is not split; a box with no side left is ``undecided``.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 
 from certify.steps.solve import StepOptions, certify_box
 
@@ -30,17 +32,23 @@ def _loop(payload):
     return Params(**payload["base"]), Controller.from_dict(payload["controller"]), StepOptions(**payload["options"])
 
 
-def _split_dim(theta, root, min_width):
+def _split_dim(theta, root, min_width, scores=None):
+    """The side to halve: the largest score (``scores``: name -> float, e.g. the defect scores), or without
+    scores the widest side relative to its centre value; ties in SPLIT_PRIORITY order; None if no side is left."""
     best = None
     for nm in SPLIT_PRIORITY:
         lo, hi = theta[nm]
         rlo, rhi = root[nm]
         if not rhi > rlo or (hi - lo) < min_width * (rhi - rlo) * (1.0 - 1e-12):
             continue
-        c = 0.5 * abs(lo + hi)
-        rel = (hi - lo) / c if c > 0 else (hi - lo) / (rhi - rlo)
-        if best is None or rel > best[0] * (1.0 + 1e-9):
-            best = (rel, nm)
+        if scores is not None:
+            val = float(scores[nm])
+            val = val if math.isfinite(val) else math.inf    # a family that leaves the model: split that side
+        else:
+            c = 0.5 * abs(lo + hi)
+            val = (hi - lo) / c if c > 0 else (hi - lo) / (rhi - rlo)
+        if best is None or val > best[0] * (1.0 + 1e-9):
+            best = (val, nm)
     return None if best is None else _NAMES.index(best[1])
 
 
@@ -50,9 +58,10 @@ def step_box(payload: dict, level: int, index: int, theta: dict, threads: int = 
     theta = {nm: (float(theta[nm][0]), float(theta[nm][1])) for nm in _NAMES}
     rec = certify_box(theta, payload["x_pd"], base=base, controller=controller, opts=opts)
     rec.update(level=int(level), index=int(index), theta=theta)
+    scores = rec.pop("split_scores", None)
     if rec["status"] == "certified":
         return rec
-    d = _split_dim(theta, payload["ranges"], payload["min_width"])
+    d = _split_dim(theta, payload["ranges"], payload["min_width"], scores if opts.split_rule == "defect" else None)
     rec["status"] = "undecided" if d is None else "split"
     rec["split_dim"] = -1 if d is None else d
     return rec

@@ -6,6 +6,8 @@ Two questions about a partition of Table 4 by ``certify steps`` (reduced model, 
   corner of the whole Table 4 box along its center: the best float contraction rate lam of one metric
   for all of Table 4, and the worst float measure over the candidates (a positive value: no contracting
   metric shared by all of Table 4, so each box of a partition designs its own);
+* ``split scores``: :func:`certify.steps.solve.split_scores` of the whole box (the root metric's norm,
+  0..0.3 s): which side the ``defect`` split rule halves first, and how unequal the sides are;
 * ``1/G``: the rigorous tube (:func:`certify.tube.engine.reach`) of the box around Table 4's center with
   every side 1/G of Table 4's, with the root metric and with its own (``corners``) metric.
 
@@ -64,6 +66,12 @@ def main(argv=None):
     M, lam, worst, used = E.design_metric_cut(Js, d, np.flatnonzero(ext), rounds=8)
     root = {"lam": lam, "worst_candidate": worst, "working_set": used, "candidates": int(len(Js)),
             "seconds": time.perf_counter() - t0}
+    from certify.steps.solve import split_scores
+
+    kk = int(round(0.3 / T_END * SEGMENTS))
+    if M is not None:
+        root["split_scores"] = split_scores(X, F, S, Sd, thc, box, d, E.metric_factor(M), base=nominal(),
+                                            controller=qft(), x_pd=a.x_pd, upto=kk)
     rows = {}
     for G in a.fractions:
         sub = _sub(box, G)
@@ -74,6 +82,9 @@ def main(argv=None):
              f"Root metric (cutting planes over {root['candidates']} corner Jacobians along the center): design rate "
              f"{root['lam']:.3g} 1/s, worst candidate {root['worst_candidate']:.3g} 1/s (working set {root['working_set']}, "
              f"{root['seconds']:.0f} s).", "",
+             "Split scores (float defect of the family with one side at either end, 0..0.3 s, metric units): "
+             + ", ".join(f"{k} {v:.3g}" for k, v in sorted(root.get("split_scores", {}).items(), key=lambda kv: -kv[1]))
+             + ".", "",
              "| sub-box | metric | outcome | max r | wall [s] | " + " | ".join(f"t = {tt}" for tt in TIMES) + " |",
              "|---|---|---|---|---|" + "---|" * len(TIMES)]
     for name, per in rows.items():

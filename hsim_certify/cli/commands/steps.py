@@ -73,7 +73,7 @@ def _cmd(args) -> int:
         try:
             opts = StepOptions(t_max=args.t_max, rate=args.rate, half_width=args.terminal_half_width,
                                pl_frac=args.terminal_pl_frac, metric=args.metric,
-                               defect_split=args.defect_split)
+                               defect_split=args.defect_split, split_rule=args.split_rule)
         except ValueError as exc:     # name the command-line option, not the field
             msg = str(exc)
             for field, opt in (("t_max", "--t-max"), ("rate", "--rate"), ("half_width", "--terminal-half-width"),
@@ -132,6 +132,9 @@ def register(sub) -> None:
     p.add_argument("--defect-split", type=int, default=d.defect_split, metavar="N",
                    help="bound the tube's defect on an N x ... x N grid of the parameter box, each sub-box around its "
                         f"own center (tighter; N^6 sub-boxes, 2: the tube ~4x slower; default {d.defect_split})")
+    p.add_argument("--split-rule", choices=("defect", "widest"), default=d.split_rule,
+                   help="side of a failed box to halve: the parameter with the largest float defect of the tube's "
+                        f"family, or the widest relative side (default {d.split_rule})")
     p.add_argument("--out", default=None, help="certificate file (default runs/steps/steps_<ranges>.h5)")
     p.add_argument("--workers", type=int, default=0, help="local Dask workers, one box each (default 0: in-process)")
     p.add_argument("--max-boxes", type=int, default=64, metavar="N",
