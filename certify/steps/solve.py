@@ -127,7 +127,8 @@ def split_scores(X, F, S, Sd, thc, box, d, L, *, base, controller, x_pd, upto: i
             dth = th - thc
             for k in ks:
                 rhs(0.0, X[k] + S[k] @ dth, pp, fx)
-                worst = max(worst, float(np.linalg.norm(L.T @ ((F[k] + Sd[k] @ dth - fx) / d))))
+                v = float(np.linalg.norm(L.T @ ((F[k] + Sd[k] @ dth - fx) / d)))
+                worst = max(worst, v) if math.isfinite(v) else math.inf   # a family leaving the model: split it
         out[nm] = worst
     return out
 
