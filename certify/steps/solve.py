@@ -126,8 +126,7 @@ def split_scores(X, F, S, Sd, thc, box, d, L, *, base, controller, x_pd, upto: i
             pp = cl.pack(base.replace(**dict(zip(names, th))), controller, x_pd)
             dth = th - thc
             for k in ks:
-                rhs(0.0, X[k] + S[k] @ dth, pp, fx)
-                v = float(np.linalg.norm(L.T @ ((F[k] + Sd[k] @ dth - fx) / d)))
+                v = _eng.family_defect(rhs, X[k], F[k], S[k], Sd[k], dth, pp, d, L, fx)
                 worst = max(worst, v) if math.isfinite(v) else math.inf   # a family leaving the model: split it
         out[nm] = worst
     return out

@@ -22,7 +22,7 @@ from certify.tube import reduced as _red
 from certify.tube.interval import down, up
 
 __all__ = ["Tube", "TubeModel", "reach", "propose", "center", "design_metric", "MODELS", "run_kernel",
-           "metric_factor", "select_corners", "node_box"]
+           "metric_factor", "select_corners", "node_box", "family_defect"]
 
 
 @dataclass(frozen=True)
@@ -342,6 +342,17 @@ def float_measures(Js, d, M) -> np.ndarray:
     Jt = Js * (d[None, :] / d[:, None])[None]
     A = L.T @ Jt @ np.linalg.inv(L).T
     return np.linalg.eigvalsh(0.5 * (A + np.swapaxes(A, 1, 2)))[:, -1]
+
+
+def family_defect(rhs, x, f, S, Sd, dth, pp, d, L, fx) -> float:
+    """Float defect |x' + S' dth - f(x + S dth, theta)|_M of the first-order family at one node [1/s, scaled].
+
+    ``x``, ``f`` = x', ``S``, ``Sd`` = S' are the center's data at the node, ``dth`` = theta - theta_c,
+    ``pp`` theta packed for ``rhs`` (``hsim.model.closed_loop.pack``), ``d`` the state scale and ``L`` the
+    metric factor (M = L L^T on x / d); ``fx`` is scratch of the state size. Non-finite where the vector
+    field is (the family left the model's domain). A float estimate: the kernel bounds it rigorously."""
+    rhs(0.0, x + S @ dth, pp, fx)
+    return float(np.linalg.norm(L.T @ ((f + Sd @ dth - fx) / d)))
 
 
 def design_metric_cut(Js, d, start, *, rounds: int = 4, add: int = 32, iters: int = 7, lam_lo: float = -40.0,

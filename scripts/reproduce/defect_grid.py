@@ -41,8 +41,8 @@ def corner_defect(k, X, F, S, Sd, thc, box, d, L, base, ctrl, x_pd) -> float:
     for c in itertools.product((0, 1), repeat=len(names)):
         th = np.where(np.array(c) == 1, hi, lo)
         dth = th - thc
-        rhs(0.0, X[k] + S[k] @ dth, cl.pack(base.replace(**dict(zip(names, th))), ctrl, x_pd), fx)
-        worst = max(worst, float(np.linalg.norm(L.T @ ((F[k] + Sd[k] @ dth - fx) / d))))
+        pp = cl.pack(base.replace(**dict(zip(names, th))), ctrl, x_pd)
+        worst = max(worst, E.family_defect(rhs, X[k], F[k], S[k], Sd[k], dth, pp, d, L, fx))
     return worst
 
 
