@@ -181,6 +181,20 @@ def test_terminal_inclusion_both_sides():
     far[0] += 0.9 * region.xp[1]
     ok, ratio = term.inclusion(P, lev, far - w, far + w, X_PD, box, nominal().A)
     assert not ok and ratio > 1.0
+    # quick (one vertex first) decides the same, on both sides of the level set's boundary along x_p
+    lo_s, hi_s = 0.0, 0.9 * region.xp[1]
+    for _ in range(40):
+        mid = 0.5 * (lo_s + hi_s)
+        x = x_eq.copy()
+        x[0] += mid
+        lo_s, hi_s = (mid, hi_s) if term.inclusion(P, lev, x - w, x + w, X_PD, box, nominal().A)[0] else (lo_s, mid)
+    for shift, inside in ((lo_s, True), (hi_s * (1 + 1e-6), False), (0.5 * lo_s, True), (2 * hi_s, False)):
+        x = x_eq.copy()
+        x[0] += shift
+        full = term.inclusion(P, lev, x - w, x + w, X_PD, box, nominal().A)
+        quick = term.inclusion(P, lev, x - w, x + w, X_PD, box, nominal().A, quick=True)
+        assert full[0] is quick[0] is inside
+        assert quick[1] <= full[1] and (inside or quick[1] > 1.0)
 
 
 def test_a_box_without_a_terminal_certificate_fails_with_the_reason():

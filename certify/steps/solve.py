@@ -198,7 +198,8 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
         r = float(rr[-1])
         k0 = k1
         nlo, nhi = _eng.node_box(X[k1], S[k1], thc, box, r, sd, d)
-        ok, ratio = _term.inclusion(P, c, nlo, nhi, x_pd, box, base.A)
+        # before the last chunk a clear miss is decided from one vertex (the same answer, exactly)
+        ok, ratio = _term.inclusion(P, c, nlo, nhi, x_pd, box, base.A, quick=k1 < K)
         if ok:
             Tk = k1
             break

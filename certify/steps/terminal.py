@@ -63,28 +63,47 @@ def _error_box(lo, hi, x_pd: float, box: dict, A: float):
     return elo, ehi
 
 
-def inclusion(P, c: Fraction, lo, hi, x_pd: float, box: dict, A: float) -> tuple[bool, float]:
+def _quad(Pf, e) -> Fraction:
+    """Exact e^T P e (Fractions)."""
+    v = Fraction(0)
+    for i in range(len(e)):
+        if e[i] == 0:
+            continue
+        row = Pf[i]
+        acc = Fraction(0)
+        for j in range(len(e)):
+            acc += row[j] * e[j]
+        v += e[i] * acc
+    return v
+
+
+def inclusion(P, c: Fraction, lo, hi, x_pd: float, box: dict, A: float, *, quick: bool = False) -> tuple[bool, float]:
     """Is every ``x`` in the box ``[lo, hi]`` [SI] inside ``{e^T P e <= c}`` for every theta in ``box``?
 
-    Returns (decided exactly, the float ratio max e^T P e / c for reporting).
+    Returns (decided exactly, the float ratio max e^T P e / c for reporting). With ``quick`` the vertex
+    whose float value is largest is evaluated exactly first: if it already exceeds ``c`` the answer is
+    "no" (exactly, from that vertex alone) and the ratio returned is that vertex's, a lower bound of the
+    maximum's; otherwise, and always without ``quick``, every vertex is evaluated exactly. The decision
+    is the same either way.
     """
-    Pf = [[Fraction(float(v)) for v in row] for row in np.asarray(P, dtype=np.float64)]
+    Pa = np.asarray(P, dtype=np.float64)
+    Pf = [[Fraction(float(v)) for v in row] for row in Pa]
     elo, ehi = _error_box(lo, hi, x_pd, box, A)
     n = len(elo)
     if c <= 0:
         return False, float("inf")
+    vertices = list(itertools.product((0, 1), repeat=n))
+    if quick:
+        bits = np.array(vertices, dtype=bool)
+        E = np.where(bits, np.array([float(v) for v in ehi]), np.array([float(v) for v in elo]))
+        vf = np.einsum("ki,ij,kj->k", E, Pa, E)
+        k = int(np.argmax(np.where(np.isfinite(vf), vf, np.inf)))
+        v = _quad(Pf, [ehi[i] if b else elo[i] for i, b in enumerate(vertices[k])])
+        if v > c:
+            return False, float(v / c)
     worst = Fraction(0)
-    for bits in itertools.product((0, 1), repeat=n):
-        e = [ehi[i] if b else elo[i] for i, b in enumerate(bits)]
-        v = Fraction(0)
-        for i in range(n):
-            if e[i] == 0:
-                continue
-            row = Pf[i]
-            acc = Fraction(0)
-            for j in range(n):
-                acc += row[j] * e[j]
-            v += e[i] * acc
+    for bits in vertices:
+        v = _quad(Pf, [ehi[i] if b else elo[i] for i, b in enumerate(bits)])
         if v > worst:
             worst = v
     return worst <= c, float(worst / c)

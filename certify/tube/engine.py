@@ -245,10 +245,14 @@ def _metric_lmi(Js, d):
     Di = np.diag(1.0 / d)
     Jt = [Di @ J @ Dm for J in Js]
 
+    # lam is a cvxpy Parameter (lam M is DPP): the problem is canonicalized once, each rate re-uses it
+    M = cp.Variable((n, n), symmetric=True)
+    rate = cp.Parameter()
+    cons = [M >> np.eye(n)] + [J.T @ M + M @ J - 2.0 * rate * M << 0 for J in Jt]
+    pr = cp.Problem(cp.Minimize(cp.trace(M)), cons)
+
     def solve(lam):
-        M = cp.Variable((n, n), symmetric=True)
-        cons = [M >> np.eye(n)] + [J.T @ M + M @ J - 2.0 * lam * M << 0 for J in Jt]
-        pr = cp.Problem(cp.Minimize(cp.trace(M)), cons)
+        rate.value = float(lam)
         try:
             with warnings.catch_warnings():   # an inaccurate M is only a poorer proposal: the tube loop decides
                 warnings.simplefilter("ignore", UserWarning)
