@@ -373,3 +373,24 @@ def test_a_table_mixing_statuses_tiles_and_verifies(steps_file, tmp_path):
 
     bad = _tampered(tmp_path / "mixed.h5", tmp_path, swap)
     assert bad.status == "unverified" and "do not continue" in bad.reason
+
+
+def test_reverification_in_worker_processes_decides_as_in_one(steps_file, tmp_path, monkeypatch):
+    """load(..., workers=2) re-runs the records' tubes in spawned processes: the same answer, and a tampered
+    tube still fails closed; ``workers`` is validated."""
+    import certify.steps.file as sf
+
+    monkeypatch.setattr(sf, "POOL_MIN_RECORDS", 1)     # the fixture has one record: use the pool anyway
+    path, _ = steps_file
+    one, two = sf.load(path), sf.load(path, workers=2)
+    assert one.status == two.status == "certified" and one.coverage == two.coverage == 1.0
+    assert np.array_equal(one._verified, two._verified)
+    dst = tmp_path / "bad.h5"
+    shutil.copy(path, dst)
+    with h5py.File(dst, "r+") as f:
+        f["seg_hi"][5, 2] = f["seg_hi"][5, 2] - 1.0
+    bad = sf.load(dst, workers=2)
+    assert bad.status == "unverified" and "contain the re-verified" in bad.reason
+    for w in (0, 1.5, True):
+        with pytest.raises(ValueError, match="`workers` must be an integer >= 1"):
+            sf.load(path, workers=w)

@@ -229,9 +229,37 @@ def _table_reason(head, steps, n_nodes, n_segs) -> str:
     return ""
 
 
-def _verify(cert: StepsCertificate):
+#: A verification pool (``load(..., workers=N)``) starts only for at least this many records to decide: each
+#: worker process imports the package and loads the compiled kernels first (a few seconds).
+POOL_MIN_RECORDS = 8
+
+
+def _check_one(args) -> str:
+    """:func:`certify.steps.solve.check_record` of one record ("" or the reason); runs in a worker process."""
     from certify.steps.solve import check_record
 
+    rec, base, controller, opts = args
+    try:
+        return check_record(rec, base=base, controller=controller, opts=opts)
+    except (ValueError, RuntimeError) as exc:
+        return str(exc)
+
+
+def _check_all(recs: list, base, controller, opts, workers: int) -> list:
+    """The reasons of :func:`_check_one` for every record, in order: in this process, or with ``workers`` > 1
+    and at least :data:`POOL_MIN_RECORDS` records in that many spawned processes (each record is decided on
+    its own data alone, so the answers do not depend on ``workers``; an error in a worker propagates)."""
+    args = [(r, base, controller, opts) for r in recs]
+    if workers <= 1 or len(args) < POOL_MIN_RECORDS:
+        return [_check_one(a) for a in args]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(workers, len(args)), mp_context=multiprocessing.get_context("spawn")) as ex:
+        return list(ex.map(_check_one, args))
+
+
+def _verify(cert: StepsCertificate, workers: int = 1):
     t0 = time.perf_counter()
 
     def result(ok, reason, complete=False):
@@ -253,21 +281,26 @@ def _verify(cert: StepsCertificate):
     if why:
         return result(False, why)
     root = cert.box
+    inside = {}         # record -> decided by check_record (certified records inside the file's ranges)
+    for s in steps:
+        for i in cert._records_for(s):
+            rec = cert.record(i)
+            if rec["status"] == "certified":
+                inside[i] = all(root[nm][0] <= rec["theta"][nm][0] <= rec["theta"][nm][1] <= root[nm][1]
+                                for nm in _NAMES)
+    todo = [i for i, ok in inside.items() if ok]
+    reasons = dict(zip(todo, _check_all([cert.record(i) for i in todo], base, controller, opts, workers)))
     cov = {}
     fails = []
     for s_idx, s in enumerate(steps):
         good = []
         for i in cert._records_for(s):
-            rec = cert.record(i)
-            if rec["status"] != "certified":
+            if i not in inside:
                 continue
-            if any(not (root[nm][0] <= rec["theta"][nm][0] <= rec["theta"][nm][1] <= root[nm][1]) for nm in _NAMES):
+            if not inside[i]:
                 fails.append(f"record {i}: its box is not inside the file's ranges")
                 continue
-            try:
-                why = check_record(rec, base=base, controller=controller, opts=opts)
-            except (ValueError, RuntimeError) as exc:
-                why = str(exc)
+            why = reasons[i]
             if why:
                 fails.append(f"record {i} (x_pd = {s!r} m): {why}")
                 continue
@@ -385,10 +418,20 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
         version=package_version(), reason="" if any_ok else "no record certified", extra=plain(extra), recipe=plain(recipe))
 
 
-def load(path) -> StepsCertificate:
-    """A steps certificate, re-verified (:func:`certify.certificate.read_file` restricted to this kind)."""
+def load(path, *, workers: int = 1) -> StepsCertificate:
+    """A steps certificate, re-verified (:func:`certify.certificate.read_file` restricted to this kind).
+
+    ``workers`` (int >= 1): processes that re-run the records' tubes (:func:`_check_all`); the result does not
+    depend on it."""
+    import dataclasses
+    import functools
+
     from certify.certificate import read_file
-    return read_file(path, {KIND: STEPS})
+
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"`workers` must be an integer >= 1 [processes], got {workers!r}")
+    kind = STEPS if workers == 1 else dataclasses.replace(STEPS, verify=functools.partial(_verify, workers=workers))
+    return read_file(path, {KIND: kind})
 
 
 def save(cert: StepsCertificate, path):

@@ -68,7 +68,7 @@ def run_steps(ranges: dict, steps, out, *, base=None, controller=None, opts: Ste
     out = Path(out)
     records = {s: [] for s in steps}
     if out.exists() and not restart:
-        old = load(out)
+        old = load(out, workers=max(1, workers))
         why = _recipe_matches(old, steps, ranges, base, controller, opts)
         if not why and old.extra.get("min_width", min_width) != min_width:
             why = "it was written with another --min-width"
@@ -88,4 +88,4 @@ def run_steps(ranges: dict, steps, out, *, base=None, controller=None, opts: Ste
         run_tree(job, out, workers=workers, scheduler=scheduler, time_budget=time_budget, max_boxes=max_boxes,
                  progress=progress, restart=False, desc=f"certify steps {1e3 * s:g} mm")
         records[s] = [dict(r, x_pd=s) for r in job.nodes]
-    return load(out)
+    return load(out, workers=max(1, workers))
