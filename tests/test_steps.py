@@ -227,6 +227,13 @@ def test_cli_reports_a_file_and_refuses_the_full_model(steps_file, tmp_path):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["certified"] is True and out["steps"][0]["x_pd"] == X_PD and out["coverage"] == 1.0
+    r2 = subprocess.run([sys.executable, "-m", "certify", "steps", str(path), "--json", "--workers", "2"],
+                        capture_output=True, text=True)
+    assert r2.returncode == 0, r2.stderr
+    assert {k: v for k, v in json.loads(r2.stdout).items() if k != "seconds"} == {k: v for k, v in out.items() if k != "seconds"}
+    r = subprocess.run([sys.executable, "-m", "certify", "steps", str(path), "--workers", "-1"], capture_output=True,
+                       text=True)
+    assert r.returncode == 2 and "`--workers` must be an integer >= 0" in r.stderr
     r = subprocess.run([sys.executable, "-m", "certify", "steps", "--model", "full", "--out", str(tmp_path / "f.h5")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "full model" in r.stderr
@@ -326,7 +333,7 @@ def test_the_file_describes_itself(steps_file, tmp_path):
     (["--t-max", "0"], "`--t-max` must be a finite number > 0 [s]"),
     (["--terminal-pl-frac", "1.5"], "`--terminal-pl-frac` must satisfy"),
     (["--max-boxes", "0"], "`max_boxes` must be an integer >= 1"),
-    (["--workers", "-1"], "`workers` must be an integer >= 0"),
+    (["--workers", "-1"], "`--workers` must be an integer >= 0"),
     (["--defect-split", "9"], "`--defect-split` must be an integer in 1..4"),
 ])
 def test_cli_refuses_bad_input_naming_the_option(argv, msg, tmp_path):

@@ -41,8 +41,24 @@ def _report(cert, path) -> tuple[dict, str, int]:
     return res, "\n".join(lines), 0 if cert.status == "certified" else 1
 
 
-def _cmd(args) -> int:
+def _load(path, workers: int):
+    """``certify.load(path)``; a steps file with ``workers`` > 1 is re-verified in that many processes."""
     import certify
+    import h5py
+    from certify.steps.file import KIND, load
+
+    if workers > 1:
+        try:
+            with h5py.File(path, "r") as f:
+                kind = f.attrs.get("kind")
+        except OSError:
+            kind = None          # not HDF5: certify.load names the problem
+        if (kind.decode() if isinstance(kind, bytes) else kind) == KIND:
+            return load(path, workers=workers)
+    return certify.load(path)
+
+
+def _cmd(args) -> int:
     from certify.roa.design import relative_box
     from certify.steps import StepOptions, run_steps
 
@@ -50,10 +66,12 @@ def _cmd(args) -> int:
         raise ValueError(f"`--n-traj` must be an integer >= 1 (simulated trajectories), got {args.n_traj!r}")
     if args.file and args.ranges is not None:
         raise ValueError("give either a steps certificate FILE (report / --plot) or --ranges (compute), not both")
+    if isinstance(args.workers, bool) or not isinstance(args.workers, int) or args.workers < 0:
+        raise ValueError(f"`--workers` must be an integer >= 0 [processes], got {args.workers!r}")
     if args.file:
         if not Path(args.file).exists():
             raise ValueError(f"certificate file not found: {args.file}")
-        cert = certify.load(args.file)
+        cert = _load(args.file, args.workers)
         if cert.kind != "steps":
             raise ValueError(f"{args.file}: not a steps certificate (kind {cert.kind!r})")
         path = Path(args.file)
@@ -136,7 +154,9 @@ def register(sub) -> None:
                    help="side of a failed box to halve: the parameter with the largest float defect of the tube's "
                         f"family, or the widest relative side (default {d.split_rule})")
     p.add_argument("--out", default=None, help="certificate file (default runs/steps/steps_<ranges>.h5)")
-    p.add_argument("--workers", type=int, default=0, help="local Dask workers, one box each (default 0: in-process)")
+    p.add_argument("--workers", type=int, default=0,
+                   help="local Dask workers, one box each (default 0: in-process); also the processes that "
+                        "re-verify the file's records when it is loaded (a FILE given, or resumed)")
     p.add_argument("--max-boxes", type=int, default=64, metavar="N",
                    help="count budget: at most N box solves per step (resumed ones included; the rest stay pending "
                         "and resume with a larger N); default 64")
