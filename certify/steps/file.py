@@ -43,7 +43,7 @@ from certify.cover.certificate import _box_volume_exact, first_overlap
 from certify.certificate import Certificate, Kind
 from certify.pdlf.verify import PDLFVerification
 
-__all__ = ["StepsCertificate", "STEPS", "KIND", "pack", "load", "save"]
+__all__ = ["StepsCertificate", "STEPS", "KIND", "pack", "load", "save", "verifying_kind"]
 
 KIND = "steps"
 _NAMES = ("Ps", "beta", "m", "d", "ksp", "k")
@@ -281,15 +281,12 @@ def _verify(cert: StepsCertificate, workers: int = 1):
     if why:
         return result(False, why)
     root = cert.box
-    inside = {}         # record -> decided by check_record (certified records inside the file's ranges)
-    for s in steps:
-        for i in cert._records_for(s):
-            rec = cert.record(i)
-            if rec["status"] == "certified":
-                inside[i] = all(root[nm][0] <= rec["theta"][nm][0] <= rec["theta"][nm][1] <= root[nm][1]
-                                for nm in _NAMES)
+    recs = {i: cert.record(i) for s in steps for i in cert._records_for(s)}
+    # record -> decided by check_record (the certified records inside the file's ranges)
+    inside = {i: all(root[nm][0] <= r["theta"][nm][0] <= r["theta"][nm][1] <= root[nm][1] for nm in _NAMES)
+              for i, r in recs.items() if r["status"] == "certified"}
     todo = [i for i, ok in inside.items() if ok]
-    reasons = dict(zip(todo, _check_all([cert.record(i) for i in todo], base, controller, opts, workers)))
+    reasons = dict(zip(todo, _check_all([recs[i] for i in todo], base, controller, opts, workers)))
     cov = {}
     fails = []
     for s_idx, s in enumerate(steps):
@@ -418,20 +415,24 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
         version=package_version(), reason="" if any_ok else "no record certified", extra=plain(extra), recipe=plain(recipe))
 
 
-def load(path, *, workers: int = 1) -> StepsCertificate:
-    """A steps certificate, re-verified (:func:`certify.certificate.read_file` restricted to this kind).
-
-    ``workers`` (int >= 1): processes that re-run the records' tubes (:func:`_check_all`); the result does not
-    depend on it."""
+def verifying_kind(workers: int = 1) -> Kind:
+    """:data:`STEPS` whose verification re-runs the records' tubes in ``workers`` (int >= 1) processes
+    (:func:`_check_all`; the result does not depend on it): an entry for a kinds table of
+    :func:`certify.certificate.read_file`."""
     import dataclasses
     import functools
 
-    from certify.certificate import read_file
-
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"`workers` must be an integer >= 1 [processes], got {workers!r}")
-    kind = STEPS if workers == 1 else dataclasses.replace(STEPS, verify=functools.partial(_verify, workers=workers))
-    return read_file(path, {KIND: kind})
+    return STEPS if workers == 1 else dataclasses.replace(STEPS, verify=functools.partial(_verify, workers=workers))
+
+
+def load(path, *, workers: int = 1) -> StepsCertificate:
+    """A steps certificate, re-verified (:func:`certify.certificate.read_file` restricted to this kind),
+    in ``workers`` processes (:func:`verifying_kind`)."""
+    from certify.certificate import read_file
+
+    return read_file(path, {KIND: verifying_kind(workers)})
 
 
 def save(cert: StepsCertificate, path):

@@ -2,8 +2,9 @@
 
 One box (every side +-REL around the nominal point), one step, the options of a partition
 (``--defect-split``, ``--t-max``); the kernels are compiled first (a short solve, not timed). Phases are
-cProfile cumulative times of: the metric design (``design_metric_cut``), within it cvxpy's canonicalization
-(``get_problem_data``) and Clarabel (``solve_via_data``); the rigorous tube loop (``run_kernel``); the
+cProfile cumulative times of: the metric design (``design_metric_cut``); cvxpy's canonicalization
+(``get_problem_data``) and Clarabel (``solve_via_data``) summed over every cvxpy solve of the box (the metric
+design's and the terminal LMI's); the rigorous tube loop (``run_kernel``); the
 terminal LMI (``terminal_certificate``); the exact terminal inclusion (``inclusion``); the split scores.
 To compare with another commit, run this file with that commit's tree first on ``PYTHONPATH``
 (``PYTHONPATH=/path/to/worktree python scripts/bench/steps_box.py``): the phases are looked up by name.
@@ -21,17 +22,18 @@ import pstats
 import time
 from pathlib import Path
 
-PHASES = (("metric design", "engine.py", "design_metric_cut"), ("  cvxpy canonicalization", "problem.py", "get_problem_data"),
-          ("  Clarabel", "clarabel_conif.py", "solve_via_data"), ("tube loop", "engine.py", "run_kernel"),
+PHASES = (("metric design", "engine.py", "design_metric_cut"), ("cvxpy canonicalization (every cvxpy solve)", "problem.py", "get_problem_data"),
+          ("Clarabel (every cvxpy solve)", "clarabel_conif.py", "solve_via_data"), ("tube loop", "engine.py", "run_kernel"),
           ("terminal LMI", "terminal.py", "terminal_certificate"), ("terminal inclusion", "terminal.py", "inclusion"),
           ("split scores", "solve.py", "split_scores"))
 
 
 def main(argv=None):
     import certify
+    from certify.roa.design import relative_box
     from certify.steps.solve import StepOptions, certify_box
     from hsim.model.controller import qft
-    from hsim.model.params import UNCERTAIN, nominal
+    from hsim.model.params import nominal
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rel", type=float, default=0.01, help="relative half-width of every side [-]")
@@ -44,7 +46,7 @@ def main(argv=None):
     if not 0.0 < a.rel < 0.5:
         raise SystemExit(f"--rel must lie in (0, 0.5), got {a.rel}")
     base, ctrl = nominal(), qft()
-    box = {n: (getattr(base, n) * (1 - a.rel), getattr(base, n) * (1 + a.rel)) for n in UNCERTAIN}
+    box = relative_box(a.rel, base)
     certify_box(box, a.x_pd, base=base, controller=ctrl, opts=StepOptions(defect_split=a.defect_split, t_max=0.05))
     opts = StepOptions(defect_split=a.defect_split, t_max=a.t_max)
     pr = cProfile.Profile()

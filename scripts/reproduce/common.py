@@ -30,6 +30,11 @@ def widened_box(spec: str, base_rel: float = BASE_REL) -> tuple[dict, dict]:
     return {n: (getattr(base, n) * (1.0 - r), getattr(base, n) * (1.0 + r)) for n, r in rel.items()}, rel
 
 
+def centred_subbox(box: dict, G: float) -> dict:
+    """The box around ``box``'s centre with every side 1/G of ``box``'s (name -> (lo, hi), SI)."""
+    return {k: (0.5 * (lo + hi) - 0.5 * (hi - lo) / G, 0.5 * (lo + hi) + 0.5 * (hi - lo) / G) for k, (lo, hi) in box.items()}
+
+
 def write_outputs(out, name: str, data, md: str) -> None:
     """Write ``<out>/<name>.json`` and ``<out>/<name>.md`` and print the markdown."""
     out = Path(out)

@@ -26,7 +26,7 @@ import numpy as np
 from certify.tube import engine as E
 from hsim.model.controller import qft
 from hsim.model.params import nominal, ranges
-from scripts.reproduce.common import widened_box, write_outputs
+from scripts.reproduce.common import centred_subbox, widened_box, write_outputs
 
 T_END = 1.0
 SEGMENTS = 5000
@@ -38,8 +38,7 @@ def parse_box(spec: str) -> dict:
         G = float(spec[3:])
         if not G >= 1.0:
             raise SystemExit(f"box {spec!r}: G must be >= 1")
-        return {k: (0.5 * (lo + hi) - 0.5 * (hi - lo) / G, 0.5 * (lo + hi) + 0.5 * (hi - lo) / G)
-                for k, (lo, hi) in ranges("table4").items()}
+        return centred_subbox(ranges("table4"), G)
     rel = float(spec)
     if not 0.0 < rel < 0.5:
         raise SystemExit(f"box {spec!r}: REL must lie in (0, 0.5)")

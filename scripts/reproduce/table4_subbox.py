@@ -24,15 +24,11 @@ import numpy as np
 from certify.tube import engine as E
 from hsim.model.controller import qft
 from hsim.model.params import nominal, ranges
-from scripts.reproduce.common import write_outputs
+from scripts.reproduce.common import centred_subbox, write_outputs
 
 TIMES = (0.05, 0.1, 0.2, 0.4, 0.6, 0.9)
 T_END = 1.0
 SEGMENTS = 5000
-
-
-def _sub(box: dict, G: int) -> dict:
-    return {k: (0.5 * (lo + hi) - 0.5 * (hi - lo) / G, 0.5 * (lo + hi) + 0.5 * (hi - lo) / G) for k, (lo, hi) in box.items()}
 
 
 def _tube_row(box, x_pd, metric) -> dict:
@@ -74,7 +70,7 @@ def main(argv=None):
                                             controller=qft(), x_pd=a.x_pd, upto=kk)
     rows = {}
     for G in a.fractions:
-        sub = _sub(box, G)
+        sub = centred_subbox(box, G)
         rows[f"1/{G}"] = {"own metric": _tube_row(sub, a.x_pd, None),
                           "root metric": _tube_row(sub, a.x_pd, (M, d)) if M is not None else None}
     lines = [f"# Table 4: one metric for the whole box, and tubes of centered sub-boxes ({a.x_pd} m, reduced model)", "",

@@ -42,20 +42,12 @@ def _report(cert, path) -> tuple[dict, str, int]:
 
 
 def _load(path, workers: int):
-    """``certify.load(path)``; a steps file with ``workers`` > 1 is re-verified in that many processes."""
-    import certify
-    import h5py
-    from certify.steps.file import KIND, load
+    """``certify.load(path)``, a steps file re-verified in ``workers`` processes (0: one)."""
+    from certify.certificate import read_file
+    from certify.kinds import KINDS
+    from certify.steps.file import KIND, verifying_kind
 
-    if workers > 1:
-        try:
-            with h5py.File(path, "r") as f:
-                kind = f.attrs.get("kind")
-        except OSError:
-            kind = None          # not HDF5: certify.load names the problem
-        if (kind.decode() if isinstance(kind, bytes) else kind) == KIND:
-            return load(path, workers=workers)
-    return certify.load(path)
+    return read_file(path, {**KINDS, KIND: verifying_kind(max(1, workers))})
 
 
 def _cmd(args) -> int:
