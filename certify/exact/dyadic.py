@@ -13,7 +13,7 @@ from fractions import Fraction
 import numpy as np
 
 __all__ = ["dyadic", "dyadic_matrix", "dyadic_sum", "to_float", "to_fraction_matrix", "floor_float", "ceil_float",
-           "pow2", "int_matrix", "largest_true", "as_float_square"]
+           "pow2", "int_matrix", "largest_true", "as_float_square", "sqrt_bound"]
 
 
 def dyadic(x) -> tuple[int, int]:
@@ -157,3 +157,17 @@ def largest_true(pred, hi: float) -> float:
         else:
             hi_i = mid
     return _i2f(lo_i)
+
+
+def sqrt_bound(x: Fraction, up: bool, bits: int = 80) -> Fraction:
+    """Rational lower (``up=False``) or upper bound of ``sqrt(x)`` for a rational ``x >= 0``, with ``bits``
+    fractional bits (the bound is within ``2**-bits`` of the root)."""
+    x = Fraction(x)
+    if x < 0:
+        raise ValueError(f"`x` must be >= 0 for a square root, got {x!r}")
+    scaled = x * (1 << (2 * bits))
+    n = scaled.numerator // scaled.denominator          # floor
+    r = math.isqrt(n)
+    if up and Fraction(r * r) < scaled:
+        r += 1                                          # isqrt(floor) + 1 > sqrt(scaled) when not exact
+    return Fraction(r, 1 << bits)

@@ -28,6 +28,7 @@ from fractions import Fraction
 import numpy as np
 
 from hsim.model import params as _hp
+from certify.exact.dyadic import sqrt_bound
 
 #: phi coordinates: name -> (theta name, unit of phi, definition).
 COORDS = {
@@ -132,22 +133,12 @@ def phi_box(theta_box: Mapping, Pr: float, coords=ORDER) -> dict:
     return out
 
 
-def _isqrt_frac(x: Fraction, bits: int, up: bool) -> Fraction:
-    """Rational lower (``up=False``) or upper bound of ``sqrt(x)``, x >= 0, with ``bits`` fractional bits."""
-    scaled = x * (1 << (2 * bits))
-    n = scaled.numerator // scaled.denominator          # floor
-    r = math.isqrt(n)
-    if up and Fraction(r * r) < scaled:
-        r += 1                                          # isqrt(floor) + 1 > sqrt(scaled) when not exact
-    return Fraction(r, 1 << bits)
-
-
 def phi_interval_exact(coord, lo, hi, Pr) -> tuple:
     """Exact rational enclosure ``[a, b]`` of ``phi([lo, hi])`` for one coordinate (binary64 ends)."""
     lo, hi = Fraction(float(lo)), Fraction(float(hi))
     if coord == "sqrtPs":
         pr = Fraction(float(Pr))
-        return _isqrt_frac(lo - pr, 80, False), _isqrt_frac(hi - pr, 80, True)
+        return sqrt_bound(lo - pr, False), sqrt_bound(hi - pr, True)
     if coord == "minv":
         return 1 / hi, 1 / lo
     return lo, hi

@@ -11,17 +11,25 @@ stays in it and converges to ``x_eq(theta) = [x_pd, 0, k x_pd / A, 0, ...]`` (co
 :func:`inclusion` decides exactly whether a box of states lies in the set for every theta in B: the
 error box is ``[lo - max x_eq, hi - min x_eq]`` (x_eq moves only in P_L, linearly in k), and the maximum
 of the convex ``e^T P e`` over a box is attained at a vertex (all 2^n vertices, rational arithmetic).
+
+:func:`full_terminal` is the terminal set of the full model (Eq. 52, double rod): the same ``P`` on a smaller
+level ``c_f`` and a band ``|P_1 + P_2 - P_s - P_r| <= sigma_T`` of the state the reduced model does not have
+(docs/steps.md Sec. 6 has the theorem and its proof).
 """
 from __future__ import annotations
 
 import itertools
+import math
+from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
 
+from certify.exact.dyadic import ceil_float, floor_float, sqrt_bound
 from certify.model.sector import Region
 
-__all__ = ["terminal_region", "terminal_certificate", "terminal_level", "inclusion", "DEFAULT_HALF_WIDTH"]
+__all__ = ["terminal_region", "terminal_certificate", "terminal_level", "inclusion", "DEFAULT_HALF_WIDTH",
+           "full_terminal", "FullTerminal"]
 
 #: Half-width X [m] of the terminal region's x_p interval around the target.
 DEFAULT_HALF_WIDTH = 0.005
@@ -32,13 +40,17 @@ def terminal_region(x_pd: float, half_width: float = DEFAULT_HALF_WIDTH, pl_frac
     return Region(xp=(float(x_pd) - float(half_width), float(x_pd) + float(half_width)), pl_frac=float(pl_frac))
 
 
+def _vertex_model(box: dict, region: Region, *, base, controller):
+    from certify.model.tsmodel import qft_vertices
+
+    return qft_vertices(dict(box), preset="physical", region=region, base=base, controller=controller)
+
+
 def terminal_certificate(box: dict, region: Region, *, base, controller):
     """A ``cqlf`` certificate (common P, exact verification) of the reduced loop on ``region`` over ``box``."""
     from certify.lmi import certify_cqlf
-    from certify.model.tsmodel import qft_vertices
 
-    model = qft_vertices(dict(box), preset="physical", region=region, base=base, controller=controller)
-    return certify_cqlf(model)
+    return certify_cqlf(_vertex_model(box, region, base=base, controller=controller))
 
 
 def terminal_level(P, region: Region, box: dict, A: float, x_pd: float) -> Fraction:
@@ -107,3 +119,186 @@ def inclusion(P, c: Fraction, lo, hi, x_pd: float, box: dict, A: float, *, quick
         if v > worst:
             worst = v
     return worst <= c, float(worst / c)
+
+
+# ---- the full model (Eq. 52) -------------------------------------------------------------------------------
+
+#: Reduced error coordinates the full-model bounds use: x_p - x_pd, P_L - k x_pd / A, x_v.
+_E_XP, _E_PL, _E_XV = 0, 2, 3
+#: Full-model state indices of the chamber pressures P_1, P_2 (hsim.model.closed_loop.state_names("full")).
+_P1, _P2 = 2, 3
+
+
+@dataclass(frozen=True)
+class FullTerminal:
+    """The terminal set of the full model for a parameter box and a step (:func:`full_terminal`).
+
+    ``S_f = {x : e(x)^T P e(x) <= c, |sigma(x)| <= sigma_T}``, with ``e(x)`` the reduced error of the full
+    state (``P_L = P_1 - P_2``) and ``sigma = P_1 + P_2 - P_s - P_r`` [Pa]. If ``ok``, every condition of the
+    theorem of docs/steps.md Sec. 6 was verified exactly: for every constant theta in ``box``, a full-model
+    trajectory that is in ``S_f`` at a time t0 stays in ``{V <= c exp(-2 alpha (t - t0))} x {|sigma| <=
+    sigma_bar}`` for all t >= t0 and converges to an equilibrium with ``x_p = x_pd``, ``P_1 - P_2 = k x_pd / A``
+    and ``|sigma| <= sigma_bar``. The numbers are exact rationals: ``c`` [-], ``alpha`` [1/s], ``sigma_bar``,
+    ``drift`` (the bound on ``|sigma(t) - sigma(t0)|``) and ``sigma_T = sigma_bar - drift`` [Pa].
+    """
+
+    ok: bool
+    reason: str
+    x_pd: float
+    box: dict
+    P: np.ndarray | None = None
+    c: Fraction = Fraction(0)
+    c_reduced: Fraction = Fraction(0)
+    alpha: Fraction = Fraction(0)
+    sigma_bar: Fraction = Fraction(0)
+    drift: Fraction = Fraction(0)
+    sigma_T: Fraction = Fraction(0)
+    A: float = math.nan
+    Pr: float = math.nan
+    info: dict = field(default_factory=dict)
+
+    def contains(self, lo, hi) -> tuple[bool, float]:
+        """Is every full state in the box ``[lo, hi]`` [SI, full-model order] inside ``S_f`` for every theta of
+        the box? Decided exactly (:func:`inclusion` on the error box, the ``sigma`` interval in rationals).
+        Returns (decided, the float ratio ``max(max V / c, max |sigma| / sigma_T)`` for reporting). A set that is
+        not ``ok`` contains nothing."""
+        lo = [Fraction(float(v)) for v in np.asarray(lo, dtype=np.float64).ravel()]
+        hi = [Fraction(float(v)) for v in np.asarray(hi, dtype=np.float64).ravel()]
+        if len(lo) != len(hi) or len(lo) < 6 or any(a > b for a, b in zip(lo, hi)):
+            raise ValueError(f"`lo`, `hi` must be full-model state boxes of equal length with lo <= hi, got "
+                             f"lengths {len(lo)}, {len(hi)}")
+        if not self.ok:
+            return False, math.inf
+        ps_lo, ps_hi = (Fraction(float(v)) for v in self.box["Ps"])
+        pr = Fraction(float(self.Pr))
+        s_lo = lo[_P1] + lo[_P2] - ps_hi - pr
+        s_hi = hi[_P1] + hi[_P2] - ps_lo - pr
+        s_ratio = float(max(-s_lo, s_hi) / self.sigma_T)
+        pl_lo = floor_float(lo[_P1] - hi[_P2])      # outward: the float box contains the exact P_L interval
+        pl_hi = ceil_float(hi[_P1] - lo[_P2])
+        elo = [float(lo[0]), float(lo[1]), pl_lo] + [float(v) for v in lo[4:]]
+        ehi = [float(hi[0]), float(hi[1]), pl_hi] + [float(v) for v in hi[4:]]
+        ok_e, v_ratio = inclusion(self.P, self.c, elo, ehi, self.x_pd, self.box, self.A)
+        return bool(ok_e and -self.sigma_T <= s_lo and s_hi <= self.sigma_T), max(v_ratio, s_ratio)
+
+
+def _full_constants(box: dict, region: Region, base, x_pd: float) -> dict:
+    """The exact constants of the drift bound (docs/steps.md Sec. 6), as Fractions."""
+    F = Fraction
+    A, V01, V02 = F(float(base.A)), F(float(base.V01)), F(float(base.V02))
+    x_lo, x_hi = F(region.xp[0]), F(region.xp[1])
+    f = F(float(region.pl_frac))
+    pr = F(float(base.Pr))
+    ps_lo, ps_hi = F(float(box["Ps"][0])), F(float(box["Ps"][1]))
+    k_mag = max(abs(F(float(box["k"][0]))), abs(F(float(box["k"][1]))))
+    v1 = {x: V01 + A * x for x in (x_lo, x_hi)}
+    v2 = {x: V02 - A * x for x in (x_lo, x_hi)}
+    if min(v1.values()) <= 0 or min(v2.values()) <= 0:
+        raise ValueError(f"the terminal region's x_p range {region.xp!r} m must keep both chamber volumes positive")
+    d_min = (ps_lo * (1 - f) - pr) / 2          # smallest orifice pressure drop where |P_L| + |sigma| <= f P_s
+    return {
+        "A": A, "f": f, "ps_lo": ps_lo, "beta_hi": F(float(box["beta"][1])),
+        "kvw": F(float(base.Kv)) * F(float(base.w)),
+        "pl_eq": k_mag * abs(F(float(x_pd))) / A,
+        # 1/V1 - 1/V2 is decreasing in x_p, 1/V1 + 1/V2 convex: their extremes over the range are at its ends
+        "dinv": max(abs(1 / v1[x] - 1 / v2[x]) for x in (x_lo, x_hi)),
+        "inv_v": max(1 / v1[x_lo], 1 / v2[x_hi]),
+        "d_min": d_min,
+        "sqrt_d_max": sqrt_bound((ps_hi * (1 + f) - pr) / 2, True),
+        "sqrt_d_min": sqrt_bound(d_min, False) if d_min > 0 else Fraction(0),
+    }
+
+
+def _full_budget(cf: Fraction, inv: dict, k: dict, alpha: Fraction) -> tuple[Fraction, Fraction | None]:
+    """``(sigma_bar, drift)`` for the level ``cf`` (drift None if the band is empty)."""
+    ext = {i: sqrt_bound(cf * inv[i], True) for i in (_E_XP, _E_PL, _E_XV)}   # max |e_i| on {V <= cf}
+    sbar = k["f"] * k["ps_lo"] - k["pl_eq"] - ext[_E_PL]
+    if sbar <= 0:
+        return sbar, None
+    # psi = sigma + beta (ln V1 V2 - its entry value): psi' = b - a sigma with |b| <= kb |x_v|, 0 <= a <= ka |x_v|
+    log_span = k["beta_hi"] * k["A"] * k["dinv"] * 2 * ext[_E_XP]        # max |beta ln(V1 V2)| change
+    int_xv = ext[_E_XV] / alpha                                          # >= integral of |x_v| after entry
+    kb = k["beta_hi"] * k["kvw"] * k["sqrt_d_max"] * k["dinv"]
+    ka = k["beta_hi"] * k["kvw"] * k["inv_v"] / (2 * k["sqrt_d_min"])
+    return sbar, kb * int_xv + log_span * (1 + ka * int_xv)
+
+
+def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float = DEFAULT_HALF_WIDTH,
+                  pl_frac: float = 2.0 / 3.0, level=None, entry_share: float = 0.5) -> FullTerminal:
+    """The terminal set of the full model (Eq. 52) around the step ``x_pd`` [m] for every theta in ``box``.
+
+    The reduced terminal certificate (:func:`terminal_certificate` on :func:`terminal_region`) is re-verified
+    exactly with its decay rate alpha > 0; the level ``c`` is ``level`` (0 < level <= the reduced set's exact
+    level) or the largest ``c_reduced 2^-j`` (j = 0..80) at which the drift bound leaves at least
+    ``entry_share`` of the band for entering (``sigma_T >= entry_share sigma_bar``). Every quantity of the
+    theorem (docs/steps.md Sec. 6) is then evaluated in exact rationals (square roots bounded outward); the
+    result is ``ok`` only if ``sigma_T > 0``. Needs the double-rod actuator (``alpha = 1``) with the turbulent
+    orifice law (``p_lam = 0``), as the T-S model does (docs/montecarlo.md).
+    """
+    from certify.exact.checks import verify_cqlf
+    from certify.exact.linalg import pd_and_inv_diag
+    from certify.lmi import certify_cqlf
+    from certify.model.rebuild import vertex_radius
+
+    if float(base.alpha) != 1.0:
+        raise ValueError(f"`base.alpha` must be 1 (the double-rod actuator of Eq. 52) for the full-model terminal "
+                         f"set, got {base.alpha!r}")
+    if float(base.p_lam) != 0.0:
+        raise ValueError(f"`base.p_lam` must be 0 [Pa] (the turbulent orifice law of the T-S model) for the "
+                         f"full-model terminal set, got {base.p_lam!r}")
+    share = float(entry_share)
+    if not 0.0 <= share < 1.0:
+        raise ValueError(f"`entry_share` must satisfy 0 <= entry_share < 1 [-], got {entry_share!r}")
+    if level is not None:
+        try:
+            level = Fraction(level)
+        except (TypeError, ValueError, OverflowError):
+            raise ValueError(f"`level` must be a finite positive number [-], got {level!r}") from None
+        if not level > 0:
+            raise ValueError(f"`level` must satisfy 0 < level <= the reduced set's exact level [-], got {level!r}")
+    box = {n: (float(v[0]), float(v[1])) for n, v in dict(box).items()}
+    region = terminal_region(x_pd, half_width, pl_frac)
+    head = {"x_pd": float(x_pd), "box": box, "A": float(base.A), "Pr": float(base.Pr)}
+    model = _vertex_model(box, region, base=base, controller=controller)
+    cert = certify_cqlf(model)
+    if cert.status != "certified":
+        return FullTerminal(False, f"no exactly verified common P on the region around the target ({cert.status})",
+                            **head)
+    P = np.array(cert.P, dtype=np.float64)
+    c_red = terminal_level(P, region, box, base.A, x_pd)
+    if c_red <= 0:
+        return FullTerminal(False, "the equilibrium leaves the terminal region", P=P, **head)
+    a_f = float(cert.decay_rate)
+    ver = verify_cqlf(P, model.vertices, decay_rate=a_f, symmetrize=False, radius=vertex_radius(model)) \
+        if a_f > 0 else None
+    if ver is None or not (ver.ok and ver.decay_rate_verified):
+        return FullTerminal(False, f"the decay rate {a_f!r} 1/s of the terminal P is not verified exactly (the drift "
+                                   f"bound needs alpha > 0)", P=P, c_reduced=c_red, **head)
+    alpha = Fraction(a_f)
+    pd, inv = pd_and_inv_diag([[Fraction(float(v)) for v in row] for row in P], (_E_XP, _E_PL, _E_XV))
+    if not pd:  # pragma: no cover - verify_cqlf proved P > 0
+        raise RuntimeError("internal: a verified P is not positive definite")
+    k = _full_constants(box, region, base, x_pd)
+    common = dict(P=P, c_reduced=c_red, alpha=alpha, **head)
+    if k["d_min"] <= 0:
+        return FullTerminal(False, f"the region's P_L fraction f = {region.pl_frac!r} leaves no positive orifice "
+                                   f"pressure drop at P_s = {box['Ps'][0]!r} Pa", **common)
+    if level is not None:
+        if not level <= c_red:
+            raise ValueError(f"`level` must satisfy 0 < level <= {float(c_red)!r} (the reduced set's exact level) "
+                             f"[-], got {float(level)!r}")
+        levels = [level]
+    else:
+        levels = [c_red / (1 << j) for j in range(81)]
+    first = None
+    for cf in levels:
+        sbar, drift = _full_budget(cf, inv, k, alpha)
+        first = first or (cf, sbar, drift)
+        if drift is not None and sbar - drift > 0 and (level is not None or sbar - drift >= Fraction(share) * sbar):
+            return FullTerminal(True, "", c=cf, sigma_bar=sbar, drift=drift, sigma_T=sbar - drift, **common)
+    cf, sbar, drift = first
+    why = (f"at level c = {float(cf):.6g} the P_L extent leaves no band for sigma (sigma_bar = {float(sbar):.6g} Pa)"
+           if drift is None else
+           f"at level c = {float(cf):.6g} the drift bound {float(drift):.6g} Pa is not below the band sigma_bar = "
+           f"{float(sbar):.6g} Pa")
+    return FullTerminal(False, why, c=cf, sigma_bar=max(sbar, Fraction(0)), drift=drift or Fraction(0), **common)
