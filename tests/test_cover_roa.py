@@ -174,8 +174,9 @@ def test_resolve_rule_never_certifies_beyond_the_frozen_bound(tmp_path):
 
 
 def test_resolve_needs_roa_step_and_solver_tol_is_validated():
-    with pytest.raises(ValueError, match=r"`rule` = 'resolve' needs `roa_step`"):
-        cover.CoverConfig.make(SMALL, rule="resolve")
+    for rule in ("resolve", "resolve-first"):
+        with pytest.raises(ValueError, match=rf"`rule` = '{rule}' needs `roa_step`"):
+            cover.CoverConfig.make(SMALL, rule=rule)
     for bad in (0.0, 1.0, float("nan"), True):
         with pytest.raises(ValueError, match=r"`solver_tol` must be a tolerance in \(0, 1\)"):
             cover.CoverConfig.make(SMALL, roa_step=STEP, solver_tol=bad)
@@ -186,3 +187,47 @@ def test_resolve_needs_roa_step_and_solver_tol_is_validated():
     # the default keeps the keys of existing files (resume), a tolerance is part of the key
     assert "solver_tol" not in cover.CoverConfig.make(SMALL, roa_step=STEP).to_dict()
     assert cfg.key() != cover.CoverConfig.make(SMALL, roa_step=STEP).key()
+
+
+def test_resolve_first_stops_at_the_first_half_that_meets_the_target(monkeypatch):
+    """The selection logic of ``resolve`` and ``resolve-first`` on given scores (the scoring SDP replaced by a
+    table: its own behaviour is what the two tests above exercise): ``resolve`` scores every dimension and takes
+    the smallest better half; ``resolve-first`` stops at the first (UNCERTAIN order) whose better half has
+    gamma <= 1 and takes it; with no such half both choose the same."""
+    from certify.cover import split
+    from hsim.model.params import UNCERTAIN
+
+    root = dict(PDK)
+    calls = []
+
+    def table(gammas):
+        def fake(tb, cfg, model):
+            (name,) = [n for n in tb if tb[n] != root[n]]
+            half = 0 if tb[name][0] == root[name][0] else 1
+            calls.append((name, half))
+            return gammas[name][half]
+        return fake
+
+    model = cover.CoverConfig.make(PDK, roa_step=0.012).model()
+    sol = {"P0": np.eye(8), "Pk": {}}
+    # better halves: Ps 0.98 (first to meet the target), d 0.89 (the smallest), ksp 1.3
+    gammas = {"Ps": (0.98, 1.2), "d": (1.4, 0.89), "ksp": (1.3, 1.5)}
+    monkeypatch.setattr(split, "_score_half", table(gammas))
+    for rule, dim, n_solves in (("resolve", "d", 6), ("resolve-first", "Ps", 2)):
+        calls.clear()
+        cfg = cover.CoverConfig.make(PDK, roa_step=0.012, rule=rule)
+        assert UNCERTAIN[split.choose_split(root, cfg, model, sol)] == dim
+        assert len(calls) == n_solves
+    # nothing meets the target: resolve-first scores everything and agrees with resolve
+    gammas = {"Ps": (1.05, 1.2), "d": (1.4, 1.01), "ksp": (1.3, 1.5)}
+    monkeypatch.setattr(split, "_score_half", table(gammas))
+    for rule in ("resolve", "resolve-first"):
+        calls.clear()
+        cfg = cover.CoverConfig.make(PDK, roa_step=0.012, rule=rule)
+        assert UNCERTAIN[split.choose_split(root, cfg, model, sol)] == "d" and len(calls) == 6
+
+
+def test_the_cli_offers_every_split_rule():
+    from hsim_certify.cli.commands import cover as cli_cover
+
+    assert cli_cover.RULES == cover.RULES
