@@ -174,9 +174,8 @@ def test_resolve_rule_never_certifies_beyond_the_frozen_bound(tmp_path):
 
 
 def test_resolve_needs_roa_step_and_solver_tol_is_validated():
-    for rule in ("resolve", "resolve-first"):
-        with pytest.raises(ValueError, match=rf"`rule` = '{rule}' needs `roa_step`"):
-            cover.CoverConfig.make(SMALL, rule=rule)
+    with pytest.raises(ValueError, match=r"`rule` = 'resolve' needs `roa_step`"):
+        cover.CoverConfig.make(SMALL, rule="resolve")
     for bad in (0.0, 1.0, float("nan"), True):
         with pytest.raises(ValueError, match=r"`solver_tol` must be a tolerance in \(0, 1\)"):
             cover.CoverConfig.make(SMALL, roa_step=STEP, solver_tol=bad)
@@ -189,11 +188,11 @@ def test_resolve_needs_roa_step_and_solver_tol_is_validated():
     assert cfg.key() != cover.CoverConfig.make(SMALL, roa_step=STEP).key()
 
 
-def test_resolve_first_stops_at_the_first_half_that_meets_the_target(monkeypatch):
-    """The selection logic of ``resolve`` and ``resolve-first`` on given scores (the scoring SDP replaced by a
-    table: its own behaviour is what the two tests above exercise): ``resolve`` scores every dimension and takes
-    the smallest better half; ``resolve-first`` stops at the first (UNCERTAIN order) whose better half has
-    gamma <= 1 and takes it; with no such half both choose the same."""
+def test_resolve_scores_every_dimension_and_takes_the_smallest_better_half(monkeypatch):
+    """The selection logic of ``resolve`` on given scores (the scoring SDP replaced by a table: its own behaviour
+    is what the two tests above exercise): both halves of every splittable dimension are scored, and the smallest
+    better half wins, here ``d`` (0.89) over ``Ps`` (0.98), the first to meet the target; then the worse half
+    breaks a tie."""
     from certify.cover import split
     from hsim.model.params import UNCERTAIN
 
@@ -208,23 +207,15 @@ def test_resolve_first_stops_at_the_first_half_that_meets_the_target(monkeypatch
             return gammas[name][half]
         return fake
 
-    model = cover.CoverConfig.make(PDK, roa_step=0.012).model()
+    cfg = cover.CoverConfig.make(PDK, roa_step=0.012, rule="resolve")
+    model = cfg.model()
     sol = {"P0": np.eye(8), "Pk": {}}
-    # better halves: Ps 0.98 (first to meet the target), d 0.89 (the smallest), ksp 1.3
-    gammas = {"Ps": (0.98, 1.2), "d": (1.4, 0.89), "ksp": (1.3, 1.5)}
-    monkeypatch.setattr(split, "_score_half", table(gammas))
-    for rule, dim, n_solves in (("resolve", "d", 6), ("resolve-first", "Ps", 2)):
+    for gammas, dim in (({"Ps": (0.98, 1.2), "d": (1.4, 0.89), "ksp": (1.3, 1.5)}, "d"),
+                        ({"Ps": (1.2, 0.89), "d": (1.4, 0.89), "ksp": (1.3, 1.5)}, "Ps")):
         calls.clear()
-        cfg = cover.CoverConfig.make(PDK, roa_step=0.012, rule=rule)
+        monkeypatch.setattr(split, "_score_half", table(gammas))
         assert UNCERTAIN[split.choose_split(root, cfg, model, sol)] == dim
-        assert len(calls) == n_solves
-    # nothing meets the target: resolve-first scores everything and agrees with resolve
-    gammas = {"Ps": (1.05, 1.2), "d": (1.4, 1.01), "ksp": (1.3, 1.5)}
-    monkeypatch.setattr(split, "_score_half", table(gammas))
-    for rule in ("resolve", "resolve-first"):
-        calls.clear()
-        cfg = cover.CoverConfig.make(PDK, roa_step=0.012, rule=rule)
-        assert UNCERTAIN[split.choose_split(root, cfg, model, sol)] == "d" and len(calls) == 6
+        assert sorted(calls) == sorted((n, h) for n in gammas for h in (0, 1))
 
 
 def test_the_cli_offers_every_split_rule():

@@ -99,30 +99,23 @@ def _roa_split_scores(theta_box, cfg, model, cand, result) -> dict:
 RESOLVE_TOL = 1e-3
 
 
-#: ``resolve-first`` stops scoring at the first dimension whose better half scores a gamma at most this [-]:
-#: that half's cheaper ROA SDP already meets the target ``gamma <= 1`` (the box SDP, whose P is also affine in
-#: ``sqrtPs``, searches a larger family; the exact checks decide either way).
-RESOLVE_FIRST_GAMMA = 1.0
-
-
 def _score_half(tb, cfg, model) -> float:
     """Solver ``gamma`` of the cheaper ROA SDP on one half ``tb`` (``inf`` if the solve fails)."""
     from certify.cover.target import roa_target
 
     pc = tuple(c for c in cfg.p_coords if c != "sqrtPs")
     phi = _coords.phi_box(tb, model.base.Pr, model.coords)
-    r = _pdlf.solve_pdlf(model, phi, p_coords=pc, slack=cfg.slack, eps=cfg.eps, solver_opts=tolerance_opts(1, RESOLVE_TOL),
-                         verify=False, roa=roa_target(tb, cfg, model))
+    r = _pdlf.solve_pdlf(model, phi, p_coords=pc, slack=cfg.slack, eps=cfg.eps,
+                         solver_opts=tolerance_opts(1, RESOLVE_TOL), verify=False, roa=roa_target(tb, cfg, model))
     return r.gamma if r.P0 is not None and math.isfinite(r.gamma) else math.inf
 
 
-def _resolve_scores(theta_box, cfg, model, cand, stop: float | None = None) -> dict:
+def _resolve_scores(theta_box, cfg, model, cand) -> dict:
     """Per candidate dimension: ``(gamma of the better half, gamma of the worse half)`` of the ROA
     SDP re-solved on each half (:func:`_score_half`: :func:`certify.pdlf.solve_pdlf` with the box's ROA
     target, no exact check). Cheaper than the box SDP: P does not depend on ``sqrtPs`` (so the
     ``(sqrtPs, s1)`` product merge halves the corner LMIs) and the gap tolerance is :data:`RESOLVE_TOL`.
-    A failed solve scores ``inf``. With ``stop``, the dimensions are scored in ``cand`` order and scoring
-    ends after the first whose better half has ``gamma <= stop`` (the others are not in the result)."""
+    A failed solve scores ``inf``."""
     scores = {}
     for n in cand:
         lo, hi = theta_box[n]
@@ -133,8 +126,6 @@ def _resolve_scores(theta_box, cfg, model, cand, stop: float | None = None) -> d
             tb[n] = half
             g.append(_score_half(tb, cfg, model))
         scores[n] = (min(g), max(g))
-        if stop is not None and min(g) <= stop:
-            break
     return scores
 
 
@@ -155,22 +146,19 @@ def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | 
     re-solved on both halves of every splittable dimension (:func:`_resolve_scores`, a cheaper SDP
     than the box's) and the dimension with the smallest solver ``gamma`` on its better half is
     chosen (then: on its worse half): the split that most nearly certifies one half at once
-    (``gamma <= 1``). ``resolve-first``: the same scores, dimension by dimension in UNCERTAIN order,
-    stopping at the first whose better half has ``gamma <= 1`` (:data:`RESOLVE_FIRST_GAMMA`), which
-    is chosen; if none has, the choice of ``resolve``. If every scoring solve fails, the ``roa`` rule
-    decides. Ties go to the first dimension in UNCERTAIN order.
+    (``gamma <= 1``). If every scoring solve fails, the ``roa`` rule decides. Ties go to the first
+    dimension in UNCERTAIN order.
     """
     cand, wn = _splittable(theta_box, cfg, model)
     if not cand:
         return -1
     has_p = result is not None and result.get("P0") is not None and cfg.roa_step is not None
-    if cfg.rule in ("resolve", "resolve-first") and has_p:
-        scores = _resolve_scores(theta_box, cfg, model, cand,
-                                 stop=RESOLVE_FIRST_GAMMA if cfg.rule == "resolve-first" else None)
-        best = min(scores, key=lambda n: (scores[n], _NAMES.index(n)))
+    if cfg.rule == "resolve" and has_p:
+        scores = _resolve_scores(theta_box, cfg, model, cand)
+        best = min(cand, key=lambda n: (scores[n], _NAMES.index(n)))
         if math.isfinite(scores[best][0]):
             return _NAMES.index(best)
-    if cfg.rule in ("roa", "resolve", "resolve-first") and has_p:
+    if cfg.rule in ("roa", "resolve") and has_p:
         base_step = _roa_step_float(result["P0"], result["Pk"], theta_box, cfg, model)
         scores = _roa_split_scores(theta_box, cfg, model, cand, result)
         best = max(cand, key=lambda n: (scores[n], -_NAMES.index(n)))
