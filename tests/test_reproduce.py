@@ -32,6 +32,12 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     (tubes,) = summary["steps_tubes"]
     assert tubes["status"] == "certified" and [s["certified"] for s in tubes["steps"]] == [True, True, True]
     assert all(0.0 < s["T"][1] <= 1.0 for s in tubes["steps"]) and len(tubes["plots"]) == 3
+    # the full model's terminal set is proven for each step, and every simulated full-model step enters it and
+    # then obeys its theorem (docs/steps.md Sec. 6)
+    ft = tubes["full_terminal"]
+    assert [f["x_pd"] for f in ft] == [0.02, 0.03, 0.04] and all(f["ok"] for f in ft)
+    assert all(f["never_entered"] == 0 and f["contradictions"] == 0 and 0.0 < f["t_in"][0] <= f["t_in"][1] < 1.0
+               and f["max_abs_sigma"] < f["sigma_T"] for f in ft)
     # every stage is recorded, and every one completed
     assert len(summary["stages"]) == 5 + len(summary["roa"])
     assert all(s["status"] == "complete" and s["why"] == "" for s in summary["stages"])
@@ -44,9 +50,11 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     assert ("(30 sobol samples + 64 box corners) x steps [0.02, 0.03, 0.04] m, seed 1, full model (Eq. 52), rtol "
             "1e-06, 1 s, 1001 output points;") in report_md
     assert "Fig. 2 steps (20, 30, 40 mm) proven to converge" in report_md
+    assert "Full model (Eq. 52): a terminal set around each Fig. 2 step proven" in report_md
     for heading in ("## How to read this report", "## Verdict", "## Audit of the paper", "## Certificates",
                     "## Coverage of Table 3", "## Monte Carlo over Table 3", "## Region of attraction",
-                    "## The Fig. 2 steps proven by reachable tubes", "## Figures"):
+                    "## The Fig. 2 steps proven by reachable tubes", "### The full model's terminal set",
+                    "## Figures"):
         assert heading in report_md
     for f in ("fig2.png", "fig2.pdf", "lyapunov.png", "metrics.png", "samples.png", "roa_nominal.png"):
         assert (out / "figures" / f).stat().st_size > 1000

@@ -180,7 +180,15 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                                                      next((f"not certified ({f['reason']})" for f in r["failures"]
                                                            if f["x_pd"] == st["x_pd"]), "not certified"))
                     for st in r["steps"])]
-         for r in summary.get("steps_tubes", [])] + not_complete, ["claim", "result", "detail"]), ""]
+         for r in summary.get("steps_tubes", [])]
+      + [[f"Full model (Eq. 52): a terminal set around each Fig. 2 step proven, with a band on P_1 + P_2 "
+          f"(constant parameters), {r['box']}", "yes" if all(f["ok"] for f in r["full_terminal"]) else "**no**",
+          "; ".join(f"{1e3 * f['x_pd']:g} mm: " + (f"band ±{f['sigma_T'] / 1e6:.2f} MPa, simulated steps enter at "
+                                                     f"{f['t_in'][0]:.3g}-{f['t_in'][1]:.3g} s" if f["ok"] and f["t_in"]
+                                                     else f["reason"] or "no simulated step entered")
+                    for f in r["full_terminal"]) + "; the full model's tube is not built (docs/steps.md Sec. 6)"]
+         for r in summary.get("steps_tubes", []) if r.get("full_terminal")]
+      + not_complete, ["claim", "result", "detail"]), ""]
     if "stages" in summary:
         lines += [(f"{len(not_complete)} of {len(summary['stages'])} stages did not complete (the `stage:` rows "
                    "above say why)." if not_complete else f"All {len(summary['stages'])} stages completed."), ""]
@@ -278,6 +286,33 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
             for pth in r["plots"]:
                 lines.append(f"![tube]({_rel(pth, out)})")
         lines.append("")
+        for r in summary["steps_tubes"]:
+            if not r.get("full_terminal"):
+                continue
+            f0 = next(f for f in r["full_terminal"])
+            lines += [f"### The full model's terminal set ({r['box']})", "",
+                      "The full model (Eq. 52) has a line of equilibria (sealed chambers leave P_1 + P_2 free), so its "
+                      "terminal set S_f = {V <= c_f, |sigma| <= sigma_T}, sigma = P_1 + P_2 - P_s - P_r, bounds sigma "
+                      "instead of fixing it; every condition of its theorem is verified exactly (docs/steps.md "
+                      "Sec. 6). "
+                      "The trajectories are full-model simulations from rest at the box's 64 corners and "
+                      f"{f0.get('n_trajectories', 64) - 64} random parameters (seed {f0.get('seed', '-')}): when "
+                      "they enter S_f (a float test) and, after that, the largest V / (V(t_in) exp(-2 alpha (t - "
+                      "t_in))) and sigma drift; an observation, not a proof. No tube of the full model ends in S_f "
+                      "yet.", "",
+                      md_table([[f"{1e3 * f['x_pd']:g}", "yes" if f["ok"] else f"**no** ({f['reason']})"]
+                                + ([f"{f['c_over_c_reduced']:.3g}", f"{f['alpha']:.3g}", f"{f['sigma_T'] / 1e6:.3g}",
+                                    f"{f['drift_bound'] / 1e6:.3g}",
+                                    f"{f['t_in'][0]:.3g}-{f['t_in'][1]:.3g}" if f["t_in"] else "-",
+                                    f"{f['never_entered']} of {f['n_trajectories']}",
+                                    f"{f['max_V_ratio_after_entry']:.4f}",
+                                    f"{f['max_sigma_drift_after_entry'] / 1e3:.3g}",
+                                    f"{f['max_abs_sigma'] / 1e3:.3g}", str(f["contradictions"])]
+                                   if f["ok"] else ["-"] * 10)
+                                for f in r["full_terminal"]],
+                               ["step [mm]", "set proven", "c_f / c", "alpha [1/s]", "sigma_T [MPa]",
+                                "drift bound [MPa]", "entry time [s]", "never entered", "max V ratio after entry",
+                                "max sigma drift after entry [kPa]", "max abs sigma [kPa]", "contradictions"]), ""]
     lines += ["## Figures", ""]
     for f in summary["figures"]:
         if f.endswith(".png"):

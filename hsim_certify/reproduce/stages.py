@@ -152,7 +152,67 @@ def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None) 
         rows.append({"box": label, "path": str(path), "status": cert.status, "coverage": cert.coverage,
                      "steps": cert.step_summary(), "failures": cert.extra.get("failures", []), "plots": plots,
                      "seconds": [float(cert.rec_head[i, 7]) for i in range(len(cert.rec_head))]})
+        if key == "nominal_0p5pct":      # the full model: its terminal set (proven) and its steps (simulated)
+            rows[-1]["full_terminal"] = [full_terminal_evidence(box, s, seed=seed) for s in steps]
     return rows
+
+
+#: Random parameters (besides the 64 corners) of the full-model evidence for the full terminal set, and its horizon [s].
+FULL_TERMINAL_SAMPLES, FULL_TERMINAL_T_END = 64, 2.0
+
+
+def full_terminal_evidence(box: dict, x_pd: float, *, n: int = FULL_TERMINAL_SAMPLES,
+                           t_end: float = FULL_TERMINAL_T_END, seed: int = 1) -> dict:
+    """The full model's terminal set for ``box`` and the step ``x_pd`` [m]
+    (:func:`certify.steps.terminal.full_terminal`, exact; docs/steps.md Sec. 6), and the evidence of the full model from rest (hsim, rtol 1e-9, ``t_end`` [s]) at
+    the box's 64 corners and ``n`` uniform random parameters (``seed``): the first output time at which each
+    trajectory is in the set (a float test), and whether V's decay and sigma's drift after it obey the theorem
+    (``contradictions`` counts the trajectories that do not: a bug or a finding)."""
+    import itertools
+
+    import numpy as np
+
+    from certify.steps import terminal as term
+    from hsim.model.controller import qft
+    from hsim.model.params import UNCERTAIN, nominal
+    from hsim.simulation import simulate_batch
+
+    base, ctrl = nominal(), qft()
+    ft = term.full_terminal(box, x_pd, base=base, controller=ctrl)
+    row = {"x_pd": float(x_pd), "ok": ft.ok, "reason": ft.reason}
+    if not ft.ok:
+        return row
+    rng = np.random.default_rng(seed)
+    thetas = [{k: box[k][b] for k, b in zip(UNCERTAIN, bits)} for bits in itertools.product((0, 1), repeat=6)]
+    thetas += [{k: float(rng.uniform(*box[k])) for k in UNCERTAIN} for _ in range(int(n))]
+    samples = {k: np.array([th[k] for th in thetas]) for k in UNCERTAIN}
+    t = np.linspace(0.0, t_end, int(round(t_end * 1000)) + 1)
+    res = simulate_batch(samples, x_pd, t_end, t_eval=t, model="full", rtol=1e-9, base=base, controller=ctrl)
+    P, c, alpha = np.array(ft.P), float(ft.c), float(ft.alpha)
+    s_T, drift = float(ft.sigma_T), float(ft.drift)
+    t_in, bad, never, worst_v, worst_s = [], 0, 0, 0.0, 0.0
+    for i, th in enumerate(thetas):
+        Y = res.x[i]
+        E = np.column_stack([Y[:, 0] - x_pd, Y[:, 1], Y[:, 2] - Y[:, 3] - th["k"] * x_pd / base.A, Y[:, 4:]])
+        V = np.einsum("ti,ij,tj->t", E, P, E)
+        sig = Y[:, 2] + Y[:, 3] - th["Ps"] - base.Pr
+        inside = np.flatnonzero((V <= c) & (np.abs(sig) <= s_T))
+        if inside.size == 0:
+            never += 1
+            continue
+        k = int(inside[0])
+        t_in.append(float(t[k]))
+        ratio = V[k:] / (V[k] * np.exp(-2.0 * alpha * (t[k:] - t[k])))
+        ds = np.abs(sig[k:] - sig[k])
+        worst_v, worst_s = max(worst_v, float(np.max(ratio))), max(worst_s, float(np.max(ds)))
+        bad += int(np.max(ratio) > 1.0 + 1e-6 or np.max(ds) > drift)
+    sig_all = res.x[:, :, 2] + res.x[:, :, 3] - samples["Ps"][:, None] - base.Pr
+    row.update({"c_over_c_reduced": float(ft.c / ft.c_reduced), "alpha": alpha, "sigma_T": s_T,
+                "drift_bound": drift, "n_trajectories": len(thetas), "seed": int(seed), "t_end": float(t_end),
+                "never_entered": never, "t_in": [min(t_in), max(t_in)] if t_in else None,
+                "max_V_ratio_after_entry": worst_v, "max_sigma_drift_after_entry": worst_s, "contradictions": bad,
+                "max_abs_sigma": float(np.nanmax(np.abs(sig_all)))})
+    return row
 
 
 def audit(out: Path) -> list[dict]:
