@@ -92,6 +92,8 @@ def test_contains_decides_the_entry_band_on_both_sides(ft, box):
     assert not ft.contains(far, far)[0]
     with pytest.raises(ValueError, match="lo <= hi"):
         ft.contains(far, far - 1.0)
+    with pytest.raises(ValueError, match="9 states"):                    # a reduced-model box is refused
+        ft.contains(far[[0, 1, 2, 4, 5, 6, 7, 8]], far[[0, 1, 2, 4, 5, 6, 7, 8]])
 
 
 def test_full_model_trajectories_obey_the_theorem(ft, box):

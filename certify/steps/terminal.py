@@ -164,9 +164,10 @@ class FullTerminal:
         not ``ok`` contains nothing."""
         lo = [Fraction(float(v)) for v in np.asarray(lo, dtype=np.float64).ravel()]
         hi = [Fraction(float(v)) for v in np.asarray(hi, dtype=np.float64).ravel()]
-        if len(lo) != len(hi) or len(lo) < 6 or any(a > b for a, b in zip(lo, hi)):
-            raise ValueError(f"`lo`, `hi` must be full-model state boxes of equal length with lo <= hi, got "
-                             f"lengths {len(lo)}, {len(hi)}")
+        n = None if self.P is None else np.asarray(self.P).shape[0] + 1     # the error has one state less
+        if len(lo) != len(hi) or (n is not None and len(lo) != n) or any(a > b for a, b in zip(lo, hi)):
+            raise ValueError(f"`lo`, `hi` must be full-model state boxes ({n if n else 'n'} states: x_p, v_p, P_1, "
+                             f"P_2, x_v, v_v, x_c) with lo <= hi, got lengths {len(lo)}, {len(hi)}")
         if not self.ok:
             return False, math.inf
         ps_lo, ps_hi = (Fraction(float(v)) for v in self.box["Ps"])
