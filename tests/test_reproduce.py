@@ -38,6 +38,10 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     assert [f["x_pd"] for f in ft] == [0.02, 0.03, 0.04] and all(f["ok"] for f in ft)
     assert all(f["never_entered"] == 0 and f["contradictions"] == 0 and 0.0 < f["t_in"][0] <= f["t_in"][1] < 1.0
                and f["max_abs_sigma"] < f["sigma_T"] for f in ft)
+    # the full model's steps are proven by two-block tubes into that set on the +-0.25 % box (docs/steps.md Sec. 7)
+    ftb = tubes["full_tubes"]
+    assert ftb["rel"] == 0.0025 and [x["x_pd"] for x in ftb["rows"]] == [0.02, 0.03, 0.04]
+    assert all(x["certified"] and 0.0 < x["T"] <= 1.0 and x["reason"] == "" for x in ftb["rows"])
     # every stage is recorded, and every one completed
     assert len(summary["stages"]) == 5 + len(summary["roa"])
     assert all(s["status"] == "complete" and s["why"] == "" for s in summary["stages"])
@@ -51,9 +55,11 @@ def test_reproduce_end_to_end(tmp_path, capsys):
             "1e-06, 1 s, 1001 output points;") in report_md
     assert "Fig. 2 steps (20, 30, 40 mm) proven to converge" in report_md
     assert "Full model (Eq. 52): a terminal set around each Fig. 2 step proven" in report_md
+    assert "of the **full model** (Eq. 52) proven by rigorous tubes into its terminal set" in report_md
     for heading in ("## How to read this report", "## Verdict", "## Audit of the paper", "## Certificates",
                     "## Coverage of Table 3", "## Monte Carlo over Table 3", "## Region of attraction",
                     "## The Fig. 2 steps proven by reachable tubes", "### The full model's terminal set",
+                    "### The full model's steps proven by tubes (+-0.25 % box around nominal)",
                     "## Figures"):
         assert heading in report_md
     for f in ("fig2.png", "fig2.pdf", "lyapunov.png", "metrics.png", "samples.png", "roa_nominal.png"):

@@ -174,11 +174,30 @@ class FullTerminal:
         pr = Fraction(float(self.Pr))
         s_lo = lo[_P1] + lo[_P2] - ps_hi - pr
         s_hi = hi[_P1] + hi[_P2] - ps_lo - pr
-        s_ratio = float(max(-s_lo, s_hi) / self.sigma_T)
         pl_lo = floor_float(lo[_P1] - hi[_P2])      # outward: the float box contains the exact P_L interval
         pl_hi = ceil_float(hi[_P1] - lo[_P2])
         elo = [float(lo[0]), float(lo[1]), pl_lo] + [float(v) for v in lo[4:]]
         ehi = [float(hi[0]), float(hi[1]), pl_hi] + [float(v) for v in hi[4:]]
+        return self._decide(elo, ehi, s_lo, s_hi)
+
+    def contains_split(self, lo, hi, sigma_lo, sigma_hi) -> tuple[bool, float]:
+        """:meth:`contains` for a box given as the reduced model's states ``[lo, hi]`` (x_p, v_p, P_L, x_v, v_v,
+        x_c; SI) and an interval ``[sigma_lo, sigma_hi]`` [Pa] of sigma = P_1 + P_2 - P_s - P_r (the tube's
+        coordinates, :mod:`certify.tube.full`): no correlation between P_L and sigma is lost. Exact."""
+        lo = [float(v) for v in np.asarray(lo, dtype=np.float64).ravel()]
+        hi = [float(v) for v in np.asarray(hi, dtype=np.float64).ravel()]
+        n = None if self.P is None else np.asarray(self.P).shape[0]
+        if len(lo) != len(hi) or (n is not None and len(lo) != n) or any(a > b for a, b in zip(lo, hi)) or \
+                not sigma_lo <= sigma_hi:
+            raise ValueError(f"`lo`, `hi` must be reduced-model state boxes ({n if n else 'n'} states: x_p, v_p, P_L, "
+                             f"x_v, v_v, x_c) and sigma_lo <= sigma_hi, got lengths {len(lo)}, {len(hi)}, sigma "
+                             f"[{sigma_lo!r}, {sigma_hi!r}]")
+        if not self.ok:
+            return False, math.inf
+        return self._decide(lo, hi, Fraction(float(sigma_lo)), Fraction(float(sigma_hi)))
+
+    def _decide(self, elo, ehi, s_lo, s_hi) -> tuple[bool, float]:
+        s_ratio = float(max(-s_lo, s_hi) / self.sigma_T)
         ok_e, v_ratio = inclusion(self.P, self.c, elo, ehi, self.x_pd, self.box, self.A)
         return bool(ok_e and -self.sigma_T <= s_lo and s_hi <= self.sigma_T), max(v_ratio, s_ratio)
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from certify.tube import full as _full
 from certify.tube import kernel as _k
 from certify.tube import reduced as _red
 from certify.tube.interval import down, up
@@ -38,6 +39,9 @@ class TubeModel:
         Parameters in which d f / d x is multi-affine for a fixed state (see ``kernel.corner_table``).
     kink : int
         Index of the state across whose zero d f / d x jumps (-1: none).
+    neutral : int
+        Number of trailing states that form the second block of a two-block metric (0: one block; see
+        ``kernel.template``): states that need not contract, like the full model's sigma.
     """
 
     f_box: object
@@ -46,16 +50,27 @@ class TubeModel:
     theta: tuple
     affine: tuple = ()
     kink: int = -1
+    neutral: int = 0
 
 
 #: The built-in models: name -> TubeModel.
-MODELS = {"reduced": TubeModel(_red.f_box, _red.jac_box, _red.domain_ok, _red.THETA, _red.JX_MULTIAFFINE, _red.KINK)}
+MODELS = {"reduced": TubeModel(_red.f_box, _red.jac_box, _red.domain_ok, _red.THETA, _red.JX_MULTIAFFINE, _red.KINK),
+          "full": TubeModel(_full.f_box, _full.jac_box, _full.domain_ok, _full.THETA, _full.JX_MULTIAFFINE, _full.KINK,
+                            neutral=1)}
 
 #: Metric designs of :func:`propose`: the Jacobians at which the LMI imposes contraction.
 METRIC_DESIGNS = ("extremes", "corners")
 
 #: Default scale of each reduced-model state [SI], rounded to a power of two (controller states: their peak).
-_STATE_SCALE = {"x_p": 1e-3, "v_p": 1e-2, "P_L": 1e5, "x_v": 1e-6, "v_v": 1e-3}
+_STATE_SCALE = {"x_p": 1e-3, "v_p": 1e-2, "P_L": 1e5, "x_v": 1e-6, "v_v": 1e-3, "psi": 1e5}
+
+
+def tube_state_names(model: str, nc: int) -> tuple:
+    """The tube's state order: the model's (:func:`hsim.model.closed_loop.state_names`), except the full
+    model's, which is the reduced order plus ``sigma = P_1 + P_2 - P_s - P_r`` (:mod:`certify.tube.full`)."""
+    from hsim.model import closed_loop as cl
+
+    return cl.state_names("reduced", nc) + ("psi",) if model == "full" else cl.state_names(model, nc)
 
 
 @functools.lru_cache(maxsize=None)
@@ -63,7 +78,7 @@ def _compiled(tm: TubeModel, n: int):
     from hsim.ode.specialize import bind
 
     return bind(_k.template, F_BOX=tm.f_box, JAC_BOX=tm.jac_box, DOMAIN=tm.domain_ok, N=int(n), Q=len(tm.theta),
-                KINK=int(tm.kink))
+                KINK=int(tm.kink), NB=int(n) - int(tm.neutral))
 
 
 @dataclass
@@ -164,11 +179,21 @@ def center(model: str, params, controller, x_pd: float, t_nodes: np.ndarray, box
     names = MODELS[model].theta
     thc = np.array([0.5 * (float(box[nm][0]) + float(box[nm][1])) for nm in names])
     pc = params.replace(**dict(zip(names, thc)))
-    tr = simulate(pc, x_pd=x_pd, t_end=float(t_nodes[-1]), t_eval=t_nodes, model=model, rtol=rtol,
-                  controller=controller, max_steps=2_000_000)
-    if tr.status != "success":
+
+    from hsim.model import closed_loop as cl
+
+    def run(pp):    # the trajectory in the tube model's coordinates (full: P_L and psi, certify.tube.full)
+        tr = simulate(pp, x_pd=x_pd, t_end=float(t_nodes[-1]), t_eval=t_nodes, model=model, rtol=rtol,
+                      controller=controller, max_steps=2_000_000)
+        if tr.status != "success":
+            return tr, None
+        if model != "full":
+            return tr, np.array(tr.x)
+        return tr, _full.psi_of(_full.to_tube(tr.x, pp.Ps, pp.Pr), pp.beta, cl.pack(pp, controller, x_pd))
+
+    tr, X = run(pc)
+    if X is None:
         raise RuntimeError(f"center trajectory failed: {tr.message}")
-    X = np.array(tr.x)
     S = np.zeros(X.shape + (len(names),))
     for j, nm in enumerate(names):
         lo, hi = float(box[nm][0]), float(box[nm][1])
@@ -177,20 +202,24 @@ def center(model: str, params, controller, x_pd: float, t_nodes: np.ndarray, box
         h = rel_step * max(hi - lo, abs(thc[j]) * 1e-3)
         xs = []
         for sgn in (1.0, -1.0):
-            tr2 = simulate(pc.replace(**{nm: thc[j] + sgn * h}), x_pd=x_pd, t_end=float(t_nodes[-1]), t_eval=t_nodes,
-                           model=model, rtol=rtol, controller=controller, max_steps=2_000_000)
-            if tr2.status != "success":
+            tr2, X2 = run(pc.replace(**{nm: thc[j] + sgn * h}))
+            if X2 is None:
                 raise RuntimeError(f"sensitivity trajectory ({nm}) failed: {tr2.message}")
-            xs.append(np.array(tr2.x))
+            xs.append(X2)
         S[:, :, j] = (xs[0] - xs[1]) / (2.0 * h)
-    S[0] = 0.0   # the rest state does not depend on theta (reduced model)
-    from hsim.model import closed_loop as cl
+    S[0] = 0.0   # the rest state does not depend on theta (reduced model; full model: P_L = psi = 0)
 
-    rhs = cl.MODELS[model][0]
     p = cl.pack(pc, controller, x_pd)
     F = np.empty_like(X)
-    for k in range(X.shape[0]):
-        rhs(0.0, X[k], p, F[k])
+    if model == "full":
+        ol, oh = np.empty(X.shape[1]), np.empty(X.shape[1])
+        for k in range(X.shape[0]):
+            _full.f_box(X[k], X[k], thc, thc, p, ol, oh)
+            F[k] = 0.5 * (ol + oh)
+    else:
+        rhs = cl.MODELS[model][0]
+        for k in range(X.shape[0]):
+            rhs(0.0, X[k], p, F[k])
     return X, F, S, sensitivity_rates(MODELS[model], X, S, thc, p), thc
 
 
@@ -470,7 +499,8 @@ def check_pieces(pieces, tl, th) -> np.ndarray:
     return np.array(pcs, dtype=np.int64)
 
 
-def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init: float = 0.0, corner_params=None, pieces=None):
+def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init=0.0, corner_params=None, pieces=None,
+               couplings=None):
     """The rigorous loop on given float data (the center, sensitivities and metric are only data).
 
     ``model``: a name of :data:`MODELS` or a :class:`TubeModel`; ``t`` (K+1,) [s]; ``X``, ``F`` (K+1, n)
@@ -496,8 +526,13 @@ def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init: float = 0.0, co
         raise ValueError(f"`L` must be a finite ({n}, {n}) lower-triangular matrix with a positive diagonal")
     if d.shape != (n,) or not np.all(np.frexp(d)[0] == 0.5):
         raise ValueError(f"`d` must be {n} powers of two (exact scaling)")
-    if not (math.isfinite(r_init) and r_init >= 0.0):
-        raise ValueError(f"`r_init` must be a finite radius >= 0, got {r_init!r}")
+    nb = n - int(tm.neutral)
+    r0 = np.atleast_1d(np.asarray(r_init, dtype=np.float64)).ravel()
+    if r0.size != (2 if tm.neutral else 1) or not np.all(np.isfinite(r0)) or not np.all(r0 >= 0.0):
+        raise ValueError(f"`r_init` must be {'a pair of finite radii' if tm.neutral else 'a finite radius'} >= 0, "
+                         f"got {r_init!r}")
+    if tm.neutral and np.any(L[nb:, :nb] != 0.0):
+        raise ValueError(f"`L` must be block diagonal (blocks of {nb} and {n - nb} states) for a two-block model")
     Lil, Lih, sd = _k.metric_data(L)
     tl = np.array([float(box[nm][0]) for nm in names])
     th = np.array([float(box[nm][1]) for nm in names])
@@ -510,13 +545,19 @@ def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init: float = 0.0, co
     K = t.size - 1
     lo = np.full((K, n), np.nan)
     hi = np.full((K, n), np.nan)
-    r = np.full(K + 1, np.nan)
-    lam = np.full(K, np.nan)
-    eps = np.full(K, np.nan)
+    r = np.full((K + 1, 2), np.nan)
+    lam = np.full((K, 2), np.nan)
+    eps = np.full((K, 2), np.nan)
+    cpl = np.full((K, 2), np.nan)
     fn = _compiled(tm, n)
     status, at = fn(np.ascontiguousarray(t), np.ascontiguousarray(X), np.ascontiguousarray(F), np.ascontiguousarray(S),
                     np.ascontiguousarray(Sd), thc, dtl, dth, tl, th,
-                    corners, pcs, p, d, L, Lil, Lih, sd, float(r_init), lo, hi, r, lam, eps)
+                    corners, pcs, p, d, L, Lil, Lih, sd, float(r0[0]), float(r0[-1]) if tm.neutral else 0.0,
+                    lo, hi, r, lam, eps, cpl)
+    if couplings is not None:
+        couplings[...] = cpl
+    if not tm.neutral:
+        r, lam, eps = r[:, 0].copy(), lam[:, 0].copy(), eps[:, 0].copy()
     return int(status), int(at), lo, hi, r, lam, eps, sd
 
 
@@ -534,16 +575,19 @@ def propose(model: str, base, controller, x_pd: float, t, box: dict, *, jac_poin
     names = MODELS[model].theta
     X, F, S, Sd, thc = center(model, base, controller, x_pd, t, box)
     p = cl.pack(base.replace(**dict(zip(names, thc))), controller, x_pd)
-    d = state_scale(model, X, cl.state_names(model, controller.order))
+    d = state_scale(model, X, tube_state_names(model, controller.order))
+    nb = X.shape[1] - MODELS[model].neutral      # a two-block model: the metric is designed on the first block
     M = None
     if jac_points is not None and metric == "extremes":
         thl = np.array([box[nm][0] for nm in names])
         thh = np.array([box[nm][1] for nm in names])
         Js = _jacobians(model, X, p, thl, thh, max(1, (len(t) - 1) // int(jac_points)))
-        M, _ = design_metric(Js, d, iters=iters)
+        M, _ = design_metric([J[:nb, :nb] for J in Js], d[:nb], iters=iters)
     elif jac_points is not None:
         Js, _, ext = corner_jacobians(model, X, p, box, int(jac_points))
-        M = design_metric_cut(Js, d, np.flatnonzero(ext), iters=iters)[0]
+        M = design_metric_cut(np.ascontiguousarray(Js[:, :nb, :nb]), d[:nb], np.flatnonzero(ext), iters=iters)[0]
+    if M is not None and nb < X.shape[1]:
+        M = np.block([[M, np.zeros((nb, X.shape[1] - nb))], [np.zeros((X.shape[1] - nb, nb)), np.eye(X.shape[1] - nb)]])
     return X, F, S, Sd, thc, p, d, M
 
 

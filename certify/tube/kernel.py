@@ -121,7 +121,7 @@ def _measure_ub(Jl, Jh, L, Lil, Lih, Hl, Hh, W):
     lam_hat = np.max(np.linalg.eigvalsh(Hc))
     if not math.isfinite(lam_hat):
         return np.nan
-    pad = 1e-12 * (abs(lam_hat) + np.max(np.abs(Hc)))
+    pad = 1e-12 * (abs(lam_hat) + np.max(np.abs(Hc))) + 1e-280   # (+ tiny: a zero block, e.g. a neutral state)
     for attempt in range(12):
         ell = up(lam_hat + pad)
         for i in range(n):
@@ -133,6 +133,29 @@ def _measure_ub(Jl, Jh, L, Lil, Lih, Hl, Hh, W):
             return up(ell + rinf)
         pad = 16.0 * pad
     return np.nan
+
+
+@njit(cache=True)
+def _cross_ub(Al, Ah, La, Lbil, Lbih):
+    """Upper bound of |La^T A Lb^-T|_2 for every A in [Al, Ah] (p x q), by the Frobenius norm: the coupling
+    of one block of the metric into another (``La`` lower triangular, ``[Lbil, Lbih]`` encloses Lb^-1)."""
+    p, q = Al.shape
+    s = 0.0
+    for i in range(p):
+        for j in range(q):
+            gl = 0.0
+            gh = 0.0
+            for k in range(j + 1):          # (Lb^-T)_kj = (Lb^-1)_jk, k <= j
+                wl = 0.0
+                wh = 0.0
+                for m in range(i, p):       # (La^T A)_ik = sum_{m >= i} La[m, i] A[m, k]
+                    pl, ph = imul(La[m, i], La[m, i], Al[m, k], Ah[m, k])
+                    wl, wh = iadd(wl, wh, pl, ph)
+                pl, ph = imul(wl, wh, Lbil[j, k], Lbih[j, k])
+                gl, gh = iadd(gl, gh, pl, ph)
+            g = mag(gl, gh)
+            s = up(s + up(g * g))
+    return up(math.sqrt(s))
 
 
 @njit(cache=True, inline="always")
@@ -181,8 +204,8 @@ def _tail(vl, vh, el, eh, gl, gh, jbl, jbh, jel, jeh, jgl, jgh, taul, tauh, t2l,
     return isub(vl, vh, cl, ch)
 
 
-def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Lil, Lih, sd, r_init,
-             box_lo, box_hi, r_out, lam_out, eps_out):
+def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Lil, Lih, sd, r_init, r2_init,
+             box_lo, box_hi, r_out, lam_out, eps_out, cpl_out):
     """The loop over segments (bound per model: F_BOX, JAC_BOX, DOMAIN, N, Q).
 
     Arrays (SI unless scaled): t (K+1,), X (K+1, N) center nodes, F (K+1, N) its derivatives (the center
@@ -196,7 +219,18 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
     floats), d (N,) scale (powers of two), L (N, N) the metric M = L L^T of the scaled coordinates
     (float lower triangular: M is exact), [Lil, Lih] an enclosure of L^-1, sd (N,) (|y_i| <= r sd_i for
     |y|_M <= r, scaled), r_init (radius at t_0). Outputs: box_lo/box_hi (K, N) the
-    enclosure per segment, r_out (K+1,), lam_out (K,), eps_out (K,).
+    enclosure per segment, r_out (K+1, 2), lam_out (K, 2), eps_out (K, 2), cpl_out (K, 2) (column 1 and
+    the couplings: the second block's, below; single block: column 0 only).
+
+    **Two blocks** (bound ``NB < N``): the metric is block diagonal, ``L = diag(L_1, L_2)`` on the states
+    ``[0, NB)`` and ``[NB, N)``, with one radius per block, ``|y_1|_{M_1} <= r_1``, ``|y_2|_{M_2} <= r_2``.
+    The error obeys ``y_1' = J_11 y_1 + J_12 y_2 - delta_1`` (and 2 alike) with J in the hull of the segment's
+    Jacobians, so ``D+ r_1 <= mu_1 r_1 + c_12 r_2 + eps_1`` with ``mu_1 = mu_{M_1}(J_11)``, ``c_12 >= |L_1^T J_12
+    L_2^-T|_2`` (both convex in J: bounded at the corners like mu) and ``eps_1 = |delta_1|_{M_1}``; with the
+    a-priori radii ``(g_1, g_2)`` on the segment, each block is a scalar comparison with the forcing
+    ``eps_1 + c_12 g_2``, and the bounds close when both stay strictly below their a-priori radii (the same
+    continuity argument). A block that does not contract (the full model's sigma: ``mu_2 <= 0``, not < 0) then
+    only accumulates its forcing, and the other block still contracts.
     Returns (status, segment index of a failure or K).
     """
     K = t.shape[0] - 1
@@ -271,8 +305,35 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
     for i in range(n):
         for j in range(n):
             scale[i, j] = d[j] / d[i]
+    nb = NB  # noqa: F821 (bound: size of the first block; N = one block)
+    two = nb < n
+    m2 = n - nb
+    L1 = np.ascontiguousarray(L[:nb, :nb])
+    L1il = np.ascontiguousarray(Lil[:nb, :nb])
+    L1ih = np.ascontiguousarray(Lih[:nb, :nb])
+    L2 = np.ascontiguousarray(L[nb:, nb:])
+    L2il = np.ascontiguousarray(Lil[nb:, nb:])
+    L2ih = np.ascontiguousarray(Lih[nb:, nb:])
+    H1l = np.empty((nb, nb))
+    H1h = np.empty((nb, nb))
+    Q2l = np.empty((m2, m2))
+    Q2h = np.empty((m2, m2))
+    J11l = np.empty((nb, nb))
+    J11h = np.empty((nb, nb))
+    J22l = np.empty((m2, m2))
+    J22h = np.empty((m2, m2))
+    J12l = np.empty((nb, m2))
+    J12h = np.empty((nb, m2))
+    J21l = np.empty((m2, nb))
+    J21h = np.empty((m2, nb))
+    v1l = np.empty(nb)
+    v1h = np.empty(nb)
+    v2l = np.empty(m2)
+    v2h = np.empty(m2)
     r = r_init
-    r_out[0] = r
+    r2 = r2_init
+    r_out[0, 0] = r
+    r_out[0, 1] = r2
     for k in range(K):
         hl, hh = isub(t[k + 1], t[k + 1], t[k], t[k])
         if not hl > 0.0:
@@ -327,6 +388,7 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
                     GTl[i, j], GTh[i, j] = _tail(0.0, 0.0, SC[0, i, j], SC[1, i, j], SD[0, i, j], SD[1, i, j], pb_l,
                                                  pb_h, pc_l, pc_h, pd_l, pd_h, taul, tauh, t2l, t2h, t3l, t3h)
         eps = 0.0
+        eps2 = 0.0
         for sb in range(nsub):
             idx = sb
             for j in range(q):
@@ -411,26 +473,48 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
             for i in range(n):  # scaled defect
                 vl[i] = vl[i] / d[i]
                 vh[i] = vh[i] / d[i]
-            es = _norm_ub(vl, vh, L)
+            if two:
+                for i in range(nb):
+                    v1l[i] = vl[i]
+                    v1h[i] = vh[i]
+                for i in range(m2):
+                    v2l[i] = vl[nb + i]
+                    v2h[i] = vh[nb + i]
+                es = _norm_ub(v1l, v1h, L1)
+                es2 = _norm_ub(v2l, v2h, L2)
+                if not math.isfinite(es2):
+                    return FAIL_STEP, k
+                eps2 = max(eps2, es2)
+            else:
+                es = _norm_ub(vl, vh, L)
             if not math.isfinite(es):
                 return FAIL_STEP, k
             eps = max(eps, es)
-        if not math.isfinite(eps):
+        if not (math.isfinite(eps) and math.isfinite(eps2)):
             return FAIL_STEP, k
-        # contraction over the family's hull plus the ball of the a-priori radius rg
+        # contraction over the family's hull plus the ball of the a-priori radius rg (block 2: rg2)
         rg = up(1.25 * up(r + up(2.0 * up(hh * eps)))) + 1e-300
+        rg2 = up(1.25 * up(r2 + up(2.0 * up(hh * eps2)))) + 1e-300
         done = False
         lam = 0.0
+        lam2 = 0.0
+        c12 = 0.0
+        c21 = 0.0
         rmax = 0.0
         rend = 0.0
+        rmax2 = 0.0
+        rend2 = 0.0
         for attempt in range(8):
             for i in range(n):
-                w = up(up(rg * sd[i]) * d[i])
+                w = up(up((rg if i < nb else rg2) * sd[i]) * d[i])
                 bl[i] = down(xhl[i] - w)
                 bh[i] = up(xhh[i] + w)
             if not DOMAIN(bl, bh, tl, th, p):  # noqa: F821 (bound)
                 return FAIL_DOMAIN, k
             lam = -np.inf
+            lam2 = -np.inf
+            c12 = 0.0
+            c21 = 0.0
             kink = KINK  # noqa: F821 (bound; -1: no kink)
             split = kink >= 0 and bl[kink] <= 0.0 <= bh[kink]
             for c in range(corners.shape[0] * (2 if split else 1)):
@@ -445,7 +529,26 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
                     for j in range(n):
                         Jsl[i, j] = Jsl[i, j] * scale[i, j]
                         Jsh[i, j] = Jsh[i, j] * scale[i, j]
-                lc = _measure_ub(Jsl, Jsh, L, Lil, Lih, Hl, Hh, W)
+                if two:
+                    for i in range(n):
+                        for j in range(n):
+                            if i < nb and j < nb:
+                                J11l[i, j], J11h[i, j] = Jsl[i, j], Jsh[i, j]
+                            elif i < nb:
+                                J12l[i, j - nb], J12h[i, j - nb] = Jsl[i, j], Jsh[i, j]
+                            elif j < nb:
+                                J21l[i - nb, j], J21h[i - nb, j] = Jsl[i, j], Jsh[i, j]
+                            else:
+                                J22l[i - nb, j - nb], J22h[i - nb, j - nb] = Jsl[i, j], Jsh[i, j]
+                    lc = _measure_ub(J11l, J11h, L1, L1il, L1ih, H1l, H1h, W)
+                    lc2 = _measure_ub(J22l, J22h, L2, L2il, L2ih, Q2l, Q2h, W)
+                    if not math.isfinite(lc2):
+                        return FAIL_CONTRACTION, k
+                    lam2 = max(lam2, lc2)
+                    c12 = max(c12, _cross_ub(J12l, J12h, L1, L2il, L2ih))
+                    c21 = max(c21, _cross_ub(J21l, J21h, L2, L1il, L1ih))
+                else:
+                    lc = _measure_ub(Jsl, Jsh, L, Lil, Lih, Hl, Hh, W)
                 if not math.isfinite(lc):
                     return FAIL_CONTRACTION, k
                 lam = max(lam, lc)
@@ -453,23 +556,42 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
             E = exp_upper(x)
             if not math.isfinite(E):
                 return FAIL_STEP, k
-            inc = up(up(eps * hh) * max(1.0, E))
+            if two:
+                x2 = up(lam2 * hh) if lam2 >= 0.0 else up(lam2 * hl)
+                E2 = exp_upper(x2)
+                if not (math.isfinite(E2) and math.isfinite(c12) and math.isfinite(c21)):
+                    return FAIL_STEP, k
+                inc = up(up(up(eps + up(c12 * rg2)) * hh) * max(1.0, E))
+                inc2 = up(up(up(eps2 + up(c21 * rg)) * hh) * max(1.0, E2))
+                rend2 = up(up(r2 * E2) + inc2)
+                rmax2 = up(max(r2, up(r2 * E2)) + inc2)
+            else:
+                inc = up(up(eps * hh) * max(1.0, E))
             rend = up(up(r * E) + inc)
             rmax = up(max(r, up(r * E)) + inc)
-            if rmax < rg:    # strict: the continuation argument (the radius stays below rg)
+            if rmax < rg and (not two or rmax2 < rg2):    # strict: the continuation argument
                 done = True
                 break
-            rg = up(2.0 * rmax)
+            if not rmax < rg:
+                rg = up(2.0 * rmax)
+            if two and not rmax2 < rg2:
+                rg2 = up(2.0 * rmax2)
         if not done:
             return FAIL_RADIUS, k
         for i in range(n):
-            w = up(up(rmax * sd[i]) * d[i])
+            w = up(up((rmax if i < nb else rmax2) * sd[i]) * d[i])
             box_lo[k, i] = down(xhl[i] - w)
             box_hi[k, i] = up(xhh[i] + w)
         r = rend
-        r_out[k + 1] = r
-        lam_out[k] = lam
-        eps_out[k] = eps
+        r2 = rend2
+        r_out[k + 1, 0] = r
+        r_out[k + 1, 1] = r2
+        lam_out[k, 0] = lam
+        lam_out[k, 1] = lam2
+        eps_out[k, 0] = eps
+        eps_out[k, 1] = eps2
+        cpl_out[k, 0] = c12
+        cpl_out[k, 1] = c21
     return OK, K
 
 

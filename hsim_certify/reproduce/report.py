@@ -186,8 +186,15 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
           "; ".join(f"{1e3 * f['x_pd']:g} mm: " + (f"band ±{f['sigma_T'] / 1e6:.2f} MPa, simulated steps enter at "
                                                      f"{f['t_in'][0]:.3g}-{f['t_in'][1]:.3g} s" if f["ok"] and f["t_in"]
                                                      else f["reason"] or "no simulated step entered")
-                    for f in r["full_terminal"]) + "; the full model's tube is not built (docs/steps.md Sec. 6)"]
+                    for f in r["full_terminal"])]
          for r in summary.get("steps_tubes", []) if r.get("full_terminal")]
+      + [[f"Fig. 2 steps ({steps_mm} mm) of the **full model** (Eq. 52) proven by rigorous tubes into its terminal set "
+          f"(constant parameters), {r['full_tubes']['box']}",
+          "yes" if all(x["certified"] for x in r["full_tubes"]["rows"]) else "**no**",
+          "; ".join(f"{1e3 * x['x_pd']:g} mm: " + (f"certified, T = {x['T']:.3g} s" if x["certified"]
+                                                     else f"not certified ({x['reason']})")
+                    for x in r["full_tubes"]["rows"]) + " (docs/steps.md Sec. 7)"]
+         for r in summary.get("steps_tubes", []) if r.get("full_tubes")]
       + not_complete, ["claim", "result", "detail"]), ""]
     if "stages" in summary:
         lines += [(f"{len(not_complete)} of {len(summary['stages'])} stages did not complete (the `stage:` rows "
@@ -298,8 +305,8 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                       "The trajectories are full-model simulations from rest at the box's 64 corners and "
                       f"{f0.get('n_trajectories', 64) - 64} random parameters (seed {f0.get('seed', '-')}): when "
                       "they enter S_f (a float test) and, after that, the largest V / (V(t_in) exp(-2 alpha (t - "
-                      "t_in))) and sigma drift; an observation, not a proof. No tube of the full model ends in S_f "
-                      "yet.", "",
+                      "t_in))) and sigma drift; an observation, not a proof. The proof of the steps themselves (tubes "
+                      "that end in S_f) follows the table.", "",
                       md_table([[f"{1e3 * f['x_pd']:g}", "yes" if f["ok"] else f"**no** ({f['reason']})"]
                                 + ([f"{f['c_over_c_reduced']:.3g}", f"{f['alpha']:.3g}", f"{f['sigma_T'] / 1e6:.3g}",
                                     f"{f['drift_bound'] / 1e6:.3g}",
@@ -313,6 +320,23 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                                ["step [mm]", "set proven", "c_f / c", "alpha [1/s]", "sigma_T [MPa]",
                                 "drift bound [MPa]", "entry time [s]", "never entered", "max V ratio after entry",
                                 "max sigma drift after entry [kPa]", "max abs sigma [kPa]", "contradictions"]), ""]
+            ftb = r.get("full_tubes")
+            if ftb:
+                lines += [f"### The full model's steps proven by tubes ({ftb['box']})", "",
+                          "A rigorous tube of the full model from rest, for every constant parameter of the box, in the "
+                          "coordinates (x_p, v_p, P_L, x_v, v_v, x_c, psi = sigma + beta H(x_p)): the first eight states "
+                          "contract in a metric, psi is a second block that only has to stay bounded (a two-block "
+                          "comparison system, docs/steps.md Sec. 7); the step is certified at the first check time T at "
+                          "which the tube's box lies in S_f (decided exactly). On the +-0.5 % box the 40 mm tube "
+                          "fails (docs/steps.md Sec. 7).", "",
+                          md_table([[f"{1e3 * x['x_pd']:g}", "yes" if x["certified"] else f"**no** ({x['reason']})",
+                                     f"{x['T']:.3g}" if x["certified"] else "-",
+                                     f"{x['c']:.3g}" if x.get("c") is not None else "-",
+                                     f"{x['sigma_T'] / 1e6:.3g}" if x.get("sigma_T") is not None else "-",
+                                     "-" if x.get("r_end") is None else f"{x['r_end'][0]:.3g} / {x['r_end'][1]:.3g}",
+                                     f"{x['seconds']:.0f}"] for x in ftb["rows"]],
+                                   ["step [mm]", "certified", "T [s]", "c_f", "sigma_T [MPa]",
+                                    "radii at T (8 states / psi)", "time [s]"]), ""]
     lines += ["## Figures", ""]
     for f in summary["figures"]:
         if f.endswith(".png"):

@@ -154,7 +154,31 @@ def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None) 
                      "seconds": [float(cert.rec_head[i, 7]) for i in range(len(cert.rec_head))]})
         if key == "nominal_0p5pct":      # the full model: its terminal set (proven) and its steps (simulated)
             rows[-1]["full_terminal"] = [full_terminal_evidence(box, s, seed=seed) for s in steps]
+            rows[-1]["full_tubes"] = full_tube_certificates(steps)
     return rows
+
+
+#: Relative half-width of the box on which the main job proves the full model's steps by tubes (docs/steps.md Sec. 7).
+FULL_TUBE_REL = 0.0025
+
+
+def full_tube_certificates(steps, rel: float = FULL_TUBE_REL) -> dict:
+    """The full model's Fig. 2 steps by a rigorous two-block tube into its terminal set, on the box of every side
+    ``x (1 +- rel)`` (:func:`certify.steps.full.certify_full_box`, default options; docs/steps.md Sec. 7)."""
+    from certify.roa.design import relative_box
+    from certify.steps.full import certify_full_box
+    from hsim.model.controller import qft
+    from hsim.model.params import nominal
+
+    box = relative_box(rel)
+    rows = []
+    for s in steps:
+        rec = certify_full_box(box, s, base=nominal(), controller=qft())
+        rows.append({"x_pd": float(s), "certified": rec["status"] == "certified", "reason": rec["reason"],
+                     "T": rec["T"], "c": rec.get("c"), "sigma_T": rec.get("sigma_T"),
+                     "r_end": [float(v) for v in rec["r"][-1]] if rec.get("r") is not None and len(rec["r"]) else None,
+                     "seconds": rec["seconds"]})
+    return {"box": f"+-{100 * rel:g} % box around nominal", "rel": rel, "rows": rows}
 
 
 #: Random parameters (besides the 64 corners) of the full-model evidence for the full terminal set, and its horizon [s].

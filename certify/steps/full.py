@@ -1,0 +1,122 @@
+"""A Fig. 2 step of the **full** model (Eq. 52) from rest, for every constant theta in a box: a rigorous tube
+that ends in the full model's terminal set (docs/steps.md Sec. 6-7).
+
+The same proposals as :func:`certify.steps.solve.certify_box` (hsim's trajectory at the box's center and
+its sensitivities, a contraction metric from an LMI: floats, never trusted), in the tube's coordinates of
+:mod:`certify.tube.full` (the reduced model's states plus ``psi = sigma + beta H(x_p)``), decided by the
+two-block loop of :mod:`certify.tube.kernel`: the metric contracts the first eight states, ``psi`` is a
+second block that only has to stay bounded. Every ``check_every`` seconds the node box at the chunk's end
+(every theta of the box) is tested exactly against ``S_f`` (:meth:`certify.steps.terminal.FullTerminal.contains_split`,
+sigma recovered from psi in interval arithmetic); the first inclusion certifies the step.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from certify.steps import terminal as _term
+from certify.steps.solve import StepOptions
+from certify.tube import engine as _eng
+from certify.tube import full as _full
+
+__all__ = ["certify_full_box", "node_box2"]
+
+
+def node_box2(x, S, thc, box, r1, r2, sd, d, nb):
+    """Outward box of x(t_k, theta) at a node for a two-block tube: ``x_k + S_k dth`` plus the per-block ball
+    (half-widths ``r_b sd_i d_i``, padded by 2^-40 for the rounding of the product)."""
+    w = np.where(np.arange(x.size) < nb, r1, r2) * sd * d * (1.0 + 2.0 ** -40)
+    dl, dh = _eng._dtheta(thc, box)
+    return _eng._affine_box(x, S, dl, dh, w)
+
+
+def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions = StepOptions(),
+                     entry_share: float = 0.05) -> dict:
+    """Try to certify the full-model step ``x_pd`` [m] from rest for every constant theta in ``box``.
+
+    Returns a record: ``status`` ("certified" or "failed"), ``reason``, ``T`` [s] (the first check time at which
+    the tube's node box lies in ``S_f``), ``ratio`` (the inclusion's float ratio there), the terminal set's
+    ``c``, ``sigma_T``, the tube's radii ``r`` (K+1, 2) and per-segment ``lam``, ``eps``, ``couplings`` (K, 2),
+    the segment boxes ``lo``/``hi`` in the model's state order (``hsim.model.closed_loop.state_names("full")``,
+    outward) and ``seconds``. ``entry_share`` is :func:`certify.steps.terminal.full_terminal`'s: a small share
+    takes the largest level whose band still exceeds the drift bound (the tube's sigma is narrow).
+    """
+    from hsim.model import closed_loop as cl
+
+    t_start = time.perf_counter()
+    names = _eng.MODELS["full"].theta
+    box = {nm: (float(box[nm][0]), float(box[nm][1])) for nm in names}
+    rec = {"status": "failed", "reason": "", "x_pd": float(x_pd), "theta": box, "T": math.nan, "ratio": math.nan}
+    term = _term.full_terminal(box, x_pd, base=base, controller=controller, half_width=opts.half_width,
+                               pl_frac=opts.pl_frac, entry_share=entry_share)
+    if not term.ok:
+        rec.update(reason=f"terminal set: {term.reason}", seconds=time.perf_counter() - t_start)
+        return rec
+    rec.update(c=float(term.c), sigma_T=float(term.sigma_T), terminal_decay=float(term.alpha))
+    K = max(1, int(round(opts.t_max * opts.rate)))
+    t = np.linspace(0.0, float(opts.t_max), K + 1)
+    X, F, S, Sd, thc, p, d, M = _eng.propose("full", base, controller, x_pd, t, box, jac_points=opts.jac_points,
+                                             iters=5, metric=opts.metric)
+    if M is None:
+        rec.update(reason="no contraction metric found along the center (float LMI)",
+                   seconds=time.perf_counter() - t_start)
+        return rec
+    L = _eng.metric_factor(M)
+    nb = X.shape[1] - 1
+    chunk = max(1, int(round(opts.check_every * opts.rate)))
+    los, his, rs, lams, epss, cpls = [], [], [np.zeros(2)], [], [], []
+    r = np.zeros(2)
+    k0 = 0
+    Tk = None
+    ratio = math.nan
+    while k0 < K:
+        k1 = min(K, k0 + chunk)
+        sl = slice(k0, k1 + 1)
+        cpl = np.empty((k1 - k0, 2))
+        st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("full", t[sl], X[sl], F[sl], S[sl], Sd[sl], thc, box, p, d,
+                                                             L, r_init=r, pieces=opts.pieces(box), couplings=cpl)
+        if st != 0:
+            from certify.tube.kernel import FAIL
+
+            kk = k0 + at
+            rec.update(reason=f"tube: {FAIL[st]} at t = {t[kk]:.4g} s (radii {rr[at, 0]:.3g} / {rr[at, 1]:.3g} in "
+                              f"the metric: the first eight states / psi)", fail_time=float(t[kk]),
+                       fail_radius=[float(rr[at, 0]), float(rr[at, 1])])
+            rs.extend(rr[1:at + 1])
+            rec.update(r=np.array(rs), seconds=time.perf_counter() - t_start)
+            return rec
+        los.append(lo)
+        his.append(hi)
+        rs.extend(rr[1:])
+        lams.append(lam)
+        epss.append(eps)
+        cpls.append(cpl)
+        r = rr[-1].copy()
+        k0 = k1
+        nlo, nhi = node_box2(X[k1], S[k1], thc, box, r[0], r[1], sd, d, nb)
+        s_lo, s_hi = _full.sigma_interval(nlo, nhi, box["beta"][0], box["beta"][1], p)
+        ok, ratio = term.contains_split(nlo[:nb], nhi[:nb], s_lo, s_hi)
+        if ok:
+            Tk = k1
+            break
+    lo = np.concatenate(los)
+    hi = np.concatenate(his)
+    flo, fhi = [], []
+    for k in range(lo.shape[0]):    # segment boxes in the model's state order (P_1, P_2), outward
+        s_lo, s_hi = _full.sigma_interval(lo[k], hi[k], box["beta"][0], box["beta"][1], p)
+        a, b = lo[k].copy(), hi[k].copy()
+        a[-1], b[-1] = s_lo, s_hi
+        fl, fh = _full.to_full_box(a[None], b[None], box["Ps"][0], box["Ps"][1], float(base.Pr))
+        flo.append(fl[0])
+        fhi.append(fh[0])
+    rec.update(r=np.array(rs), lam=np.concatenate(lams), eps=np.concatenate(epss), couplings=np.concatenate(cpls),
+               lo=np.array(flo), hi=np.array(fhi), t=t[:lo.shape[0] + 1], ratio=ratio,
+               state_names=cl.state_names("full", controller.order))
+    if Tk is None:
+        rec.update(reason=f"the tube did not enter the full terminal set by t_max = {opts.t_max} s "
+                          f"(max(V / c_f, |sigma| / sigma_T) = {ratio:.3g})", seconds=time.perf_counter() - t_start)
+        return rec
+    rec.update(status="certified", T=float(t[Tk]), seconds=time.perf_counter() - t_start)
+    return rec

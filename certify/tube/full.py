@@ -1,0 +1,464 @@
+"""The full closed loop (Eq. 52 + the controller) on interval boxes, in the tube's coordinates.
+
+The full model's chambers are sealed when the valve is closed, so it has a line of equilibria along
+``sigma = P_1 + P_2 - P_s - P_r`` (docs/steps.md Sec. 6): along sigma it does not contract, and one
+contraction metric for all its states has rate 0 at rest and near the target. The tube therefore works in
+the coordinates ::
+
+    z = [x_p, v_p, P_L, x_v, v_v, x_c1, ..., x_cnc, sigma]      (SI: m, m/s, Pa, m, m/s, ..., Pa)
+
+with ``P_L = P_1 - P_2`` and ``sigma`` last: the first ``n - 1`` states are the reduced model's (same order,
+same scale), ``sigma`` is the second block of the kernel's two-block comparison system
+(:mod:`certify.tube.kernel`). The change of coordinates is linear and exact in rationals
+(``P_1 = (P_s + P_r + sigma + P_L) / 2``, ``P_2 = (P_s + P_r + sigma - P_L) / 2``); the double-rod actuator
+of Eq. 52 (``alpha = 1``) only: :func:`domain_ok` refuses another alpha. At rest ``P_L = sigma = 0`` for every
+``P_s``, so the initial state does not depend on theta.
+
+In these coordinates (``g = K_v w``, ``b_i = beta / V_i``, ``u_i = Q_i - A v_p``) the pressure rows are ::
+
+    P_L'   = b_1 u_1 + b_2 u_2,        sigma' = b_1 u_1 - b_2 u_2,
+    Q_i    = g x_v sqrt(dp_i),         x_v >= 0: dp_1 = (P_s - P_r - sigma - P_L) / 2, dp_2 = (P_s - P_r + sigma - P_L) / 2
+                                       x_v <  0: dp_1 = (P_s - P_r + sigma + P_L) / 2, dp_2 = (P_s - P_r - sigma + P_L) / 2
+
+(the flows of :func:`hsim.model.valve.flows`, which the tests compare point by point with
+:func:`hsim.model.closed_loop.full_rhs` / ``full_jac`` through the change of coordinates). As in
+:mod:`certify.tube.reduced`, on a box that straddles ``x_v = 0`` both branches are evaluated and hulled
+(Clarke's generalized Jacobian), ``branch`` 1 / 2 gives the one-sided Jacobians, and ``theta = [P_s Pa,
+beta Pa, m kg, d N s/m, k_sp m/V, k N/m]``.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from certify.tube.interval import hull, iadd, idiv, imul, isqrt, isub, down, up
+from certify.tube.reduced import JX_MULTIAFFINE, THETA, _u
+from hsim.model.closed_loop import IA, IALPHA, ICTRL, IKV, IL, INC, IPLAM, IPR, IV01, IV02, IW, IWV, IXI
+
+__all__ = ["THETA", "f_box", "jac_box", "domain_ok", "KINK", "JX_MULTIAFFINE", "to_tube", "to_full_box", "SIGMA"]
+
+#: The state whose sign switches the orifice branch (x_v), as in the reduced model.
+KINK = 3
+#: The plant's states before the controller's (x_p, v_p, P_L, x_v, v_v); sigma follows the controller.
+N_PLANT = 5
+#: Index of sigma: the last state (``n - 1``); the functions read it as ``xl[-1]``.
+SIGMA = -1
+
+
+def to_tube(X, Ps, Pr):
+    """Full-model states (rows, the order of ``hsim.model.closed_loop.state_names("full")``) to the tube's
+    coordinates (floats: for the center, which is only a proposal)."""
+    X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+    Z = np.empty_like(X)
+    Z[:, 0:2] = X[:, 0:2]
+    Z[:, 2] = X[:, 2] - X[:, 3]
+    Z[:, 3:-1] = X[:, 4:]
+    Z[:, -1] = X[:, 2] + X[:, 3] - Ps - Pr
+    return Z
+
+
+def to_full_box(lo, hi, ps_lo, ps_hi, Pr):
+    """An outward box of the full-model states for a box of tube coordinates and every P_s in [ps_lo, ps_hi]:
+    ``P_1 = (P_s + P_r + sigma + P_L) / 2``, ``P_2 = (P_s + P_r + sigma - P_L) / 2`` in interval arithmetic."""
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    outl = np.empty(lo.shape)
+    outh = np.empty(lo.shape)
+    for k in range(lo.shape[0]):
+        outl[k, 0:2], outh[k, 0:2] = lo[k, 0:2], hi[k, 0:2]
+        outl[k, 4:], outh[k, 4:] = lo[k, 3:-1], hi[k, 3:-1]
+        bl, bh = iadd(ps_lo, ps_hi, Pr, Pr)
+        bl, bh = iadd(bl, bh, lo[k, -1], hi[k, -1])
+        p1l, p1h = iadd(bl, bh, lo[k, 2], hi[k, 2])
+        p2l, p2h = isub(bl, bh, lo[k, 2], hi[k, 2])
+        outl[k, 2], outh[k, 2] = 0.5 * p1l, 0.5 * p1h      # halving is exact
+        outl[k, 3], outh[k, 3] = 0.5 * p2l, 0.5 * p2h
+    return outl, outh
+
+
+@njit(cache=True, inline="always")
+def _drops(PLl, PLh, sgl, sgh, Psl, Psh, p, branch):
+    """(dp_1, dp_2) on one orifice branch (0: x_v >= 0, 1: x_v < 0), intervals [Pa]."""
+    hl, hh = isub(Psl, Psh, p[IPR], p[IPR])
+    if branch == 0:
+        al, ah = iadd(sgl, sgh, PLl, PLh)
+        d1l, d1h = isub(hl, hh, al, ah)
+        bl, bh = isub(sgl, sgh, PLl, PLh)
+        d2l, d2h = iadd(hl, hh, bl, bh)
+    else:
+        al, ah = iadd(sgl, sgh, PLl, PLh)
+        d1l, d1h = iadd(hl, hh, al, ah)
+        bl, bh = isub(sgl, sgh, PLl, PLh)
+        d2l, d2h = isub(hl, hh, bl, bh)
+    return 0.5 * d1l, 0.5 * d1h, 0.5 * d2l, 0.5 * d2h
+
+
+@njit(cache=True, inline="always")
+def _volumes(xpl, xph, p):
+    """1 / V_1 and 1 / V_2 (intervals) and A."""
+    A = p[IA]
+    tl, th = imul(A, A, xpl, xph)
+    V1l, V1h = iadd(p[IV01], p[IV01], tl, th)
+    V2l, V2h = isub(p[IV02], p[IV02], tl, th)
+    i1l, i1h = idiv(1.0, 1.0, V1l, V1h)
+    i2l, i2h = idiv(1.0, 1.0, V2l, V2h)
+    return i1l, i1h, i2l, i2h
+
+
+@njit(cache=True, inline="always")
+def _flows(xl, xh, Psl, Psh, p, mode, out):
+    """Over the branches present (mode 0), or one closed side (1: x_v >= 0, 2: x_v <= 0), hulled into ``out``
+    (2 x 5 x 2: flow i, [Q_i, dQ_i/dx_v, dQ_i/dP_L, dQ_i/dsigma, dQ_i/dP_s], lo/hi)."""
+    gl, gh = imul(p[IKV], p[IKV], p[IW], p[IW])
+    n = xl.shape[0]
+    first = True
+    for br in range(2):
+        if br == 0:
+            if not (mode == 1 or (mode == 0 and xh[3] >= 0.0)):
+                continue
+            lo = max(xl[3], 0.0)
+            hi = max(xh[3], 0.0)
+            al_, ah_ = lo, hi                 # |x_v| on this side
+        else:
+            if not (mode == 2 or (mode == 0 and xl[3] < 0.0)):
+                continue
+            lo = min(xl[3], 0.0)
+            hi = min(xh[3], 0.0)
+            al_, ah_ = -hi, -lo
+        d1l, d1h, d2l, d2h = _drops(xl[2], xh[2], xl[n - 1], xh[n - 1], Psl, Psh, p, br)
+        for i in range(2):
+            dl, dh = (d1l, d1h) if i == 0 else (d2l, d2h)
+            sl, sh = isqrt(dl, dh)
+            gsl, gsh = imul(gl, gh, sl, sh)                     # dQ/dx_v = g sqrt(dp)
+            ql, qh = imul(gsl, gsh, lo, hi)                     # Q = g x_v sqrt(dp)
+            # g |x_v| / (4 sqrt(dp)) and g x_v / (4 sqrt(dp))
+            cl, ch = idiv(gl, gh, down(4.0 * sl), up(4.0 * sh))
+            ml, mh = imul(cl, ch, al_, ah_)
+            xvl, xvh = imul(cl, ch, lo, hi)
+            # d dp/d P_L = -sgn/2 on flow 1 and flow 2; d dp/d sigma = -sgn/2 (flow 1), +sgn/2 (flow 2)
+            dPLl, dPLh = -mh, -ml
+            if i == 0:
+                dsl, dsh = -mh, -ml
+            else:
+                dsl, dsh = ml, mh
+            vals = ((ql, qh), (gsl, gsh), (dPLl, dPLh), (dsl, dsh), (xvl, xvh))
+            for j in range(5):
+                vl, vh = vals[j]
+                if first:
+                    out[i, j, 0], out[i, j, 1] = vl, vh
+                else:
+                    out[i, j, 0], out[i, j, 1] = hull(out[i, j, 0], out[i, j, 1], vl, vh)
+        first = False
+
+
+@njit(cache=True)
+def domain_sigma(xl, xh, tl, th, p):
+    """(sigma coordinates) Is every point of the box inside the model's domain: the stroke, positive chamber volumes, positive
+    pressure drops under every square root on each branch present, positive m, beta and P_s > P_r, the
+    turbulent orifice law (``p_lam = 0``) and the double-rod actuator (``alpha = 1``)."""
+    half = 0.5 * p[IL]
+    if not (xl[0] >= -half and xh[0] <= half):
+        return False
+    if not (tl[1] > 0.0 and tl[2] > 0.0 and tl[0] > p[IPR]):
+        return False
+    if p[IPLAM] != 0.0 or p[IALPHA] != 1.0:
+        return False
+    A = p[IA]
+    tlo, thi = imul(A, A, xl[0], xh[0])
+    if not (down(p[IV01] + tlo) > 0.0 and down(p[IV02] - thi) > 0.0):
+        return False
+    n = xl.shape[0]
+    for br in range(2):
+        if br == 0 and not xh[3] >= 0.0:
+            continue
+        if br == 1 and not xl[3] < 0.0:
+            continue
+        d1l, _, d2l, _ = _drops(xl[2], xh[2], xl[n - 1], xh[n - 1], tl[0], th[0], p, br)
+        if not (d1l > 0.0 and d2l > 0.0):
+            return False
+    return True
+
+
+@njit(cache=True)
+def f_sigma(xl, xh, tl, th, p, ol, oh):
+    """(sigma coordinates) Interval enclosure of the full closed-loop rhs over the box (x, theta)."""
+    n = xl.shape[0]
+    Psl, Psh, bl, bh, ml, mh, dl, dh, kspl, ksph, kl, kh = tl[0], th[0], tl[1], th[1], tl[2], th[2], tl[3], th[3], \
+        tl[4], th[4], tl[5], th[5]
+    A = p[IA]
+    ol[0], oh[0] = xl[1], xh[1]
+    sl, sh = imul(A, A, xl[2], xh[2])
+    t_l, t_h = imul(kl, kh, xl[0], xh[0])
+    sl, sh = isub(sl, sh, t_l, t_h)
+    t_l, t_h = imul(dl, dh, xl[1], xh[1])
+    sl, sh = isub(sl, sh, t_l, t_h)
+    ol[1], oh[1] = idiv(sl, sh, ml, mh)
+    fl = np.empty((2, 5, 2))
+    _flows(xl, xh, Psl, Psh, p, 0, fl)
+    i1l, i1h, i2l, i2h = _volumes(xl[0], xh[0], p)
+    avl, avh = imul(A, A, xl[1], xh[1])
+    u1l, u1h = isub(fl[0, 0, 0], fl[0, 0, 1], avl, avh)
+    u2l, u2h = isub(fl[1, 0, 0], fl[1, 0, 1], avl, avh)
+    c1l, c1h = imul(i1l, i1h, u1l, u1h)
+    c2l, c2h = imul(i2l, i2h, u2l, u2h)
+    s_l, s_h = iadd(c1l, c1h, c2l, c2h)
+    ol[2], oh[2] = imul(bl, bh, s_l, s_h)
+    s_l, s_h = isub(c1l, c1h, c2l, c2h)
+    ol[n - 1], oh[n - 1] = imul(bl, bh, s_l, s_h)
+    ol[3], oh[3] = xl[4], xh[4]
+    wv = p[IWV]
+    w2l, w2h = imul(wv, wv, wv, wv)
+    ul, uh, el, eh = _u(xl, xh, p, N_PLANT)
+    al, ah = imul(w2l, w2h, xl[3], xh[3])
+    gl, gh = imul(2.0 * p[IXI], 2.0 * p[IXI], wv, wv)
+    t_l, t_h = imul(gl, gh, xl[4], xh[4])
+    al, ah = iadd(al, ah, t_l, t_h)
+    t_l, t_h = imul(kspl, ksph, w2l, w2h)
+    t_l, t_h = imul(t_l, t_h, ul, uh)
+    ol[4], oh[4] = isub(t_l, t_h, al, ah)
+    nc = int(p[INC])
+    a = ICTRL
+    b = a + nc * nc
+    for i in range(nc):
+        sl, sh = imul(p[b + i], p[b + i], el, eh)
+        for j in range(nc):
+            t_l, t_h = imul(p[a + i * nc + j], p[a + i * nc + j], xl[N_PLANT + j], xh[N_PLANT + j])
+            sl, sh = iadd(sl, sh, t_l, t_h)
+        ol[N_PLANT + i], oh[N_PLANT + i] = sl, sh
+
+
+@njit(cache=True)
+def jac_sigma(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
+    """(sigma coordinates) Interval Jacobians over the box: d f / d x into [Jl, Jh] (n x n), d f / d theta into [Tl, Th] (n x 6).
+
+    ``branch``: 0 every branch of sgn(x_v) on the box (hulled); 1 / 2 only the x_v >= 0 / x_v <= 0 side."""
+    n = xl.shape[0]
+    s = n - 1
+    Psl, Psh, bl, bh, ml, mh, dl, dh, kspl, ksph, kl, kh = tl[0], th[0], tl[1], th[1], tl[2], th[2], tl[3], th[3], \
+        tl[4], th[4], tl[5], th[5]
+    Jl[:, :] = 0.0
+    Jh[:, :] = 0.0
+    Tl[:, :] = 0.0
+    Th[:, :] = 0.0
+    A = p[IA]
+    Jl[0, 1] = Jh[0, 1] = 1.0
+    Jl[1, 0], Jh[1, 0] = idiv(-kh, -kl, ml, mh)
+    Jl[1, 1], Jh[1, 1] = idiv(-dh, -dl, ml, mh)
+    Jl[1, 2], Jh[1, 2] = idiv(A, A, ml, mh)
+    sl, sh = imul(A, A, xl[2], xh[2])
+    t_l, t_h = imul(kl, kh, xl[0], xh[0])
+    sl, sh = isub(sl, sh, t_l, t_h)
+    t_l, t_h = imul(dl, dh, xl[1], xh[1])
+    sl, sh = isub(sl, sh, t_l, t_h)
+    m2l, m2h = imul(ml, mh, ml, mh)
+    ql, qh = idiv(sl, sh, m2l, m2h)
+    Tl[1, 2], Th[1, 2] = -qh, -ql
+    ql, qh = idiv(xl[1], xh[1], ml, mh)
+    Tl[1, 3], Th[1, 3] = -qh, -ql
+    ql, qh = idiv(xl[0], xh[0], ml, mh)
+    Tl[1, 5], Th[1, 5] = -qh, -ql
+    # pressure rows: f_PL = beta (u1 / V1 + u2 / V2), f_sigma = beta (u1 / V1 - u2 / V2)
+    fl = np.empty((2, 5, 2))
+    _flows(xl, xh, Psl, Psh, p, branch, fl)
+    i1l, i1h, i2l, i2h = _volumes(xl[0], xh[0], p)
+    avl, avh = imul(A, A, xl[1], xh[1])
+    u1l, u1h = isub(fl[0, 0, 0], fl[0, 0, 1], avl, avh)
+    u2l, u2h = isub(fl[1, 0, 0], fl[1, 0, 1], avl, avh)
+    b1l, b1h = imul(bl, bh, i1l, i1h)                # beta / V1
+    b2l, b2h = imul(bl, bh, i2l, i2h)
+    # d/dx_p: -beta A / V1^2 u1 (flow 1), +beta A / V2^2 u2 (flow 2)
+    e1l, e1h = imul(b1l, b1h, i1l, i1h)
+    e1l, e1h = imul(e1l, e1h, A, A)
+    e1l, e1h = imul(e1l, e1h, u1l, u1h)
+    e1l, e1h = -e1h, -e1l
+    e2l, e2h = imul(b2l, b2h, i2l, i2h)
+    e2l, e2h = imul(e2l, e2h, A, A)
+    e2l, e2h = imul(e2l, e2h, u2l, u2h)
+    # per column c: (term of flow 1, term of flow 2); P_L row = t1 + t2, sigma row = t1 - t2
+    for rr in range(2):
+        row = 2 if rr == 0 else s
+        sg = 1.0 if rr == 0 else -1.0
+        for col in range(5):
+            if col == 0:        # x_p
+                a1l, a1h, a2l, a2h = e1l, e1h, e2l, e2h
+                cidx = 0
+            elif col == 1:      # v_p: -A beta / V_i
+                a1l, a1h = imul(-A, -A, b1l, b1h)
+                a2l, a2h = imul(-A, -A, b2l, b2h)
+                cidx = 1
+            else:               # x_v, P_L, sigma: beta / V_i dQ_i / d.
+                j = 1 if col == 2 else (2 if col == 3 else 3)
+                a1l, a1h = imul(b1l, b1h, fl[0, j, 0], fl[0, j, 1])
+                a2l, a2h = imul(b2l, b2h, fl[1, j, 0], fl[1, j, 1])
+                cidx = 3 if col == 2 else (2 if col == 3 else s)
+            if sg > 0.0:
+                vl, vh = iadd(a1l, a1h, a2l, a2h)
+            else:
+                vl, vh = isub(a1l, a1h, a2l, a2h)
+            Jl[row, cidx], Jh[row, cidx] = vl, vh
+        # d/dP_s: beta / V_i dQ_i/dP_s; d/dbeta: u_i / V_i
+        a1l, a1h = imul(b1l, b1h, fl[0, 4, 0], fl[0, 4, 1])
+        a2l, a2h = imul(b2l, b2h, fl[1, 4, 0], fl[1, 4, 1])
+        c1l, c1h = imul(i1l, i1h, u1l, u1h)
+        c2l, c2h = imul(i2l, i2h, u2l, u2h)
+        if sg > 0.0:
+            Tl[row, 0], Th[row, 0] = iadd(a1l, a1h, a2l, a2h)
+            Tl[row, 1], Th[row, 1] = iadd(c1l, c1h, c2l, c2h)
+        else:
+            Tl[row, 0], Th[row, 0] = isub(a1l, a1h, a2l, a2h)
+            Tl[row, 1], Th[row, 1] = isub(c1l, c1h, c2l, c2h)
+    Jl[3, 4] = Jh[3, 4] = 1.0
+    wv = p[IWV]
+    w2l, w2h = imul(wv, wv, wv, wv)
+    Jl[4, 3], Jh[4, 3] = -w2h, -w2l
+    gl, gh = imul(2.0 * p[IXI], 2.0 * p[IXI], wv, wv)
+    Jl[4, 4], Jh[4, 4] = -gh, -gl
+    ul, uh, _, _ = _u(xl, xh, p, N_PLANT)
+    Tl[4, 4], Th[4, 4] = imul(w2l, w2h, ul, uh)
+    kgl, kgh = imul(kspl, ksph, w2l, w2h)
+    nc = int(p[INC])
+    a = ICTRL
+    b = a + nc * nc
+    c = b + nc
+    for i in range(nc):
+        Jl[4, N_PLANT + i], Jh[4, N_PLANT + i] = imul(kgl, kgh, p[c + i], p[c + i])
+        Jl[N_PLANT + i, 0] = Jh[N_PLANT + i, 0] = -p[b + i]
+        for j in range(nc):
+            Jl[N_PLANT + i, N_PLANT + j] = Jh[N_PLANT + i, N_PLANT + j] = p[a + i * nc + j]
+    t_l, t_h = imul(kgl, kgh, p[c + nc], p[c + nc])
+    Jl[4, 0], Jh[4, 0] = -t_h, -t_l
+
+
+# ---- the tube's coordinates: psi = sigma + beta H(x_p) ------------------------------------------------------
+#: Degree of the polynomial H (the truncated series of ln(V_1 V_2 / (V_01 V_02))).
+H_DEGREE = 8
+
+
+@njit(cache=True)
+def h_coefficients(p):
+    """The float coefficients c_1..c_8 of ``H(x) = sum c_j x^j`` (c_0 = 0): the series of
+    ``ln(1 + a x) + ln(1 - b x)``, ``a = A / V_01``, ``b = A / V_02``, truncated. The same float operations every
+    time, so H is one fixed polynomial (its coefficients are exact floats); how well it matches the logarithm
+    only decides how much of sigma's v-coupling the coordinate removes, never soundness."""
+    a = p[IA] / p[IV01]
+    b = p[IA] / p[IV02]
+    c = np.empty(H_DEGREE)
+    pa = 1.0
+    pb = 1.0
+    for j in range(1, H_DEGREE + 1):
+        pa *= a
+        pb *= b
+        c[j - 1] = ((pa if j % 2 == 1 else -pa) - pb) / j
+    return c
+
+
+@njit(cache=True, inline="always")
+def _h(xl, xh, c):
+    """H, H', H'' over [xl, xh] (intervals, Horner)."""
+    m = c.shape[0]
+    hl = hh = 0.0
+    dl = dh = 0.0
+    ql = qh = 0.0
+    for j in range(m, 0, -1):          # H = x (c_1 + x (c_2 + ...))
+        hl, hh = imul(hl, hh, xl, xh)
+        hl, hh = iadd(hl, hh, c[j - 1], c[j - 1])
+        if j >= 2:
+            dl, dh = imul(dl, dh, xl, xh)
+            al, ah = imul(float(j), float(j), c[j - 1], c[j - 1])       # j c_j, rounded outward
+            dl, dh = iadd(dl, dh, al, ah)
+        if j >= 3:
+            ql, qh = imul(ql, qh, xl, xh)
+            al, ah = imul(float(j * (j - 1)), float(j * (j - 1)), c[j - 1], c[j - 1])
+            ql, qh = iadd(ql, qh, al, ah)
+    hl, hh = imul(hl, hh, xl, xh)
+    dl, dh = imul(dl, dh, xl, xh)
+    dl, dh = iadd(dl, dh, c[0], c[0])
+    if m >= 2:
+        ql, qh = imul(ql, qh, xl, xh)
+        ql, qh = iadd(ql, qh, 2.0 * c[1], 2.0 * c[1])     # 2 c_2 is exact
+    return hl, hh, dl, dh, ql, qh
+
+
+@njit(cache=True, inline="always")
+def _sigma_box(xl, xh, tl, th, p, sl, sh):
+    """The sigma-coordinate box of a psi-coordinate box: sigma in psi - beta H(x_p); returns H, H', H''."""
+    n = xl.shape[0]
+    for i in range(n):
+        sl[i] = xl[i]
+        sh[i] = xh[i]
+    hl, hh, dl, dh, ql, qh = _h(xl[0], xh[0], h_coefficients(p))
+    bl, bh = imul(tl[1], th[1], hl, hh)
+    sl[n - 1], sh[n - 1] = isub(xl[n - 1], xh[n - 1], bl, bh)
+    return hl, hh, dl, dh, ql, qh
+
+
+def psi_of(X, beta, p):
+    """sigma-coordinate rows (the last column sigma) to psi = sigma + beta H(x_p) (floats: the center)."""
+    X = np.array(X, dtype=np.float64)
+    c = h_coefficients(p)
+    x = X[:, 0]
+    H = np.zeros_like(x)
+    for cj in c[::-1]:
+        H = (H + cj) * x
+    X[:, -1] = X[:, -1] + beta * H
+    return X
+
+
+@njit(cache=True)
+def domain_ok(xl, xh, tl, th, p):
+    """Is every point of the (psi-coordinate) box inside the model's domain (:func:`domain_sigma`)?"""
+    n = xl.shape[0]
+    sl = np.empty(n)
+    sh = np.empty(n)
+    _sigma_box(xl, xh, tl, th, p, sl, sh)
+    return domain_sigma(sl, sh, tl, th, p)
+
+
+@njit(cache=True)
+def f_box(xl, xh, tl, th, p, ol, oh):
+    """Interval enclosure of the full closed-loop rhs in the tube's coordinates: psi' = sigma' + beta H'(x_p) v_p."""
+    n = xl.shape[0]
+    sl = np.empty(n)
+    sh = np.empty(n)
+    _, _, dl, dh, _, _ = _sigma_box(xl, xh, tl, th, p, sl, sh)
+    f_sigma(sl, sh, tl, th, p, ol, oh)
+    al, ah = imul(tl[1], th[1], dl, dh)
+    al, ah = imul(al, ah, xl[1], xh[1])
+    ol[n - 1], oh[n - 1] = iadd(ol[n - 1], oh[n - 1], al, ah)
+
+
+@njit(cache=True)
+def jac_box(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
+    """Interval Jacobians in the tube's coordinates (chain rule through sigma = psi - beta H(x_p), module docstring)."""
+    n = xl.shape[0]
+    s = n - 1
+    sl = np.empty(n)
+    sh = np.empty(n)
+    hl, hh, dl, dh, ql, qh = _sigma_box(xl, xh, tl, th, p, sl, sh)
+    jac_sigma(sl, sh, tl, th, p, branch, Jl, Jh, Tl, Th)
+    bdl, bdh = imul(tl[1], th[1], dl, dh)                 # beta H'
+    for i in range(n):
+        js_l, js_h = Jl[i, s], Jh[i, s]                   # d f_i / d sigma
+        # x_p column: + d f_i/d sigma (-beta H');  beta column: + d f_i/d sigma (-H)
+        al, ah = imul(js_l, js_h, bdl, bdh)
+        Jl[i, 0], Jh[i, 0] = isub(Jl[i, 0], Jh[i, 0], al, ah)
+        al, ah = imul(js_l, js_h, hl, hh)
+        Tl[i, 1], Th[i, 1] = isub(Tl[i, 1], Th[i, 1], al, ah)
+    # psi row: + beta H' v_p  ->  d/dv_p += beta H';  d/dx_p += beta H'' v_p;  d/dbeta += H' v_p
+    Jl[s, 1], Jh[s, 1] = iadd(Jl[s, 1], Jh[s, 1], bdl, bdh)
+    al, ah = imul(tl[1], th[1], ql, qh)
+    al, ah = imul(al, ah, xl[1], xh[1])
+    Jl[s, 0], Jh[s, 0] = iadd(Jl[s, 0], Jh[s, 0], al, ah)
+    al, ah = imul(dl, dh, xl[1], xh[1])
+    Tl[s, 1], Th[s, 1] = iadd(Tl[s, 1], Th[s, 1], al, ah)
+
+
+def sigma_interval(lo, hi, beta_lo, beta_hi, p):
+    """An outward interval of sigma = psi - beta H(x_p) over a box of the tube's coordinates and every beta in
+    [beta_lo, beta_hi] [Pa] (the terminal set bounds sigma, not psi)."""
+    n = len(lo)
+    sl = np.empty(n)
+    sh = np.empty(n)
+    _sigma_box(np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64),
+               np.array([0.0, float(beta_lo), 0, 0, 0, 0]), np.array([0.0, float(beta_hi), 0, 0, 0, 0]), p, sl, sh)
+    return float(sl[-1]), float(sh[-1])
