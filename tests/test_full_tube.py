@@ -1,6 +1,6 @@
 """The full model's tube (certify.tube.full, the two-block kernel, certify.steps.full): where the answer is known.
 
-* the interval model in the tube's coordinates (P_L, psi = sigma + beta H(x_p)) against
+* the interval model in the tube's coordinates (P_L, psi = sigma - rho(x_p) P_L) against
   :func:`hsim.model.closed_loop.full_rhs` / ``full_jac`` through the change of coordinates (finite
   differences of the float map, which is independent of the interval code);
 * the two-block recursion on ``x' = theta A0 x`` with a neutral third state (the exact flow by ``expm``);
@@ -35,7 +35,7 @@ N = 9
 
 def _z(x, params, p):
     """Full-model state -> the tube's coordinates (floats)."""
-    return F.psi_of(F.to_tube(x, params.Ps, params.Pr), params.beta, p)[0]
+    return F.psi_of(F.to_tube(x, params.Ps, params.Pr), p)[0]
 
 
 def _fz(z, th):
@@ -167,7 +167,7 @@ def full_tube():
     assert st == kern.OK, kern.FAIL.get(st)
     flo, fhi = np.empty_like(lo), np.empty_like(hi)
     for k in range(lo.shape[0]):
-        s = F.sigma_interval(lo[k], hi[k], box["beta"][0], box["beta"][1], p)
+        s = F.sigma_interval(lo[k], hi[k], p)
         a, b = lo[k].copy(), hi[k].copy()
         a[-1], b[-1] = s
         fl, fh = F.to_full_box(a[None], b[None], box["Ps"][0], box["Ps"][1], BASE.Pr)

@@ -3,7 +3,7 @@ that ends in the full model's terminal set (docs/steps.md Sec. 6-7).
 
 The same proposals as :func:`certify.steps.solve.certify_box` (hsim's trajectory at the box's center and
 its sensitivities, a contraction metric from an LMI: floats, never trusted), in the tube's coordinates of
-:mod:`certify.tube.full` (the reduced model's states plus ``psi = sigma + beta H(x_p)``), decided by the
+:mod:`certify.tube.full` (the reduced model's states plus ``psi = sigma - rho(x_p) P_L``), decided by the
 two-block loop of :mod:`certify.tube.kernel`: the metric contracts the first eight states, ``psi`` is a
 second block that only has to stay bounded. Every ``check_every`` seconds the node box at the chunk's end
 (every theta of the box) is tested exactly against ``S_f`` (:meth:`certify.steps.terminal.FullTerminal.contains_split`,
@@ -96,7 +96,7 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
         r = rr[-1].copy()
         k0 = k1
         nlo, nhi = node_box2(X[k1], S[k1], thc, box, r[0], r[1], sd, d, nb)
-        s_lo, s_hi = _full.sigma_interval(nlo, nhi, box["beta"][0], box["beta"][1], p)
+        s_lo, s_hi = _full.sigma_interval(nlo, nhi, p)
         ok, ratio = term.contains_split(nlo[:nb], nhi[:nb], s_lo, s_hi)
         if ok:
             Tk = k1
@@ -105,7 +105,7 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
     hi = np.concatenate(his)
     flo, fhi = [], []
     for k in range(lo.shape[0]):    # segment boxes in the model's state order (P_1, P_2), outward
-        s_lo, s_hi = _full.sigma_interval(lo[k], hi[k], box["beta"][0], box["beta"][1], p)
+        s_lo, s_hi = _full.sigma_interval(lo[k], hi[k], p)
         a, b = lo[k].copy(), hi[k].copy()
         a[-1], b[-1] = s_lo, s_hi
         fl, fh = _full.to_full_box(a[None], b[None], box["Ps"][0], box["Ps"][1], float(base.Pr))

@@ -189,7 +189,7 @@ def center(model: str, params, controller, x_pd: float, t_nodes: np.ndarray, box
             return tr, None
         if model != "full":
             return tr, np.array(tr.x)
-        return tr, _full.psi_of(_full.to_tube(tr.x, pp.Ps, pp.Pr), pp.beta, cl.pack(pp, controller, x_pd))
+        return tr, _full.psi_of(_full.to_tube(tr.x, pp.Ps, pp.Pr), cl.pack(pp, controller, x_pd))
 
     tr, X = run(pc)
     if X is None:

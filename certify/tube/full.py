@@ -5,23 +5,25 @@ The full model's chambers are sealed when the valve is closed, so it has a line 
 contraction metric for all its states has rate 0 at rest and near the target. The tube therefore works in
 the coordinates ::
 
-    z = [x_p, v_p, P_L, x_v, v_v, x_c1, ..., x_cnc, sigma]      (SI: m, m/s, Pa, m, m/s, ..., Pa)
+    z = [x_p, v_p, P_L, x_v, v_v, x_c1, ..., x_cnc, psi]      (SI: m, m/s, Pa, m, m/s, ..., Pa)
 
-with ``P_L = P_1 - P_2`` and ``sigma`` last: the first ``n - 1`` states are the reduced model's (same order,
-same scale), ``sigma`` is the second block of the kernel's two-block comparison system
-(:mod:`certify.tube.kernel`). The change of coordinates is linear and exact in rationals
-(``P_1 = (P_s + P_r + sigma + P_L) / 2``, ``P_2 = (P_s + P_r + sigma - P_L) / 2``); the double-rod actuator
-of Eq. 52 (``alpha = 1``) only: :func:`domain_ok` refuses another alpha. At rest ``P_L = sigma = 0`` for every
-``P_s``, so the initial state does not depend on theta.
+with ``P_L = P_1 - P_2`` and ``psi = sigma - rho(x_p) P_L`` last, ``rho = (V_02 - V_01 - 2 A x_p) / V_T``,
+``V_T = V_01 + V_02``: the first ``n - 1`` states are the reduced model's (same order, same scale), ``psi`` is
+the second block of the kernel's two-block comparison system (:mod:`certify.tube.kernel`). psi removes what
+couples sigma to the first block (docs/steps.md Sec. 7): ``psi' = (2 beta / V_T)(Q_1 - Q_2) + (2 A / V_T) P_L v_p``.
+The double-rod actuator of Eq. 52 (``alpha = 1``, so ``V_1 + V_2 = V_T``) only: :func:`domain_ok` refuses another
+alpha. At rest ``P_L = psi = 0`` for every theta, so the initial state does not depend on theta.
 
-In these coordinates (``g = K_v w``, ``b_i = beta / V_i``, ``u_i = Q_i - A v_p``) the pressure rows are ::
+The sigma form (``f_sigma``, ``jac_sigma``, ``domain_sigma``; ``g = K_v w``, ``b_i = beta / V_i``,
+``u_i = Q_i - A v_p``) has the pressure rows ::
 
     P_L'   = b_1 u_1 + b_2 u_2,        sigma' = b_1 u_1 - b_2 u_2,
     Q_i    = g x_v sqrt(dp_i),         x_v >= 0: dp_1 = (P_s - P_r - sigma - P_L) / 2, dp_2 = (P_s - P_r + sigma - P_L) / 2
                                        x_v <  0: dp_1 = (P_s - P_r + sigma + P_L) / 2, dp_2 = (P_s - P_r - sigma + P_L) / 2
 
-(the flows of :func:`hsim.model.valve.flows`, which the tests compare point by point with
-:func:`hsim.model.closed_loop.full_rhs` / ``full_jac`` through the change of coordinates). As in
+(the flows of :func:`hsim.model.valve.flows`); the public ``f_box``, ``jac_box``, ``domain_ok`` evaluate it on the
+box ``sigma in psi + rho(x_p) P_L``, write the psi row out and apply the chain rule (tests/test_full_tube.py
+compares them with :func:`hsim.model.closed_loop.full_rhs` through the change of coordinates). As in
 :mod:`certify.tube.reduced`, on a box that straddles ``x_v = 0`` both branches are evaluated and hulled
 (Clarke's generalized Jacobian), ``branch`` 1 / 2 gives the one-sided Jacobians, and ``theta = [P_s Pa,
 beta Pa, m kg, d N s/m, k_sp m/V, k N/m]``.
@@ -46,8 +48,9 @@ SIGMA = -1
 
 
 def to_tube(X, Ps, Pr):
-    """Full-model states (rows, the order of ``hsim.model.closed_loop.state_names("full")``) to the tube's
-    coordinates (floats: for the center, which is only a proposal)."""
+    """Full-model states (rows, the order of ``hsim.model.closed_loop.state_names("full")``) to the sigma
+    coordinates (the last column sigma; :func:`psi_of` then gives the tube's). Floats: for the center, which is
+    only a proposal."""
     X = np.atleast_2d(np.asarray(X, dtype=np.float64))
     Z = np.empty_like(X)
     Z[:, 0:2] = X[:, 0:2]
@@ -58,7 +61,7 @@ def to_tube(X, Ps, Pr):
 
 
 def to_full_box(lo, hi, ps_lo, ps_hi, Pr):
-    """An outward box of the full-model states for a box of tube coordinates and every P_s in [ps_lo, ps_hi]:
+    """An outward box of the full-model states for a box of sigma coordinates and every P_s in [ps_lo, ps_hi]:
     ``P_1 = (P_s + P_r + sigma + P_L) / 2``, ``P_2 = (P_s + P_r + sigma - P_L) / 2`` in interval arithmetic."""
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
@@ -329,78 +332,99 @@ def jac_sigma(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
     Jl[4, 0], Jh[4, 0] = -t_h, -t_l
 
 
-# ---- the tube's coordinates: psi = sigma + beta H(x_p) ------------------------------------------------------
-#: Degree of the polynomial H (the truncated series of ln(V_1 V_2 / (V_01 V_02))).
-H_DEGREE = 8
-
-
-@njit(cache=True)
-def h_coefficients(p):
-    """The float coefficients c_1..c_8 of ``H(x) = sum c_j x^j`` (c_0 = 0): the series of
-    ``ln(1 + a x) + ln(1 - b x)``, ``a = A / V_01``, ``b = A / V_02``, truncated. The same float operations every
-    time, so H is one fixed polynomial (its coefficients are exact floats); how well it matches the logarithm
-    only decides how much of sigma's v-coupling the coordinate removes, never soundness."""
-    a = p[IA] / p[IV01]
-    b = p[IA] / p[IV02]
-    c = np.empty(H_DEGREE)
-    pa = 1.0
-    pb = 1.0
-    for j in range(1, H_DEGREE + 1):
-        pa *= a
-        pb *= b
-        c[j - 1] = ((pa if j % 2 == 1 else -pa) - pb) / j
-    return c
+# ---- the tube's coordinates: psi = sigma - rho(x_p) P_L ----------------------------------------------------
+# rho = (1/V_1 - 1/V_2) / (1/V_1 + 1/V_2) = (V_2 - V_1) / (V_1 + V_2) = (V_02 - V_01 - 2 A x_p) / V_T, V_T = V_01 + V_02:
+# sigma' - rho P_L' = (1 - rho) b_1 u_1 - (1 + rho) b_2 u_2 = (2 beta / V_T) (Q_1 - Q_2) (the A v_p terms cancel), so
+#   psi' = (2 beta / V_T) (Q_1 - Q_2) + (2 A / V_T) P_L v_p,   Q_1 - Q_2 = -g |x_v| sigma / (sqrt(dp_1) + sqrt(dp_2))
 
 
 @njit(cache=True, inline="always")
-def _h(xl, xh, c):
-    """H, H', H'' over [xl, xh] (intervals, Horner)."""
-    m = c.shape[0]
-    hl = hh = 0.0
-    dl = dh = 0.0
-    ql = qh = 0.0
-    for j in range(m, 0, -1):          # H = x (c_1 + x (c_2 + ...))
-        hl, hh = imul(hl, hh, xl, xh)
-        hl, hh = iadd(hl, hh, c[j - 1], c[j - 1])
-        if j >= 2:
-            dl, dh = imul(dl, dh, xl, xh)
-            al, ah = imul(float(j), float(j), c[j - 1], c[j - 1])       # j c_j, rounded outward
-            dl, dh = iadd(dl, dh, al, ah)
-        if j >= 3:
-            ql, qh = imul(ql, qh, xl, xh)
-            al, ah = imul(float(j * (j - 1)), float(j * (j - 1)), c[j - 1], c[j - 1])
-            ql, qh = iadd(ql, qh, al, ah)
-    hl, hh = imul(hl, hh, xl, xh)
-    dl, dh = imul(dl, dh, xl, xh)
-    dl, dh = iadd(dl, dh, c[0], c[0])
-    if m >= 2:
-        ql, qh = imul(ql, qh, xl, xh)
-        ql, qh = iadd(ql, qh, 2.0 * c[1], 2.0 * c[1])     # 2 c_2 is exact
-    return hl, hh, dl, dh, ql, qh
+def _rho(xpl, xph, p):
+    """rho(x_p) = (V_02 - V_01 - 2 A x_p) / V_T (interval) and rho' = -2 A / V_T (interval)."""
+    A = p[IA]
+    vtl, vth = iadd(p[IV01], p[IV01], p[IV02], p[IV02])
+    al, ah = imul(2.0 * A, 2.0 * A, xpl, xph)       # 2 A is exact
+    nl, nh = isub(p[IV02], p[IV02], p[IV01], p[IV01])
+    nl, nh = isub(nl, nh, al, ah)
+    rl, rh = idiv(nl, nh, vtl, vth)
+    dl, dh = idiv(-2.0 * A, -2.0 * A, vtl, vth)
+    return rl, rh, dl, dh, vtl, vth
 
 
 @njit(cache=True, inline="always")
-def _sigma_box(xl, xh, tl, th, p, sl, sh):
-    """The sigma-coordinate box of a psi-coordinate box: sigma in psi - beta H(x_p); returns H, H', H''."""
+def _sigma_box(xl, xh, p, sl, sh):
+    """The sigma-coordinate box of a psi-coordinate box (sigma in psi + rho(x_p) P_L); returns rho, rho', V_T."""
     n = xl.shape[0]
     for i in range(n):
         sl[i] = xl[i]
         sh[i] = xh[i]
-    hl, hh, dl, dh, ql, qh = _h(xl[0], xh[0], h_coefficients(p))
-    bl, bh = imul(tl[1], th[1], hl, hh)
-    sl[n - 1], sh[n - 1] = isub(xl[n - 1], xh[n - 1], bl, bh)
-    return hl, hh, dl, dh, ql, qh
+    rl, rh, dl, dh, vtl, vth = _rho(xl[0], xh[0], p)
+    al, ah = imul(rl, rh, xl[2], xh[2])
+    sl[n - 1], sh[n - 1] = iadd(xl[n - 1], xh[n - 1], al, ah)
+    return rl, rh, dl, dh, vtl, vth
 
 
-def psi_of(X, beta, p):
-    """sigma-coordinate rows (the last column sigma) to psi = sigma + beta H(x_p) (floats: the center)."""
+@njit(cache=True, inline="always")
+def _psi_row(sl, sh, Psl, Psh, p, mode):
+    """Over the branches present (mode 0) or one closed side (1, 2), on a sigma-coordinate box: hulls of
+    D = Q_1 - Q_2 and its partials in (x_v, P_L, sigma, P_s) at fixed sigma (module comment above)."""
+    n = sl.shape[0]
+    gl, gh = imul(p[IKV], p[IKV], p[IW], p[IW])
+    first = True
+    out = np.zeros((5, 2))
+    for br in range(2):
+        if br == 0:
+            if not (mode == 1 or (mode == 0 and sh[3] >= 0.0)):
+                continue
+            lo = max(sl[3], 0.0)
+            hi = max(sh[3], 0.0)
+            al_, ah_ = lo, hi
+            sg = 1.0
+        else:
+            if not (mode == 2 or (mode == 0 and sl[3] < 0.0)):
+                continue
+            lo = min(sl[3], 0.0)
+            hi = min(sh[3], 0.0)
+            al_, ah_ = -hi, -lo
+            sg = -1.0
+        d1l, d1h, d2l, d2h = _drops(sl[2], sh[2], sl[n - 1], sh[n - 1], Psl, Psh, p, br)
+        s1l, s1h = isqrt(d1l, d1h)
+        s2l, s2h = isqrt(d2l, d2h)
+        ssl, ssh = iadd(s1l, s1h, s2l, s2h)
+        # s_1 - s_2 = (dp_1 - dp_2) / (s_1 + s_2) = -sgn sigma / (s_1 + s_2)
+        ql, qh = idiv(sl[n - 1], sh[n - 1], ssl, ssh)
+        if sg > 0.0:
+            ql, qh = -qh, -ql
+        dxl, dxh = imul(gl, gh, ql, qh)                      # dD/dx_v = g (s_1 - s_2)
+        Dl, Dh = imul(dxl, dxh, lo, hi)                      # D = g x_v (s_1 - s_2)
+        i1l, i1h = idiv(1.0, 1.0, s1l, s1h)
+        i2l, i2h = idiv(1.0, 1.0, s2l, s2h)
+        dfl, dfh = isub(i1l, i1h, i2l, i2h)                  # 1/s_1 - 1/s_2
+        sml, smh = iadd(i1l, i1h, i2l, i2h)                  # 1/s_1 + 1/s_2
+        cl, ch = imul(gl, gh, 0.25, 0.25)                    # g / 4 (exact scaling)
+        ml, mh = imul(cl, ch, al_, ah_)                      # g |x_v| / 4
+        xvl, xvh = imul(cl, ch, lo, hi)                      # g x_v / 4
+        pl_l, pl_h = imul(ml, mh, dfl, dfh)                  # dD/dP_L = -g|x_v|/4 (1/s_1 - 1/s_2)
+        pl_l, pl_h = -pl_h, -pl_l
+        sgl, sgh = imul(ml, mh, sml, smh)                    # dD/dsigma = -g|x_v|/4 (1/s_1 + 1/s_2)
+        sgl, sgh = -sgh, -sgl
+        psl, psh = imul(xvl, xvh, dfl, dfh)                  # dD/dP_s = g x_v/4 (1/s_1 - 1/s_2)
+        vals = ((Dl, Dh), (dxl, dxh), (pl_l, pl_h), (sgl, sgh), (psl, psh))
+        for j in range(5):
+            vl, vh = vals[j]
+            if first:
+                out[j, 0], out[j, 1] = vl, vh
+            else:
+                out[j, 0], out[j, 1] = hull(out[j, 0], out[j, 1], vl, vh)
+        first = False
+    return out
+
+
+def psi_of(X, p):
+    """sigma-coordinate rows (the last column sigma) to psi = sigma - rho(x_p) P_L (floats: the center)."""
     X = np.array(X, dtype=np.float64)
-    c = h_coefficients(p)
-    x = X[:, 0]
-    H = np.zeros_like(x)
-    for cj in c[::-1]:
-        H = (H + cj) * x
-    X[:, -1] = X[:, -1] + beta * H
+    vt = p[IV01] + p[IV02]
+    X[:, -1] = X[:, -1] - (p[IV02] - p[IV01] - 2.0 * p[IA] * X[:, 0]) / vt * X[:, 2]
     return X
 
 
@@ -410,55 +434,74 @@ def domain_ok(xl, xh, tl, th, p):
     n = xl.shape[0]
     sl = np.empty(n)
     sh = np.empty(n)
-    _sigma_box(xl, xh, tl, th, p, sl, sh)
+    _sigma_box(xl, xh, p, sl, sh)
     return domain_sigma(sl, sh, tl, th, p)
 
 
 @njit(cache=True)
 def f_box(xl, xh, tl, th, p, ol, oh):
-    """Interval enclosure of the full closed-loop rhs in the tube's coordinates: psi' = sigma' + beta H'(x_p) v_p."""
+    """Interval enclosure of the full closed-loop rhs in the tube's coordinates (module comment above)."""
     n = xl.shape[0]
     sl = np.empty(n)
     sh = np.empty(n)
-    _, _, dl, dh, _, _ = _sigma_box(xl, xh, tl, th, p, sl, sh)
+    _, _, _, _, vtl, vth = _sigma_box(xl, xh, p, sl, sh)
     f_sigma(sl, sh, tl, th, p, ol, oh)
-    al, ah = imul(tl[1], th[1], dl, dh)
-    al, ah = imul(al, ah, xl[1], xh[1])
-    ol[n - 1], oh[n - 1] = iadd(ol[n - 1], oh[n - 1], al, ah)
+    D = _psi_row(sl, sh, tl[0], th[0], p, 0)
+    A = p[IA]
+    kl, kh = imul(2.0, 2.0, tl[1], th[1])
+    kl, kh = idiv(kl, kh, vtl, vth)                           # 2 beta / V_T
+    al, ah = imul(kl, kh, D[0, 0], D[0, 1])
+    cl, ch = idiv(2.0 * A, 2.0 * A, vtl, vth)                 # 2 A / V_T
+    bl, bh = imul(xl[2], xh[2], xl[1], xh[1])
+    bl, bh = imul(cl, ch, bl, bh)
+    ol[n - 1], oh[n - 1] = iadd(al, ah, bl, bh)
 
 
 @njit(cache=True)
 def jac_box(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
-    """Interval Jacobians in the tube's coordinates (chain rule through sigma = psi - beta H(x_p), module docstring)."""
+    """Interval Jacobians in the tube's coordinates: the sigma form's rows, the psi row written out, then the chain
+    rule through sigma = psi + rho(x_p) P_L (the x_p column gains J_sigma rho' P_L, the P_L column J_sigma rho)."""
     n = xl.shape[0]
     s = n - 1
     sl = np.empty(n)
     sh = np.empty(n)
-    hl, hh, dl, dh, ql, qh = _sigma_box(xl, xh, tl, th, p, sl, sh)
+    rl, rh, rdl, rdh, vtl, vth = _sigma_box(xl, xh, p, sl, sh)
     jac_sigma(sl, sh, tl, th, p, branch, Jl, Jh, Tl, Th)
-    bdl, bdh = imul(tl[1], th[1], dl, dh)                 # beta H'
+    D = _psi_row(sl, sh, tl[0], th[0], p, branch)
+    A = p[IA]
+    kl, kh = imul(2.0, 2.0, tl[1], th[1])
+    kl, kh = idiv(kl, kh, vtl, vth)                           # 2 beta / V_T
+    cl, ch = idiv(2.0 * A, 2.0 * A, vtl, vth)                 # 2 A / V_T
+    for j in range(n):
+        Jl[s, j] = 0.0
+        Jh[s, j] = 0.0
+    for j in range(Tl.shape[1]):
+        Tl[s, j] = 0.0
+        Th[s, j] = 0.0
+    Jl[s, 3], Jh[s, 3] = imul(kl, kh, D[1, 0], D[1, 1])      # x_v
+    al, ah = imul(kl, kh, D[2, 0], D[2, 1])                   # P_L: (2 beta/V_T) dD/dP_L + (2A/V_T) v_p
+    bl, bh = imul(cl, ch, xl[1], xh[1])
+    Jl[s, 2], Jh[s, 2] = iadd(al, ah, bl, bh)
+    Jl[s, 1], Jh[s, 1] = imul(cl, ch, xl[2], xh[2])          # v_p: (2A/V_T) P_L
+    Jl[s, s], Jh[s, s] = imul(kl, kh, D[3, 0], D[3, 1])      # sigma
+    Tl[s, 0], Th[s, 0] = imul(kl, kh, D[4, 0], D[4, 1])      # P_s
+    ql, qh = idiv(2.0, 2.0, vtl, vth)
+    Tl[s, 1], Th[s, 1] = imul(ql, qh, D[0, 0], D[0, 1])      # beta: (2 / V_T) D
+    # chain rule: d/dx_p += J_sigma rho' P_L, d/dP_L += J_sigma rho
+    pdl, pdh = imul(rdl, rdh, xl[2], xh[2])
     for i in range(n):
-        js_l, js_h = Jl[i, s], Jh[i, s]                   # d f_i / d sigma
-        # x_p column: + d f_i/d sigma (-beta H');  beta column: + d f_i/d sigma (-H)
-        al, ah = imul(js_l, js_h, bdl, bdh)
-        Jl[i, 0], Jh[i, 0] = isub(Jl[i, 0], Jh[i, 0], al, ah)
-        al, ah = imul(js_l, js_h, hl, hh)
-        Tl[i, 1], Th[i, 1] = isub(Tl[i, 1], Th[i, 1], al, ah)
-    # psi row: + beta H' v_p  ->  d/dv_p += beta H';  d/dx_p += beta H'' v_p;  d/dbeta += H' v_p
-    Jl[s, 1], Jh[s, 1] = iadd(Jl[s, 1], Jh[s, 1], bdl, bdh)
-    al, ah = imul(tl[1], th[1], ql, qh)
-    al, ah = imul(al, ah, xl[1], xh[1])
-    Jl[s, 0], Jh[s, 0] = iadd(Jl[s, 0], Jh[s, 0], al, ah)
-    al, ah = imul(dl, dh, xl[1], xh[1])
-    Tl[s, 1], Th[s, 1] = iadd(Tl[s, 1], Th[s, 1], al, ah)
+        js_l, js_h = Jl[i, s], Jh[i, s]
+        al, ah = imul(js_l, js_h, pdl, pdh)
+        Jl[i, 0], Jh[i, 0] = iadd(Jl[i, 0], Jh[i, 0], al, ah)
+        al, ah = imul(js_l, js_h, rl, rh)
+        Jl[i, 2], Jh[i, 2] = iadd(Jl[i, 2], Jh[i, 2], al, ah)
 
 
-def sigma_interval(lo, hi, beta_lo, beta_hi, p):
-    """An outward interval of sigma = psi - beta H(x_p) over a box of the tube's coordinates and every beta in
-    [beta_lo, beta_hi] [Pa] (the terminal set bounds sigma, not psi)."""
+def sigma_interval(lo, hi, p):
+    """An outward interval of sigma = psi + rho(x_p) P_L over a box of the tube's coordinates [Pa] (the
+    terminal set bounds sigma, not psi)."""
     n = len(lo)
     sl = np.empty(n)
     sh = np.empty(n)
-    _sigma_box(np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64),
-               np.array([0.0, float(beta_lo), 0, 0, 0, 0]), np.array([0.0, float(beta_hi), 0, 0, 0, 0]), p, sl, sh)
+    _sigma_box(np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64), p, sl, sh)
     return float(sl[-1]), float(sh[-1])

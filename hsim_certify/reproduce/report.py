@@ -324,19 +324,19 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
             if ftb:
                 lines += [f"### The full model's steps proven by tubes ({ftb['box']})", "",
                           "A rigorous tube of the full model from rest, for every constant parameter of the box, in the "
-                          "coordinates (x_p, v_p, P_L, x_v, v_v, x_c, psi = sigma + beta H(x_p)): the first eight states "
-                          "contract in a metric, psi is a second block that only has to stay bounded (a two-block "
-                          "comparison system, docs/steps.md Sec. 7); the step is certified at the first check time T at "
-                          "which the tube's box lies in S_f (decided exactly). On the +-0.5 % box the 40 mm tube "
-                          "fails (docs/steps.md Sec. 7).", "",
+                          "coordinates (x_p, v_p, P_L, x_v, v_v, x_c, psi = sigma - rho(x_p) P_L): the first eight "
+                          "states contract in a metric, psi is a second block that only has to stay bounded (a "
+                          "two-block comparison system, docs/steps.md Sec. 7); the step is certified at the first check "
+                          "time T at which the tube's box lies in S_f (decided exactly). A step whose tube fails on the "
+                          "one-box defect bound is tried again on the finer defect grid (`defect split`).", "",
                           md_table([[f"{1e3 * x['x_pd']:g}", "yes" if x["certified"] else f"**no** ({x['reason']})",
                                      f"{x['T']:.3g}" if x["certified"] else "-",
                                      f"{x['c']:.3g}" if x.get("c") is not None else "-",
                                      f"{x['sigma_T'] / 1e6:.3g}" if x.get("sigma_T") is not None else "-",
                                      "-" if x.get("r_end") is None else f"{x['r_end'][0]:.3g} / {x['r_end'][1]:.3g}",
-                                     f"{x['seconds']:.0f}"] for x in ftb["rows"]],
+                                     str(x.get("defect_split", 1)), f"{x['seconds']:.0f}"] for x in ftb["rows"]],
                                    ["step [mm]", "certified", "T [s]", "c_f", "sigma_T [MPa]",
-                                    "radii at T (8 states / psi)", "time [s]"]), ""]
+                                    "radii at T (8 states / psi)", "defect split", "time [s]"]), ""]
     lines += ["## Figures", ""]
     for f in summary["figures"]:
         if f.endswith(".png"):

@@ -159,25 +159,35 @@ def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None) 
 
 
 #: Relative half-width of the box on which the main job proves the full model's steps by tubes (docs/steps.md Sec. 7).
-FULL_TUBE_REL = 0.0025
+FULL_TUBE_REL = 0.005
+#: Defect grids tried in turn per step (StepOptions.defect_split): the finer one only where the first fails.
+FULL_TUBE_SPLITS = (1, 2)
 
 
-def full_tube_certificates(steps, rel: float = FULL_TUBE_REL) -> dict:
+def full_tube_certificates(steps, rel: float = FULL_TUBE_REL, splits=FULL_TUBE_SPLITS) -> dict:
     """The full model's Fig. 2 steps by a rigorous two-block tube into its terminal set, on the box of every side
-    ``x (1 +- rel)`` (:func:`certify.steps.full.certify_full_box`, default options; docs/steps.md Sec. 7)."""
+    ``x (1 +- rel)`` (:func:`certify.steps.full.certify_full_box`; the defect grids ``splits`` in turn, the first
+    that certifies is kept; docs/steps.md Sec. 7)."""
     from certify.roa.design import relative_box
     from certify.steps.full import certify_full_box
+    from certify.steps.solve import StepOptions
     from hsim.model.controller import qft
     from hsim.model.params import nominal
 
     box = relative_box(rel)
     rows = []
     for s in steps:
-        rec = certify_full_box(box, s, base=nominal(), controller=qft())
+        tries = []
+        for split in splits:
+            rec = certify_full_box(box, s, base=nominal(), controller=qft(), opts=StepOptions(defect_split=split))
+            tries.append({"defect_split": split, "certified": rec["status"] == "certified", "reason": rec["reason"],
+                          "seconds": rec["seconds"]})
+            if rec["status"] == "certified":
+                break
         rows.append({"x_pd": float(s), "certified": rec["status"] == "certified", "reason": rec["reason"],
-                     "T": rec["T"], "c": rec.get("c"), "sigma_T": rec.get("sigma_T"),
+                     "T": rec["T"], "c": rec.get("c"), "sigma_T": rec.get("sigma_T"), "defect_split": split,
                      "r_end": [float(v) for v in rec["r"][-1]] if rec.get("r") is not None and len(rec["r"]) else None,
-                     "seconds": rec["seconds"]})
+                     "seconds": sum(t["seconds"] for t in tries), "tries": tries})
     return {"box": f"+-{100 * rel:g} % box around nominal", "rel": rel, "rows": rows}
 
 
