@@ -408,6 +408,8 @@ def test_simulate_has_the_same_upper_tolerance_bound(rtol, capsys):
     (["--time-budget", "-1"], "`--time-budget` must be a positive finite time [s], or none (no budget), got '-1'"),
     (["--cover-budget", "nan"], "use --time-budget"),                # the old name: a note, then the same rule
     (["--roa-cover", "table5=0.01"], "--roa-cover takes RANGES=STEP"),
+    (["--full-tube-rel", "0"], "--full-tube-rel must be a relative half-width with 0 < R < 1 [-], got 0.0"),
+    (["--full-tube-rel", "nan"], "--full-tube-rel must be a relative half-width with 0 < R < 1 [-], got nan"),
 ])
 def test_reproduce_validates_its_arguments_first(bad, field, tmp_path, capsys):
     out = tmp_path / "paper"

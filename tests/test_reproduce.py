@@ -9,7 +9,7 @@ from hsim_certify.reproduce import report, stages
 def test_reproduce_end_to_end(tmp_path, capsys):
     out = tmp_path / "paper"
     rc = main(["reproduce", "--out-dir", str(out), "--n", "30", "--seed", "1", "--no-progress", "--json",
-               "--roa-cover", "table3=0.005", "--tube-boxes", "nominal_0p5pct"])
+               "--roa-cover", "table3=0.005", "--tube-boxes", "nominal_0p5pct", "--full-tube-rel", "0.0025"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["mc_table3"]["n_trajectories"] == (64 + 30) * 3
@@ -38,9 +38,10 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     assert [f["x_pd"] for f in ft] == [0.02, 0.03, 0.04] and all(f["ok"] for f in ft)
     assert all(f["never_entered"] == 0 and f["contradictions"] == 0 and 0.0 < f["t_in"][0] <= f["t_in"][1] < 1.0
                and f["max_abs_sigma"] < f["sigma_T"] for f in ft)
-    # the full model's steps are proven by two-block tubes into that set on the +-0.5 % box (docs/steps.md Sec. 7)
+    # the full model's steps are proven by two-block tubes into that set (the main job's +-0.5 % box is checked by
+    # `make run`; here the +-0.25 % box, which needs no defect grid: docs/steps.md Sec. 7)
     ftb = tubes["full_tubes"]
-    assert ftb["rel"] == 0.005 and [x["x_pd"] for x in ftb["rows"]] == [0.02, 0.03, 0.04]
+    assert ftb["rel"] == 0.0025 and all(x["defect_split"] == 1 for x in ftb["rows"]) and [x["x_pd"] for x in ftb["rows"]] == [0.02, 0.03, 0.04]
     assert all(x["certified"] and 0.0 < x["T"] <= 1.0 and x["reason"] == "" for x in ftb["rows"])
     # every stage is recorded, and every one completed
     assert len(summary["stages"]) == 5 + len(summary["roa"])
@@ -59,7 +60,7 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     for heading in ("## How to read this report", "## Verdict", "## Audit of the paper", "## Certificates",
                     "## Coverage of Table 3", "## Monte Carlo over Table 3", "## Region of attraction",
                     "## The Fig. 2 steps proven by reachable tubes", "### The full model's terminal set",
-                    "### The full model's steps proven by tubes (+-0.5 % box around nominal)",
+                    "### The full model's steps proven by tubes (+-0.25 % box around nominal)",
                     "## Figures"):
         assert heading in report_md
     for f in ("fig2.png", "fig2.pdf", "lyapunov.png", "metrics.png", "samples.png", "roa_nominal.png"):

@@ -27,7 +27,8 @@ ROA_COVER_STEPS = {"table4": 0.0105, "table3": 0.006}
 
 
 def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_BOXES, time_budget=None,
-              fresh=False, progress=True, log=print, roa_cover=None, tube_boxes=None) -> dict:
+              fresh=False, progress=True, log=print, roa_cover=None, tube_boxes=None,
+              full_tube_rel=None) -> dict:
     """Run the main job; returns a summary dict (also written as ``<out>/summary.json``).
 
     ``n`` random Monte Carlo samples of Table 3 (``seed``, also the seed of the trajectories of
@@ -37,6 +38,7 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     stopped by its time budget; rerun to resume". ``roa_cover``: mapping range-set name -> design
     step [m] of the ROA-targeted coverages (default :data:`ROA_COVER_STEPS`; ``{}`` runs none).
     ``tube_boxes``: keys of :data:`STEP_BOXES` for the reachable-tube stage (default all; ``[]`` none).
+    ``full_tube_rel``: relative half-width of the box of the full model's tubes (default :data:`FULL_TUBE_REL`).
     """
     from hsim.model.params import range_box_volume_fraction
 
@@ -82,7 +84,7 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
 
     t0 = time.perf_counter()
     steps_rows = step_certificates(out, steps=cfg.steps, workers=workers, progress=progress, seed=seed,
-                                   boxes=tube_boxes)
+                                   boxes=tube_boxes, full_rel=FULL_TUBE_REL if full_tube_rel is None else full_tube_rel)
     timings["steps"] = time.perf_counter() - t0
     for r in steps_rows:
         log(f"[reproduce] steps by reachable tubes, {r['box']}: {r['status']} "
@@ -132,9 +134,10 @@ STEP_BOXES = (("+-0.5 % box around nominal", "nominal_0p5pct"), ("Table 4 (root 
 STEP_MAX_BOXES = {"nominal_0p5pct": 8, "table4": 1}
 
 
-def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None) -> list[dict]:
+def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None, full_rel=None) -> list[dict]:
     """The Fig. 2 steps proven by reachable tubes into a terminal set (``certify steps``, docs/steps.md);
-    ``boxes``: keys of :data:`STEP_BOXES` (default all)."""
+    ``boxes``: keys of :data:`STEP_BOXES` (default all); ``full_rel``: the full model's tube box (default
+    :data:`FULL_TUBE_REL`)."""
     from certify.roa.design import relative_box
     from certify.steps import run_steps
     from hsim.model.params import ranges
@@ -154,7 +157,7 @@ def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None) 
                      "seconds": [float(cert.rec_head[i, 7]) for i in range(len(cert.rec_head))]})
         if key == "nominal_0p5pct":      # the full model: its terminal set (proven) and its steps (simulated)
             rows[-1]["full_terminal"] = [full_terminal_evidence(box, s, seed=seed) for s in steps]
-            rows[-1]["full_tubes"] = full_tube_certificates(steps)
+            rows[-1]["full_tubes"] = full_tube_certificates(steps, FULL_TUBE_REL if full_rel is None else full_rel)
     return rows
 
 
