@@ -97,7 +97,7 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
         k0 = k1
         nlo, nhi = node_box2(X[k1], S[k1], thc, box, r[0], r[1], sd, d, nb)
         s_lo, s_hi = _full.sigma_interval(nlo, nhi, p)
-        ok, ratio = term.contains_split(nlo[:nb], nhi[:nb], s_lo, s_hi)
+        ok, ratio = term.contains_split(nlo[:nb], nhi[:nb], s_lo, s_hi, quick=k1 < K)    # a clear miss: one vertex
         if ok:
             Tk = k1
             break

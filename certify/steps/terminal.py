@@ -180,10 +180,11 @@ class FullTerminal:
         ehi = [float(hi[0]), float(hi[1]), pl_hi] + [float(v) for v in hi[4:]]
         return self._decide(elo, ehi, s_lo, s_hi)
 
-    def contains_split(self, lo, hi, sigma_lo, sigma_hi) -> tuple[bool, float]:
+    def contains_split(self, lo, hi, sigma_lo, sigma_hi, *, quick: bool = False) -> tuple[bool, float]:
         """:meth:`contains` for a box given as the reduced model's states ``[lo, hi]`` (x_p, v_p, P_L, x_v, v_v,
         x_c; SI) and an interval ``[sigma_lo, sigma_hi]`` [Pa] of sigma = P_1 + P_2 - P_s - P_r (the tube's
-        coordinates, :mod:`certify.tube.full`): no correlation between P_L and sigma is lost. Exact."""
+        coordinates, :mod:`certify.tube.full`): no correlation between P_L and sigma is lost. Exact; ``quick``
+        decides a clear miss from one vertex first (:func:`inclusion`: the same decision, a lower ratio)."""
         lo = [float(v) for v in np.asarray(lo, dtype=np.float64).ravel()]
         hi = [float(v) for v in np.asarray(hi, dtype=np.float64).ravel()]
         n = None if self.P is None else np.asarray(self.P).shape[0]
@@ -194,11 +195,11 @@ class FullTerminal:
                              f"[{sigma_lo!r}, {sigma_hi!r}]")
         if not self.ok:
             return False, math.inf
-        return self._decide(lo, hi, Fraction(float(sigma_lo)), Fraction(float(sigma_hi)))
+        return self._decide(lo, hi, Fraction(float(sigma_lo)), Fraction(float(sigma_hi)), quick=quick)
 
-    def _decide(self, elo, ehi, s_lo, s_hi) -> tuple[bool, float]:
+    def _decide(self, elo, ehi, s_lo, s_hi, quick: bool = False) -> tuple[bool, float]:
         s_ratio = float(max(-s_lo, s_hi) / self.sigma_T)
-        ok_e, v_ratio = inclusion(self.P, self.c, elo, ehi, self.x_pd, self.box, self.A)
+        ok_e, v_ratio = inclusion(self.P, self.c, elo, ehi, self.x_pd, self.box, self.A, quick=quick)
         return bool(ok_e and -self.sigma_T <= s_lo and s_hi <= self.sigma_T), max(v_ratio, s_ratio)
 
 

@@ -208,6 +208,8 @@ def center(model: str, params, controller, x_pd: float, t_nodes: np.ndarray, box
             xs.append(X2)
         S[:, :, j] = (xs[0] - xs[1]) / (2.0 * h)
     S[0] = 0.0   # the rest state does not depend on theta (reduced model; full model: P_L = psi = 0)
+    if model == "full":
+        X[0] = 0.0   # exactly: the kernel starts from radius 0 (the float map of P_1 + P_2 - P_s - P_r may round)
 
     p = cl.pack(pc, controller, x_pd)
     F = np.empty_like(X)
