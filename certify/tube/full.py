@@ -34,8 +34,8 @@ import numpy as np
 from numba import njit
 
 from certify.tube.interval import hull, iadd, idiv, imul, isqrt, isub, down, up
-from certify.tube.reduced import JX_MULTIAFFINE, THETA, _u
-from hsim.model.closed_loop import IA, IALPHA, ICTRL, IKV, IL, INC, IPLAM, IPR, IV01, IV02, IW, IWV, IXI
+from certify.tube.reduced import JX_MULTIAFFINE, THETA, shared_f, shared_jac
+from hsim.model.closed_loop import IA, IALPHA, IKV, IL, IPLAM, IPR, IV01, IV02, IW
 
 __all__ = ["THETA", "f_box", "jac_box", "domain_ok", "KINK", "JX_MULTIAFFINE", "to_tube", "to_full_box", "SIGMA"]
 
@@ -186,18 +186,10 @@ def domain_sigma(xl, xh, tl, th, p):
 def f_sigma(xl, xh, tl, th, p, ol, oh):
     """(sigma coordinates) Interval enclosure of the full closed-loop rhs over the box (x, theta)."""
     n = xl.shape[0]
-    Psl, Psh, bl, bh, ml, mh, dl, dh, kspl, ksph, kl, kh = tl[0], th[0], tl[1], th[1], tl[2], th[2], tl[3], th[3], \
-        tl[4], th[4], tl[5], th[5]
+    shared_f(xl, xh, tl, th, p, ol, oh)      # x_p, v_p, the valve and the controller: the reduced model's rows
     A = p[IA]
-    ol[0], oh[0] = xl[1], xh[1]
-    sl, sh = imul(A, A, xl[2], xh[2])
-    t_l, t_h = imul(kl, kh, xl[0], xh[0])
-    sl, sh = isub(sl, sh, t_l, t_h)
-    t_l, t_h = imul(dl, dh, xl[1], xh[1])
-    sl, sh = isub(sl, sh, t_l, t_h)
-    ol[1], oh[1] = idiv(sl, sh, ml, mh)
     fl = np.empty((2, 5, 2))
-    _flows(xl, xh, Psl, Psh, p, 0, fl)
+    _flows(xl, xh, tl[0], th[0], p, 0, fl)
     i1l, i1h, i2l, i2h = _volumes(xl[0], xh[0], p)
     avl, avh = imul(A, A, xl[1], xh[1])
     u1l, u1h = isub(fl[0, 0, 0], fl[0, 0, 1], avl, avh)
@@ -205,29 +197,9 @@ def f_sigma(xl, xh, tl, th, p, ol, oh):
     c1l, c1h = imul(i1l, i1h, u1l, u1h)
     c2l, c2h = imul(i2l, i2h, u2l, u2h)
     s_l, s_h = iadd(c1l, c1h, c2l, c2h)
-    ol[2], oh[2] = imul(bl, bh, s_l, s_h)
+    ol[2], oh[2] = imul(tl[1], th[1], s_l, s_h)
     s_l, s_h = isub(c1l, c1h, c2l, c2h)
-    ol[n - 1], oh[n - 1] = imul(bl, bh, s_l, s_h)
-    ol[3], oh[3] = xl[4], xh[4]
-    wv = p[IWV]
-    w2l, w2h = imul(wv, wv, wv, wv)
-    ul, uh, el, eh = _u(xl, xh, p, N_PLANT)
-    al, ah = imul(w2l, w2h, xl[3], xh[3])
-    gl, gh = imul(2.0 * p[IXI], 2.0 * p[IXI], wv, wv)
-    t_l, t_h = imul(gl, gh, xl[4], xh[4])
-    al, ah = iadd(al, ah, t_l, t_h)
-    t_l, t_h = imul(kspl, ksph, w2l, w2h)
-    t_l, t_h = imul(t_l, t_h, ul, uh)
-    ol[4], oh[4] = isub(t_l, t_h, al, ah)
-    nc = int(p[INC])
-    a = ICTRL
-    b = a + nc * nc
-    for i in range(nc):
-        sl, sh = imul(p[b + i], p[b + i], el, eh)
-        for j in range(nc):
-            t_l, t_h = imul(p[a + i * nc + j], p[a + i * nc + j], xl[N_PLANT + j], xh[N_PLANT + j])
-            sl, sh = iadd(sl, sh, t_l, t_h)
-        ol[N_PLANT + i], oh[N_PLANT + i] = sl, sh
+    ol[n - 1], oh[n - 1] = imul(tl[1], th[1], s_l, s_h)
 
 
 @njit(cache=True)
@@ -237,32 +209,12 @@ def jac_sigma(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
     ``branch``: 0 every branch of sgn(x_v) on the box (hulled); 1 / 2 only the x_v >= 0 / x_v <= 0 side."""
     n = xl.shape[0]
     s = n - 1
-    Psl, Psh, bl, bh, ml, mh, dl, dh, kspl, ksph, kl, kh = tl[0], th[0], tl[1], th[1], tl[2], th[2], tl[3], th[3], \
-        tl[4], th[4], tl[5], th[5]
-    Jl[:, :] = 0.0
-    Jh[:, :] = 0.0
-    Tl[:, :] = 0.0
-    Th[:, :] = 0.0
+    bl, bh = tl[1], th[1]
+    shared_jac(xl, xh, tl, th, p, Jl, Jh, Tl, Th)     # the reduced model's rows (x_p, v_p, valve, controller)
     A = p[IA]
-    Jl[0, 1] = Jh[0, 1] = 1.0
-    Jl[1, 0], Jh[1, 0] = idiv(-kh, -kl, ml, mh)
-    Jl[1, 1], Jh[1, 1] = idiv(-dh, -dl, ml, mh)
-    Jl[1, 2], Jh[1, 2] = idiv(A, A, ml, mh)
-    sl, sh = imul(A, A, xl[2], xh[2])
-    t_l, t_h = imul(kl, kh, xl[0], xh[0])
-    sl, sh = isub(sl, sh, t_l, t_h)
-    t_l, t_h = imul(dl, dh, xl[1], xh[1])
-    sl, sh = isub(sl, sh, t_l, t_h)
-    m2l, m2h = imul(ml, mh, ml, mh)
-    ql, qh = idiv(sl, sh, m2l, m2h)
-    Tl[1, 2], Th[1, 2] = -qh, -ql
-    ql, qh = idiv(xl[1], xh[1], ml, mh)
-    Tl[1, 3], Th[1, 3] = -qh, -ql
-    ql, qh = idiv(xl[0], xh[0], ml, mh)
-    Tl[1, 5], Th[1, 5] = -qh, -ql
     # pressure rows: f_PL = beta (u1 / V1 + u2 / V2), f_sigma = beta (u1 / V1 - u2 / V2)
     fl = np.empty((2, 5, 2))
-    _flows(xl, xh, Psl, Psh, p, branch, fl)
+    _flows(xl, xh, tl[0], th[0], p, branch, fl)
     i1l, i1h, i2l, i2h = _volumes(xl[0], xh[0], p)
     avl, avh = imul(A, A, xl[1], xh[1])
     u1l, u1h = isub(fl[0, 0, 0], fl[0, 0, 1], avl, avh)
@@ -310,26 +262,6 @@ def jac_sigma(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
         else:
             Tl[row, 0], Th[row, 0] = isub(a1l, a1h, a2l, a2h)
             Tl[row, 1], Th[row, 1] = isub(c1l, c1h, c2l, c2h)
-    Jl[3, 4] = Jh[3, 4] = 1.0
-    wv = p[IWV]
-    w2l, w2h = imul(wv, wv, wv, wv)
-    Jl[4, 3], Jh[4, 3] = -w2h, -w2l
-    gl, gh = imul(2.0 * p[IXI], 2.0 * p[IXI], wv, wv)
-    Jl[4, 4], Jh[4, 4] = -gh, -gl
-    ul, uh, _, _ = _u(xl, xh, p, N_PLANT)
-    Tl[4, 4], Th[4, 4] = imul(w2l, w2h, ul, uh)
-    kgl, kgh = imul(kspl, ksph, w2l, w2h)
-    nc = int(p[INC])
-    a = ICTRL
-    b = a + nc * nc
-    c = b + nc
-    for i in range(nc):
-        Jl[4, N_PLANT + i], Jh[4, N_PLANT + i] = imul(kgl, kgh, p[c + i], p[c + i])
-        Jl[N_PLANT + i, 0] = Jh[N_PLANT + i, 0] = -p[b + i]
-        for j in range(nc):
-            Jl[N_PLANT + i, N_PLANT + j] = Jh[N_PLANT + i, N_PLANT + j] = p[a + i * nc + j]
-    t_l, t_h = imul(kgl, kgh, p[c + nc], p[c + nc])
-    Jl[4, 0], Jh[4, 0] = -t_h, -t_l
 
 
 # ---- the tube's coordinates: psi = sigma - rho(x_p) P_L ----------------------------------------------------

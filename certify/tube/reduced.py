@@ -174,11 +174,12 @@ def domain_ok(xl, xh, tl, th, p):
     return True
 
 
-@njit(cache=True)
-def f_box(xl, xh, tl, th, p, ol, oh):
-    """Interval enclosure of the reduced closed-loop rhs over the box (x, theta): out = [ol, oh]."""
-    Psl, Psh, bl, bh, ml, mh, dl, dh, kspl, ksph, kl, kh = tl[0], th[0], tl[1], th[1], tl[2], th[2], tl[3], th[3], \
-        tl[4], th[4], tl[5], th[5]
+@njit(cache=True, inline="always")
+def shared_f(xl, xh, tl, th, p, ol, oh):
+    """The rows both tube models share (same state indices): x_p' = v_p, v_p' = (A P_L - k x_p - d v_p) / m, the
+    valve (x_v' = v_v, v_v' = -w^2 x_v - 2 xi w v_v + ksp w^2 u) and the controller (A_c x_c + B_c e); the
+    caller writes the pressure rows."""
+    ml, mh, dl, dh, kspl, ksph, kl, kh = tl[2], th[2], tl[3], th[3], tl[4], th[4], tl[5], th[5]
     A1 = p[IA]
     ol[0], oh[0] = xl[1], xh[1]
     # (A P_L - k x_p - d v_p) / m
@@ -188,12 +189,6 @@ def f_box(xl, xh, tl, th, p, ol, oh):
     t_l, t_h = imul(dl, dh, xl[1], xh[1])
     sl, sh = isub(sl, sh, t_l, t_h)
     ol[1], oh[1] = idiv(sl, sh, ml, mh)
-    # z2 (z1 x_v - A v_p)
-    zl, zh, _, _, _, _ = _z2(xl[0], xh[0], bl, bh, p)
-    zxl, zxh, _, _, _, _, _, _ = _valve_terms(xl[2], xh[2], xl[3], xh[3], Psl, Psh, p, 0)
-    t_l, t_h = imul(A1, A1, xl[1], xh[1])
-    ql, qh = isub(zxl, zxh, t_l, t_h)
-    ol[2], oh[2] = imul(zl, zh, ql, qh)
     ol[3], oh[3] = xl[4], xh[4]
     # valve: -w^2 x_v - 2 xi w v_v + ksp w^2 u
     wv = p[IWV]
@@ -219,13 +214,22 @@ def f_box(xl, xh, tl, th, p, ol, oh):
 
 
 @njit(cache=True)
-def jac_box(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
-    """Interval Jacobians over the box: d f / d x into [Jl, Jh] (n x n), d f / d theta into [Tl, Th] (n x 6).
+def f_box(xl, xh, tl, th, p, ol, oh):
+    """Interval enclosure of the reduced closed-loop rhs over the box (x, theta): out = [ol, oh]."""
+    shared_f(xl, xh, tl, th, p, ol, oh)
+    A1 = p[IA]
+    # z2 (z1 x_v - A v_p)
+    zl, zh, _, _, _, _ = _z2(xl[0], xh[0], tl[1], th[1], p)
+    zxl, zxh, _, _, _, _, _, _ = _valve_terms(xl[2], xh[2], xl[3], xh[3], tl[0], th[0], p, 0)
+    t_l, t_h = imul(A1, A1, xl[1], xh[1])
+    ql, qh = isub(zxl, zxh, t_l, t_h)
+    ol[2], oh[2] = imul(zl, zh, ql, qh)
 
-    ``branch``: 0 every branch of sgn(x_v) on the box (hulled); 1 / 2 only the x_v >= 0 / x_v <= 0 side
-    (one-sided Jacobians, for the kink state :data:`KINK`)."""
-    Psl, Psh, bl, bh, ml, mh, dl, dh, kspl, ksph, kl, kh = tl[0], th[0], tl[1], th[1], tl[2], th[2], tl[3], th[3], \
-        tl[4], th[4], tl[5], th[5]
+
+@njit(cache=True, inline="always")
+def shared_jac(xl, xh, tl, th, p, Jl, Jh, Tl, Th):
+    """Zero the Jacobians, then the rows both tube models share (those of :func:`shared_f`)."""
+    ml, mh, dl, dh, kspl, ksph, kl, kh = tl[2], th[2], tl[3], th[3], tl[4], th[4], tl[5], th[5]
     Jl[:, :] = 0.0
     Jh[:, :] = 0.0
     Tl[:, :] = 0.0
@@ -248,18 +252,6 @@ def jac_box(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
     Tl[1, 3], Th[1, 3] = -qh, -ql
     ql, qh = idiv(xl[0], xh[0], ml, mh)
     Tl[1, 5], Th[1, 5] = -qh, -ql
-    # P_L row
-    zl, zh, dzl, dzh, wl, wh = _z2(xl[0], xh[0], bl, bh, p)
-    zxl, zxh, z1l, z1h, gpl, gph, gsl, gsh = _valve_terms(xl[2], xh[2], xl[3], xh[3], Psl, Psh, p, branch)
-    t_l, t_h = imul(A1, A1, xl[1], xh[1])
-    ql, qh = isub(zxl, zxh, t_l, t_h)                  # z1 x_v - A v_p
-    Jl[2, 0], Jh[2, 0] = imul(dzl, dzh, ql, qh)
-    t_l, t_h = imul(A1, A1, zl, zh)
-    Jl[2, 1], Jh[2, 1] = -t_h, -t_l
-    Jl[2, 2], Jh[2, 2] = imul(zl, zh, gpl, gph)
-    Jl[2, 3], Jh[2, 3] = imul(zl, zh, z1l, z1h)
-    Tl[2, 0], Th[2, 0] = imul(zl, zh, gsl, gsh)
-    Tl[2, 1], Th[2, 1] = imul(wl, wh, ql, qh)
     # valve rows
     Jl[3, 4] = Jh[3, 4] = 1.0
     wv = p[IWV]
@@ -281,3 +273,25 @@ def jac_box(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
             Jl[N_PLANT + i, N_PLANT + j] = Jh[N_PLANT + i, N_PLANT + j] = p[a + i * nc + j]
     t_l, t_h = imul(kgl, kgh, p[c + nc], p[c + nc])
     Jl[4, 0], Jh[4, 0] = -t_h, -t_l
+
+
+@njit(cache=True)
+def jac_box(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
+    """Interval Jacobians over the box: d f / d x into [Jl, Jh] (n x n), d f / d theta into [Tl, Th] (n x 6).
+
+    ``branch``: 0 every branch of sgn(x_v) on the box (hulled); 1 / 2 only the x_v >= 0 / x_v <= 0 side
+    (one-sided Jacobians, for the kink state :data:`KINK`)."""
+    shared_jac(xl, xh, tl, th, p, Jl, Jh, Tl, Th)
+    A1 = p[IA]
+    # P_L row
+    zl, zh, dzl, dzh, wl, wh = _z2(xl[0], xh[0], tl[1], th[1], p)
+    zxl, zxh, z1l, z1h, gpl, gph, gsl, gsh = _valve_terms(xl[2], xh[2], xl[3], xh[3], tl[0], th[0], p, branch)
+    t_l, t_h = imul(A1, A1, xl[1], xh[1])
+    ql, qh = isub(zxl, zxh, t_l, t_h)                  # z1 x_v - A v_p
+    Jl[2, 0], Jh[2, 0] = imul(dzl, dzh, ql, qh)
+    t_l, t_h = imul(A1, A1, zl, zh)
+    Jl[2, 1], Jh[2, 1] = -t_h, -t_l
+    Jl[2, 2], Jh[2, 2] = imul(zl, zh, gpl, gph)
+    Jl[2, 3], Jh[2, 3] = imul(zl, zh, z1l, z1h)
+    Tl[2, 0], Th[2, 0] = imul(zl, zh, gsl, gsh)
+    Tl[2, 1], Th[2, 1] = imul(wl, wh, ql, qh)
