@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_steps", "tube_contains"]
+__all__ = ["plot_steps", "plot_full_steps", "tube_contains"]
 
 
 def tube_contains(t_tube, lo, hi, t, x) -> int:
@@ -21,12 +21,38 @@ def tube_contains(t_tube, lo, hi, t, x) -> int:
     return int(np.count_nonzero(bad))
 
 
-def plot_steps(cert, out_dir, *, n_traj: int = 8, seed: int = 1) -> list:
-    """One PNG per certified step (first certified box of the step) in ``out_dir``; returns the paths."""
+def _tube_figure(path, t, bands, trajectories, title):
+    """One PNG: the tube's x_p and P_L bands (``bands`` = (lo_xp, hi_xp, lo_pl, hi_pl) per segment [m, Pa]) and the
+    trajectories (``(t, x_p, P_L)`` each) in (t, x_p [mm]) and (t, P_L [MPa])."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    tt = np.repeat(t, 2)[1:-1]
+    for ax, (blo, bhi), scale, label in ((axes[0], bands[:2], 1e3, "x_p [mm]"), (axes[1], bands[2:], 1e-6, "P_L [MPa]")):
+        ax.fill_between(tt, np.repeat(blo, 2) * scale, np.repeat(bhi, 2) * scale, color="tab:blue", alpha=0.3, lw=0,
+                        label="certified tube")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(label)
+    for tr_t, xp, pl in trajectories:
+        axes[0].plot(tr_t, xp * 1e3, color="k", lw=0.6)
+        axes[1].plot(tr_t, pl * 1e-6, color="k", lw=0.6)
+    fig.suptitle(title, fontsize=9)
+    axes[0].legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return str(path)
+
+
+def _title(s, T, n_traj, seed, outside, what=""):
+    title = f"x_pd = {s * 1e3:g} mm{what}: tube to T = {T:.3g} s, {n_traj} simulated trajectories (seed {seed})"
+    return title + (f" -- {outside} SAMPLES OUTSIDE THE TUBE (contradiction)" if outside else "")
+
+
+def plot_steps(cert, out_dir, *, n_traj: int = 8, seed: int = 1) -> list:
+    """One PNG per certified step (first certified box of the step) in ``out_dir``; returns the paths."""
     from hsim.simulation import simulate
 
     out_dir = Path(out_dir)
@@ -39,30 +65,46 @@ def plot_steps(cert, out_dir, *, n_traj: int = 8, seed: int = 1) -> list:
             continue
         rec = cert.record(ids[0])
         t, lo, hi = rec["t"], rec["lo"], rec["hi"]
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-        tt = np.repeat(t, 2)[1:-1]
-        outside = 0
-        for ax, i, scale, label in ((axes[0], 0, 1e3, "x_p [mm]"), (axes[1], 2, 1e-6, "P_L [MPa]")):
-            ax.fill_between(tt, np.repeat(lo[:, i], 2) * scale, np.repeat(hi[:, i], 2) * scale, color="tab:blue",
-                            alpha=0.3, lw=0, label="certified tube")
-            ax.set_xlabel("t [s]")
-            ax.set_ylabel(label)
         te = np.linspace(0.0, float(t[-1]), 400)
+        outside = 0
+        trajs = []
         for _ in range(n_traj):
             th = {n: float(rng.uniform(a, b)) for n, (a, b) in rec["theta"].items()}
             tr = simulate(cert.base.replace(**th), x_pd=s, t_end=float(t[-1]), t_eval=te, model="reduced",
                           controller=cert.controller, rtol=1e-8)
             outside += tube_contains(t, lo, hi, tr.t, tr.x)
-            axes[0].plot(tr.t, tr.x[:, 0] * 1e3, color="k", lw=0.6)
-            axes[1].plot(tr.t, tr.x[:, 2] * 1e-6, color="k", lw=0.6)
-        title = f"x_pd = {s * 1e3:g} mm: tube to T = {t[-1]:.3g} s, {n_traj} simulated trajectories (seed {seed})"
-        if outside:
-            title += f" -- {outside} SAMPLES OUTSIDE THE TUBE (contradiction)"
-        fig.suptitle(title, fontsize=9)
-        axes[0].legend(loc="lower right", fontsize=8)
-        fig.tight_layout()
-        p = out_dir / f"step_{s * 1e3:g}mm.png"
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
-        paths.append(str(p))
+            trajs.append((tr.t, tr.x[:, 0], tr.x[:, 2]))
+        paths.append(_tube_figure(out_dir / f"step_{s * 1e3:g}mm.png", t, (lo[:, 0], hi[:, 0], lo[:, 2], hi[:, 2]),
+                                  trajs, _title(s, float(t[-1]), n_traj, seed, outside)))
     return paths
+
+
+def plot_full_steps(records, out_dir, *, base, controller, n_traj: int = 8, seed: int = 1) -> tuple[list, int]:
+    """The full model's certified steps (records of :func:`certify.steps.full.certify_full_box`): one PNG per step,
+    the tube's x_p and P_L (its own coordinate, not P_1 - P_2 of the stored boxes) against full-model trajectories
+    at random parameters of the box (seeded), each checked against the stored boxes in the model's state order.
+    Returns (paths, samples outside the tube: a contradiction if not 0)."""
+    from hsim.simulation import simulate
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    paths, outside_all = [], 0
+    for rec in records:
+        if rec["status"] != "certified":
+            continue
+        s, t, lo, hi = rec["x_pd"], rec["t"], rec["lo"], rec["hi"]
+        te = np.linspace(0.0, float(t[-1]), 400)
+        outside = 0
+        trajs = []
+        for _ in range(n_traj):
+            th = {n: float(rng.uniform(a, b)) for n, (a, b) in rec["theta"].items()}
+            tr = simulate(base.replace(**th), x_pd=s, t_end=float(t[-1]), t_eval=te, model="full",
+                          controller=controller, rtol=1e-8)
+            outside += tube_contains(t, lo, hi, tr.t, tr.x)
+            trajs.append((tr.t, tr.x[:, 0], tr.x[:, 2] - tr.x[:, 3]))
+        tl, th_ = rec["tube_lo"], rec["tube_hi"]
+        paths.append(_tube_figure(out_dir / f"full_step_{s * 1e3:g}mm.png", t, (tl[:, 0], th_[:, 0], tl[:, 2], th_[:, 2]),
+                                  trajs, _title(s, float(t[-1]), n_traj, seed, outside, " (full model)")))
+        outside_all += outside
+    return paths, outside_all

@@ -43,6 +43,8 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     ftb = tubes["full_tubes"]
     assert ftb["rel"] == 0.0025 and all(x["defect_split"] == 1 for x in ftb["rows"]) and [x["x_pd"] for x in ftb["rows"]] == [0.02, 0.03, 0.04]
     assert all(x["certified"] and 0.0 < x["T"] <= 1.0 and x["reason"] == "" for x in ftb["rows"])
+    assert ftb["outside"] == 0 and len(ftb["plots"]) == 3                 # full-model trajectories inside the tubes
+    assert all((out / "figures" / "steps" / "full" / f"full_step_{mm}mm.png").stat().st_size > 1000 for mm in (20, 30, 40))
     # every stage is recorded, and every one completed
     assert len(summary["stages"]) == 5 + len(summary["roa"])
     assert all(s["status"] == "complete" and s["why"] == "" for s in summary["stages"])

@@ -40,7 +40,8 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
     the tube's node box lies in ``S_f``), ``ratio`` (the inclusion's float ratio there), the terminal set's
     ``c``, ``sigma_T``, the tube's radii ``r`` (K+1, 2) and per-segment ``lam``, ``eps``, ``couplings`` (K, 2),
     the segment boxes ``lo``/``hi`` in the model's state order (``hsim.model.closed_loop.state_names("full")``,
-    outward) and ``seconds``. ``entry_share`` is :func:`certify.steps.terminal.full_terminal`'s: a small share
+    outward), ``tube_lo``/``tube_hi`` the same boxes in the tube's coordinates (:mod:`certify.tube.full`) and
+    ``seconds``. ``entry_share`` is :func:`certify.steps.terminal.full_terminal`'s: a small share
     takes the largest level whose band still exceeds the drift bound (the tube's sigma is narrow).
     """
     from hsim.model import closed_loop as cl
@@ -112,7 +113,7 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
         flo.append(fl[0])
         fhi.append(fh[0])
     rec.update(r=np.array(rs), lam=np.concatenate(lams), eps=np.concatenate(epss), couplings=np.concatenate(cpls),
-               lo=np.array(flo), hi=np.array(fhi), t=t[:lo.shape[0] + 1], ratio=ratio,
+               lo=np.array(flo), hi=np.array(fhi), tube_lo=lo, tube_hi=hi, t=t[:lo.shape[0] + 1], ratio=ratio,
                state_names=cl.state_names("full", controller.order))
     if Tk is None:
         rec.update(reason=f"the tube did not enter the full terminal set by t_max = {opts.t_max} s "

@@ -337,6 +337,12 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                                      str(x.get("defect_split", 1)), f"{x['seconds']:.0f}"] for x in ftb["rows"]],
                                    ["step [mm]", "certified", "T [s]", "c_f", "sigma_T [MPa]",
                                     "radii at T (8 states / psi)", "defect split", "time [s]"]), ""]
+                if ftb.get("plots"):
+                    lines += [f"Each certified step's tube against 8 full-model trajectories at random parameters of the "
+                              f"box (seed {summary.get('seed', '-')}; an observation, not part of the proof): samples "
+                              f"outside the tube: {ftb.get('outside', 0)}"
+                              + (" -- **A CONTRADICTION: a bug or a finding**" if ftb.get("outside") else "") + ".",
+                              ""] + [f"![full-model tube]({_rel(pth, out)})" for pth in ftb["plots"]] + [""]
     lines += ["## Figures", ""]
     for f in summary["figures"]:
         if f.endswith(".png"):

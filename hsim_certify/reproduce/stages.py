@@ -157,7 +157,8 @@ def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None, 
                      "seconds": [float(cert.rec_head[i, 7]) for i in range(len(cert.rec_head))]})
         if key == "nominal_0p5pct":      # the full model: its terminal set (proven) and its steps (simulated)
             rows[-1]["full_terminal"] = [full_terminal_evidence(box, s, seed=seed) for s in steps]
-            rows[-1]["full_tubes"] = full_tube_certificates(steps, FULL_TUBE_REL if full_rel is None else full_rel)
+            rows[-1]["full_tubes"] = full_tube_certificates(steps, FULL_TUBE_REL if full_rel is None else full_rel,
+                                                            plot_dir=out / "figures" / "steps" / "full", seed=seed)
     return rows
 
 
@@ -167,10 +168,12 @@ FULL_TUBE_REL = 0.005
 FULL_TUBE_SPLITS = (1, 2)
 
 
-def full_tube_certificates(steps, rel: float = FULL_TUBE_REL, splits=FULL_TUBE_SPLITS) -> dict:
+def full_tube_certificates(steps, rel: float = FULL_TUBE_REL, splits=FULL_TUBE_SPLITS, *, plot_dir=None,
+                           seed: int = 1) -> dict:
     """The full model's Fig. 2 steps by a rigorous two-block tube into its terminal set, on the box of every side
     ``x (1 +- rel)`` (:func:`certify.steps.full.certify_full_box`; the defect grids ``splits`` in turn, the first
-    that certifies is kept; docs/steps.md Sec. 7)."""
+    that certifies is kept; docs/steps.md Sec. 7); with ``plot_dir`` one figure per certified step against
+    full-model trajectories (``seed``; samples outside the tube are counted: ``outside``)."""
     from certify.roa.design import relative_box
     from certify.steps.full import certify_full_box
     from certify.steps.solve import StepOptions
@@ -178,7 +181,7 @@ def full_tube_certificates(steps, rel: float = FULL_TUBE_REL, splits=FULL_TUBE_S
     from hsim.model.params import nominal
 
     box = relative_box(rel)
-    rows = []
+    rows, recs = [], []
     for s in steps:
         tries = []
         for split in splits:
@@ -191,7 +194,14 @@ def full_tube_certificates(steps, rel: float = FULL_TUBE_REL, splits=FULL_TUBE_S
                      "T": rec["T"], "c": rec.get("c"), "sigma_T": rec.get("sigma_T"), "defect_split": split,
                      "r_end": [float(v) for v in rec["r"][-1]] if rec.get("r") is not None and len(rec["r"]) else None,
                      "seconds": sum(t["seconds"] for t in tries), "tries": tries})
-    return {"box": f"+-{100 * rel:g} % box around nominal", "rel": rel, "rows": rows}
+        recs.append(rec)
+    plots, outside = [], 0
+    if plot_dir is not None:
+        from hsim_certify.steps_plot import plot_full_steps
+
+        plots, outside = plot_full_steps(recs, plot_dir, base=nominal(), controller=qft(), seed=seed)
+    return {"box": f"+-{100 * rel:g} % box around nominal", "rel": rel, "rows": rows, "plots": plots,
+            "outside": outside}
 
 
 #: Random parameters (besides the 64 corners) of the full-model evidence for the full terminal set, and its horizon [s].
