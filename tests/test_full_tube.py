@@ -250,3 +250,17 @@ def test_a_full_step_is_not_certified_before_its_tube_enters_the_terminal_set():
     assert rec["status"] == "failed" and math.isnan(rec["T"])
     assert "did not enter the full terminal set by t_max = 0.2 s" in rec["reason"]
     assert rec["ratio"] > 1.0 and rec["lo"].shape == (1000, N) and np.all(rec["lo"] <= rec["hi"])
+
+
+@pytest.mark.parametrize("box, x_pd, message", [
+    ({"Ps": (1.8e7, 1.7e7)}, 0.02, "range of `Ps` must have lo <= hi [Pa], got [18000000.0, 17000000.0]"),
+    ({"beta": (float("nan"), 7e8)}, 0.02, "range of `beta` must be finite"),
+    ({"Ps": (1.7e7, 1.72e7)}, 0.5, "x_pd = 0.5 m must lie inside the stroke"),
+    ({"Ps": (1.7e7, 1.72e7)}, float("nan"), "`steps` must be finite positive positions x_pd [m], got nan"),
+])
+def test_certify_full_box_rejects_bad_input_by_name(box, x_pd, message):
+    from certify.steps.full import certify_full_box
+
+    with pytest.raises(ValueError) as err:
+        certify_full_box(box, x_pd, base=BASE, controller=CTRL)
+    assert message in str(err.value)

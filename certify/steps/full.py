@@ -34,7 +34,8 @@ def node_box2(x, S, thc, box, r1, r2, sd, d, nb):
 
 def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions = StepOptions(),
                      entry_share: float = 0.05) -> dict:
-    """Try to certify the full-model step ``x_pd`` [m] from rest for every constant theta in ``box``.
+    """Try to certify the full-model step ``x_pd`` [m] from rest for every constant theta in ``box`` (name -> (lo, hi),
+    SI; a parameter it does not name is fixed at ``base``; validated like ``hsim.model.params.ranges``).
 
     Returns a record: ``status`` ("certified" or "failed"), ``reason``, ``T`` [s] (the first check time at which
     the tube's node box lies in ``S_f``), ``ratio`` (the inclusion's float ratio there), the terminal set's
@@ -46,9 +47,12 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
     """
     from hsim.model import closed_loop as cl
 
+    from certify.steps.run import validate_steps
+    from hsim.model.params import ranges
+
     t_start = time.perf_counter()
-    names = _eng.MODELS["full"].theta
-    box = {nm: (float(box[nm][0]), float(box[nm][1])) for nm in names}
+    (x_pd,) = validate_steps([x_pd], base)             # finite, positive, inside the stroke
+    box = ranges(dict(box), base=base)                 # every side finite, lo <= hi, valid parameters
     rec = {"status": "failed", "reason": "", "x_pd": float(x_pd), "theta": box, "T": math.nan, "ratio": math.nan}
     term = _term.full_terminal(box, x_pd, base=base, controller=controller, half_width=opts.half_width,
                                pl_frac=opts.pl_frac, entry_share=entry_share)

@@ -14,8 +14,8 @@ couples sigma to the first block (docs/steps.md Sec. 7): ``psi' = (2 beta / V_T)
 The double-rod actuator of Eq. 52 (``alpha = 1``, so ``V_1 + V_2 = V_T``) only: :func:`domain_ok` refuses another
 alpha. At rest ``P_L = psi = 0`` for every theta, so the initial state does not depend on theta.
 
-The sigma form (``f_sigma``, ``jac_sigma``, ``domain_sigma``; ``g = K_v w``, ``b_i = beta / V_i``,
-``u_i = Q_i - A v_p``) has the pressure rows ::
+In sigma coordinates (``g = K_v w``, ``b_i = beta / V_i``, ``u_i = Q_i - A v_p``; ``domain_sigma`` and the rows
+but the last, ``_f_common`` / ``_jac_common``) the pressure rows are ::
 
     P_L'   = b_1 u_1 + b_2 u_2,        sigma' = b_1 u_1 - b_2 u_2,
     Q_i    = g x_v sqrt(dp_i),         x_v >= 0: dp_1 = (P_s - P_r - sigma - P_L) / 2, dp_2 = (P_s - P_r + sigma - P_L) / 2
@@ -37,14 +37,13 @@ from certify.tube.interval import hull, iadd, idiv, imul, isqrt, isub, down, up
 from certify.tube.reduced import JX_MULTIAFFINE, THETA, shared_f, shared_jac
 from hsim.model.closed_loop import IA, IALPHA, IKV, IL, IPLAM, IPR, IV01, IV02, IW
 
-__all__ = ["THETA", "f_box", "jac_box", "domain_ok", "KINK", "JX_MULTIAFFINE", "to_tube", "to_full_box", "SIGMA"]
+__all__ = ["THETA", "f_box", "jac_box", "domain_ok", "KINK", "JX_MULTIAFFINE", "to_tube", "psi_of", "to_full_box",
+           "sigma_interval"]
 
 #: The state whose sign switches the orifice branch (x_v), as in the reduced model.
 KINK = 3
 #: The plant's states before the controller's (x_p, v_p, P_L, x_v, v_v); sigma follows the controller.
 N_PLANT = 5
-#: Index of sigma: the last state (``n - 1``); the functions read it as ``xl[-1]``.
-SIGMA = -1
 
 
 def to_tube(X, Ps, Pr):
@@ -183,9 +182,8 @@ def domain_sigma(xl, xh, tl, th, p):
 
 
 @njit(cache=True)
-def f_sigma(xl, xh, tl, th, p, ol, oh):
-    """(sigma coordinates) Interval enclosure of the full closed-loop rhs over the box (x, theta)."""
-    n = xl.shape[0]
+def _f_common(xl, xh, tl, th, p, ol, oh):
+    """(sigma coordinates) Interval enclosure of every row of the rhs but the last (the caller's: psi)."""
     shared_f(xl, xh, tl, th, p, ol, oh)      # x_p, v_p, the valve and the controller: the reduced model's rows
     A = p[IA]
     fl = np.empty((2, 5, 2))
@@ -198,21 +196,19 @@ def f_sigma(xl, xh, tl, th, p, ol, oh):
     c2l, c2h = imul(i2l, i2h, u2l, u2h)
     s_l, s_h = iadd(c1l, c1h, c2l, c2h)
     ol[2], oh[2] = imul(tl[1], th[1], s_l, s_h)
-    s_l, s_h = isub(c1l, c1h, c2l, c2h)
-    ol[n - 1], oh[n - 1] = imul(tl[1], th[1], s_l, s_h)
 
 
 @njit(cache=True)
-def jac_sigma(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
-    """(sigma coordinates) Interval Jacobians over the box: d f / d x into [Jl, Jh] (n x n), d f / d theta into [Tl, Th] (n x 6).
-
-    ``branch``: 0 every branch of sgn(x_v) on the box (hulled); 1 / 2 only the x_v >= 0 / x_v <= 0 side."""
+def _jac_common(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
+    """(sigma coordinates) Interval Jacobians of every row but the last (left zero: the caller's, psi), d f / d x
+    into [Jl, Jh] (n x n), d f / d theta into [Tl, Th] (n x 6). ``branch``: 0 every branch of sgn(x_v) on the box
+    (hulled); 1 / 2 only the x_v >= 0 / x_v <= 0 side."""
     n = xl.shape[0]
     s = n - 1
     bl, bh = tl[1], th[1]
     shared_jac(xl, xh, tl, th, p, Jl, Jh, Tl, Th)     # the reduced model's rows (x_p, v_p, valve, controller)
     A = p[IA]
-    # pressure rows: f_PL = beta (u1 / V1 + u2 / V2), f_sigma = beta (u1 / V1 - u2 / V2)
+    # the P_L row: f_PL = beta (u1 / V1 + u2 / V2)
     fl = np.empty((2, 5, 2))
     _flows(xl, xh, tl[0], th[0], p, branch, fl)
     i1l, i1h, i2l, i2h = _volumes(xl[0], xh[0], p)
@@ -229,39 +225,28 @@ def jac_sigma(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
     e2l, e2h = imul(b2l, b2h, i2l, i2h)
     e2l, e2h = imul(e2l, e2h, A, A)
     e2l, e2h = imul(e2l, e2h, u2l, u2h)
-    # per column c: (term of flow 1, term of flow 2); P_L row = t1 + t2, sigma row = t1 - t2
-    for rr in range(2):
-        row = 2 if rr == 0 else s
-        sg = 1.0 if rr == 0 else -1.0
-        for col in range(5):
-            if col == 0:        # x_p
-                a1l, a1h, a2l, a2h = e1l, e1h, e2l, e2h
-                cidx = 0
-            elif col == 1:      # v_p: -A beta / V_i
-                a1l, a1h = imul(-A, -A, b1l, b1h)
-                a2l, a2h = imul(-A, -A, b2l, b2h)
-                cidx = 1
-            else:               # x_v, P_L, sigma: beta / V_i dQ_i / d.
-                j = 1 if col == 2 else (2 if col == 3 else 3)
-                a1l, a1h = imul(b1l, b1h, fl[0, j, 0], fl[0, j, 1])
-                a2l, a2h = imul(b2l, b2h, fl[1, j, 0], fl[1, j, 1])
-                cidx = 3 if col == 2 else (2 if col == 3 else s)
-            if sg > 0.0:
-                vl, vh = iadd(a1l, a1h, a2l, a2h)
-            else:
-                vl, vh = isub(a1l, a1h, a2l, a2h)
-            Jl[row, cidx], Jh[row, cidx] = vl, vh
-        # d/dP_s: beta / V_i dQ_i/dP_s; d/dbeta: u_i / V_i
-        a1l, a1h = imul(b1l, b1h, fl[0, 4, 0], fl[0, 4, 1])
-        a2l, a2h = imul(b2l, b2h, fl[1, 4, 0], fl[1, 4, 1])
-        c1l, c1h = imul(i1l, i1h, u1l, u1h)
-        c2l, c2h = imul(i2l, i2h, u2l, u2h)
-        if sg > 0.0:
-            Tl[row, 0], Th[row, 0] = iadd(a1l, a1h, a2l, a2h)
-            Tl[row, 1], Th[row, 1] = iadd(c1l, c1h, c2l, c2h)
-        else:
-            Tl[row, 0], Th[row, 0] = isub(a1l, a1h, a2l, a2h)
-            Tl[row, 1], Th[row, 1] = isub(c1l, c1h, c2l, c2h)
+    # P_L row = flow-1 term + flow-2 term, per column
+    for col in range(5):
+        if col == 0:        # x_p
+            a1l, a1h, a2l, a2h = e1l, e1h, e2l, e2h
+            cidx = 0
+        elif col == 1:      # v_p: -A beta / V_i
+            a1l, a1h = imul(-A, -A, b1l, b1h)
+            a2l, a2h = imul(-A, -A, b2l, b2h)
+            cidx = 1
+        else:               # x_v, P_L, sigma: beta / V_i dQ_i / d.
+            j = 1 if col == 2 else (2 if col == 3 else 3)
+            a1l, a1h = imul(b1l, b1h, fl[0, j, 0], fl[0, j, 1])
+            a2l, a2h = imul(b2l, b2h, fl[1, j, 0], fl[1, j, 1])
+            cidx = 3 if col == 2 else (2 if col == 3 else s)
+        Jl[2, cidx], Jh[2, cidx] = iadd(a1l, a1h, a2l, a2h)
+    # d/dP_s: beta / V_i dQ_i/dP_s; d/dbeta: u_i / V_i
+    a1l, a1h = imul(b1l, b1h, fl[0, 4, 0], fl[0, 4, 1])
+    a2l, a2h = imul(b2l, b2h, fl[1, 4, 0], fl[1, 4, 1])
+    c1l, c1h = imul(i1l, i1h, u1l, u1h)
+    c2l, c2h = imul(i2l, i2h, u2l, u2h)
+    Tl[2, 0], Th[2, 0] = iadd(a1l, a1h, a2l, a2h)
+    Tl[2, 1], Th[2, 1] = iadd(c1l, c1h, c2l, c2h)
 
 
 # ---- the tube's coordinates: psi = sigma - rho(x_p) P_L ----------------------------------------------------
@@ -377,7 +362,7 @@ def f_box(xl, xh, tl, th, p, ol, oh):
     sl = np.empty(n)
     sh = np.empty(n)
     _, _, _, _, vtl, vth = _sigma_box(xl, xh, p, sl, sh)
-    f_sigma(sl, sh, tl, th, p, ol, oh)
+    _f_common(sl, sh, tl, th, p, ol, oh)
     D = _psi_row(sl, sh, tl[0], th[0], p, 0)
     A = p[IA]
     kl, kh = imul(2.0, 2.0, tl[1], th[1])
@@ -391,25 +376,20 @@ def f_box(xl, xh, tl, th, p, ol, oh):
 
 @njit(cache=True)
 def jac_box(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
-    """Interval Jacobians in the tube's coordinates: the sigma form's rows, the psi row written out, then the chain
-    rule through sigma = psi + rho(x_p) P_L (the x_p column gains J_sigma rho' P_L, the P_L column J_sigma rho)."""
+    """Interval Jacobians in the tube's coordinates: the other rows in sigma coordinates, the psi row written out,
+    then the chain rule through sigma = psi + rho(x_p) P_L (the x_p column gains J_sigma rho' P_L, the P_L column
+    J_sigma rho)."""
     n = xl.shape[0]
     s = n - 1
     sl = np.empty(n)
     sh = np.empty(n)
     rl, rh, rdl, rdh, vtl, vth = _sigma_box(xl, xh, p, sl, sh)
-    jac_sigma(sl, sh, tl, th, p, branch, Jl, Jh, Tl, Th)
+    _jac_common(sl, sh, tl, th, p, branch, Jl, Jh, Tl, Th)
     D = _psi_row(sl, sh, tl[0], th[0], p, branch)
     A = p[IA]
     kl, kh = imul(2.0, 2.0, tl[1], th[1])
     kl, kh = idiv(kl, kh, vtl, vth)                           # 2 beta / V_T
     cl, ch = idiv(2.0 * A, 2.0 * A, vtl, vth)                 # 2 A / V_T
-    for j in range(n):
-        Jl[s, j] = 0.0
-        Jh[s, j] = 0.0
-    for j in range(Tl.shape[1]):
-        Tl[s, j] = 0.0
-        Th[s, j] = 0.0
     Jl[s, 3], Jh[s, 3] = imul(kl, kh, D[1, 0], D[1, 1])      # x_v
     al, ah = imul(kl, kh, D[2, 0], D[2, 1])                   # P_L: (2 beta/V_T) dD/dP_L + (2A/V_T) v_p
     bl, bh = imul(cl, ch, xl[1], xh[1])
