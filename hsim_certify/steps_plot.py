@@ -1,6 +1,7 @@
 """Figures of a steps certificate: each step's tube in (t, x_p) and (t, P_L) against simulated trajectories.
 
-The trajectories are hsim's reduced model at random constant parameters of the certified box (seeded);
+The trajectories are hsim's model of the file (reduced or full) at random constant parameters of the certified
+box (seeded);
 every sample is also checked against the tube (a sample outside it would contradict the certificate: it
 is counted and printed in the figure title, loudly).
 """
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_steps", "plot_full_steps", "tube_contains"]
+__all__ = ["plot_steps", "tube_contains"]
 
 
 def tube_contains(t_tube, lo, hi, t, x) -> int:
@@ -51,14 +52,20 @@ def _title(s, T, n_traj, seed, outside, what=""):
     return title + (f" -- {outside} SAMPLES OUTSIDE THE TUBE (contradiction)" if outside else "")
 
 
-def plot_steps(cert, out_dir, *, n_traj: int = 8, seed: int = 1) -> list:
-    """One PNG per certified step (first certified box of the step) in ``out_dir``; returns the paths."""
+def plot_steps(cert, out_dir, *, n_traj: int = 8, seed: int = 1) -> tuple[list, int]:
+    """One PNG per certified step (first certified box of the step) in ``out_dir``: the tube against hsim
+    trajectories of the file's model (reduced or full) at random parameters of the box (seeded), every sample
+    checked against the stored boxes. The full model's P_L band is ``[P_1 lo - P_2 hi, P_1 hi - P_2 lo]`` of the
+    stored boxes (the model's state order), wider than the tube's own P_L coordinate. Returns (the paths, the
+    samples outside the tube: a contradiction if not 0)."""
     from hsim.simulation import simulate
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
-    paths = []
+    model = cert.model_name
+    full = model == "full"
+    paths, outside_all = [], 0
     for s in cert.steps:
         ids = [i for i in cert._records_for(s) if cert._verified[i]]
         if not ids:
@@ -70,41 +77,13 @@ def plot_steps(cert, out_dir, *, n_traj: int = 8, seed: int = 1) -> list:
         trajs = []
         for _ in range(n_traj):
             th = {n: float(rng.uniform(a, b)) for n, (a, b) in rec["theta"].items()}
-            tr = simulate(cert.base.replace(**th), x_pd=s, t_end=float(t[-1]), t_eval=te, model="reduced",
+            tr = simulate(cert.base.replace(**th), x_pd=s, t_end=float(t[-1]), t_eval=te, model=model,
                           controller=cert.controller, rtol=1e-8)
             outside += tube_contains(t, lo, hi, tr.t, tr.x)
-            trajs.append((tr.t, tr.x[:, 0], tr.x[:, 2]))
-        paths.append(_tube_figure(out_dir / f"step_{s * 1e3:g}mm.png", t, (lo[:, 0], hi[:, 0], lo[:, 2], hi[:, 2]),
-                                  trajs, _title(s, float(t[-1]), n_traj, seed, outside)))
-    return paths
-
-
-def plot_full_steps(records, out_dir, *, base, controller, n_traj: int = 8, seed: int = 1) -> tuple[list, int]:
-    """The full model's certified steps (records of :func:`certify.steps.full.certify_full_box`): one PNG per step,
-    the tube's x_p and P_L (its own coordinate, not P_1 - P_2 of the stored boxes) against full-model trajectories
-    at random parameters of the box (seeded), each checked against the stored boxes in the model's state order.
-    Returns (paths, samples outside the tube: a contradiction if not 0)."""
-    from hsim.simulation import simulate
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(seed)
-    paths, outside_all = [], 0
-    for rec in records:
-        if rec["status"] != "certified":
-            continue
-        s, t, lo, hi = rec["x_pd"], rec["t"], rec["lo"], rec["hi"]
-        te = np.linspace(0.0, float(t[-1]), 400)
-        outside = 0
-        trajs = []
-        for _ in range(n_traj):
-            th = {n: float(rng.uniform(a, b)) for n, (a, b) in rec["theta"].items()}
-            tr = simulate(base.replace(**th), x_pd=s, t_end=float(t[-1]), t_eval=te, model="full",
-                          controller=controller, rtol=1e-8)
-            outside += tube_contains(t, lo, hi, tr.t, tr.x)
-            trajs.append((tr.t, tr.x[:, 0], tr.x[:, 2] - tr.x[:, 3]))
-        tl, th_ = rec["tube_lo"], rec["tube_hi"]
-        paths.append(_tube_figure(out_dir / f"full_step_{s * 1e3:g}mm.png", t, (tl[:, 0], th_[:, 0], tl[:, 2], th_[:, 2]),
-                                  trajs, _title(s, float(t[-1]), n_traj, seed, outside, " (full model)")))
+            trajs.append((tr.t, tr.x[:, 0], tr.x[:, 2] - tr.x[:, 3] if full else tr.x[:, 2]))
+        pl = (lo[:, 2] - hi[:, 3], hi[:, 2] - lo[:, 3]) if full else (lo[:, 2], hi[:, 2])
+        name = f"full_step_{s * 1e3:g}mm.png" if full else f"step_{s * 1e3:g}mm.png"
+        paths.append(_tube_figure(out_dir / name, t, (lo[:, 0], hi[:, 0]) + pl, trajs,
+                                  _title(s, float(t[-1]), n_traj, seed, outside, " (full model)" if full else "")))
         outside_all += outside
     return paths, outside_all

@@ -20,6 +20,7 @@ from scipy.linalg import expm
 
 from certify.roa.design import relative_box
 from certify.steps import terminal as term
+from certify.steps.full import model_order_boxes
 from certify.tube import engine as E
 from certify.tube import full as F
 from certify.tube import kernel as kern
@@ -165,13 +166,7 @@ def full_tube():
     st, at, lo, hi, r, lam, eps, sd = E.run_kernel("full", t, X, Fd, S, Sd, thc, box, p, d, E.metric_factor(M),
                                                    r_init=(0.0, 0.0))
     assert st == kern.OK, kern.FAIL.get(st)
-    flo, fhi = np.empty_like(lo), np.empty_like(hi)
-    for k in range(lo.shape[0]):
-        s = F.sigma_interval(lo[k], hi[k], p)
-        a, b = lo[k].copy(), hi[k].copy()
-        a[-1], b[-1] = s
-        fl, fh = F.to_full_box(a[None], b[None], box["Ps"][0], box["Ps"][1], BASE.Pr)
-        flo[k], fhi[k] = fl[0], fh[0]
+    flo, fhi = model_order_boxes(lo, hi, p, box, BASE.Pr)
     return box, t, flo, fhi
 
 

@@ -2,6 +2,7 @@
 pieces of the report that need no run (cut cells, the rows of stages that did not complete)."""
 import json
 
+import certify
 from hsim_certify.cli.hsim import main
 from hsim_certify.reproduce import report, stages
 
@@ -9,7 +10,8 @@ from hsim_certify.reproduce import report, stages
 def test_reproduce_end_to_end(tmp_path, capsys):
     out = tmp_path / "paper"
     rc = main(["reproduce", "--out-dir", str(out), "--n", "30", "--seed", "1", "--no-progress", "--json",
-               "--roa-cover", "table3=0.005", "--tube-boxes", "nominal_0p5pct", "--full-tube-rel", "0.0025"])
+               "--roa-cover", "table3=0.005", "--tube-boxes", "nominal_0p5pct", "--full-tube-rel", "0.0025",
+               "--full-tube-defect-split", "1"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["mc_table3"]["n_trajectories"] == (64 + 30) * 3
@@ -41,9 +43,13 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     # the full model's steps are proven by two-block tubes into that set (the main job's +-0.5 % box is checked by
     # `make run`; here the +-0.25 % box, which needs no defect grid: docs/steps.md Sec. 7)
     ftb = tubes["full_tubes"]
-    assert ftb["rel"] == 0.0025 and all(x["defect_split"] == 1 for x in ftb["rows"]) and [x["x_pd"] for x in ftb["rows"]] == [0.02, 0.03, 0.04]
-    assert all(x["certified"] and 0.0 < x["T"] <= 1.0 and x["reason"] == "" for x in ftb["rows"])
+    assert ftb["rel"] == 0.0025 and ftb["defect_split"] == 1 and [x["x_pd"] for x in ftb["rows"]] == [0.02, 0.03, 0.04]
+    assert all(x["certified"] and x["boxes"] == 1 and 0.0 < x["T"] <= 1.0 and x["reason"] == "" for x in ftb["rows"])
+    assert all(0.0 < x["sigma_T"] and 0.0 < x["c"] and 0.0 < x["alpha"] for x in ftb["rows"])
     assert ftb["outside"] == 0 and len(ftb["plots"]) == 3                 # full-model trajectories inside the tubes
+    # the stage's file is a full-model steps certificate that re-verifies from the file alone
+    fcert = certify.load(ftb["path"])
+    assert ftb["status"] == fcert.status == "certified" and fcert.model_name == "full" and fcert.coverage == 1.0
     assert all((out / "figures" / "steps" / "full" / f"full_step_{mm}mm.png").stat().st_size > 1000 for mm in (20, 30, 40))
     # every stage is recorded, and every one completed
     assert len(summary["stages"]) == 5 + len(summary["roa"])

@@ -221,7 +221,7 @@ def test_options_and_steps_are_validated(tmp_path):
         run_steps(relative_box(0.005), [0.4], tmp_path / "x.h5", progress=False)
 
 
-def test_cli_reports_a_file_and_refuses_the_full_model(steps_file, tmp_path):
+def test_cli_reports_a_file(steps_file, tmp_path):
     path, _ = steps_file
     r = subprocess.run([sys.executable, "-m", "certify", "steps", str(path), "--json"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
@@ -234,9 +234,30 @@ def test_cli_reports_a_file_and_refuses_the_full_model(steps_file, tmp_path):
     r = subprocess.run([sys.executable, "-m", "certify", "steps", str(path), "--workers", "-1"], capture_output=True,
                        text=True)
     assert r.returncode == 2 and "`--workers` must be an integer >= 0" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "certify", "steps", "--model", "full", "--out", str(tmp_path / "f.h5")],
-                       capture_output=True, text=True)
-    assert r.returncode == 2 and "full model" in r.stderr
+
+
+def test_a_file_written_before_the_decay_column_still_verifies(steps_file, tmp_path):
+    """Files of 12 rec_head columns (before the full model's ``decay``) are reduced-model files: they load as
+    before; the same table relabelled as a full-model file does not."""
+    def drop(f):
+        h = f["rec_head"][...]
+        attrs = dict(f["rec_head"].attrs)
+        del f["rec_head"]
+        f["rec_head"] = h[:, :12]
+        for k, v in attrs.items():
+            f["rec_head"].attrs[k] = v
+
+    old = _tampered(steps_file[0], tmp_path, drop)
+    assert old.status == "certified" and old.coverage == 1.0 and np.isnan(old.record(0)["decay"]), old.reason
+
+    def as_full(f):
+        drop(f)
+        r = json.loads(f.attrs["recipe"])
+        r["options"]["model"] = "full"
+        f.attrs["recipe"] = json.dumps(r)
+
+    bad = _tampered(steps_file[0], tmp_path, as_full)
+    assert bad.status == "unverified" and bad.coverage == 0.0
 
 
 def test_a_failing_box_is_split_with_the_cover_tree_and_resumes(tmp_path):

@@ -5,28 +5,35 @@ Layout (HDF5, one file; every dataset float64; ``R`` records, node ranges by off
 ========== =============== ===================================================================
 dataset    shape           content
 ========== =============== ===================================================================
-rec_head   (R, 12)         step index, x_pd [m], node status (NODE_CODES: 1 certified, 0 undecided, 2 split,
+rec_head   (R, 13)         step index, x_pd [m], node status (NODE_CODES: 1 certified, 0 undecided, 2 split,
                            3 pending), T [s], c [-], node offset, node count, seconds, corner mask (bit j:
                            parameter j bounded at its corners in the matrix measure, else an interval: both
-                           sound), tree level, index, split dimension (the partition of certify cover)
+                           sound), tree level, index, split dimension (the partition of certify cover), decay
+                           [1/s] (the full model's terminal decay rate alpha, re-verified; NaN for the reduced
+                           model; files of 12 columns, written before it, are read as reduced files with NaN)
 rec_theta  (R, 6, 2)       the parameter box (UNCERTAIN order) [SI]
 rec_thc    (R, 6)          expansion point theta_c of the center [SI]
-rec_L      (R, n, n)       metric factor (M = L L^T of the scaled state x / d)
+rec_L      (R, n, n)       metric factor (M = L L^T of the scaled state x / d; block diagonal for the full model)
 rec_d      (R, n)          state scale d (powers of two) [SI]
-rec_P      (R, n, n)       terminal common P [SI error coordinates]
+rec_P      (R, e, e)       terminal common P [SI error coordinates of the reduced model, e = 5 + controller order]
 node_t     (N,)            tube node times [s] (a record's nodes: node_t[o:o+k])
-node_X     (N, n)          center at the nodes [SI, state order]
+node_X     (N, n)          center at the nodes [SI, the tube's coordinates: the state order for the reduced
+                           model; for the full model x_p, v_p, P_L, x_v, v_v, x_c, psi (certify.tube.full)]
 node_F     (N, n)          center derivative [SI/s]
 node_S     (N, n, 6)       sensitivities d x / d theta [SI per parameter unit]
 node_Sd    (N, n, 6)       their time derivatives
 seg_lo     (N - R, n)      tube: lower bound of x over segment [t_k, t_k+1] for every theta in the box
+                           (the model's state order, ``state_names``: for the full model P_1, P_2)
 seg_hi     (N - R, n)      upper bound (segments of record r: seg_*[o - r : o - r + k - 1])
 ========== =============== ===================================================================
 
-On load (:func:`_verify`) every record claimed certified is decided again by
+The model (``recipe["options"]["model"]``, :attr:`certify.steps.solve.StepOptions.model`) is the reduced one
+(Eq. 11, n = 5 + controller order) or the full one (Eq. 52, n = 6 + controller order). On load
+(:func:`_verify`) every record claimed certified is decided again by
 :func:`certify.steps.solve.check_record` (terminal P exactly on the rebuilt vertex model, the tube re-run
 by the rigorous loop on the stored center and metric and contained in the stored tube, the exact terminal
-inclusion); the certified boxes of a step must not overlap; ``coverage`` per step is their exact volume
+inclusion; for the full model :func:`certify.steps.full.check_full_record`: the full terminal set re-derived
+exactly from the stored P, decay rate and level, the two-block tube); the certified boxes of a step must not overlap; ``coverage`` per step is their exact volume
 fraction. ``certified`` needs every step covered completely; otherwise ``partial``.
 """
 from __future__ import annotations
@@ -47,7 +54,10 @@ __all__ = ["StepsCertificate", "STEPS", "KIND", "pack", "load", "save", "verifyi
 
 KIND = "steps"
 _NAMES = ("Ps", "beta", "m", "d", "ksp", "k")
-_HEAD = ("step", "x_pd", "status", "T", "c", "offset", "count", "seconds", "corner_mask", "level", "index", "split_dim")
+_HEAD = ("step", "x_pd", "status", "T", "c", "offset", "count", "seconds", "corner_mask", "level", "index", "split_dim",
+         "decay")
+#: rec_head columns of the files written before the ``decay`` column (reduced model only).
+_LEGACY_HEAD = 12
 #: Node status codes of rec_head[:, 2] (the partition tree of each step).
 NODE_CODES = {"undecided": 0.0, "certified": 1.0, "split": 2.0, "pending": 3.0}
 _NODE_NAMES = {v: k for k, v in NODE_CODES.items()}
@@ -56,8 +66,9 @@ _NODE_NAMES = {v: k for k, v in NODE_CODES.items()}
 @dataclass
 class StepsCertificate(ClaimInterface):
     """A ``steps`` certificate (:func:`certify.load`): for each step ``x_pd`` of ``extra["steps"]`` and each
-    certified parameter box, every constant theta in the box gives a reduced-model step response from rest
-    that stays in the stored tube up to ``T`` and then converges (terminal set).
+    certified parameter box, every constant theta in the box gives a step response from rest of the model
+    (``model_name``: reduced, Eq. 11, or full, Eq. 52) that stays in the stored tube up to ``T`` and then
+    converges (terminal set).
 
     ``tube(theta, x_pd)`` -> ``(t, lo, hi)``; ``coverage`` is the smallest per-step coverage;
     ``step_summary()`` the per-step numbers.
@@ -117,6 +128,11 @@ class StepsCertificate(ClaimInterface):
     def steps(self) -> list:
         return [float(s) for s in self.recipe["steps"]]
 
+    @property
+    def model_name(self) -> str:
+        """The model whose steps the file proves: "reduced" (Eq. 11) or "full" (Eq. 52)."""
+        return self.options.model
+
     # -- records ---------------------------------------------------------------------------------------
     def record(self, i: int) -> dict:
         h = self.rec_head[i]
@@ -124,7 +140,7 @@ class StepsCertificate(ClaimInterface):
         so = o - i
         return {"step": int(h[0]), "x_pd": float(h[1]), "status": _NODE_NAMES.get(float(h[2]), "undecided"),
                 "level": int(h[9]), "index": int(h[10]), "split_dim": int(h[11]),
-                "T": float(h[3]), "c": float(h[4]), "seconds": float(h[7]),
+                "T": float(h[3]), "c": float(h[4]), "seconds": float(h[7]), "decay": float(h[12]),
                 "corners": [j for j in range(6) if int(h[8]) >> j & 1] if np.isfinite(h[8]) else [],
                 "theta": {n: (float(self.rec_theta[i, j, 0]), float(self.rec_theta[i, j, 1])) for j, n in enumerate(_NAMES)},
                 "thc": self.rec_thc[i], "L": self.rec_L[i], "d": self.rec_d[i], "P": self.rec_P[i],
@@ -181,16 +197,42 @@ class StepsCertificate(ClaimInterface):
         return rec["t"].copy(), rec["lo"].copy(), rec["hi"].copy()
 
     def terminal(self, theta, x_pd) -> dict:
-        """The terminal set of the box holding theta: P [SI error coordinates], level c, entry time T [s]."""
+        """The terminal set of the box holding theta: P [SI error coordinates], level c, entry time T [s]; for
+        the full model also its decay rate ``alpha`` [1/s] and the band ``sigma_T`` [Pa] on P_1 + P_2 - P_s - P_r
+        (re-derived exactly from the record, rounded down: docs/steps.md Sec. 6)."""
         rec = self.record(self._box_of(theta, x_pd))
-        return {"P": rec["P"].copy(), "c": rec["c"], "T": rec["T"], "theta_box": rec["theta"]}
+        out = {"P": rec["P"].copy(), "c": rec["c"], "T": rec["T"], "theta_box": rec["theta"]}
+        if self.model_name == "full":
+            from certify.exact.dyadic import floor_float
+            from certify.steps.terminal import full_terminal
+
+            opts = self.options
+            ft = full_terminal(rec["theta"], rec["x_pd"], base=self.base, controller=self.controller,
+                               half_width=opts.half_width, pl_frac=opts.pl_frac, level=rec["c"], P=rec["P"],
+                               decay_rate=rec["decay"])
+            out.update(alpha=rec["decay"], sigma_T=floor_float(ft.sigma_T))
+        return out
 
     def scope(self) -> dict:
+        if self.model_name == "full":
+            return {"claim": ("for every constant theta in each certified box, the full-model (Eq. 52) step "
+                              "response from rest stays in the stored tube until T and then converges to an "
+                              "equilibrium with x_p = x_pd (exactly verified terminal set: a sublevel set of a common "
+                              "P and a band on P_1 + P_2)"),
+                    "parameters": "constant", "model": "full (Eq. 52), double rod, turbulent orifice law",
+                    "steps": self.steps, "status": self.status}
         return {"claim": ("for every constant theta in each certified box, the reduced-model (Eq. 11) step "
                           "response from rest stays in the stored tube until T and then converges to its "
                           "equilibrium (exactly verified terminal common P)"),
                 "parameters": "constant", "model": "reduced (Eq. 11), turbulent orifice law",
                 "steps": self.steps, "status": self.status}
+
+
+def _state_names(model: str, controller) -> list:
+    """The model's state order (``hsim.model.closed_loop.state_names``): the columns of ``seg_lo``/``seg_hi``."""
+    from hsim.model import closed_loop as cl
+
+    return list(cl.state_names(model, controller.order))
 
 
 def _table_reason(head, steps, n_nodes, n_segs) -> str:
@@ -236,11 +278,13 @@ POOL_MIN_RECORDS = 8
 
 def _check_one(args) -> str:
     """:func:`certify.steps.solve.check_record` of one record ("" or the reason); runs in a worker process."""
+    from certify.steps.full import check_full_record
     from certify.steps.solve import check_record
 
     rec, base, controller, opts = args
+    check = check_full_record if opts.model == "full" else check_record
     try:
-        return check_record(rec, base=base, controller=controller, opts=opts)
+        return check(rec, base=base, controller=controller, opts=opts)
     except (ValueError, RuntimeError) as exc:
         return str(exc)
 
@@ -272,8 +316,15 @@ def _verify(cert: StepsCertificate, workers: int = 1):
         return result(False, f"the recipe does not describe the loop: {exc}")
     R = len(cert.rec_head)
     n = len(cert.state_names)
+    names = _state_names(opts.model, controller)
+    if list(cert.state_names) != names:
+        return result(False, f"the file's state names {list(cert.state_names)} are not the {opts.model} model's "
+                             f"{names}")
+    if opts.model == "reduced" and cert.rec_head.ndim == 2 and cert.rec_head.shape[1] == _LEGACY_HEAD:
+        cert.rec_head = np.column_stack([cert.rec_head, np.full(R, np.nan)])   # written before the decay column
+    ne = 5 + controller.order
     shapes = {"rec_head": (R, len(_HEAD)), "rec_theta": (R, 6, 2), "rec_thc": (R, 6), "rec_L": (R, n, n),
-              "rec_d": (R, n), "rec_P": (R, n, n)}
+              "rec_d": (R, n), "rec_P": (R, ne, ne)}
     for name, shp in shapes.items():
         if getattr(cert, name).shape != shp:
             return result(False, f"dataset `{name}` has shape {getattr(cert, name).shape}, expected {shp}")
@@ -326,25 +377,32 @@ def _describe(cert: StepsCertificate) -> dict:
     names = list(cert.state_names)
     units = [u for u, _ in _loop_units(names, cert.controller)]
     th_units = [UNITS[n] for n in _NAMES]
-    per_theta = [[f"({u})/({v})" for v in th_units] for u in units]
     state = {"columns": names, "units": units}
+    tnames, tunits = names, units          # the center's coordinates (node_*): the tube's
+    if cert.model_name == "full":
+        from certify.tube.engine import tube_state_names
+
+        tnames = list(tube_state_names("full", cert.controller.order))
+        tunits = [u for u, _ in _loop_units(tnames[:-1], cert.controller)] + ["Pa"]    # psi [Pa]
+    per_theta = [[f"({u})/({v})" for v in th_units] for u in tunits]
+    center = {"columns": tnames, "units": tunits}
     return {
         "": {"state_units": units, "theta_names": list(_NAMES), "theta_units": th_units, "time_unit": "s",
              "tube_formula": "for record r (o = rec_head[r, offset], k = rec_head[r, count]) and theta in rec_theta[r]: "
                              "seg_lo[o - r + j] <= x(t, theta) <= seg_hi[o - r + j] for t in [node_t[o + j], "
                              "node_t[o + j + 1]], j < k - 1 (state order state_names, SI)"},
         "rec_head": {"axes": ["record", "field (columns)"], "columns": list(_HEAD),
-                     "units": ["-", "m", "-", "s", "-", "-", "-", "s", "-", "-", "-", "-"],
+                     "units": ["-", "m", "-", "s", "-", "-", "-", "s", "-", "-", "-", "-", "1/s"],
                      "names": {str(v): k for k, v in NODE_CODES.items()}},
         "rec_theta": {"axes": ["record", "parameter (columns)", "bound: 0 lo, 1 hi"], "columns": list(_NAMES),
                       "units": th_units, "columns_axis": 1},
         "rec_thc": {"axes": ["record", "parameter (columns)"], "columns": list(_NAMES), "units": th_units},
         "rec_L": {"axes": ["record", "row: scaled state x_i / d_i", "column: scaled state"]},
-        "rec_d": {"axes": ["record", "state (columns)"], **state},
+        "rec_d": {"axes": ["record", "state (columns)"], **center},
         "rec_P": {"axes": ["record", "row: error state", "column: error state (V = e^T P e dimensionless)"]},
         "node_t": {"axes": ["node"], "unit": "s"},
-        "node_X": {"axes": ["node", "state (columns)"], **state},
-        "node_F": {"axes": ["node", "state (columns)"], "columns": names, "units": [f"({u})/s" for u in units]},
+        "node_X": {"axes": ["node", "state (columns)"], **center},
+        "node_F": {"axes": ["node", "state (columns)"], "columns": tnames, "units": [f"({u})/s" for u in tunits]},
         "node_S": {"axes": ["node", "state", "parameter (columns)"], "columns": list(_NAMES), "columns_axis": 2,
                    "units": per_theta},
         "node_Sd": {"axes": ["node", "state", "parameter (columns)"], "columns": list(_NAMES), "columns_axis": 2,
@@ -360,11 +418,14 @@ STEPS = Kind(KIND, ("rec_head", "rec_theta", "rec_thc", "rec_L", "rec_d", "rec_P
 
 
 def pack(records: list, *, steps, ranges, base, controller, opts, state_names, meta=None) -> StepsCertificate:
-    """A StepsCertificate from solved records (:func:`certify.steps.solve.certify_box`)."""
+    """A StepsCertificate from solved records (:func:`certify.steps.solve.certify_box`, or
+    :func:`certify.steps.full.certify_full_box` with ``opts.model == "full"``; ``state_names`` the model's)."""
     from certify.certificate import package_version
     from hsim.io import plain
 
     n = len(state_names)
+    ne = 5 + controller.order                # the terminal P's error coordinates (the reduced model's)
+    full = opts.model == "full"
     heads, th, thc, Ls, ds, Ps = [], [], [], [], [], []
     nodes = {k: [] for k in ("t", "X", "F", "S", "Sd")}
     lo, hi = [], []
@@ -376,12 +437,13 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
         heads.append([steps.index(rec["x_pd"]), rec["x_pd"], NODE_CODES.get(st, 0.0), rec.get("T", math.nan),
                       rec.get("c", math.nan), off, k, rec.get("seconds", math.nan),
                       float(sum(1 << int(j) for j in rec.get("corners", []))) if ok else math.nan,
-                      float(rec.get("level", 0)), float(rec.get("index", 0)), float(rec.get("split_dim", -1))])
+                      float(rec.get("level", 0)), float(rec.get("index", 0)), float(rec.get("split_dim", -1)),
+                      float(rec.get("decay", rec.get("terminal_decay", math.nan))) if ok and full else math.nan])
         th.append([rec["theta"][nm] for nm in _NAMES])
         thc.append(rec["thc"] if ok else np.full(6, np.nan))
         Ls.append(rec["L"] if ok else np.full((n, n), np.nan))
         ds.append(rec["d"] if ok else np.full(n, np.nan))
-        Ps.append(rec["P"] if ok else np.full((n, n), np.nan))
+        Ps.append(rec["P"] if ok else np.full((ne, ne), np.nan))
         if ok:
             for key in nodes:
                 nodes[key].append(np.asarray(rec[key], dtype=np.float64))
@@ -407,7 +469,7 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
     return StepsCertificate(
         rec_head=np.array(heads, dtype=np.float64).reshape(-1, len(_HEAD)), rec_theta=np.array(th).reshape(-1, 6, 2),
         rec_thc=np.array(thc).reshape(-1, 6), rec_L=np.array(Ls).reshape(-1, n, n), rec_d=np.array(ds).reshape(-1, n),
-        rec_P=np.array(Ps).reshape(-1, n, n), node_t=cat(nodes["t"], (0,)), node_X=cat(nodes["X"], (0, n)),
+        rec_P=np.array(Ps).reshape(-1, ne, ne), node_t=cat(nodes["t"], (0,)), node_X=cat(nodes["X"], (0, n)),
         node_F=cat(nodes["F"], (0, n)), node_S=cat(nodes["S"], (0, n, 6)), node_Sd=cat(nodes["Sd"], (0, n, 6)),
         seg_lo=cat(lo, (0, n)), seg_hi=cat(hi, (0, n)), status="certified" if any_ok else "unverified",
         state_names=list(state_names), ranges={k: [float(v[0]), float(v[1])] for k, v in ranges.items()},

@@ -16,12 +16,12 @@ import time
 
 import numpy as np
 
-from certify.steps import terminal as _term
-from certify.steps.solve import StepOptions
+import certify.steps.terminal as _term
+from certify.steps.solve import StepOptions, validate_steps
 from certify.tube import engine as _eng
 from certify.tube import full as _full
 
-__all__ = ["certify_full_box", "node_box2"]
+__all__ = ["certify_full_box", "check_full_record", "node_box2", "model_order_boxes"]
 
 
 def node_box2(x, S, thc, box, r1, r2, sd, d, nb):
@@ -30,6 +30,22 @@ def node_box2(x, S, thc, box, r1, r2, sd, d, nb):
     w = np.where(np.arange(x.size) < nb, r1, r2) * sd * d * (1.0 + 2.0 ** -40)
     dl, dh = _eng._dtheta(thc, box)
     return _eng._affine_box(x, S, dl, dh, w)
+
+
+def model_order_boxes(lo, hi, p, box: dict, Pr: float):
+    """Segment boxes of the tube's coordinates (K, 9) to outward boxes in the model's state order (K, 9:
+    ``hsim.model.closed_loop.state_names("full")``, P_1 and P_2) for every theta of ``box``: sigma recovered from
+    psi (:func:`certify.tube.full.sigma_interval`), then P_1, P_2 for every P_s of the box."""
+    flo, fhi = [], []
+    for k in range(lo.shape[0]):
+        s_lo, s_hi = _full.sigma_interval(lo[k], hi[k], p)
+        a, b = lo[k].copy(), hi[k].copy()
+        a[-1], b[-1] = s_lo, s_hi
+        fl, fh = _full.to_full_box(a[None], b[None], box["Ps"][0], box["Ps"][1], float(Pr))
+        flo.append(fl[0])
+        fhi.append(fh[0])
+    n = lo.shape[1] if lo.ndim == 2 else 0
+    return np.array(flo).reshape(-1, n), np.array(fhi).reshape(-1, n)
 
 
 def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions = StepOptions(),
@@ -47,7 +63,6 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
     """
     from hsim.model import closed_loop as cl
 
-    from certify.steps.run import validate_steps
     from hsim.model.params import ranges
 
     t_start = time.perf_counter()
@@ -108,20 +123,69 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
             break
     lo = np.concatenate(los)
     hi = np.concatenate(his)
-    flo, fhi = [], []
-    for k in range(lo.shape[0]):    # segment boxes in the model's state order (P_1, P_2), outward
-        s_lo, s_hi = _full.sigma_interval(lo[k], hi[k], p)
-        a, b = lo[k].copy(), hi[k].copy()
-        a[-1], b[-1] = s_lo, s_hi
-        fl, fh = _full.to_full_box(a[None], b[None], box["Ps"][0], box["Ps"][1], float(base.Pr))
-        flo.append(fl[0])
-        fhi.append(fh[0])
+    flo, fhi = model_order_boxes(lo, hi, p, box, base.Pr)     # the model's state order (P_1, P_2), outward
+    k_end = lo.shape[0]
     rec.update(r=np.array(rs), lam=np.concatenate(lams), eps=np.concatenate(epss), couplings=np.concatenate(cpls),
-               lo=np.array(flo), hi=np.array(fhi), tube_lo=lo, tube_hi=hi, t=t[:lo.shape[0] + 1], ratio=ratio,
+               lo=flo, hi=fhi, tube_lo=lo, tube_hi=hi, t=t[:k_end + 1], ratio=ratio,
                state_names=cl.state_names("full", controller.order))
     if Tk is None:
         rec.update(reason=f"the tube did not enter the full terminal set by t_max = {opts.t_max} s "
                           f"(max(V / c_f, |sigma| / sigma_T) = {ratio:.3g})", seconds=time.perf_counter() - t_start)
         return rec
-    rec.update(status="certified", T=float(t[Tk]), seconds=time.perf_counter() - t_start)
+    # the data of the proof, for the file and check_full_record: the center (tube coordinates), its metric, the
+    # terminal P with its decay rate and level (a float: full_terminal's levels are)
+    rec.update(status="certified", T=float(t[Tk]), X=X[:Tk + 1], F=F[:Tk + 1], S=S[:Tk + 1], Sd=Sd[:Tk + 1],
+               thc=thc, L=L, d=d, P=np.array(term.P, dtype=np.float64), c=float(term.c),
+               corners=list(_eng.MODELS["full"].affine), seconds=time.perf_counter() - t_start)
     return rec
+
+
+def check_full_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
+    """Decide a stored certified full-model record again (""/reason), without the simulator: the terminal set
+    re-verified exactly from the stored P, decay rate and level (:func:`certify.steps.terminal.full_terminal`),
+    the two-block tube re-run by the rigorous loop on the stored center and metric from the exact rest state
+    (the stored tube, in the model's state order, must contain the re-run one converted the same way), and the
+    exact inclusion of its end in ``S_f``."""
+    from certify.tube.kernel import FAIL
+    from hsim.model import closed_loop as cl
+
+    names = _eng.MODELS["full"].theta
+    box = {nm: (float(rec["theta"][nm][0]), float(rec["theta"][nm][1])) for nm in names}
+    x_pd = float(rec["x_pd"])
+    t, X, F, S, Sd = rec["t"], rec["X"], rec["F"], rec["S"], rec["Sd"]
+    n = 6 + controller.order
+    if X.shape != (t.size, n) or F.shape != X.shape or S.shape != (t.size, n, len(names)) or Sd.shape != S.shape:
+        return "the stored center, its derivative and sensitivities have inconsistent shapes"
+    if not (t.ndim == 1 and t.size >= 2 and t[0] == 0.0 and np.all(np.diff(t) > 0)):
+        return "tube times must start at 0 and increase"
+    if not (np.all(X[0] == 0.0) and np.all(S[0] == 0.0)):
+        return ("the center must start at the rest state (0 in the tube's coordinates for every theta) with zero "
+                "sensitivity")
+    decay = float(rec.get("decay", math.nan))
+    if not (math.isfinite(decay) and decay > 0.0):
+        return f"the terminal decay rate must be finite and > 0 [1/s], got {decay!r}"
+    term = _term.full_terminal(box, x_pd, base=base, controller=controller, half_width=opts.half_width,
+                               pl_frac=opts.pl_frac, level=float(rec["c"]), P=rec["P"], decay_rate=decay)
+    if not term.ok:
+        return f"terminal set: {term.reason}"
+    if not float(rec["T"]) == float(t[-1]):
+        return f"the record's entry time T = {rec['T']!r} s is not the end of its tube ({float(t[-1])!r} s)"
+    thc = np.asarray(rec["thc"], dtype=np.float64)
+    p = cl.pack(base.replace(**dict(zip(names, thc))), controller, x_pd)
+    d = np.asarray(rec["d"], dtype=np.float64)
+    corners = tuple(int(j) for j in rec.get("corners", _eng.MODELS["full"].affine))
+    st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("full", t, X, F, S, Sd, thc, box, p, d, rec["L"],
+                                                         r_init=np.zeros(2), corner_params=corners,
+                                                         pieces=opts.pieces(box))
+    if st != 0:
+        return f"the tube does not re-verify: {FAIL[st]} on segment {at}"
+    flo, fhi = model_order_boxes(lo, hi, p, box, base.Pr)
+    if flo.shape != rec["lo"].shape or not (np.all(rec["lo"] <= flo) and np.all(rec["hi"] >= fhi)):
+        return "the stored tube does not contain the re-verified one (edited or truncated tube)"
+    nb = n - 1
+    nlo, nhi = node_box2(X[-1], S[-1], thc, box, float(rr[-1, 0]), float(rr[-1, 1]), sd, d, nb)
+    s_lo, s_hi = _full.sigma_interval(nlo, nhi, p)
+    ok, ratio = term.contains_split(nlo[:nb], nhi[:nb], s_lo, s_hi)
+    if not ok:
+        return f"the tube's end is not inside the full terminal set (max(V / c_f, |sigma| / sigma_T) = {ratio:.6g})"
+    return ""

@@ -7,29 +7,12 @@ minimum width). A failed box is reported with what makes it fail (time, state, r
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from certify.steps.file import load
-from certify.steps.solve import StepOptions
+from certify.steps.solve import StepOptions, validate_steps
 
 __all__ = ["run_steps", "validate_steps"]
-
-
-def validate_steps(steps, base) -> list:
-    """Steps x_pd [m] as floats: finite, positive, distinct, inside the stroke (L/2)."""
-    out = []
-    for s in steps:
-        if isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s) or not s > 0:
-            raise ValueError(f"`steps` must be finite positive positions x_pd [m], got {s!r}")
-        if not s < 0.5 * base.L:
-            raise ValueError(f"`steps`: x_pd = {s!r} m must lie inside the stroke (< L/2 = {0.5 * base.L!r} m)")
-        out.append(float(s))
-    if not out:
-        raise ValueError("`steps` must name at least one step x_pd [m]")
-    if len(set(out)) != len(out):
-        raise ValueError(f"`steps` must be distinct, got {out!r}")
-    return out
 
 
 def _recipe_matches(cert, steps, ranges, base, controller, opts) -> str:
@@ -63,6 +46,10 @@ def run_steps(ranges: dict, steps, out, *, base=None, controller=None, opts: Ste
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
         raise ValueError(f"`workers` must be an integer >= 0 (0: in-process) [worker processes], got {workers!r}")
     steps = validate_steps(list(steps), base)
+    if opts.model == "full" and (float(base.alpha) != 1.0 or float(base.p_lam) != 0.0):
+        raise ValueError(f"`base`: the full model's step certificate needs the double-rod actuator (alpha = 1) with the "
+                         f"turbulent orifice law (p_lam = 0 Pa), got alpha = {base.alpha!r}, p_lam = {base.p_lam!r} "
+                         "(docs/steps.md Sec. 6)")
     ranges = {k: (float(a), float(b)) for k, (a, b) in dict(ranges).items()}
     min_width = DEFAULT_MIN_WIDTH if min_width is None else float(min_width)
     out = Path(out)

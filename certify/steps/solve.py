@@ -19,10 +19,14 @@ from certify.exact.dyadic import floor_float
 import certify.steps.terminal as _term
 from certify.tube import engine as _eng
 
-__all__ = ["StepOptions", "certify_box", "check_record", "split_scores", "DEFAULT_PL_FRAC", "SPLIT_RULES"]
+__all__ = ["StepOptions", "certify_box", "check_record", "split_scores", "DEFAULT_PL_FRAC", "SPLIT_RULES", "MODELS",
+           "validate_steps"]
 
 #: Split rules of the partition (:attr:`StepOptions.split_rule`).
 SPLIT_RULES = ("defect", "widest")
+#: Models a step certificate proves (:attr:`StepOptions.model`): the reduced P_L model (Eq. 11) and the full
+#: two-chamber model (Eq. 52).
+MODELS = ("reduced", "full")
 
 #: f [-] of the terminal region |P_L| <= f P_s: narrow enough for a common P over Table 4, wide enough for
 #: the equilibrium load pressure k x_pd / A of every step of Fig. 2 (2.3 MPa at 40 mm, k = 36 kN/m).
@@ -59,7 +63,12 @@ class StepOptions:
         Which side of a failed box the partition halves (:data:`SPLIT_RULES`): ``"defect"`` (default) the
         parameter whose range alone gives the family the largest float defect along the center
         (:func:`split_scores`; a terminal-set failure falls back to ``"widest"``); ``"widest"`` the widest
-        side relative to its centre value. A heuristic: it decides the partition, never a proof.
+        side relative to its centre value. A heuristic: it decides the partition, never a proof. The full
+        model has no defect scores yet: its boxes are split by ``"widest"``.
+    model : str
+        The model whose steps are proven (:data:`MODELS`): ``"reduced"`` (Eq. 11, default;
+        :func:`certify_box`) or ``"full"`` (Eq. 52, the two chamber pressures; the two-block tube into the
+        full terminal set of docs/steps.md Sec. 6-7, :func:`certify.steps.full.certify_full_box`).
     """
 
     t_max: float = 1.0
@@ -71,6 +80,7 @@ class StepOptions:
     metric: str = "corners"
     defect_split: int = 1
     split_rule: str = "defect"
+    model: str = "reduced"
 
     def __post_init__(self):
         for name, unit in (("t_max", "s"), ("check_every", "s"), ("half_width", "m")):
@@ -89,15 +99,34 @@ class StepOptions:
             raise ValueError(f"`split_rule` must be one of {SPLIT_RULES}, got {self.split_rule!r}")
         if self.metric not in _eng.METRIC_DESIGNS:
             raise ValueError(f"`metric` must be one of {_eng.METRIC_DESIGNS}, got {self.metric!r}")
+        if self.model not in MODELS:
+            raise ValueError(f"`model` must be one of {MODELS}, got {self.model!r}")
 
     def to_dict(self) -> dict:
         return {"t_max": float(self.t_max), "rate": int(self.rate), "check_every": float(self.check_every),
                 "half_width": float(self.half_width), "pl_frac": float(self.pl_frac), "jac_points": int(self.jac_points),
-                "metric": str(self.metric), "defect_split": int(self.defect_split), "split_rule": str(self.split_rule)}
+                "metric": str(self.metric), "defect_split": int(self.defect_split), "split_rule": str(self.split_rule),
+                "model": str(self.model)}
 
     def pieces(self, box: dict) -> tuple:
         """The defect grid of a box (name -> (lo, hi)): ``defect_split`` on every non-degenerate side."""
         return tuple(int(self.defect_split) if box[nm][1] > box[nm][0] else 1 for nm in _names())
+
+
+def validate_steps(steps, base) -> list:
+    """Steps x_pd [m] as floats: finite, positive, distinct, inside the stroke (L/2)."""
+    out = []
+    for s in steps:
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s) or not s > 0:
+            raise ValueError(f"`steps` must be finite positive positions x_pd [m], got {s!r}")
+        if not s < 0.5 * base.L:
+            raise ValueError(f"`steps`: x_pd = {s!r} m must lie inside the stroke (< L/2 = {0.5 * base.L!r} m)")
+        out.append(float(s))
+    if not out:
+        raise ValueError("`steps` must name at least one step x_pd [m]")
+    if len(set(out)) != len(out):
+        raise ValueError(f"`steps` must be distinct, got {out!r}")
+    return out
 
 
 def _names():

@@ -245,16 +245,18 @@ def _full_budget(cf: Fraction, inv: dict, k: dict, alpha: Fraction) -> tuple[Fra
 
 
 def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float = DEFAULT_HALF_WIDTH,
-                  pl_frac: float = 2.0 / 3.0, level=None, entry_share: float = 0.5) -> FullTerminal:
+                  pl_frac: float = 2.0 / 3.0, level=None, entry_share: float = 0.5, P=None,
+                  decay_rate=None) -> FullTerminal:
     """The terminal set of the full model (Eq. 52) around the step ``x_pd`` [m] for every theta in ``box``.
 
-    The reduced terminal certificate (:func:`terminal_certificate` on :func:`terminal_region`) is re-verified
-    exactly with its decay rate alpha > 0; the level ``c`` is ``level`` (0 < level <= the reduced set's exact
-    level) or the largest ``c_reduced 2^-j`` (j = 0..80) at which the drift bound leaves at least
-    ``entry_share`` of the band for entering (``sigma_T >= entry_share sigma_bar``). Every quantity of the
-    theorem (docs/steps.md Sec. 6) is then evaluated in exact rationals (square roots bounded outward); the
-    result is ``ok`` only if ``sigma_T > 0``. Needs the double-rod actuator (``alpha = 1``) with the turbulent
-    orifice law (``p_lam = 0``), as the T-S model does (docs/montecarlo.md).
+    The reduced terminal certificate (:func:`terminal_certificate` on :func:`terminal_region`; or the given
+    ``P`` with its ``decay_rate`` [1/s], e.g. a file's, which are then only re-verified) is verified exactly
+    with its decay rate alpha > 0; the level ``c`` is ``level`` (0 < level <= the reduced set's exact
+    level) or the largest ``c_reduced 2^-j`` (j = 0..80) rounded down to a float at which the drift bound
+    leaves at least ``entry_share`` of the band for entering (``sigma_T >= entry_share sigma_bar``). Every
+    quantity of the theorem (docs/steps.md Sec. 6) is then evaluated in exact rationals (square roots bounded
+    outward); the result is ``ok`` only if ``sigma_T > 0``. Needs the double-rod actuator (``alpha = 1``) with
+    the turbulent orifice law (``p_lam = 0``), as the T-S model does (docs/montecarlo.md).
     """
     from certify.exact.checks import verify_cqlf
     from certify.exact.linalg import pd_and_inv_diag
@@ -281,15 +283,24 @@ def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float
     region = terminal_region(x_pd, half_width, pl_frac)
     head = {"x_pd": float(x_pd), "box": box, "A": float(base.A), "Pr": float(base.Pr)}
     model = _vertex_model(box, region, base=base, controller=controller)
-    cert = certify_cqlf(model)
-    if cert.status != "certified":
-        return FullTerminal(False, f"no exactly verified common P on the region around the target ({cert.status})",
-                            **head)
-    P = np.array(cert.P, dtype=np.float64)
+    if (P is None) != (decay_rate is None):
+        raise ValueError("`P` and `decay_rate` must be given together (a terminal P and its decay rate [1/s]) or not "
+                         "at all (the LMI proposes them)")
+    if P is None:
+        cert = certify_cqlf(model)
+        if cert.status != "certified":
+            return FullTerminal(False, f"no exactly verified common P on the region around the target "
+                                       f"({cert.status})", **head)
+        P, a_f = np.array(cert.P, dtype=np.float64), float(cert.decay_rate)
+    else:
+        P, a_f = np.array(P, dtype=np.float64), float(decay_rate)
+        ne = 5 + controller.order
+        if P.shape != (ne, ne) or not np.all(np.isfinite(P)) or not math.isfinite(a_f):
+            return FullTerminal(False, f"the terminal P must be a finite ({ne}, {ne}) matrix and its decay rate "
+                                       f"finite, got shape {P.shape} and {a_f!r} 1/s", **head)
     c_red = terminal_level(P, region, box, base.A, x_pd)
     if c_red <= 0:
         return FullTerminal(False, "the equilibrium leaves the terminal region", P=P, **head)
-    a_f = float(cert.decay_rate)
     ver = verify_cqlf(P, model.vertices, decay_rate=a_f, symmetrize=False, radius=vertex_radius(model)) \
         if a_f > 0 else None
     if ver is None or not (ver.ok and ver.decay_rate_verified):
@@ -310,7 +321,8 @@ def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float
                              f"[-], got {float(level)!r}")
         levels = [level]
     else:
-        levels = [c_red / (1 << j) for j in range(81)]
+        levels = [floor_float(c_red / (1 << j)) for j in range(81)]     # floats: a file stores the level as is
+        levels = [Fraction(v) for v in levels if v > 0]
     first = None
     for cf in levels:
         sbar, drift = _full_budget(cf, inv, k, alpha)

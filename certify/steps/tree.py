@@ -2,7 +2,8 @@
 
 :class:`StepJob` is the step certificates' problem for :func:`certify.cover.run.run_tree` (resume, Dask,
 count and time budgets, deterministic tree): one tree per step, the task :func:`step_box` certifies one box
-(:func:`certify.steps.solve.certify_box`) or names the dimension to split. Split rule (a heuristic, recorded
+(:func:`certify.steps.solve.certify_box`; the full model :func:`certify.steps.full.certify_full_box`) or names
+the dimension to split. Split rule (a heuristic, recorded
 as ``StepOptions.split_rule``): ``defect`` the side whose parameter alone gives the family the largest float
 defect along the center (:func:`certify.steps.solve.split_scores`; after a terminal-set failure: ``widest``),
 ``widest`` the widest side relative to its centre value; ties broken in the order of :data:`SPLIT_PRIORITY`;
@@ -56,7 +57,12 @@ def step_box(payload: dict, level: int, index: int, theta: dict, threads: int = 
     """The tree task: certify the step on one box, or choose how to split it (a node record)."""
     base, controller, opts = _loop(payload)
     theta = {nm: (float(theta[nm][0]), float(theta[nm][1])) for nm in _NAMES}
-    rec = certify_box(theta, payload["x_pd"], base=base, controller=controller, opts=opts)
+    if opts.model == "full":
+        from certify.steps.full import certify_full_box
+
+        rec = certify_full_box(theta, payload["x_pd"], base=base, controller=controller, opts=opts)
+    else:
+        rec = certify_box(theta, payload["x_pd"], base=base, controller=controller, opts=opts)
     rec.update(level=int(level), index=int(index), theta=theta)
     scores = rec.pop("split_scores", None)
     if rec["status"] == "certified":
@@ -100,12 +106,13 @@ class StepJob:
         self.nodes = sorted(nodes, key=lambda r: (r["level"], r["index"]))
         recs = self.others + [dict(r, x_pd=self.x_pd) for r in self.nodes]
         _file.save(_file.pack(recs, steps=self.steps, ranges=self.ranges, base=self.base, controller=self.controller,
-                        opts=self.opts, state_names=cl.state_names("reduced", self.controller.order),
+                        opts=self.opts, state_names=cl.state_names(self.opts.model, self.controller.order),
                         meta={"min_width": self.payload["min_width"], **{k: v for k, v in meta.items()
                                                                           if k in ("max_boxes", "time_budget")}}),
              out)
 
     def load(self, out):
-        import certify.steps.file as _file
-        return _file.load(out)
+        """Nothing: :func:`certify.steps.run.run_steps` re-verifies the file once, after the last step's tree (a
+        load after every tree would re-run every earlier step's tubes again: the file grows step by step)."""
+        return None
 

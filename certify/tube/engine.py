@@ -67,7 +67,7 @@ _STATE_SCALE = {"x_p": 1e-3, "v_p": 1e-2, "P_L": 1e5, "x_v": 1e-6, "v_v": 1e-3, 
 
 def tube_state_names(model: str, nc: int) -> tuple:
     """The tube's state order: the model's (:func:`hsim.model.closed_loop.state_names`), except the full
-    model's, which is the reduced order plus ``sigma = P_1 + P_2 - P_s - P_r`` (:mod:`certify.tube.full`)."""
+    model's, which is the reduced order plus ``psi = P_1 + P_2 - P_s - P_r - rho(x_p) P_L`` [Pa] (:mod:`certify.tube.full`)."""
     from hsim.model import closed_loop as cl
 
     return cl.state_names("reduced", nc) + ("psi",) if model == "full" else cl.state_names(model, nc)

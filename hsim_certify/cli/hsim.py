@@ -152,9 +152,13 @@ def cmd_reproduce(args):
             raise ValueError(f"--tube-boxes takes a comma-separated list of {', '.join(keys)}, or 'none'; got {bad!r}")
     if args.full_tube_rel is not None and not (math.isfinite(args.full_tube_rel) and 0.0 < args.full_tube_rel < 1.0):
         raise ValueError(f"--full-tube-rel must be a relative half-width with 0 < R < 1 [-], got {args.full_tube_rel!r}")
+    if args.full_tube_defect_split is not None and not 1 <= args.full_tube_defect_split <= 4:
+        raise ValueError(f"--full-tube-defect-split must be an integer in 1..4 (pieces per parameter side), got "
+                         f"{args.full_tube_defect_split!r}")
     summary = reproduce(args.out_dir, n=args.n, seed=args.seed, workers=args.workers, max_boxes=args.max_boxes,
                         time_budget=args.time_budget, progress=not args.no_progress, log=log, roa_cover=roa_cover,
-                        tube_boxes=tube_boxes, full_tube_rel=args.full_tube_rel)
+                        tube_boxes=tube_boxes, full_tube_rel=args.full_tube_rel,
+                        full_tube_split=args.full_tube_defect_split)
     v = summary["mc_table3"]["verdicts"]
     _emit(args, summary, f"report: {Path(args.out_dir) / 'report.md'} ({summary['timings_s']['total']:.0f} s); "
                          f"Monte Carlo verdicts {v}")
@@ -316,6 +320,9 @@ def build_parser():
     p.add_argument("--full-tube-rel", type=float, default=None, metavar="R",
                    help="relative half-width of the parameter box of the full model's tubes [-] (default 0.005: the "
                         "+-0.5 %% box around nominal)")
+    p.add_argument("--full-tube-defect-split", type=int, default=None, metavar="N",
+                   help="defect grid of the full model's tubes (certify steps --defect-split; default 2, which the "
+                        "+-0.5 %% box's 40 mm step needs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     _add_common(p)
     p.set_defaults(func=cmd_reproduce)

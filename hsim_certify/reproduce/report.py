@@ -327,16 +327,19 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                           "coordinates (x_p, v_p, P_L, x_v, v_v, x_c, psi = sigma - rho(x_p) P_L): the first eight "
                           "states contract in a metric, psi is a second block that only has to stay bounded (a "
                           "two-block comparison system, docs/steps.md Sec. 7); the step is certified at the first check "
-                          "time T at which the tube's box lies in S_f (decided exactly). A step whose tube fails on the "
-                          "one-box defect bound is tried again on the finer defect grid (`defect split`).", "",
+                          "time T at which the tube's box lies in S_f (decided exactly). `certify steps --model full` "
+                          f"(defect grid {ftb.get('defect_split', 1)}) wrote the file "
+                          f"`{_rel(ftb['path'], out)}` (status `{ftb['status']}`), re-verified when it was loaded: "
+                          "the terminal set re-derived exactly from the stored P, decay rate and level, every tube "
+                          "re-run by the rigorous loop (`certify steps FILE` does it again).", "",
                           md_table([[f"{1e3 * x['x_pd']:g}", "yes" if x["certified"] else f"**no** ({x['reason']})",
                                      f"{x['T']:.3g}" if x["certified"] else "-",
                                      f"{x['c']:.3g}" if x.get("c") is not None else "-",
+                                     f"{x['alpha']:.3g}" if x.get("alpha") is not None else "-",
                                      f"{x['sigma_T'] / 1e6:.3g}" if x.get("sigma_T") is not None else "-",
-                                     "-" if x.get("r_end") is None else f"{x['r_end'][0]:.3g} / {x['r_end'][1]:.3g}",
-                                     str(x.get("defect_split", 1)), f"{x['seconds']:.0f}"] for x in ftb["rows"]],
-                                   ["step [mm]", "certified", "T [s]", "c_f", "sigma_T [MPa]",
-                                    "radii at T (8 states / psi)", "defect split", "time [s]"]), ""]
+                                     f"{x['boxes']} of {x['records']}", f"{x['seconds']:.0f}"] for x in ftb["rows"]],
+                                   ["step [mm]", "certified", "T [s]", "c_f", "alpha [1/s]", "sigma_T [MPa]",
+                                    "certified boxes of tree nodes", "box solves [s]"]), ""]
                 if ftb.get("plots"):
                     lines += [f"Each certified step's tube against 8 full-model trajectories at random parameters of the "
                               f"box (seed {summary.get('seed', '-')}; an observation, not part of the proof): samples "

@@ -28,7 +28,7 @@ ROA_COVER_STEPS = {"table4": 0.0105, "table3": 0.006}
 
 def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_BOXES, time_budget=None,
               fresh=False, progress=True, log=print, roa_cover=None, tube_boxes=None,
-              full_tube_rel=None) -> dict:
+              full_tube_rel=None, full_tube_split=None) -> dict:
     """Run the main job; returns a summary dict (also written as ``<out>/summary.json``).
 
     ``n`` random Monte Carlo samples of Table 3 (``seed``, also the seed of the trajectories of
@@ -38,7 +38,8 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     stopped by its time budget; rerun to resume". ``roa_cover``: mapping range-set name -> design
     step [m] of the ROA-targeted coverages (default :data:`ROA_COVER_STEPS`; ``{}`` runs none).
     ``tube_boxes``: keys of :data:`STEP_BOXES` for the reachable-tube stage (default all; ``[]`` none).
-    ``full_tube_rel``: relative half-width of the box of the full model's tubes (default :data:`FULL_TUBE_REL`).
+    ``full_tube_rel``, ``full_tube_split``: relative half-width of the box of the full model's tubes and their
+    defect grid (default :data:`FULL_TUBE_REL`, :data:`FULL_TUBE_SPLIT`).
     """
     from hsim.model.params import range_box_volume_fraction
 
@@ -84,7 +85,7 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
 
     t0 = time.perf_counter()
     steps_rows = step_certificates(out, steps=cfg.steps, workers=workers, progress=progress, seed=seed,
-                                   boxes=tube_boxes, full_rel=FULL_TUBE_REL if full_tube_rel is None else full_tube_rel)
+                                   boxes=tube_boxes, full_rel=full_tube_rel, full_split=full_tube_split)
     timings["steps"] = time.perf_counter() - t0
     for r in steps_rows:
         log(f"[reproduce] steps by reachable tubes, {r['box']}: {r['status']} "
@@ -134,10 +135,11 @@ STEP_BOXES = (("+-0.5 % box around nominal", "nominal_0p5pct"), ("Table 4 (root 
 STEP_MAX_BOXES = {"nominal_0p5pct": 8, "table4": 1}
 
 
-def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None, full_rel=None) -> list[dict]:
+def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None, full_rel=None,
+                      full_split=None) -> list[dict]:
     """The Fig. 2 steps proven by reachable tubes into a terminal set (``certify steps``, docs/steps.md);
-    ``boxes``: keys of :data:`STEP_BOXES` (default all); ``full_rel``: the full model's tube box (default
-    :data:`FULL_TUBE_REL`)."""
+    ``boxes``: keys of :data:`STEP_BOXES` (default all); ``full_rel``, ``full_split``: the full model's tube box
+    and defect grid (default :data:`FULL_TUBE_REL`, :data:`FULL_TUBE_SPLIT`)."""
     from certify.roa.design import relative_box
     from certify.steps import run_steps
     from hsim.model.params import ranges
@@ -151,57 +153,59 @@ def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None, 
         path = out / "steps" / f"steps_{key}.h5"
         path.parent.mkdir(parents=True, exist_ok=True)
         cert = run_steps(box, list(steps), path, workers=workers, progress=progress, max_boxes=STEP_MAX_BOXES[key])
-        plots = plot_steps(cert, out / "figures" / "steps" / key, seed=seed) if cert.coverage > 0 else []
+        plots, outside = plot_steps(cert, out / "figures" / "steps" / key, seed=seed) if cert.coverage > 0 else ([], 0)
         rows.append({"box": label, "path": str(path), "status": cert.status, "coverage": cert.coverage,
                      "steps": cert.step_summary(), "failures": cert.extra.get("failures", []), "plots": plots,
+                     "outside": outside,
                      "seconds": [float(cert.rec_head[i, 7]) for i in range(len(cert.rec_head))]})
         if key == "nominal_0p5pct":      # the full model: its terminal set (proven) and its steps (simulated)
             rows[-1]["full_terminal"] = [full_terminal_evidence(box, s, seed=seed) for s in steps]
-            rows[-1]["full_tubes"] = full_tube_certificates(steps, FULL_TUBE_REL if full_rel is None else full_rel,
-                                                            plot_dir=out / "figures" / "steps" / "full", seed=seed)
+            rows[-1]["full_tubes"] = full_tube_certificates(
+                out, steps, FULL_TUBE_REL if full_rel is None else full_rel,
+                FULL_TUBE_SPLIT if full_split is None else full_split, workers=workers, progress=progress, seed=seed)
     return rows
 
 
 #: Relative half-width of the box on which the main job proves the full model's steps by tubes (docs/steps.md Sec. 7).
 FULL_TUBE_REL = 0.005
-#: Defect grids tried in turn per step (StepOptions.defect_split): the finer one only where the first fails.
-FULL_TUBE_SPLITS = (1, 2)
+#: The defect grid of the full model's tubes (StepOptions.defect_split): the +-0.5 % box's 40 mm step needs 2
+#: as one box (with 1 it fails, max(V / c_f, |sigma| / sigma_T) = 5.4 at 1 s, and both k_sp halves miss at 1.12).
+FULL_TUBE_SPLIT = 2
+#: Count budget of the full model's trees [box solves per step].
+FULL_TUBE_MAX_BOXES = 4
 
 
-def full_tube_certificates(steps, rel: float = FULL_TUBE_REL, splits=FULL_TUBE_SPLITS, *, plot_dir=None,
-                           seed: int = 1) -> dict:
-    """The full model's Fig. 2 steps by a rigorous two-block tube into its terminal set, on the box of every side
-    ``x (1 +- rel)`` (:func:`certify.steps.full.certify_full_box`; the defect grids ``splits`` in turn, the first
-    that certifies is kept; docs/steps.md Sec. 7); with ``plot_dir`` one figure per certified step against
-    full-model trajectories (``seed``; samples outside the tube are counted: ``outside``)."""
+def full_tube_certificates(out: Path, steps, rel: float = FULL_TUBE_REL, defect_split: int = FULL_TUBE_SPLIT, *,
+                           workers: int = 0, progress: bool = False, seed: int = 1) -> dict:
+    """The full model's Fig. 2 steps by a rigorous two-block tube into its terminal set (``certify steps --model
+    full``, :func:`certify.steps.run_steps`; docs/steps.md Sec. 7) on the box of every side ``x (1 +- rel)``, with
+    the defect grid ``defect_split``, written to ``<out>/steps/steps_full_<rel>.h5`` (re-verified on load) and
+    one figure per certified step against full-model trajectories (``seed``; samples outside the tube are counted:
+    ``outside``)."""
     from certify.roa.design import relative_box
-    from certify.steps.full import certify_full_box
-    from certify.steps.solve import StepOptions
-    from hsim.model.controller import qft
-    from hsim.model.params import nominal
+    from certify.steps import StepOptions, run_steps
+    from hsim_certify.steps_plot import plot_steps
 
     box = relative_box(rel)
-    rows, recs = [], []
-    for s in steps:
-        tries = []
-        for split in splits:
-            rec = certify_full_box(box, s, base=nominal(), controller=qft(), opts=StepOptions(defect_split=split))
-            tries.append({"defect_split": split, "certified": rec["status"] == "certified", "reason": rec["reason"],
-                          "seconds": rec["seconds"]})
-            if rec["status"] == "certified":
-                break
-        rows.append({"x_pd": float(s), "certified": rec["status"] == "certified", "reason": rec["reason"],
-                     "T": rec["T"], "c": rec.get("c"), "sigma_T": rec.get("sigma_T"), "defect_split": split,
-                     "r_end": [float(v) for v in rec["r"][-1]] if rec.get("r") is not None and len(rec["r"]) else None,
-                     "seconds": sum(t["seconds"] for t in tries), "tries": tries})
-        recs.append(rec)
-    plots, outside = [], 0
-    if plot_dir is not None:
-        from hsim_certify.steps_plot import plot_full_steps
-
-        plots, outside = plot_full_steps(recs, plot_dir, base=nominal(), controller=qft(), seed=seed)
-    return {"box": f"+-{100 * rel:g} % box around nominal", "rel": rel, "rows": rows, "plots": plots,
-            "outside": outside}
+    path = out / "steps" / f"steps_full_{rel:g}.h5"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cert = run_steps(box, list(steps), path, opts=StepOptions(model="full", defect_split=int(defect_split)),
+                     workers=workers, progress=progress, max_boxes=FULL_TUBE_MAX_BOXES)
+    plots, outside = plot_steps(cert, out / "figures" / "steps" / "full", seed=seed) if cert.coverage > 0 else ([], 0)
+    rows = []
+    for st in cert.step_summary():
+        s = st["x_pd"]
+        ids = cert._records_for(s)
+        good = [i for i in ids if cert._verified[i]]
+        row = {"x_pd": s, "certified": st["certified"], "boxes": st["boxes"], "records": st["records"],
+               "T": st["T"][1] if st["T"] else None, "seconds": sum(float(cert.rec_head[i, 7]) for i in ids),
+               "reason": "; ".join(f["reason"] for f in cert.extra.get("failures", []) if f["x_pd"] == s)}
+        if good:
+            term = cert.terminal({n: 0.5 * sum(v) for n, v in cert.record(good[0])["theta"].items()}, s)
+            row.update(c=term["c"], sigma_T=term["sigma_T"], alpha=term["alpha"])
+        rows.append(row)
+    return {"box": f"+-{100 * rel:g} % box around nominal", "rel": rel, "defect_split": int(defect_split),
+            "path": str(path), "status": cert.status, "rows": rows, "plots": plots, "outside": outside}
 
 
 #: Random parameters (besides the 64 corners) of the full-model evidence for the full terminal set, and its horizon [s].

@@ -1,7 +1,8 @@
 """``certify steps``: prove that step responses from rest converge, by reachable tubes into a terminal set.
 
-``certify steps --ranges R --steps 0.02 0.03 0.04 --out F`` certifies each step on the box (reduced model,
-constant parameters; :mod:`certify.steps`), writing a ``steps`` certificate; ``certify steps F`` re-verifies
+``certify steps --ranges R --steps 0.02 0.03 0.04 --out F [--model reduced|full]`` certifies each step on the
+box (the reduced model Eq. 11 or the full model Eq. 52, constant parameters; :mod:`certify.steps`), writing a
+``steps`` certificate; ``certify steps F`` re-verifies
 and reports a file, ``--plot DIR`` draws each step's tube against simulated trajectories.
 ``--json``: ``{"certified", "coverage", "status", "path", "steps": [{"x_pd", "certified", "coverage",
 "boxes", "T", ...}]}``.
@@ -68,9 +69,6 @@ def _cmd(args) -> int:
             raise ValueError(f"{args.file}: not a steps certificate (kind {cert.kind!r})")
         path = Path(args.file)
     else:
-        if args.model != "reduced":
-            raise ValueError(f"`--model` {args.model!r}: only the reduced model (Eq. 11) has a tube engine so far "
-                             "(the full model, Eq. 52, is not supported yet: docs/steps.md)")
         spec = "nominal" if args.ranges is None else args.ranges
         box, base, label = resolve_ranges(spec)
         if args.rel_width is not None:
@@ -83,7 +81,7 @@ def _cmd(args) -> int:
         try:
             opts = StepOptions(t_max=args.t_max, rate=args.rate, half_width=args.terminal_half_width,
                                pl_frac=args.terminal_pl_frac, metric=args.metric,
-                               defect_split=args.defect_split, split_rule=args.split_rule)
+                               defect_split=args.defect_split, split_rule=args.split_rule, model=args.model)
         except ValueError as exc:     # name the command-line option, not the field
             msg = str(exc)
             for field, opt in (("t_max", "--t-max"), ("rate", "--rate"), ("half_width", "--terminal-half-width"),
@@ -105,9 +103,13 @@ def _cmd(args) -> int:
     res, text, code = _report(cert, path)
     if args.plot:
         from hsim_certify.steps_plot import plot_steps
-        res["plots"] = plot_steps(cert, args.plot, n_traj=args.n_traj, seed=args.seed)
+        res["plots"], res["samples_outside"] = plot_steps(cert, args.plot, n_traj=args.n_traj, seed=args.seed)
         res["plot_seed"] = args.seed
         text += "\nplots: " + ", ".join(res["plots"])
+        if res["samples_outside"]:
+            text += (f"\nCONTRADICTION: {res['samples_outside']} simulated samples lie outside the certified tube "
+                     "(a bug or a finding: please report it)")
+            code = 1
     emit(args, res, text)
     return code
 
@@ -118,7 +120,7 @@ def register(sub) -> None:
     d = StepOptions()
     p = sub.add_parser("steps", help="prove steps from rest converge (reachable tubes into a terminal set)",
                        description="Certify step responses from rest for every constant parameter of a box: a "
-                                   "rigorous reachable tube of the reduced model ending in an exactly verified "
+                                   "rigorous reachable tube of the model ending in an exactly verified "
                                    "terminal set (docs/steps.md). With FILE: re-verify and report a steps file.")
     p.add_argument("file", nargs="?", default=None, help="an existing steps certificate (report, --plot)")
     p.add_argument("--ranges", default=None, metavar="RANGES",
@@ -128,7 +130,8 @@ def register(sub) -> None:
     p.add_argument("--steps", type=float, nargs="+", default=[0.02, 0.03, 0.04], metavar="X_PD",
                    help="steps x_pd [m] (default the Fig. 2 steps 0.02 0.03 0.04)")
     p.add_argument("--model", choices=("reduced", "full"), default="reduced",
-                   help="reduced (Eq. 11, default) | full (Eq. 52: not supported yet)")
+                   help="reduced (Eq. 11, default) | full (Eq. 52: both chamber pressures; the two-block tube into "
+                        "the full terminal set, docs/steps.md Sec. 6-7; its boxes split by the widest side)")
     p.add_argument("--t-max", type=float, default=d.t_max, help=f"longest tube [s] (default {d.t_max:g})")
     p.add_argument("--rate", type=int, default=d.rate, help=f"tube segments per second [1/s] (default {d.rate})")
     p.add_argument("--terminal-half-width", type=float, default=d.half_width, metavar="X",
