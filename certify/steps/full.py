@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 import certify.steps.terminal as _term
-from certify.steps.solve import StepOptions, validate_steps
+from certify.steps.solve import StepOptions, center_reason, validate_steps
 from certify.tube import engine as _eng
 from certify.tube import full as _full
 
@@ -154,13 +154,9 @@ def check_full_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     x_pd = float(rec["x_pd"])
     t, X, F, S, Sd = rec["t"], rec["X"], rec["F"], rec["S"], rec["Sd"]
     n = 6 + controller.order
-    if X.shape != (t.size, n) or F.shape != X.shape or S.shape != (t.size, n, len(names)) or Sd.shape != S.shape:
-        return "the stored center, its derivative and sensitivities have inconsistent shapes"
-    if not (t.ndim == 1 and t.size >= 2 and t[0] == 0.0 and np.all(np.diff(t) > 0)):
-        return "tube times must start at 0 and increase"
-    if not (np.all(X[0] == 0.0) and np.all(S[0] == 0.0)):
-        return ("the center must start at the rest state (0 in the tube's coordinates for every theta) with zero "
-                "sensitivity")
+    why = center_reason(rec, n, np.zeros(n))      # at rest P_L = psi = 0 for every theta (certify.tube.full)
+    if why:
+        return why
     decay = float(rec.get("decay", math.nan))
     if not (math.isfinite(decay) and decay > 0.0):
         return f"the terminal decay rate must be finite and > 0 [1/s], got {decay!r}"

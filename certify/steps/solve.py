@@ -20,7 +20,7 @@ import certify.steps.terminal as _term
 from certify.tube import engine as _eng
 
 __all__ = ["StepOptions", "certify_box", "check_record", "split_scores", "DEFAULT_PL_FRAC", "SPLIT_RULES", "MODELS",
-           "validate_steps"]
+           "validate_steps", "center_reason"]
 
 #: Split rules of the partition (:attr:`StepOptions.split_rule`).
 SPLIT_RULES = ("defect", "widest")
@@ -245,6 +245,20 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
     return rec
 
 
+def center_reason(rec: dict, n: int, y0) -> str:
+    """Why a stored center is not one the tube may start from ("" if it is): ``t`` (K+1,) from 0 increasing,
+    ``X``, ``F`` (K+1, n), ``S``, ``Sd`` (K+1, n, 6), ``X[0]`` the exact rest state ``y0`` (tube coordinates) and
+    ``S[0] = 0`` (the rest state does not depend on theta)."""
+    t, X, F, S, Sd = rec["t"], rec["X"], rec["F"], rec["S"], rec["Sd"]
+    if X.shape != (t.size, n) or F.shape != X.shape or S.shape != (t.size, n, len(_names())) or Sd.shape != S.shape:
+        return "the stored center, its derivative and sensitivities have inconsistent shapes"
+    if not (t.ndim == 1 and t.size >= 2 and t[0] == 0.0 and np.all(np.diff(t) > 0)):
+        return "tube times must start at 0 and increase"
+    if not (np.array_equal(X[0], y0) and np.all(S[0] == 0.0)):
+        return "the center must start at the rest state (tube coordinates) with zero sensitivity"
+    return ""
+
+
 def check_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     """Decide a stored certified record again (""/reason): the terminal P exactly on the rebuilt model,
     the tube re-run by the rigorous loop on the stored center and metric (the stored tube must contain
@@ -255,14 +269,9 @@ def check_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     box = {nm: (float(rec["theta"][nm][0]), float(rec["theta"][nm][1])) for nm in names}
     x_pd = float(rec["x_pd"])
     t, X, F, S, Sd = rec["t"], rec["X"], rec["F"], rec["S"], rec["Sd"]
-    n = 5 + controller.order
-    if X.shape != (t.size, n) or F.shape != X.shape or S.shape != (t.size, n, len(names)) or Sd.shape != S.shape:
-        return "the stored center, its derivative and sensitivities have inconsistent shapes"
-    if not (t.ndim == 1 and t.size >= 2 and t[0] == 0.0 and np.all(np.diff(t) > 0)):
-        return "tube times must start at 0 and increase"
-    y0 = cl.initial_state("reduced", base, controller.order)
-    if not (np.array_equal(X[0], y0) and np.all(S[0] == 0.0)):
-        return "the center must start at the rest state with zero sensitivity"
+    why = center_reason(rec, 5 + controller.order, cl.initial_state("reduced", base, controller.order))
+    if why:
+        return why
     region = _term.terminal_region(x_pd, opts.half_width, opts.pl_frac)
     from certify.exact.checks import verify_cqlf
     from certify.model.rebuild import vertex_radius
