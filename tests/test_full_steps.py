@@ -191,15 +191,22 @@ def test_the_cli_reports_and_plots_a_full_file(full_file, tmp_path):
 
 
 def test_a_full_step_stopped_before_the_terminal_set_is_split_not_certified(tmp_path):
-    """t_max = 0.2 s: the tube cannot reach S_f (the steps enter at 0.38 s): the root is not certified and, the
-    full model having no defect scores, its widest side is halved (a tie at +-0.25 %: k_sp first); under a count
-    budget of one box the children stay pending and nothing is certified."""
+    """t_max = 0.2 s: the tube cannot reach S_f (the steps enter at 0.38 s): the root is not certified and the
+    partition halves the side with the largest defect score of the full model's family (the same box solved
+    directly gives those scores: finite and positive on every side); under a count budget of one box the
+    children stay pending and nothing is certified."""
+    from certify.steps.full import certify_full_box
+    from certify.steps.tree import _split_dim
+
+    box, opts = relative_box(0.0025), StepOptions(model="full", t_max=0.2)
+    rec = certify_full_box(box, X_PD, base=BASE, controller=CTRL, opts=opts)
+    scores = rec["split_scores"]
+    assert rec["status"] == "failed" and all(np.isfinite(v) and v > 0.0 for v in scores.values()), scores
     path = tmp_path / "short.h5"
-    cert = run_steps(relative_box(0.0025), [X_PD], path, opts=StepOptions(model="full", t_max=0.2), progress=False,
-                     max_boxes=1)
+    cert = run_steps(box, [X_PD], path, opts=opts, progress=False, max_boxes=1)
     assert cert.status != "certified" and cert.coverage == 0.0
     root = next(cert.record(i) for i in range(len(cert.rec_head)) if cert.record(i)["level"] == 0)
-    assert root["status"] == "split" and root["split_dim"] == list(UNCERTAIN).index("ksp")
+    assert root["status"] == "split" and root["split_dim"] == _split_dim(box, box, 1.0 / 8.0, scores)
     (fail,) = [f for f in cert.extra["failures"] if f["node"] == [0, 0]]
     assert "did not enter the full terminal set by t_max = 0.2 s" in fail["reason"]
 

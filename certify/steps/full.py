@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 import certify.steps.terminal as _term
-from certify.steps.solve import StepOptions, center_reason, validate_steps
+from certify.steps.solve import StepOptions, center_reason, split_scores, validate_steps
 from certify.tube import engine as _eng
 from certify.tube import full as _full
 
@@ -85,6 +85,11 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
         return rec
     L = _eng.metric_factor(M)
     nb = X.shape[1] - 1
+
+    def _scores(upto):     # the partition's split heuristic (StepOptions.split_rule "defect")
+        return split_scores(X, F, S, Sd, thc, box, d, L, base=base, controller=controller, x_pd=x_pd, upto=upto,
+                            model="full")
+
     chunk = max(1, int(round(opts.check_every * opts.rate)))
     los, his, rs, lams, epss, cpls = [], [], [np.zeros(2)], [], [], []
     r = np.zeros(2)
@@ -105,7 +110,7 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
                               f"the metric: the first eight states / psi)", fail_time=float(t[kk]),
                        fail_radius=[float(rr[at, 0]), float(rr[at, 1])])
             rs.extend(rr[1:at + 1])
-            rec.update(r=np.array(rs), seconds=time.perf_counter() - t_start)
+            rec.update(r=np.array(rs), split_scores=_scores(kk), seconds=time.perf_counter() - t_start)
             return rec
         los.append(lo)
         his.append(hi)
@@ -130,7 +135,8 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
                state_names=cl.state_names("full", controller.order))
     if Tk is None:
         rec.update(reason=f"the tube did not enter the full terminal set by t_max = {opts.t_max} s "
-                          f"(max(V / c_f, |sigma| / sigma_T) = {ratio:.3g})", seconds=time.perf_counter() - t_start)
+                          f"(max(V / c_f, |sigma| / sigma_T) = {ratio:.3g})", split_scores=_scores(K),
+                   seconds=time.perf_counter() - t_start)
         return rec
     # the data of the proof, for the file and check_full_record: the center (tube coordinates), its metric, the
     # terminal P with its decay rate and level (a float: full_terminal's levels are)

@@ -64,7 +64,7 @@ class StepOptions:
         parameter whose range alone gives the family the largest float defect along the center
         (:func:`split_scores`; a terminal-set failure falls back to ``"widest"``); ``"widest"`` the widest
         side relative to its centre value. A heuristic: it decides the partition, never a proof. The full
-        model has no defect scores yet: its boxes are split by ``"widest"``.
+        model's scores are those of its tube's family in the tube's coordinates (:func:`split_scores`).
     model : str
         The model whose steps are proven (:data:`MODELS`): ``"reduced"`` (Eq. 11, default;
         :func:`certify_box`) or ``"full"`` (Eq. 52, the two chamber pressures; the two-block tube into the
@@ -133,16 +133,35 @@ def _names():
     return _eng.MODELS["reduced"].theta
 
 
-def split_scores(X, F, S, Sd, thc, box, d, L, *, base, controller, x_pd, upto: int, points: int = 200) -> dict:
+def _point_rhs(model: str, th):
+    """The vector field of the tube's model at one state and theta (floats): the reduced model's own rhs, or the
+    full model's in the tube's coordinates (:func:`certify.tube.full.f_box` on a point box, theta ``th``)."""
+    from hsim.model import closed_loop as cl
+
+    if model == "reduced":
+        return cl.MODELS["reduced"][0]
+    from certify.tube import full as _full
+
+    tv = np.asarray(th, dtype=np.float64)
+
+    def rhs(_t, x, pp, out):
+        ol, oh = np.empty(x.size), np.empty(x.size)
+        _full.f_box(x, x, tv, tv, pp, ol, oh)
+        out[:] = 0.5 * (ol + oh)
+    return rhs
+
+
+def split_scores(X, F, S, Sd, thc, box, d, L, *, base, controller, x_pd, upto: int, points: int = 200,
+                 model: str = "reduced") -> dict:
     """Per parameter (name -> float): the largest float defect |delta|_M of the first-order family along the
     center (nodes 0..``upto``, about ``points`` of them) with only that parameter at either end of its side,
     the others at the box's center: delta = x_k' + S_k' dth - f(x_k + S_k dth, theta). The defect is the
     family's second-order error, which grows with the square of a side: halving the side with the largest
-    score shrinks the tube most (docs/steps.md Sec. 3). Float, a split heuristic only."""
+    score shrinks the tube most (docs/steps.md Sec. 3). Float, a split heuristic only. ``model``: the tube's
+    model (``X`` ... in its coordinates, :func:`_point_rhs`)."""
     from hsim.model import closed_loop as cl
 
     names = _names()
-    rhs = cl.MODELS["reduced"][0]
     fx = np.empty(X.shape[1])
     ks = np.unique(np.linspace(0, max(0, int(upto)), int(points)).astype(int))
     out = {}
@@ -154,6 +173,7 @@ def split_scores(X, F, S, Sd, thc, box, d, L, *, base, controller, x_pd, upto: i
             th[j] = end
             pp = cl.pack(base.replace(**dict(zip(names, th))), controller, x_pd)
             dth = th - thc
+            rhs = _point_rhs(model, th)
             for k in ks:
                 v = _eng.family_defect(rhs, X[k], F[k], S[k], Sd[k], dth, pp, d, L, fx)
                 worst = max(worst, v) if math.isfinite(v) else math.inf   # a family leaving the model: split it

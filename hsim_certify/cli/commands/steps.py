@@ -131,7 +131,7 @@ def register(sub) -> None:
                    help="steps x_pd [m] (default the Fig. 2 steps 0.02 0.03 0.04)")
     p.add_argument("--model", choices=("reduced", "full"), default="reduced",
                    help="reduced (Eq. 11, default) | full (Eq. 52: both chamber pressures; the two-block tube into "
-                        "the full terminal set, docs/steps.md Sec. 6-7; its boxes split by the widest side)")
+                        "the full terminal set, docs/steps.md Sec. 6-7)")
     p.add_argument("--t-max", type=float, default=d.t_max, help=f"longest tube [s] (default {d.t_max:g})")
     p.add_argument("--rate", type=int, default=d.rate, help=f"tube segments per second [1/s] (default {d.rate})")
     p.add_argument("--terminal-half-width", type=float, default=d.half_width, metavar="X",
