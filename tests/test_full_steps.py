@@ -202,6 +202,8 @@ def test_a_full_step_stopped_before_the_terminal_set_is_split_not_certified(tmp_
     rec = certify_full_box(box, X_PD, base=BASE, controller=CTRL, opts=opts)
     scores = rec["split_scores"]
     assert rec["status"] == "failed" and all(np.isfinite(v) and v > 0.0 for v in scores.values()), scores
+    assert np.isnan(rec["T"]) and rec["ratio"] > 1.0 and "did not enter the full terminal set" in rec["reason"]
+    assert rec["lo"].shape == (1000, 9) and np.all(rec["lo"] <= rec["hi"]) and "X" not in rec   # no proof data
     path = tmp_path / "short.h5"
     cert = run_steps(box, [X_PD], path, opts=opts, progress=False, max_boxes=1)
     assert cert.status != "certified" and cert.coverage == 0.0

@@ -234,19 +234,6 @@ def test_contains_split_decides_the_band_on_both_sides_and_agrees_with_contains(
         ft.contains_split(x, x, 0.0, 0.0)
 
 
-def test_a_full_step_is_not_certified_before_its_tube_enters_the_terminal_set():
-    """The other side of the main job's certified steps (tests/test_reproduce.py): the same certifier with a tube
-    that stops at 0.2 s, before the 20 mm step can enter S_f (the simulated steps enter at ~0.34 s), fails and
-    says why; nothing of a failed record reads as certified."""
-    from certify.steps.full import certify_full_box
-    from certify.steps.solve import StepOptions
-
-    rec = certify_full_box(relative_box(0.0025), 0.02, base=BASE, controller=CTRL, opts=StepOptions(t_max=0.2))
-    assert rec["status"] == "failed" and math.isnan(rec["T"])
-    assert "did not enter the full terminal set by t_max = 0.2 s" in rec["reason"]
-    assert rec["ratio"] > 1.0 and rec["lo"].shape == (1000, N) and np.all(rec["lo"] <= rec["hi"])
-
-
 @pytest.mark.parametrize("box, x_pd, message", [
     ({"Ps": (1.8e7, 1.7e7)}, 0.02, "range of `Ps` must have lo <= hi [Pa], got [18000000.0, 17000000.0]"),
     ({"beta": (float("nan"), 7e8)}, 0.02, "range of `beta` must be finite"),

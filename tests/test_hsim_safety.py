@@ -410,6 +410,9 @@ def test_simulate_has_the_same_upper_tolerance_bound(rtol, capsys):
     (["--roa-cover", "table5=0.01"], "--roa-cover takes RANGES=STEP"),
     (["--full-tube-rel", "0"], "--full-tube-rel must be a relative half-width with 0 < R < 1 [-], got 0.0"),
     (["--full-tube-rel", "nan"], "--full-tube-rel must be a relative half-width with 0 < R < 1 [-], got nan"),
+    (["--full-tube-defect-split", "5"], "--full-tube-defect-split must be an integer in 1..4"),
+    (["--tube-steps", "nan"], "--tube-steps must be finite positive positions x_pd [m], got nan"),
+    (["--tube-steps", "0.4"], "--tube-steps: x_pd = 0.4 m must lie inside the stroke"),
 ])
 def test_reproduce_validates_its_arguments_first(bad, field, tmp_path, capsys):
     out = tmp_path / "paper"

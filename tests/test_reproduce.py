@@ -10,8 +10,8 @@ from hsim_certify.reproduce import report, stages
 def test_reproduce_end_to_end(tmp_path, capsys):
     out = tmp_path / "paper"
     rc = main(["reproduce", "--out-dir", str(out), "--n", "30", "--seed", "1", "--no-progress", "--json",
-               "--roa-cover", "table3=0.005", "--tube-boxes", "nominal_0p5pct", "--full-tube-rel", "0.0025",
-               "--full-tube-defect-split", "1"])
+               "--roa-cover", "table3=0.005", "--tube-boxes", "nominal_0p5pct", "--tube-steps", "0.04",
+               "--full-tube-rel", "0.0025", "--full-tube-defect-split", "1"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["mc_table3"]["n_trajectories"] == (64 + 30) * 3
@@ -30,27 +30,28 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     # the ROA-targeted Table 3 coverage proves its design step exactly; the Fig. 2 steps are not proven
     row = next(r for r in summary["roa"] if r["certificate"].startswith("Table 3 coverage, P(theta) designed"))
     assert row["proof"] and row["max_step_m"] >= 0.005 and not any(row["fig2_steps"].values())
-    # the Fig. 2 steps are proven by reachable tubes on the +-0.5 % box (and only that box was run)
+    # the 40 mm step (--tube-steps: the suite's time; `make run` proves all three) is proven by reachable tubes on
+    # the +-0.5 % box (and only that box was run)
     (tubes,) = summary["steps_tubes"]
-    assert tubes["status"] == "certified" and [s["certified"] for s in tubes["steps"]] == [True, True, True]
-    assert all(0.0 < s["T"][1] <= 1.0 for s in tubes["steps"]) and len(tubes["plots"]) == 3
+    assert tubes["status"] == "certified" and [(s["x_pd"], s["certified"]) for s in tubes["steps"]] == [(0.04, True)]
+    assert all(0.0 < s["T"][1] <= 1.0 for s in tubes["steps"]) and len(tubes["plots"]) == 1 and tubes["outside"] == 0
     # the full model's terminal set is proven for each step, and every simulated full-model step enters it and
     # then obeys its theorem (docs/steps.md Sec. 6)
     ft = tubes["full_terminal"]
-    assert [f["x_pd"] for f in ft] == [0.02, 0.03, 0.04] and all(f["ok"] for f in ft)
+    assert [f["x_pd"] for f in ft] == [0.04] and all(f["ok"] for f in ft)
     assert all(f["never_entered"] == 0 and f["contradictions"] == 0 and 0.0 < f["t_in"][0] <= f["t_in"][1] < 1.0
                and f["max_abs_sigma"] < f["sigma_T"] for f in ft)
     # the full model's steps are proven by two-block tubes into that set (the main job's +-0.5 % box is checked by
     # `make run`; here the +-0.25 % box, which needs no defect grid: docs/steps.md Sec. 7)
     ftb = tubes["full_tubes"]
-    assert ftb["rel"] == 0.0025 and ftb["defect_split"] == 1 and [x["x_pd"] for x in ftb["rows"]] == [0.02, 0.03, 0.04]
+    assert ftb["rel"] == 0.0025 and ftb["defect_split"] == 1 and [x["x_pd"] for x in ftb["rows"]] == [0.04]
     assert all(x["certified"] and x["boxes"] == 1 and 0.0 < x["T"] <= 1.0 and x["reason"] == "" for x in ftb["rows"])
     assert all(0.0 < x["sigma_T"] and 0.0 < x["c"] and 0.0 < x["alpha"] for x in ftb["rows"])
-    assert ftb["outside"] == 0 and len(ftb["plots"]) == 3                 # full-model trajectories inside the tubes
+    assert ftb["outside"] == 0 and len(ftb["plots"]) == 1                 # full-model trajectories inside the tubes
     # the stage's file is a full-model steps certificate that re-verifies from the file alone
     fcert = certify.load(ftb["path"])
     assert ftb["status"] == fcert.status == "certified" and fcert.model_name == "full" and fcert.coverage == 1.0
-    assert all((out / "figures" / "steps" / "full" / f"full_step_{mm}mm.png").stat().st_size > 1000 for mm in (20, 30, 40))
+    assert (out / "figures" / "steps" / "full" / "full_step_40mm.png").stat().st_size > 1000
     # every stage is recorded, and every one completed
     assert len(summary["stages"]) == 5 + len(summary["roa"])
     assert all(s["status"] == "complete" and s["why"] == "" for s in summary["stages"])
@@ -64,7 +65,8 @@ def test_reproduce_end_to_end(tmp_path, capsys):
             "1e-06, 1 s, 1001 output points;") in report_md
     assert "Fig. 2 steps (20, 30, 40 mm) proven to converge" in report_md
     assert "Full model (Eq. 52): a terminal set around each Fig. 2 step proven" in report_md
-    assert "of the **full model** (Eq. 52) proven by rigorous tubes into its terminal set" in report_md
+    assert "Fig. 2 steps (40 mm) proven by reachable tubes into a terminal set" in report_md
+    assert "Fig. 2 steps (40 mm) of the **full model** (Eq. 52) proven by rigorous tubes into its terminal set" in report_md
     for heading in ("## How to read this report", "## Verdict", "## Audit of the paper", "## Certificates",
                     "## Coverage of Table 3", "## Monte Carlo over Table 3", "## Region of attraction",
                     "## The Fig. 2 steps proven by reachable tubes", "### The full model's terminal set",

@@ -155,10 +155,19 @@ def cmd_reproduce(args):
     if args.full_tube_defect_split is not None and not 1 <= args.full_tube_defect_split <= 4:
         raise ValueError(f"--full-tube-defect-split must be an integer in 1..4 (pieces per parameter side), got "
                          f"{args.full_tube_defect_split!r}")
+    tube_steps = None
+    if args.tube_steps is not None:
+        from certify.steps.solve import validate_steps
+        from hsim.model.params import nominal
+
+        try:
+            tube_steps = validate_steps(list(args.tube_steps), nominal())
+        except ValueError as exc:
+            raise ValueError(str(exc).replace("`steps`", "--tube-steps")) from None
     summary = reproduce(args.out_dir, n=args.n, seed=args.seed, workers=args.workers, max_boxes=args.max_boxes,
                         time_budget=args.time_budget, progress=not args.no_progress, log=log, roa_cover=roa_cover,
                         tube_boxes=tube_boxes, full_tube_rel=args.full_tube_rel,
-                        full_tube_split=args.full_tube_defect_split)
+                        full_tube_split=args.full_tube_defect_split, tube_steps=tube_steps)
     v = summary["mc_table3"]["verdicts"]
     _emit(args, summary, f"report: {Path(args.out_dir) / 'report.md'} ({summary['timings_s']['total']:.0f} s); "
                          f"Monte Carlo verdicts {v}")
@@ -317,6 +326,8 @@ def build_parser():
     p.add_argument("--tube-boxes", default=None, metavar="B1,B2",
                    help="parameter boxes of the reachable-tube stage (certify steps): nominal_0p5pct (the +-0.5 %% box), "
                         "table4 (one box); default both; 'none' runs none")
+    p.add_argument("--tube-steps", type=float, nargs="+", default=None, metavar="X_PD",
+                   help="steps x_pd [m] of the reachable-tube stage (default the Monte Carlo steps 0.02 0.03 0.04)")
     p.add_argument("--full-tube-rel", type=float, default=None, metavar="R",
                    help="relative half-width of the parameter box of the full model's tubes [-] (default 0.005: the "
                         "+-0.5 %% box around nominal)")

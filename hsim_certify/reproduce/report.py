@@ -127,6 +127,11 @@ def _rel(path, out: Path) -> str:
         return str(p)
 
 
+def _mm(rows) -> str:
+    """The steps of a stage's rows (each with ``x_pd`` [m]) as "20, 30, 40" [mm]."""
+    return ", ".join(f"{1e3 * r['x_pd']:g}" for r in rows)
+
+
 def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> None:
     """Write ``<out>/report.md``; ``volfrac(box, of)`` is the volume fraction of a box in another."""
     from hsim.ensemble import METRIC_INDEX, METRICS
@@ -174,7 +179,7 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                                                   for r in summary["roa"] if r["proof"])
            + "".join(f"; {r['certificate']}: **{r['incomplete']}**" for r in summary["roa"] if r.get("incomplete"))]]
          if summary.get("roa") else [])
-      + [[f"Fig. 2 steps ({steps_mm} mm) proven by reachable tubes into a terminal set (reduced model, constant "
+      + [[f"Fig. 2 steps ({_mm(r['steps'])} mm) proven by reachable tubes into a terminal set (reduced model, constant "
           f"parameters), {r['box']}", "yes" if r["status"] == "certified" else "**no**",
           "; ".join(f"{1e3 * st['x_pd']:g} mm: " + (f"certified, T = {st['T'][1]:.3g} s" if st["certified"] else
                                                      next((f"not certified ({f['reason']})" for f in r["failures"]
@@ -188,7 +193,7 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                                                      else f["reason"] or "no simulated step entered")
                     for f in r["full_terminal"])]
          for r in summary.get("steps_tubes", []) if r.get("full_terminal")]
-      + [[f"Fig. 2 steps ({steps_mm} mm) of the **full model** (Eq. 52) proven by rigorous tubes into its terminal set "
+      + [[f"Fig. 2 steps ({_mm(r['full_tubes']['rows'])} mm) of the **full model** (Eq. 52) proven by rigorous tubes into its terminal set "
           f"(constant parameters), {r['full_tubes']['box']}",
           "yes" if all(x["certified"] for x in r["full_tubes"]["rows"]) else "**no**",
           "; ".join(f"{1e3 * x['x_pd']:g} mm: " + (f"certified, T = {x['T']:.3g} s" if x["certified"]

@@ -28,7 +28,7 @@ ROA_COVER_STEPS = {"table4": 0.0105, "table3": 0.006}
 
 def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_BOXES, time_budget=None,
               fresh=False, progress=True, log=print, roa_cover=None, tube_boxes=None,
-              full_tube_rel=None, full_tube_split=None) -> dict:
+              full_tube_rel=None, full_tube_split=None, tube_steps=None) -> dict:
     """Run the main job; returns a summary dict (also written as ``<out>/summary.json``).
 
     ``n`` random Monte Carlo samples of Table 3 (``seed``, also the seed of the trajectories of
@@ -39,7 +39,8 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     step [m] of the ROA-targeted coverages (default :data:`ROA_COVER_STEPS`; ``{}`` runs none).
     ``tube_boxes``: keys of :data:`STEP_BOXES` for the reachable-tube stage (default all; ``[]`` none).
     ``full_tube_rel``, ``full_tube_split``: relative half-width of the box of the full model's tubes and their
-    defect grid (default :data:`FULL_TUBE_REL`, :data:`FULL_TUBE_SPLIT`).
+    defect grid (default :data:`FULL_TUBE_REL`, :data:`FULL_TUBE_SPLIT`). ``tube_steps``: the steps x_pd [m] the
+    reachable-tube stage proves (default the Monte Carlo steps, Fig. 2's).
     """
     from hsim.model.params import range_box_volume_fraction
 
@@ -84,7 +85,7 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     timings["roa"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    steps_rows = step_certificates(out, steps=cfg.steps, workers=workers, progress=progress, seed=seed,
+    steps_rows = step_certificates(out, steps=cfg.steps if tube_steps is None else list(tube_steps), workers=workers, progress=progress, seed=seed,
                                    boxes=tube_boxes, full_rel=full_tube_rel, full_split=full_tube_split)
     timings["steps"] = time.perf_counter() - t0
     for r in steps_rows:
