@@ -134,8 +134,10 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
                lo=flo, hi=fhi, tube_lo=lo, tube_hi=hi, t=t[:k_end + 1], ratio=ratio,
                state_names=cl.state_names("full", controller.order))
     if Tk is None:
+        s_ratio = max(-s_lo, s_hi) / float(term.sigma_T)      # which of the two binds (the last check is exact)
         rec.update(reason=f"the tube did not enter the full terminal set by t_max = {opts.t_max} s "
-                          f"(max(V / c_f, |sigma| / sigma_T) = {ratio:.3g})", split_scores=_scores(K),
+                          f"(max(V / c_f, |sigma| / sigma_T) = {ratio:.3g}; |sigma| / sigma_T = {s_ratio:.3g})",
+                   split_scores=_scores(K),
                    seconds=time.perf_counter() - t_start)
         return rec
     # the data of the proof, for the file and check_full_record: the center (tube coordinates), its metric, the
