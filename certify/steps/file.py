@@ -106,6 +106,7 @@ class StepsCertificate(ClaimInterface):
     def __post_init__(self):
         self.verification = None
         self._verified = np.zeros(len(self.rec_head), dtype=bool)
+        self._full_terminals = {}       # record -> its full terminal set, re-derived once (terminal())
 
     # -- the loop and the box --------------------------------------------------------------------------
     @property
@@ -200,17 +201,19 @@ class StepsCertificate(ClaimInterface):
         """The terminal set of the box holding theta: P [SI error coordinates], level c, entry time T [s]; for
         the full model also its decay rate ``alpha`` [1/s] and the band ``sigma_T`` [Pa] on P_1 + P_2 - P_s - P_r
         (re-derived exactly from the record, rounded down: docs/steps.md Sec. 6)."""
-        rec = self.record(self._box_of(theta, x_pd))
+        i = self._box_of(theta, x_pd)
+        rec = self.record(i)
         out = {"P": rec["P"].copy(), "c": rec["c"], "T": rec["T"], "theta_box": rec["theta"]}
         if self.model_name == "full":
             from certify.exact.dyadic import floor_float
             from certify.steps.terminal import full_terminal
 
-            opts = self.options
-            ft = full_terminal(rec["theta"], rec["x_pd"], base=self.base, controller=self.controller,
-                               half_width=opts.half_width, pl_frac=opts.pl_frac, level=rec["c"], P=rec["P"],
-                               decay_rate=rec["decay"])
-            out.update(alpha=rec["decay"], sigma_T=floor_float(ft.sigma_T))
+            if i not in self._full_terminals:
+                opts = self.options
+                self._full_terminals[i] = full_terminal(
+                    rec["theta"], rec["x_pd"], base=self.base, controller=self.controller, half_width=opts.half_width,
+                    pl_frac=opts.pl_frac, level=rec["c"], P=rec["P"], decay_rate=rec["decay"])
+            out.update(alpha=rec["decay"], sigma_T=floor_float(self._full_terminals[i].sigma_T))
         return out
 
     def scope(self) -> dict:
@@ -316,12 +319,12 @@ def _verify(cert: StepsCertificate, workers: int = 1):
         return result(False, f"the recipe does not describe the loop: {exc}")
     R = len(cert.rec_head)
     n = len(cert.state_names)
+    if opts.model == "reduced" and cert.rec_head.ndim == 2 and cert.rec_head.shape[1] == _LEGACY_HEAD:
+        cert.rec_head = np.column_stack([cert.rec_head, np.full(R, np.nan)])   # written before the decay column
     names = _state_names(opts.model, controller)
     if list(cert.state_names) != names:
         return result(False, f"the file's state names {list(cert.state_names)} are not the {opts.model} model's "
                              f"{names}")
-    if opts.model == "reduced" and cert.rec_head.ndim == 2 and cert.rec_head.shape[1] == _LEGACY_HEAD:
-        cert.rec_head = np.column_stack([cert.rec_head, np.full(R, np.nan)])   # written before the decay column
     ne = 5 + controller.order
     shapes = {"rec_head": (R, len(_HEAD)), "rec_theta": (R, 6, 2), "rec_thc": (R, 6), "rec_L": (R, n, n),
               "rec_d": (R, n), "rec_P": (R, ne, ne)}

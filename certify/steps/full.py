@@ -36,16 +36,10 @@ def model_order_boxes(lo, hi, p, box: dict, Pr: float):
     """Segment boxes of the tube's coordinates (K, 9) to outward boxes in the model's state order (K, 9:
     ``hsim.model.closed_loop.state_names("full")``, P_1 and P_2) for every theta of ``box``: sigma recovered from
     psi (:func:`certify.tube.full.sigma_interval`), then P_1, P_2 for every P_s of the box."""
-    flo, fhi = [], []
-    for k in range(lo.shape[0]):
-        s_lo, s_hi = _full.sigma_interval(lo[k], hi[k], p)
-        a, b = lo[k].copy(), hi[k].copy()
-        a[-1], b[-1] = s_lo, s_hi
-        fl, fh = _full.to_full_box(a[None], b[None], box["Ps"][0], box["Ps"][1], float(Pr))
-        flo.append(fl[0])
-        fhi.append(fh[0])
-    n = lo.shape[1] if lo.ndim == 2 else 0
-    return np.array(flo).reshape(-1, n), np.array(fhi).reshape(-1, n)
+    a, b = np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64)
+    for k in range(a.shape[0]):
+        a[k, -1], b[k, -1] = _full.sigma_interval(lo[k], hi[k], p)
+    return _full.to_full_box(a, b, box["Ps"][0], box["Ps"][1], float(Pr))
 
 
 def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions = StepOptions(),
