@@ -163,51 +163,6 @@ def test_resolve_rule_certifies_the_better_half_and_not_the_other(tmp_path):
     assert bb.ok(0.012) and 0.012 <= bb.max_step(1) < 0.01685  # below the frozen nominal bound 16.85 mm
 
 
-def test_skip_gamma_splits_a_hopeless_half_without_its_solve_and_survives_a_resume(tmp_path):
-    """``skip_gamma``: the half whose scoring gamma (recorded on the parent) is above the threshold gets no box
-    SDP and is never certified; the certified half is the one of the run without skipping
-    (test above); the hint comes back from the file when a run is resumed."""
-    cfg = cover.CoverConfig.make(PDK, roa_step=0.012, rule="resolve", max_level=1, skip_gamma=1.1)
-    out = tmp_path / "skip.h5"
-    cover.run_cover(cfg, out, workers=0, progress=False, max_boxes=1)        # the root only, then resume
-    assert certify.load(out).counts["pending"] == 2
-    cover.run_cover(cfg, out, workers=0, progress=False)
-    c = certify.load(out)
-    by_id = {nd.id: nd for nd in c.nodes}
-    root = by_id[(0, 0)].info
-    assert root["child_gamma_lo"] > 1.1 >= root["child_gamma_hi"]          # P_s: the lower half scored hopeless
-    lo, hi = by_id[(1, 0)], by_id[(1, 1)]
-    assert lo.info["skipped"] == 1.0 and lo.info["n_solves"] == 0 and lo.status == "undecided"
-    assert hi.status == "certified" and hi.info["n_solves"] >= 1 and np.isnan(hi.info["skipped"])
-    assert c.coverage == 0.5
-    with pytest.raises(ValueError, match=r"`skip_gamma` needs `rule` = 'resolve'"):
-        cover.CoverConfig.make(PDK, roa_step=0.012, skip_gamma=1.1)
-    for bad in (0.0, -1.0, float("inf"), float("nan"), True):
-        with pytest.raises(ValueError, match=r"`skip_gamma` must be a finite gamma > 0"):
-            cover.CoverConfig.make(PDK, roa_step=0.012, rule="resolve", skip_gamma=bad)
-    assert "skip_gamma" not in cover.CoverConfig.make(PDK, roa_step=0.012, rule="resolve").to_dict()
-    # a file written before the three new info columns (13 columns, described as such) still verifies ...
-    old = tmp_path / "13cols.h5"
-    shutil.copy(out, old)
-    with h5py.File(old, "r+") as f:
-        info = f["box_info"][:, :13]
-        attrs = dict(f["box_info"].attrs)
-        del f["box_info"]
-        ds = f.create_dataset("box_info", data=info)
-        for k, v in attrs.items():
-            ds.attrs[k] = v
-        for k in ("columns", "units"):
-            ds.attrs[k] = json.dumps(json.loads(attrs[k])[:13])
-    c13 = certify.load(old)
-    assert c13.status == c.status == "partial" and c13.coverage == 0.5
-    assert np.isnan(c13.boxes[0].info["skipped"])
-    # ... but not one whose 13 columns claim the 16-column description
-    with h5py.File(old, "r+") as f:
-        for k in ("columns", "units"):
-            f["box_info"].attrs[k] = attrs[k]
-    assert certify.load(old).status == "unverified"
-
-
 def test_resolve_rule_never_certifies_beyond_the_frozen_bound(tmp_path):
     # 20 mm exceeds the best frozen-point step at the nominal point (16.85 mm): splitting cannot help
     cfg = cover.CoverConfig.make(SMALL, roa_step=0.02, rule="resolve", max_level=1)

@@ -74,13 +74,10 @@ def _decay_bound(theta_box, model) -> float:
     return b
 
 
-def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: int = 1,
-              hint: float | None = None) -> dict:
+def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: int = 1) -> dict:
     """Process one box (refutation check, PDLF search, exact verification, split choice).
 
-    A pure function of its arguments (safe to run anywhere, in any order). ``hint`` is the scoring
-    ``gamma`` of this box when its parent chose the split (``info["child_gamma_lo" / "_hi"]``, rule ``resolve``):
-    above ``cfg.skip_gamma`` the box SDP is skipped and the box is split at once (never certified).
+    A pure function of its arguments (safe to run anywhere, in any order).
 
     Returns
     -------
@@ -109,14 +106,6 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
         return out
     phi = _coords.phi_box(theta_box, model.base.Pr, model.coords)
     out["phi"] = phi
-    if cfg.skip_gamma is not None and hint is not None and hint > cfg.skip_gamma:
-        # predicted hopeless from the parent's scoring: split without the box SDP (saves a solve, proves nothing)
-        out["info"]["skipped"] = 1.0
-        out["reason"] = (f"box SDP skipped: the parent's scoring gamma of this half {hint:.6g} > skip_gamma "
-                         f"{cfg.skip_gamma!r}")
-        _split(out, theta_box, cfg, model, level, {"skipped": True})
-        out["info"]["wall_seconds"] = time.perf_counter() - t0
-        return out
     opts = cfg.solver_opts(threads)
     info = out["info"]
     target = roa_target(theta_box, cfg, model) if cfg.roa_step is not None else None
@@ -177,24 +166,15 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
         info["iterations"] = int(r.iterations or -1)
         if step is not None:
             info["roa_max_step"] = float(step)
-        sol = {"P0": r.P0, "Pk": r.Pk} if (target is not None and r.P0 is not None) else None
-        _split(out, theta_box, cfg, model, level, sol)
+        if level >= cfg.max_level:
+            out["status"] = "undecided"
+        else:
+            sol = {"P0": r.P0, "Pk": r.Pk} if (target is not None and r.P0 is not None) else None
+            d = choose_split(theta_box, cfg, model, sol)
+            out["split_dim"] = d
+            out["status"] = "split" if d >= 0 else "undecided"
     info["wall_seconds"] = time.perf_counter() - t0
     return out
-
-
-def _split(out: dict, theta_box: dict, cfg, model, level: int, sol) -> None:
-    """Status ``split`` (with ``split_dim`` and, from ``resolve``, the chosen halves' scoring gammas
-    ``info["child_gamma_lo"]``, ``["child_gamma_hi"]``) or ``undecided``."""
-    if level >= cfg.max_level:
-        out["status"] = "undecided"
-        return
-    scores = {}
-    d = choose_split(theta_box, cfg, model, sol, scores_out=scores)
-    out["split_dim"] = d
-    out["status"] = "split" if d >= 0 else "undecided"
-    if d >= 0 and "child_scores" in scores:
-        out["info"]["child_gamma_lo"], out["info"]["child_gamma_hi"] = scores["child_scores"]
 
 
 def _children(node: dict) -> list:
@@ -206,9 +186,5 @@ def _children(node: dict) -> list:
     for k, (a, b) in enumerate(((lo, mid), (mid, hi))):
         th = dict(node["theta"])
         th[name] = (a, b)
-        ch = {"level": node["level"] + 1, "index": 2 * node["index"] + k, "theta": th}
-        g = (node.get("info") or {}).get(("child_gamma_lo", "child_gamma_hi")[k])
-        if g is not None and not math.isnan(g):     # a file stores a missing score as NaN
-            ch["hint"] = float(g)
-        out.append(ch)
+        out.append({"level": node["level"] + 1, "index": 2 * node["index"] + k, "theta": th})
     return out

@@ -40,17 +40,15 @@ _CODE_STATUS = {v: k for k, v in STATUS_CODES.items()}
 _WITNESS_LEN = 13   # theta (6), sector vertex index, s (2), eig re, eig im, exact flag, spectral abscissa
 _INFO_FIELDS = ("n_solves", "solve_seconds", "verify_seconds", "split_dim", "tau", "iterations",
                 "decay_bound", "wall_seconds", "min_eig_P", "max_lyapunov_eig", "eps", "roa_gamma",
-                "roa_max_step", "child_gamma_lo", "child_gamma_hi", "skipped")
-#: Number of ``box_info`` columns of files written before the ROA fields existed (still readable; so are files
-#: of 13 columns, written before ``child_gamma_lo``, ``child_gamma_hi``, ``skipped``).
+                "roa_max_step")
+#: Number of ``box_info`` columns of files written before the ROA fields existed (still readable).
 _INFO_FIELDS_V1 = 11
 
 
 #: Unit of each column of ``box_info``.
 _INFO_UNITS = {"n_solves": "-", "solve_seconds": "s", "verify_seconds": "s", "split_dim": "-", "tau": "-",
                "iterations": "-", "decay_bound": "1/s", "wall_seconds": "s", "min_eig_P": "mixed",
-               "max_lyapunov_eig": "mixed", "eps": "-", "roa_gamma": "-", "roa_max_step": "m",
-               "child_gamma_lo": "-", "child_gamma_hi": "-", "skipped": "-"}
+               "max_lyapunov_eig": "mixed", "eps": "-", "roa_gamma": "-", "roa_max_step": "m"}
 #: Units of the sector variables (witness columns): z1 = sqrt(Ps - Pr) s1 [m^2/s], z2 = beta s2 [Pa/m^3];
 #: the paper preset's g = z1, h = z2.
 _SVAR_UNITS = {"s1": "m^2/(s*Pa^(1/2))", "s2": "1/m^3", "g": "m^2/s", "h": "Pa/m^3"}
@@ -72,7 +70,6 @@ def describe_cover(cert) -> dict:
                 P_formula="P(theta) = P0 + sum_c phi_c(theta) Pk[c] of the first certified box (box order) with "
                           "lo <= theta <= hi; the terms added one by one in phi_coordinates order, then "
                           "P = (P + P^T) / 2; phi_c from the formula of phi_coordinates with Pr")
-    info = _INFO_FIELDS[:getattr(cert, "_info_width", len(_INFO_FIELDS))]   # the columns the file stores
     witness = names + ["vertex", *svars, "eig_re", "eig_im", "exact", "spectral_abscissa"]
     witness_units = units + ["-", *(_SVAR_UNITS.get(v, "-") for v in svars), "1/s", "1/s", "-", "1/s"]
     return {
@@ -92,8 +89,8 @@ def describe_cover(cert) -> dict:
         "box_merged": {"axes": ["box", "phi coordinate (columns)"], "columns": coords, "units": ["-"] * len(coords),
                        "names": {"-1": "none", **{str(k): v for k, v in enumerate(svars)}}},
         "box_witness": {"axes": ["box", "field (columns)"], "columns": witness, "units": witness_units},
-        "box_info": {"axes": ["box", "field (columns)"], "columns": list(info),
-                     "units": [_INFO_UNITS[f] for f in info]},
+        "box_info": {"axes": ["box", "field (columns)"], "columns": list(_INFO_FIELDS),
+                     "units": [_INFO_UNITS[f] for f in _INFO_FIELDS]},
         "model_terms": {"axes": ["monomial (extra.monomials)", "row", "column"]},
     }
 
@@ -267,9 +264,8 @@ class CoverCertificate(ClaimInterface):
                   "box_decay": (nb,), "box_merged": (nb, nc), "box_witness": (nb, _WITNESS_LEN),
                   "box_info": (nb, len(_INFO_FIELDS))}
         info_arr = np.asarray(self.box_info)
-        self._info_width = int(info_arr.shape[1]) if info_arr.ndim == 2 else len(_INFO_FIELDS)
         if info_arr.ndim == 2 and info_arr.shape[0] == nb and _INFO_FIELDS_V1 <= info_arr.shape[1] < len(_INFO_FIELDS):
-            # a file written before the ROA (or the skip) fields existed: the missing columns are NaN
+            # a file written before the ROA fields existed: the missing columns are NaN
             pad = np.full((nb, len(_INFO_FIELDS) - info_arr.shape[1]), np.nan)
             self.box_info = np.concatenate([info_arr, pad], axis=1)
         for name, shp in shapes.items():

@@ -89,13 +89,6 @@ class CoverConfig:
         :meth:`to_dict` / :meth:`key`. Only the speed changes: the exact verification decides
         every box either way (1e-5 measured: 25-30 % fewer iterations, the same gamma to 4
         digits, docs/roa.md Sec. 8).
-    skip_gamma : float or None
-        Rule ``resolve`` only: a child whose half scored a ``gamma`` above ``skip_gamma`` [-] when its
-        parent chose the split (the cheaper scoring SDP, :func:`certify.cover.split._score_half`)
-        is split at once, without its own box SDP: a heuristic that only saves solves, since a
-        skipped box is never certified (it is split or, at the depth limit, undecided). None
-        (default): every box is solved; then the field is not part of :meth:`to_dict` /
-        :meth:`key`. Measured in docs/roa.md Sec. 8.
     base : dict
         Fixed parameters (:class:`hsim.model.params.Params` fields; default nominal).
     controller : dict
@@ -117,7 +110,6 @@ class CoverConfig:
     roa_step: float | None = None
     roa_reg: float = DEFAULT_ROA_REG
     solver_tol: float | None = None
-    skip_gamma: float | None = None
     base: dict = field(default_factory=dict)
     controller: dict = field(default_factory=dict)
 
@@ -199,12 +191,6 @@ class CoverConfig:
             t = self.solver_tol
             if isinstance(t, bool) or not isinstance(t, (int, float)) or not (math.isfinite(t) and 0.0 < t < 1.0):
                 raise ValueError(f"`solver_tol` must be a tolerance in (0, 1) [-], got {t!r}")
-        if self.skip_gamma is not None:
-            g = self.skip_gamma
-            if isinstance(g, bool) or not isinstance(g, (int, float)) or not (math.isfinite(g) and g > 0.0):
-                raise ValueError(f"`skip_gamma` must be a finite gamma > 0 [-], got {g!r}")
-            if self.rule != "resolve":
-                raise ValueError(f"`skip_gamma` needs `rule` = 'resolve' (its scores), got rule {self.rule!r}")
         Region(tuple(self.xp), self.pl_frac)
 
     def solver_opts(self, threads: int = 1) -> dict:
@@ -220,8 +206,6 @@ class CoverConfig:
             del d["roa_step"], d["roa_reg"]
         if self.solver_tol is None:     # likewise for the solver tolerance
             del d["solver_tol"]
-        if self.skip_gamma is None:     # and for the skip threshold
-            del d["skip_gamma"]
         return d
 
     @classmethod
@@ -267,7 +251,7 @@ def config_from_toml(path) -> dict:
 
     ``[ranges]`` (as :func:`hsim.model.params.load_config`), ``[params]`` (fixed parameters)
     and ``[run]`` with any of: preset, xp, pl_frac, p_coords, slack, decay_rate,
-    decay_steps, eps, min_width, rule, max_level, roa_step, roa_reg, solver_tol, skip_gamma, and the run options
+    decay_steps, eps, min_width, rule, max_level, roa_step, roa_reg, solver_tol, and the run options
     out, workers, time_budget, max_boxes, plot.
     """
     path = Path(path)
@@ -276,8 +260,8 @@ def config_from_toml(path) -> dict:
         data = tomllib.load(fh)
     run = dict(data.get("run", {}))
     allowed = {"preset", "xp", "pl_frac", "p_coords", "slack", "decay_rate", "decay_steps", "eps", "min_width",
-               "rule", "max_level", "roa_step", "roa_reg", "solver_tol", "skip_gamma", "out", "workers", "time_budget",
-               "max_boxes", "plot"}
+               "rule", "max_level", "roa_step", "roa_reg", "solver_tol", "out", "workers", "time_budget", "max_boxes",
+               "plot"}
     bad = set(run) - allowed
     if bad:
         raise ValueError(f"{path}: unknown [run] key(s) {sorted(bad)}; expected {sorted(allowed)}")

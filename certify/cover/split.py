@@ -111,7 +111,7 @@ def _score_half(tb, cfg, model) -> float:
 
 
 def _resolve_scores(theta_box, cfg, model, cand) -> dict:
-    """Per candidate dimension: ``(gamma of the lower half, gamma of the upper half)`` of the ROA
+    """Per candidate dimension: ``(gamma of the better half, gamma of the worse half)`` of the ROA
     SDP re-solved on each half (:func:`_score_half`: :func:`certify.pdlf.solve_pdlf` with the box's ROA
     target, no exact check). Cheaper than the box SDP: P does not depend on ``sqrtPs`` (so the
     ``(sqrtPs, s1)`` product merge halves the corner LMIs) and the gap tolerance is :data:`RESOLVE_TOL`.
@@ -125,12 +125,11 @@ def _resolve_scores(theta_box, cfg, model, cand) -> dict:
             tb = dict(theta_box)
             tb[n] = half
             g.append(_score_half(tb, cfg, model))
-        scores[n] = (g[0], g[1])
+        scores[n] = (min(g), max(g))
     return scores
 
 
-def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | None = None,
-                 scores_out: dict | None = None) -> int:
+def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | None = None) -> int:
     """Index (in :data:`hsim.model.params.UNCERTAIN`) of the dimension to halve, or -1 if none.
 
     ``widest``: the largest width relative to the root box. ``lyapunov``: a common P of
@@ -148,22 +147,16 @@ def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | 
     than the box's) and the dimension with the smallest solver ``gamma`` on its better half is
     chosen (then: on its worse half): the split that most nearly certifies one half at once
     (``gamma <= 1``). If every scoring solve fails, the ``roa`` rule decides. Ties go to the first
-    dimension in UNCERTAIN order. ``result = {"skipped": True}`` (a box not solved, ``skip_gamma``):
-    ``resolve`` scores it all the same (the scores need no P); a ``scores_out`` dict receives
-    ``child_scores``, the chosen dimension's ``[gamma lower half, gamma upper half]``, when ``resolve``
-    decided.
+    dimension in UNCERTAIN order.
     """
     cand, wn = _splittable(theta_box, cfg, model)
     if not cand:
         return -1
     has_p = result is not None and result.get("P0") is not None and cfg.roa_step is not None
-    skipped = result is not None and bool(result.get("skipped")) and cfg.roa_step is not None
-    if cfg.rule == "resolve" and (has_p or skipped):
+    if cfg.rule == "resolve" and has_p:
         scores = _resolve_scores(theta_box, cfg, model, cand)
-        best = min(cand, key=lambda n: (min(scores[n]), max(scores[n]), _NAMES.index(n)))
-        if math.isfinite(min(scores[best])):
-            if scores_out is not None:
-                scores_out["child_scores"] = [float(v) for v in scores[best]]
+        best = min(cand, key=lambda n: (scores[n], _NAMES.index(n)))
+        if math.isfinite(scores[best][0]):
             return _NAMES.index(best)
     if cfg.rule in ("roa", "resolve") and has_p:
         base_step = _roa_step_float(result["P0"], result["Pk"], theta_box, cfg, model)
