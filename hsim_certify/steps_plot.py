@@ -67,7 +67,7 @@ def plot_steps(cert, out_dir, *, n_traj: int = 8, seed: int = 1) -> tuple[list, 
     full = model == "full"
     paths, outside_all = [], 0
     for s in cert.steps:
-        ids = [i for i in cert._records_for(s) if cert._verified[i]]
+        ids = cert.record_ids(s, verified=True)
         if not ids:
             continue
         rec = cert.record(ids[0])

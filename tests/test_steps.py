@@ -412,12 +412,15 @@ def test_reverification_in_worker_processes_decides_as_in_one(steps_file, tmp_pa
     path, _ = steps_file
     one, two = sf.load(path), sf.load(path, workers=2)
     assert one.status == two.status == "certified" and one.coverage == two.coverage == 1.0
-    assert np.array_equal(one._verified, two._verified)
+    n = len(one.rec_head)
+    assert [one.is_verified(i) for i in range(n)] == [two.is_verified(i) for i in range(n)]
+    assert one.record_ids(X_PD, verified=True) == one.record_ids(X_PD) == [0] and one.record_ids(0.031) == []
     dst = tmp_path / "bad.h5"
     shutil.copy(path, dst)
     with h5py.File(dst, "r+") as f:
         f["seg_hi"][5, 2] = f["seg_hi"][5, 2] - 1.0
     bad = sf.load(dst, workers=2)
+    assert bad.record_ids(X_PD) == [0] and bad.record_ids(X_PD, verified=True) == [] and not bad.is_verified(0)
     assert bad.status == "unverified" and "contain the re-verified" in bad.reason
     for w in (0, 1.5, True):
         with pytest.raises(ValueError, match="`workers` must be an integer >= 1"):

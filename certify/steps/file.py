@@ -149,8 +149,15 @@ class StepsCertificate(ClaimInterface):
                 "S": self.node_S[o:o + k], "Sd": self.node_Sd[o:o + k],
                 "lo": self.seg_lo[so:so + k - 1], "hi": self.seg_hi[so:so + k - 1]}
 
-    def _records_for(self, x_pd):
-        return [i for i in range(len(self.rec_head)) if self.rec_head[i, 1] == float(x_pd)]
+    def record_ids(self, x_pd, *, verified: bool = False) -> list:
+        """Indices (for :meth:`record`) of the records of the step ``x_pd`` [m], in file order; ``verified``:
+        only those that passed the re-verification on load, the records a claim may rest on."""
+        return [i for i in range(len(self.rec_head)) if self.rec_head[i, 1] == float(x_pd)
+                and (not verified or self._verified[i])]
+
+    def is_verified(self, i: int) -> bool:
+        """Whether record ``i`` passed the re-verification on load."""
+        return bool(self._verified[int(i)])
 
     @property
     def coverage(self) -> float:
@@ -164,8 +171,8 @@ class StepsCertificate(ClaimInterface):
         out = []
         cov = self.extra.get("verified_coverage") or {}
         for s in self.steps:
-            ids = self._records_for(s)
-            good = [i for i in ids if self._verified[i]]
+            ids = self.record_ids(s)
+            good = self.record_ids(s, verified=True)
             Ts = [float(self.rec_head[i, 3]) for i in good]
             c = float(cov.get(repr(s), 0.0)) if self.status in ("certified", "partial") else 0.0
             out.append({"x_pd": s, "certified": c == 1.0, "coverage": c, "boxes": len(good), "records": len(ids),
@@ -180,9 +187,7 @@ class StepsCertificate(ClaimInterface):
 
     def _box_of(self, theta, x_pd) -> int:
         th = self.point(theta)
-        for i in self._records_for(x_pd):
-            if not self._verified[i]:
-                continue
+        for i in self.record_ids(x_pd, verified=True):
             ok = all(self.rec_theta[i, j, 0] <= th[n] <= self.rec_theta[i, j, 1] for j, n in enumerate(_NAMES))
             if ok:
                 return i
@@ -335,7 +340,7 @@ def _verify(cert: StepsCertificate, workers: int = 1):
     if why:
         return result(False, why)
     root = cert.box
-    recs = {i: cert.record(i) for s in steps for i in cert._records_for(s)}
+    recs = {i: cert.record(i) for s in steps for i in cert.record_ids(s)}
     # record -> decided by check_record (the certified records inside the file's ranges)
     inside = {i: all(root[nm][0] <= r["theta"][nm][0] <= r["theta"][nm][1] <= root[nm][1] for nm in _NAMES)
               for i, r in recs.items() if r["status"] == "certified"}
@@ -345,7 +350,7 @@ def _verify(cert: StepsCertificate, workers: int = 1):
     fails = []
     for s_idx, s in enumerate(steps):
         good = []
-        for i in cert._records_for(s):
+        for i in cert.record_ids(s):
             if i not in inside:
                 continue
             if not inside[i]:

@@ -64,7 +64,7 @@ def run_steps(ranges: dict, steps, out, *, base=None, controller=None, opts: Ste
         reasons = {(f["x_pd"], tuple(f.get("node", (0, 0)))): f["reason"] for f in old.extra.get("failures", [])}
         for i in range(len(old.rec_head)):
             rec = old.record(i)
-            if rec["status"] == "certified" and not old._verified[i]:
+            if rec["status"] == "certified" and not old.is_verified(i):
                 rec = {k: rec[k] for k in ("x_pd", "level", "index", "theta")} | {"status": "pending"}
             rec.setdefault("reason", reasons.get((rec["x_pd"], (rec["level"], rec["index"])), ""))
             records[rec["x_pd"]].append(rec)

@@ -196,8 +196,8 @@ def full_tube_certificates(out: Path, steps, rel: float = FULL_TUBE_REL, defect_
     rows = []
     for st in cert.step_summary():
         s = st["x_pd"]
-        ids = cert._records_for(s)
-        good = [i for i in ids if cert._verified[i]]
+        ids = cert.record_ids(s)
+        good = cert.record_ids(s, verified=True)
         row = {"x_pd": s, "certified": st["certified"], "boxes": st["boxes"], "records": st["records"],
                "T": st["T"][1] if st["T"] else None, "seconds": sum(float(cert.rec_head[i, 7]) for i in ids),
                "reason": "; ".join(f["reason"] for f in cert.extra.get("failures", []) if f["x_pd"] == s)}
