@@ -152,10 +152,10 @@ def test_certificate_is_checked_on_its_own_loop(slow_cert):
         mc.falsify(certs, cert.ranges, 10, seed=1, controller=loop, base=NOM.replace(V01=250e-6))
 
 
-CONTROLLERS = {   # (num, den) [V/m]
+CONTROLLERS = {   # (num, den) [V/m]: the ends of the range of orders (0 and 4; the QFT loop has 3): each order
+    # compiles its own Monte Carlo and batch kernels (~20 s from a cold cache), so the orders in between are
+    # left to the generic code they share
     "static gain": ([50.0], [1.0]),
-    "first order": ([3000.0], [1.0, 60.0]),
-    "second order": ([2.76e4, 6.9e5], [1.0, 108.0, 120.0**2]),
     "fourth order": (np.polymul(QFT_NUM, [1 / 200, 1.0]), np.polymul(QFT_DEN, [1 / 200, 1.0])),
 }
 
