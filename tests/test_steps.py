@@ -421,6 +421,12 @@ def test_reverification_in_worker_processes_decides_as_in_one(steps_file, tmp_pa
         f["seg_hi"][5, 2] = f["seg_hi"][5, 2] - 1.0
     bad = sf.load(dst, workers=2)
     assert bad.record_ids(X_PD) == [0] and bad.record_ids(X_PD, verified=True) == [] and not bad.is_verified(0)
+    for i in (-1, 1, 0.0, True):
+        with pytest.raises(ValueError, match=r"`i` must be a record index in 0\.\.0"):
+            one.is_verified(i)
+    for x in (float("nan"), "0.02", None):
+        with pytest.raises(ValueError, match="`x_pd` must be a finite step"):
+            one.record_ids(x)
     assert bad.status == "unverified" and "contain the re-verified" in bad.reason
     for w in (0, 1.5, True):
         with pytest.raises(ValueError, match="`workers` must be an integer >= 1"):

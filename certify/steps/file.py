@@ -152,12 +152,17 @@ class StepsCertificate(ClaimInterface):
     def record_ids(self, x_pd, *, verified: bool = False) -> list:
         """Indices (for :meth:`record`) of the records of the step ``x_pd`` [m], in file order; ``verified``:
         only those that passed the re-verification on load, the records a claim may rest on."""
+        if isinstance(x_pd, bool) or not isinstance(x_pd, (int, float, np.floating)) or not math.isfinite(x_pd):
+            raise ValueError(f"`x_pd` must be a finite step [m], got {x_pd!r}")
         return [i for i in range(len(self.rec_head)) if self.rec_head[i, 1] == float(x_pd)
                 and (not verified or self._verified[i])]
 
     def is_verified(self, i: int) -> bool:
         """Whether record ``i`` passed the re-verification on load."""
-        return bool(self._verified[int(i)])
+        n = len(self.rec_head)
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < n:
+            raise ValueError(f"`i` must be a record index in 0..{n - 1}, got {i!r}")
+        return bool(self._verified[i])
 
     @property
     def coverage(self) -> float:

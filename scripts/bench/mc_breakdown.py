@@ -10,7 +10,7 @@ Measured in one process, medians of interleaved repeats (docs/montecarlo.md, "Th
   at 9 as in the specialized kernel: ``W = I/(h gamma) - J`` and ``lu_factor``, one ``lu_solve`` (8 per
   step), ``full_rhs`` (8 per step), ``full_jac`` (1 per step); and ``lu_solve`` against a substitution
   that visits only the factors' nonzeros through index lists (the same operations, bit-identical);
-* the pivot sequences of ``lu_factor`` over the steps of 20 trajectories (4 step sizes each state).
+* the pivot sequences of ``lu_factor`` over the steps of 20 trajectories (4 step sizes each state; fewer for ``--n`` < 10).
 
 Usage: ``.venv/bin/python -m scripts.bench.mc_breakdown [--n 300] [--cert runs/bench/cover_table3.h5]
 [--out runs/bench]`` -> ``mc_breakdown.md`` / ``.json`` (~2 min; the certificate is computed first if missing).
@@ -223,8 +223,7 @@ def main(argv=None):
                    "no check": lambda: mc.simulate_checked(samples, x_pd),
                    "batch": lambda: simulate_batch(samples, x_pd, t_eval=t_eval)}, a.repeats)
     per_traj = {k: v / N * 1e6 for k, v in traj.items()}
-    stats = dict(zip(("nsteps", "nreject", "nfev", "njev", "nlu"), np.asarray(batch.stats).mean(axis=0)[:5].tolist())) \
-        if hasattr(batch, "stats") else {}
+    stats = dict(zip(("nsteps", "nreject", "nfev", "njev", "nlu"), np.asarray(batch.stats).mean(axis=0)[:5].tolist()))
     base, c = nominal(), qft()
     smp, n = validate_samples(samples, base)
     Pm, sect, _ = kernel_arrays(certs, smp, n, base)
@@ -239,7 +238,7 @@ def main(argv=None):
     p = m.pack(base, c, 0.04)
     J = np.empty((N_STATES, N_STATES))
     m.full_jac(0.0, y, p, J)
-    h = 1.0 / max(stats.get("nsteps", 400.0), 1.0)
+    h = 1.0 / max(stats["nsteps"], 1.0)
     inv = 1.0 / (h * float(RODAS5P.gamma))
     it = 200_000
     st = _timed({"W + lu_factor": lambda: _step_lu(J, inv, it), "lu_solve": lambda: _step_solve(J, inv, it, False),
@@ -250,13 +249,12 @@ def main(argv=None):
     _w(J, inv, W)
     piv = np.empty(N_STATES, dtype=np.int64)
     lu_factor(W, piv, N_STATES)
-    ptr, idx = (np.empty(N_STATES + 1, dtype=np.int64) for _ in range(2)), (np.empty(81, dtype=np.int64) for _ in range(2))
-    lp, up = ptr
-    li, ui = idx
+    lp, up = np.empty(N_STATES + 1, dtype=np.int64), np.empty(N_STATES + 1, dtype=np.int64)
+    li, ui = np.empty(N_STATES * N_STATES, dtype=np.int64), np.empty(N_STATES * N_STATES, dtype=np.int64)
     nnz = _pattern(W, lp, li, up, ui)
     # pivot sequences over 20 trajectories
     seqs = collections.Counter()
-    for i in range(10):
+    for i in range(min(10, a.n)):
         pr = dataclasses.replace(base, **{k: float(v[3 * i]) for k, v in samples.items()})
         for xs in (0.02, 0.04):
             r = simulate(pr, xs, t_end=1.0, t_eval=np.linspace(0.0, 1.0, 401))

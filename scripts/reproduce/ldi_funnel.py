@@ -35,23 +35,19 @@ import cvxpy as cp
 import numpy as np
 
 from certify.model.sector import Region
+from certify.roa.design import relative_box
 from certify.model.tsmodel import qft_vertices
 from hsim import simulate
-from hsim.model.params import nominal, ranges
+from hsim.model.params import nominal
 from scripts.reproduce.common import write_outputs
 
 MARGIN = 1e-6   # strictness of the matrix inequalities (scaled units)
 
 
-def _box(case: str, base) -> dict:
-    rel = 0.005 if case == "box" else 0.0
-    return {k: (v * (1 - rel), v * (1 + rel)) for k, (v, _) in ranges("nominal", base=base).items()}
-
-
 def funnel(case: str, x_pd: float, windows: int, t_end: float, first: float, f: float, terminal: bool) -> dict:
     """Solve the funnel SDP of one case; returns status, gamma, half-widths and the solve time."""
     base = nominal()
-    box = _box(case, base)
+    box = relative_box(0.005 if case == "box" else 0.0, base)
     X = x_pd + 0.006
     vm = qft_vertices(box, region=Region(xp=(x_pd - X, x_pd + X), pl_frac=f))
     n = vm.n
