@@ -1,3 +1,5 @@
+import shutil
+
 import numpy as np
 import pytest
 
@@ -31,3 +33,21 @@ def _central_differences(rhs, y, p):
 def fd_jac():
     """:func:`_central_differences`: an independent Jacobian of a closed-loop kernel."""
     return _central_differences
+
+
+@pytest.fixture
+def tampered(tmp_path):
+    """``tampered(src, edit)``: ``certify.load`` of a copy of the file ``src`` (``tmp_path / "bad.h5"``) after
+    ``edit(f)`` on the copy opened with h5py in ``r+`` mode; the original is untouched."""
+    import h5py
+
+    import certify
+
+    def load_edited(src, edit):
+        dst = tmp_path / "bad.h5"
+        shutil.copy(src, dst)
+        with h5py.File(dst, "r+") as f:
+            edit(f)
+        return certify.load(dst)
+
+    return load_edited

@@ -89,8 +89,10 @@ def test_monte_carlo_takes_python_control_and_static_gains(tmp_path):
     # the same realization (tf2ss of Eq. 53), so the same trajectories bit for bit; only the name differs
     np.testing.assert_array_equal(res.metrics["overshoot"], ref.metrics["overshoot"])
     assert res.config.controller.name == "controller" and ref.config.controller is qft()
-    # a proportional controller (no state) and a 2-state controller run without certificates
-    for c, nc in ((50.0, 0), (control.tf([2.76e4, 6.9e5], [1.0, 108.0, 120.0 ** 2]), 2)):
+    # a proportional controller (no state) and a 4-state python-control controller run without certificates
+    # (orders 0 and 4: the kernels tests/test_hsim_safety.py compiles for its controllers)
+    fourth = control.tf(list(np.polymul(QFT_NUM, [1 / 200, 1.0])), list(np.polymul(QFT_DEN, [1 / 200, 1.0])))
+    for c, nc in ((50.0, 0), (fourth, 4)):
         r = hsim.monte_carlo({"k": (20e3, 40e3)}, n=2, seed=1, out=tmp_path / f"c{nc}.h5", **FAST, controller=c)
         assert r.config.controller.order == nc and r.verdicts["uncertified"] == len(r) == 6
         rec = json.loads((tmp_path / f"c{nc}.parts" / "run.json").read_text())["config"]["controller"]

@@ -9,16 +9,13 @@ load as ``unverified``; a tube stopped before the terminal set is not certified,
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 
-import h5py
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-import certify
 from certify.roa.design import relative_box
 from certify.steps import StepOptions, run_steps
 from certify.steps import terminal as term
@@ -39,13 +36,6 @@ def full_file(tmp_path_factory):
     cert = run_steps(relative_box(0.0025), [X_PD], path, opts=OPTS, progress=False)
     return path, cert
 
-
-def _tampered(src, tmp_path, edit):
-    dst = tmp_path / "bad.h5"
-    shutil.copy(src, dst)
-    with h5py.File(dst, "r+") as f:
-        edit(f)
-    return certify.load(dst)
 
 
 def _head(col, fn):
@@ -162,21 +152,21 @@ def test_independent_radau_trajectories_lie_in_the_stored_tube(full_file):
     (_head(4, lambda v: 1e3 * v), "`level` must satisfy"),
     (_head(3, lambda v: v - 0.02), "entry time T"),
 ])
-def test_tampered_full_files_do_not_verify(full_file, tmp_path, edit, why):
-    cert = _tampered(full_file[0], tmp_path, edit)
+def test_tampered_full_files_do_not_verify(full_file, edit, why, tampered):
+    cert = tampered(full_file[0], edit)
     assert cert.status == "unverified" and why in cert.reason, cert.reason
     assert cert.coverage == 0.0
     with pytest.raises(ValueError):
         cert.tube({"k": 30e3}, X_PD)
 
 
-def test_a_full_file_relabelled_as_the_reduced_model_does_not_verify(full_file, tmp_path):
+def test_a_full_file_relabelled_as_the_reduced_model_does_not_verify(full_file, tampered):
     def relabel(f):
         r = json.loads(f.attrs["recipe"])
         r["options"]["model"] = "reduced"
         f.attrs["recipe"] = json.dumps(r)
 
-    cert = _tampered(full_file[0], tmp_path, relabel)
+    cert = tampered(full_file[0], relabel)
     assert cert.status == "unverified" and "not the reduced model's" in cert.reason
 
 

@@ -41,13 +41,6 @@ def _set_head(f, col, value):
     f["rec_head"][...] = h
 
 
-def _tampered(src, tmp_path, edit):
-    dst = tmp_path / "bad.h5"
-    shutil.copy(src, dst)
-    with h5py.File(dst, "r+") as f:
-        edit(f)
-    return certify.load(dst)
-
 
 def test_the_nominal_box_certifies_the_step(steps_file):
     path, cert = steps_file
@@ -124,9 +117,9 @@ def test_simulated_trajectories_lie_in_the_tube(steps_file):
     (lambda f: _set_head(f, 11, 2.0), "a certified node has split_dim"),
     (lambda f: _set_head(f, 2, 99.0), "unknown node status"),
 ])
-def test_tampered_files_do_not_verify(steps_file, tmp_path, edit, why):
+def test_tampered_files_do_not_verify(steps_file, edit, why, tampered):
     path, _ = steps_file
-    cert = _tampered(path, tmp_path, edit)
+    cert = tampered(path, edit)
     assert cert.status == "unverified" and why in cert.reason
     assert cert.coverage == 0.0
     with pytest.raises(ValueError):
@@ -134,7 +127,7 @@ def test_tampered_files_do_not_verify(steps_file, tmp_path, edit, why):
 
 
 @pytest.mark.parametrize("value", [9, "x", None])
-def test_an_invalid_option_in_the_recipe_loads_as_unverified(steps_file, tmp_path, value):
+def test_an_invalid_option_in_the_recipe_loads_as_unverified(steps_file, value, tampered):
     """The recipe's options drive the re-verification (the tube is re-run with them): an option that
     StepOptions refuses, or an unknown one, must not crash the loader nor pass."""
     path, _ = steps_file
@@ -147,11 +140,11 @@ def test_an_invalid_option_in_the_recipe_loads_as_unverified(steps_file, tmp_pat
             r["options"]["defect_split"] = value
         f.attrs["recipe"] = json.dumps(r)
 
-    cert = _tampered(path, tmp_path, edit)
+    cert = tampered(path, edit)
     assert cert.status == "unverified" and cert.coverage == 0.0
 
 
-def test_a_widened_box_in_the_recipe_is_not_certified(steps_file, tmp_path):
+def test_a_widened_box_in_the_recipe_is_not_certified(steps_file, tampered):
     path, _ = steps_file
 
     def widen(f):
@@ -159,7 +152,7 @@ def test_a_widened_box_in_the_recipe_is_not_certified(steps_file, tmp_path):
         r["k"] = [20e3, 40e3]
         f.attrs["ranges"] = json.dumps(r)
 
-    cert = _tampered(path, tmp_path, widen)
+    cert = tampered(path, widen)
     assert cert.status in ("partial", "unverified") and cert.coverage < 1.0
 
 
@@ -236,7 +229,7 @@ def test_cli_reports_a_file(steps_file, tmp_path):
     assert r.returncode == 2 and "`--workers` must be an integer >= 0" in r.stderr
 
 
-def test_a_file_written_before_the_decay_column_still_verifies(steps_file, tmp_path):
+def test_a_file_written_before_the_decay_column_still_verifies(steps_file, tampered):
     """Files of 12 rec_head columns (before the full model's ``decay``) are reduced-model files: they load as
     before; the same table relabelled as a full-model file does not."""
     def drop(f):
@@ -247,7 +240,7 @@ def test_a_file_written_before_the_decay_column_still_verifies(steps_file, tmp_p
         for k, v in attrs.items():
             f["rec_head"].attrs[k] = v
 
-    old = _tampered(steps_file[0], tmp_path, drop)
+    old = tampered(steps_file[0], drop)
     assert old.status == "certified" and old.coverage == 1.0 and np.isnan(old.record(0)["decay"]), old.reason
 
     def as_full(f):
@@ -256,7 +249,7 @@ def test_a_file_written_before_the_decay_column_still_verifies(steps_file, tmp_p
         r["options"]["model"] = "full"
         f.attrs["recipe"] = json.dumps(r)
 
-    bad = _tampered(steps_file[0], tmp_path, as_full)
+    bad = tampered(steps_file[0], as_full)
     assert bad.status == "unverified" and bad.coverage == 0.0
 
 
@@ -333,7 +326,7 @@ def test_other_commands_name_what_a_steps_file_is(steps_file):
     assert r.returncode == 0 and "certified (kind steps" in r.stdout
 
 
-def test_the_file_describes_itself(steps_file, tmp_path):
+def test_the_file_describes_itself(steps_file, tampered):
     path, _ = steps_file
     with h5py.File(path, "r") as f:
         units = json.loads(f.attrs["state_units"])
@@ -344,7 +337,7 @@ def test_the_file_describes_itself(steps_file, tmp_path):
     def lie(f):
         f.attrs["state_units"] = json.dumps(["mm"] + units[1:])
 
-    cert = _tampered(path, tmp_path, lie)
+    cert = tampered(path, lie)
     assert cert.status == "unverified" and "describes itself wrongly" in cert.reason
 
 
@@ -377,7 +370,7 @@ def test_an_unexpected_error_in_the_verifier_loads_as_unverified(steps_file, mon
     assert cert.coverage == 0.0
 
 
-def test_a_table_mixing_statuses_tiles_and_verifies(steps_file, tmp_path):
+def test_a_table_mixing_statuses_tiles_and_verifies(steps_file, tmp_path, tampered):
     """Records of other statuses (one NaN node each) before and after the certified one still tile the
     datasets, so the file verifies; the same file with two offsets swapped does not."""
     from certify.steps.file import pack, save
@@ -399,7 +392,7 @@ def test_a_table_mixing_statuses_tiles_and_verifies(steps_file, tmp_path):
         h[[0, 1], 5] = h[[1, 0], 5]
         f["rec_head"][...] = h
 
-    bad = _tampered(tmp_path / "mixed.h5", tmp_path, swap)
+    bad = tampered(tmp_path / "mixed.h5", swap)
     assert bad.status == "unverified" and "do not continue" in bad.reason
 
 

@@ -78,7 +78,7 @@ def to_full_box(lo, hi, ps_lo, ps_hi, Pr):
     return outl, outh
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _drops(PLl, PLh, sgl, sgh, Psl, Psh, p, branch):
     """(dp_1, dp_2) on one orifice branch (0: x_v >= 0, 1: x_v < 0), intervals [Pa]."""
     hl, hh = isub(Psl, Psh, p[IPR], p[IPR])
@@ -95,7 +95,7 @@ def _drops(PLl, PLh, sgl, sgh, Psl, Psh, p, branch):
     return 0.5 * d1l, 0.5 * d1h, 0.5 * d2l, 0.5 * d2h
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _volumes(xpl, xph, p):
     """1 / V_1 and 1 / V_2 (intervals) and A."""
     A = p[IA]
@@ -107,7 +107,7 @@ def _volumes(xpl, xph, p):
     return i1l, i1h, i2l, i2h
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _flows(xl, xh, Psl, Psh, p, mode, out):
     """Over the branches present (mode 0), or one closed side (1: x_v >= 0, 2: x_v <= 0), hulled into ``out``
     (2 x 5 x 2: flow i, [Q_i, dQ_i/dx_v, dQ_i/dP_L, dQ_i/dsigma, dQ_i/dP_s], lo/hi)."""
@@ -255,7 +255,7 @@ def _jac_common(xl, xh, tl, th, p, branch, Jl, Jh, Tl, Th):
 #   psi' = (2 beta / V_T) (Q_1 - Q_2) + (2 A / V_T) P_L v_p,   Q_1 - Q_2 = -g |x_v| sigma / (sqrt(dp_1) + sqrt(dp_2))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rho(xpl, xph, p):
     """rho(x_p) = (V_02 - V_01 - 2 A x_p) / V_T (interval) and rho' = -2 A / V_T (interval)."""
     A = p[IA]
@@ -268,7 +268,7 @@ def _rho(xpl, xph, p):
     return rl, rh, dl, dh, vtl, vth
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _sigma_box(xl, xh, p, sl, sh):
     """The sigma-coordinate box of a psi-coordinate box (sigma in psi + rho(x_p) P_L); returns rho, rho', V_T."""
     n = xl.shape[0]
@@ -281,7 +281,7 @@ def _sigma_box(xl, xh, p, sl, sh):
     return rl, rh, dl, dh, vtl, vth
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _psi_row(sl, sh, Psl, Psh, p, mode):
     """Over the branches present (mode 0) or one closed side (1, 2), on a sigma-coordinate box: hulls of
     D = Q_1 - Q_2 and its partials in (x_v, P_L, sigma, P_s) at fixed sigma (module comment above)."""

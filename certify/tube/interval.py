@@ -10,6 +10,13 @@ fused multiply-add, if the compiler formed one, is itself correctly rounded).
 
 Vectors and matrices are pairs of arrays ``lo``, ``hi`` of the same shape. Functions named ``i*``
 take and return scalars; ``v*`` / ``m*`` write into output arrays.
+
+Every function of ``certify.tube`` is a plain ``njit`` function, not ``inline="always"``: numba's own
+inlining copies the IR of each primitive into every call site before type inference, which made the tube
+kernels' first compilation 2-4x longer (the reduced model's kernel and Jacobian 70 s against 18 s, the
+full model's 95 s against 29 s), while LLVM still inlines the small primitives; the tubes are bit for bit
+the same and the tube loop as fast (``scripts/bench/steps_box.py``: 13.2-13.3 s against 12.4-13.8 s,
+alternating runs, 2026-12-24).
 """
 from __future__ import annotations
 
@@ -25,27 +32,27 @@ N_INF = -np.inf
 P_INF = np.inf
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def down(x):
     return np.nextafter(x, N_INF)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def up(x):
     return np.nextafter(x, P_INF)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def iadd(al, ah, bl, bh):
     return down(al + bl), up(ah + bh)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def isub(al, ah, bl, bh):
     return down(al - bh), up(ah - bl)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def imul(al, ah, bl, bh):
     if al == ah and bl == bh:
         p = al * bl
@@ -57,7 +64,7 @@ def imul(al, ah, bl, bh):
     return down(min(min(p1, p2), min(p3, p4))), up(max(max(p1, p2), max(p3, p4)))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def idiv(al, ah, bl, bh):
     """a / b for an interval b that does not contain 0 (else (-inf, inf))."""
     if bl <= 0.0 <= bh:
@@ -69,7 +76,7 @@ def idiv(al, ah, bl, bh):
     return down(min(min(q1, q2), min(q3, q4))), up(max(max(q1, q2), max(q3, q4)))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def isqrt(al, ah):
     """sqrt(a) for a >= 0 (a negative lower end gives NaN: callers check the domain first)."""
     if al < 0.0:
@@ -77,7 +84,7 @@ def isqrt(al, ah):
     return max(0.0, down(math.sqrt(al))), up(math.sqrt(ah))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def isq(al, ah):
     """a^2 (tighter than a * a when a contains 0)."""
     if al >= 0.0:
@@ -87,12 +94,12 @@ def isq(al, ah):
     return 0.0, up(max(al * al, ah * ah))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def hull(al, ah, bl, bh):
     return min(al, bl), max(ah, bh)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def mag(al, ah):
     return max(abs(al), abs(ah))
 

@@ -158,7 +158,7 @@ def _cross_ub(Al, Ah, La, Lbil, Lbih):
     return up(math.sqrt(s))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _hermite(x0, x1, f0, f1, Hl, Hh, H2l, H2h, H3l, H3h):
     """Interval coefficients (a, b, e, g) of the cubic a + b tau + e tau^2 + g tau^3 on tau in [-H, H] with
     values x0, x1 and derivatives f0, f1 at tau = -H, +H (H = [Hl, Hh] encloses h / 2)."""
@@ -179,7 +179,7 @@ def _hermite(x0, x1, f0, f1, Hl, Hh, H2l, H2h, H3l, H3h):
     return a_l, a_h, b_l, b_h, e_l, e_h, g_l, g_h
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _poly3(al, ah, bl, bh, el, eh, gl, gh, taul, tauh, t2l, t2h, t3l, t3h):
     """a + tau b + tau^2 e + tau^3 g with tau, tau^2, tau^3 given as intervals."""
     xl, xh = imul(taul, tauh, bl, bh)
@@ -190,7 +190,7 @@ def _poly3(al, ah, bl, bh, el, eh, gl, gh, taul, tauh, t2l, t2h, t3l, t3h):
     return iadd(xl, xh, cl, ch)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _tail(vl, vh, el, eh, gl, gh, jbl, jbh, jel, jeh, jgl, jgh, taul, tauh, t2l, t2h, t3l, t3h):
     """v + tau (2 e - Jb) + tau^2 (3 g - Je) - tau^3 Jg (the defect of a cubic against its linearization)."""
     cl, ch = isub(2.0 * el, 2.0 * eh, jbl, jbh)

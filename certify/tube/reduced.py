@@ -37,7 +37,7 @@ KINK = 3
 N_PLANT = 5
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _c(p):
     """Kv w / sqrt(1 + alpha^3) as an interval."""
     al = p[IALPHA]
@@ -48,7 +48,7 @@ def _c(p):
     return idiv(gl, gh, sl, sh)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _args(PLl, PLh, Psl, Psh, p):
     """Square-root arguments of z1: branch + (x_v >= 0): Ps - Pr - P_L; branch - : alpha (Ps - Pr) + P_L."""
     psl, psh = isub(Psl, Psh, p[IPR], p[IPR])
@@ -59,7 +59,7 @@ def _args(PLl, PLh, Psl, Psh, p):
     return apl, aph, aml, amh
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _z2(xpl, xph, betal, betah, p):
     """z2 = beta (1/V1 + alpha^2/V2), dz2/dx_p = beta (-A1/V1^2 + alpha^3 A1/V2^2), and 1/V1 + alpha^2/V2."""
     A1 = p[IA]
@@ -86,7 +86,7 @@ def _z2(xpl, xph, betal, betah, p):
     return zl, zh, dzl, dzh, wl, wh
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _valve_terms(PLl, PLh, xvl, xvh, Psl, Psh, p, mode):
     """Over the branches present on the box: z1 x_v, z1, x_v dz1/dP_L, x_v dz1/dP_s (intervals).
 
@@ -135,7 +135,7 @@ def _valve_terms(PLl, PLh, xvl, xvh, Psl, Psh, p, mode):
     return zxl, zxh, zl, zh, gpl, gph, gsl, gsh
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _u(xl, xh, p, off):
     """Controller output u = C x_c + D (x_pd - x_p) as an interval."""
     nc = int(p[INC])
@@ -174,7 +174,7 @@ def domain_ok(xl, xh, tl, th, p):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def shared_f(xl, xh, tl, th, p, ol, oh):
     """The rows both tube models share (same state indices): x_p' = v_p, v_p' = (A P_L - k x_p - d v_p) / m, the
     valve (x_v' = v_v, v_v' = -w^2 x_v - 2 xi w v_v + ksp w^2 u) and the controller (A_c x_c + B_c e); the
@@ -226,7 +226,7 @@ def f_box(xl, xh, tl, th, p, ol, oh):
     ol[2], oh[2] = imul(zl, zh, ql, qh)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def shared_jac(xl, xh, tl, th, p, Jl, Jh, Tl, Th):
     """Zero the Jacobians, then the rows both tube models share (those of :func:`shared_f`)."""
     ml, mh, dl, dh, kspl, ksph, kl, kh = tl[2], th[2], tl[3], th[3], tl[4], th[4], tl[5], th[5]
