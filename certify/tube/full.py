@@ -79,6 +79,20 @@ def to_full_box(lo, hi, ps_lo, ps_hi, Pr):
 
 
 @njit(cache=True)
+def _side(xvl, xvh, mode, br):
+    """Orifice branch ``br`` (0: x_v >= 0, 1: x_v < 0) of an x_v interval: ``(present, lo, hi, |lo|, |hi|)``, the part
+    of ``[xvl, xvh]`` on that side and its magnitude's interval; ``mode`` 0 takes the branches the interval meets,
+    1 / 2 one closed side (x_v >= 0 / x_v <= 0) whatever the interval."""
+    if br == 0:
+        lo = max(xvl, 0.0)
+        hi = max(xvh, 0.0)
+        return mode == 1 or (mode == 0 and xvh >= 0.0), lo, hi, lo, hi
+    lo = min(xvl, 0.0)
+    hi = min(xvh, 0.0)
+    return mode == 2 or (mode == 0 and xvl < 0.0), lo, hi, -hi, -lo
+
+
+@njit(cache=True)
 def _drops(PLl, PLh, sgl, sgh, Psl, Psh, p, branch):
     """(dp_1, dp_2) on one orifice branch (0: x_v >= 0, 1: x_v < 0), intervals [Pa]."""
     hl, hh = isub(Psl, Psh, p[IPR], p[IPR])
@@ -115,18 +129,9 @@ def _flows(xl, xh, Psl, Psh, p, mode, out):
     n = xl.shape[0]
     first = True
     for br in range(2):
-        if br == 0:
-            if not (mode == 1 or (mode == 0 and xh[3] >= 0.0)):
-                continue
-            lo = max(xl[3], 0.0)
-            hi = max(xh[3], 0.0)
-            al_, ah_ = lo, hi                 # |x_v| on this side
-        else:
-            if not (mode == 2 or (mode == 0 and xl[3] < 0.0)):
-                continue
-            lo = min(xl[3], 0.0)
-            hi = min(xh[3], 0.0)
-            al_, ah_ = -hi, -lo
+        present, lo, hi, al_, ah_ = _side(xl[3], xh[3], mode, br)
+        if not present:
+            continue
         d1l, d1h, d2l, d2h = _drops(xl[2], xh[2], xl[n - 1], xh[n - 1], Psl, Psh, p, br)
         for i in range(2):
             dl, dh = (d1l, d1h) if i == 0 else (d2l, d2h)
@@ -290,27 +295,16 @@ def _psi_row(sl, sh, Psl, Psh, p, mode):
     first = True
     out = np.zeros((5, 2))
     for br in range(2):
-        if br == 0:
-            if not (mode == 1 or (mode == 0 and sh[3] >= 0.0)):
-                continue
-            lo = max(sl[3], 0.0)
-            hi = max(sh[3], 0.0)
-            al_, ah_ = lo, hi
-            sg = 1.0
-        else:
-            if not (mode == 2 or (mode == 0 and sl[3] < 0.0)):
-                continue
-            lo = min(sl[3], 0.0)
-            hi = min(sh[3], 0.0)
-            al_, ah_ = -hi, -lo
-            sg = -1.0
+        present, lo, hi, al_, ah_ = _side(sl[3], sh[3], mode, br)
+        if not present:
+            continue
         d1l, d1h, d2l, d2h = _drops(sl[2], sh[2], sl[n - 1], sh[n - 1], Psl, Psh, p, br)
         s1l, s1h = isqrt(d1l, d1h)
         s2l, s2h = isqrt(d2l, d2h)
         ssl, ssh = iadd(s1l, s1h, s2l, s2h)
         # s_1 - s_2 = (dp_1 - dp_2) / (s_1 + s_2) = -sgn sigma / (s_1 + s_2)
         ql, qh = idiv(sl[n - 1], sh[n - 1], ssl, ssh)
-        if sg > 0.0:
+        if br == 0:                                          # sgn(x_v) = +1 on this side
             ql, qh = -qh, -ql
         dxl, dxh = imul(gl, gh, ql, qh)                      # dD/dx_v = g (s_1 - s_2)
         Dl, Dh = imul(dxl, dxh, lo, hi)                      # D = g x_v (s_1 - s_2)
