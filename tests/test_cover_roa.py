@@ -163,39 +163,6 @@ def test_resolve_rule_certifies_the_better_half_and_not_the_other(tmp_path):
     assert bb.ok(0.012) and 0.012 <= bb.max_step(1) < 0.01685  # below the frozen nominal bound 16.85 mm
 
 
-def test_score_top_scores_only_the_parents_first_dimensions(tmp_path):
-    """score_top = 1: the root scores every dimension (no parent) and stores its ranking; its lower half scores
-    only the parent's first dimension (P_s) instead of all three, and the ranking survives the file (a resumed
-    run re-derives the same prior). Without the option the same half scores all three."""
-    from certify.cover.box import _children
-
-    runs = {}
-    for top in (None, 1):
-        cfg = cover.CoverConfig.make(PDK, roa_step=0.012, rule="resolve", max_level=2, score_top=top)
-        out = tmp_path / f"top_{top}.h5"
-        cover.run_cover(cfg, out, workers=0, progress=False)
-        runs[top] = {nd.id: nd for nd in certify.load(out).nodes}
-    ranks = [f"rank_{j}" for j in range(1, 7)]
-    for top, by_id in runs.items():
-        root, low = by_id[(0, 0)], by_id[(1, 0)]
-        # the resolve scores rank P_s (0) < d (3) < k_sp (4) on the root (see PDK)
-        assert [root.info[f] for f in ranks[:3]] == [0.0, 3.0, 4.0] and np.isnan(root.info["rank_4"])
-        assert low.status == "split" and by_id[(1, 1)].status == "certified"
-        scored = [low.info[f] for f in ranks if not np.isnan(low.info[f])]
-        assert len(scored) == (3 if top is None else 1), scored
-    assert runs[1][(1, 0)].info["split_dim"] == 0.0                 # the only dimension it scored
-    node = {"level": 0, "index": 0, "theta": runs[1][(0, 0)].bounds, "split_dim": 0, "info": runs[1][(0, 0)].info}
-    assert [ch["prior"] for ch in _children(node)] == [[0, 3, 4], [0, 3, 4]]
-    with pytest.raises(ValueError, match=r"`score_top` must be an integer in 1\.\.6"):
-        cover.CoverConfig.make(PDK, roa_step=0.012, rule="resolve", score_top=0)
-    for bad in (7, 2.0, True):
-        with pytest.raises(ValueError, match=r"`score_top` must be an integer"):
-            cover.CoverConfig.make(PDK, roa_step=0.012, rule="resolve", score_top=bad)
-    with pytest.raises(ValueError, match=r"`score_top` needs `rule` = 'resolve'"):
-        cover.CoverConfig.make(PDK, roa_step=0.012, rule="roa", score_top=2)
-    assert "score_top" not in cover.CoverConfig.make(PDK, roa_step=0.012, rule="resolve").to_dict()
-
-
 def test_resolve_rule_never_certifies_beyond_the_frozen_bound(tmp_path):
     # 20 mm exceeds the best frozen-point step at the nominal point (16.85 mm): splitting cannot help
     cfg = cover.CoverConfig.make(SMALL, roa_step=0.02, rule="resolve", max_level=1)

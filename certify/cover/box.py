@@ -33,9 +33,6 @@ from certify.model import coords as _coords
 
 __all__ = ["solve_box", "refute"]
 
-#: ``info`` fields (and ``box_info`` columns) of a split box's scoring ranking: dimension indices, best first.
-RANK_FIELDS = tuple(f"rank_{j + 1}" for j in range(len(_NAMES)))
-
 
 def _theta_corners(box):
     names = [n for n in _NAMES]
@@ -77,11 +74,10 @@ def _decay_bound(theta_box, model) -> float:
     return b
 
 
-def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: int = 1, prior=None) -> dict:
+def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: int = 1) -> dict:
     """Process one box (refutation check, PDLF search, exact verification, split choice).
 
-    A pure function of its arguments (safe to run anywhere, in any order). ``prior`` is the parent's
-    scoring ranking (``CoverConfig.score_top``, rule ``resolve``; dimension indices, best first), or None.
+    A pure function of its arguments (safe to run anywhere, in any order).
 
     Returns
     -------
@@ -174,12 +170,9 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
             out["status"] = "undecided"
         else:
             sol = {"P0": r.P0, "Pk": r.Pk} if (target is not None and r.P0 is not None) else None
-            ranking = []
-            d = choose_split(theta_box, cfg, model, sol, prior=prior, ranking_out=ranking)
+            d = choose_split(theta_box, cfg, model, sol)
             out["split_dim"] = d
             out["status"] = "split" if d >= 0 else "undecided"
-            for j, dim in enumerate(ranking):
-                info[f"rank_{j + 1}"] = float(dim)
     info["wall_seconds"] = time.perf_counter() - t0
     return out
 
@@ -193,10 +186,5 @@ def _children(node: dict) -> list:
     for k, (a, b) in enumerate(((lo, mid), (mid, hi))):
         th = dict(node["theta"])
         th[name] = (a, b)
-        ch = {"level": node["level"] + 1, "index": 2 * node["index"] + k, "theta": th}
-        info = node.get("info") or {}
-        ranking = [int(info[f]) for f in RANK_FIELDS if f in info and not math.isnan(info[f])]
-        if ranking:                        # the parent's scoring ranking (score_top), as the file stores it
-            ch["prior"] = ranking
-        out.append(ch)
+        out.append({"level": node["level"] + 1, "index": 2 * node["index"] + k, "theta": th})
     return out

@@ -40,17 +40,15 @@ _CODE_STATUS = {v: k for k, v in STATUS_CODES.items()}
 _WITNESS_LEN = 13   # theta (6), sector vertex index, s (2), eig re, eig im, exact flag, spectral abscissa
 _INFO_FIELDS = ("n_solves", "solve_seconds", "verify_seconds", "split_dim", "tau", "iterations",
                 "decay_bound", "wall_seconds", "min_eig_P", "max_lyapunov_eig", "eps", "roa_gamma",
-                "roa_max_step", "rank_1", "rank_2", "rank_3", "rank_4", "rank_5", "rank_6")
-#: Number of ``box_info`` columns of files written before the ROA fields existed (still readable; so are files
-#: of 13 columns, written before the ``rank_*`` columns of ``score_top``).
+                "roa_max_step")
+#: Number of ``box_info`` columns of files written before the ROA fields existed (still readable).
 _INFO_FIELDS_V1 = 11
 
 
 #: Unit of each column of ``box_info``.
 _INFO_UNITS = {"n_solves": "-", "solve_seconds": "s", "verify_seconds": "s", "split_dim": "-", "tau": "-",
                "iterations": "-", "decay_bound": "1/s", "wall_seconds": "s", "min_eig_P": "mixed",
-               "max_lyapunov_eig": "mixed", "eps": "-", "roa_gamma": "-", "roa_max_step": "m",
-               **{f"rank_{j}": "-" for j in range(1, 7)}}
+               "max_lyapunov_eig": "mixed", "eps": "-", "roa_gamma": "-", "roa_max_step": "m"}
 #: Units of the sector variables (witness columns): z1 = sqrt(Ps - Pr) s1 [m^2/s], z2 = beta s2 [Pa/m^3];
 #: the paper preset's g = z1, h = z2.
 _SVAR_UNITS = {"s1": "m^2/(s*Pa^(1/2))", "s2": "1/m^3", "g": "m^2/s", "h": "Pa/m^3"}
@@ -267,7 +265,7 @@ class CoverCertificate(ClaimInterface):
                   "box_info": (nb, len(_INFO_FIELDS))}
         info_arr = np.asarray(self.box_info)
         if info_arr.ndim == 2 and info_arr.shape[0] == nb and _INFO_FIELDS_V1 <= info_arr.shape[1] < len(_INFO_FIELDS):
-            # a file written before the ROA (or the rank) fields existed: the missing columns are NaN
+            # a file written before the ROA fields existed: the missing columns are NaN
             pad = np.full((nb, len(_INFO_FIELDS) - info_arr.shape[1]), np.nan)
             self.box_info = np.concatenate([info_arr, pad], axis=1)
         for name, shp in shapes.items():

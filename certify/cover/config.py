@@ -89,13 +89,6 @@ class CoverConfig:
         :meth:`to_dict` / :meth:`key`. Only the speed changes: the exact verification decides
         every box either way (1e-5 measured: 25-30 % fewer iterations, the same gamma to 4
         digits, docs/roa.md Sec. 8).
-    score_top : int or None
-        Rule ``resolve`` only: score only the first ``score_top`` dimensions of the parent box's own
-        scoring ranking (stored with the parent, ``box_info`` columns ``rank_1`` ... ``rank_6``) instead of
-        every splittable dimension; the root, and a box whose parent has no ranking, score them all. A
-        heuristic that only shapes the tree (fewer scoring SDPs per split); no status depends on it. None
-        (default): every dimension is scored; then the field is not part of :meth:`to_dict` /
-        :meth:`key`. Measured in docs/roa.md Sec. 8.
     base : dict
         Fixed parameters (:class:`hsim.model.params.Params` fields; default nominal).
     controller : dict
@@ -117,7 +110,6 @@ class CoverConfig:
     roa_step: float | None = None
     roa_reg: float = DEFAULT_ROA_REG
     solver_tol: float | None = None
-    score_top: int | None = None
     base: dict = field(default_factory=dict)
     controller: dict = field(default_factory=dict)
 
@@ -199,13 +191,6 @@ class CoverConfig:
             t = self.solver_tol
             if isinstance(t, bool) or not isinstance(t, (int, float)) or not (math.isfinite(t) and 0.0 < t < 1.0):
                 raise ValueError(f"`solver_tol` must be a tolerance in (0, 1) [-], got {t!r}")
-        if self.score_top is not None:
-            k = self.score_top
-            if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= len(_hp.UNCERTAIN):
-                raise ValueError(f"`score_top` must be an integer in 1..{len(_hp.UNCERTAIN)} (dimensions to score) "
-                                 f"or None, got {k!r}")
-            if self.rule != "resolve":
-                raise ValueError(f"`score_top` needs `rule` = 'resolve' (its scores), got rule {self.rule!r}")
         Region(tuple(self.xp), self.pl_frac)
 
     def solver_opts(self, threads: int = 1) -> dict:
@@ -221,8 +206,6 @@ class CoverConfig:
             del d["roa_step"], d["roa_reg"]
         if self.solver_tol is None:     # likewise for the solver tolerance
             del d["solver_tol"]
-        if self.score_top is None:      # and for the scoring prefilter
-            del d["score_top"]
         return d
 
     @classmethod
@@ -268,7 +251,7 @@ def config_from_toml(path) -> dict:
 
     ``[ranges]`` (as :func:`hsim.model.params.load_config`), ``[params]`` (fixed parameters)
     and ``[run]`` with any of: preset, xp, pl_frac, p_coords, slack, decay_rate,
-    decay_steps, eps, min_width, rule, max_level, roa_step, roa_reg, solver_tol, score_top, and the run options
+    decay_steps, eps, min_width, rule, max_level, roa_step, roa_reg, solver_tol, and the run options
     out, workers, time_budget, max_boxes, plot.
     """
     path = Path(path)
@@ -277,7 +260,7 @@ def config_from_toml(path) -> dict:
         data = tomllib.load(fh)
     run = dict(data.get("run", {}))
     allowed = {"preset", "xp", "pl_frac", "p_coords", "slack", "decay_rate", "decay_steps", "eps", "min_width",
-               "rule", "max_level", "roa_step", "roa_reg", "solver_tol", "score_top", "out", "workers", "time_budget", "max_boxes",
+               "rule", "max_level", "roa_step", "roa_reg", "solver_tol", "out", "workers", "time_budget", "max_boxes",
                "plot"}
     bad = set(run) - allowed
     if bad:

@@ -104,14 +104,9 @@ class CoverJob:
         return _store.load_cover(out)
 
 
-def _prior(nd) -> dict:
-    """The task's ``prior`` keyword (the parent's scoring ranking, :func:`certify.cover.box.solve_box`), if any."""
-    return {"prior": nd["prior"]} if nd.get("prior") else {}
-
-
 def _submit(cl, job, nd, key8):
     # shallower (larger) boxes first: with a time budget, coverage grows fastest that way
-    return cl.submit(job.task, job.payload, nd["level"], nd["index"], nd["theta"], 1, **_prior(nd), pure=False,
+    return cl.submit(job.task, job.payload, nd["level"], nd["index"], nd["theta"], 1, pure=False,
                      priority=-int(nd["level"]),
                      key=f"{job.name}-box-{nd['level']}-{nd['index']}-{key8}-{time.time_ns()}")
 
@@ -226,14 +221,13 @@ def run_tree(job, out, *, workers: int = 2, scheduler: str | None = None, time_b
             resumed += rec["status"] != "pending"
     if not nodes:
         nodes[(0, 0)] = {"level": 0, "index": 0, "theta": dict(job.ranges), "status": "pending"}
-    # expand split nodes whose children are missing (a file written mid-level); a pending child is
-    # re-derived from its parent too, so it gets the parent's ranking as in the run that was interrupted
+    # expand split nodes whose children are missing (a file written mid-level)
     for key in sorted(list(nodes)):
         nd = nodes[key]
         if nd["status"] == "split":
             for ch in _children(nd):
                 k2 = (ch["level"], ch["index"])
-                if k2 not in nodes or nodes[k2]["status"] == "pending":
+                if k2 not in nodes:
                     nodes[k2] = dict(ch, status="pending")
     meta = {"workers": scheduler or workers, "time_budget": time_budget, "max_boxes": max_boxes}
     last_write = [0.0]
@@ -303,7 +297,7 @@ def run_tree(job, out, *, workers: int = 2, scheduler: str | None = None, time_b
                         budget_hit, stopped[0] = True, "time"
                         break
                     nd = nodes[k]
-                    r = job.task(job.payload, nd["level"], nd["index"], nd["theta"], threads=0, **_prior(nd))
+                    r = job.task(job.payload, nd["level"], nd["index"], nd["theta"], threads=0)
                     finish(r)
                     batch_results.append(r)
                     if time.perf_counter() - last_write[0] >= write_interval:

@@ -129,8 +129,7 @@ def _resolve_scores(theta_box, cfg, model, cand) -> dict:
     return scores
 
 
-def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | None = None,
-                 prior=None, ranking_out: list | None = None) -> int:
+def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | None = None) -> int:
     """Index (in :data:`hsim.model.params.UNCERTAIN`) of the dimension to halve, or -1 if none.
 
     ``widest``: the largest width relative to the root box. ``lyapunov``: a common P of
@@ -148,26 +147,17 @@ def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | 
     than the box's) and the dimension with the smallest solver ``gamma`` on its better half is
     chosen (then: on its worse half): the split that most nearly certifies one half at once
     (``gamma <= 1``). If every scoring solve fails, the ``roa`` rule decides. Ties go to the first
-    dimension in UNCERTAIN order. With ``cfg.score_top = k`` and ``prior`` (the parent's ranking: dimension
-    indices, best first), ``resolve`` scores only the candidates among the first k of ``prior`` (all of them if
-    none is). ``ranking_out`` (a list) receives this box's ranking of the dimensions it scored, best first, when
-    ``resolve`` decided.
+    dimension in UNCERTAIN order.
     """
     cand, wn = _splittable(theta_box, cfg, model)
     if not cand:
         return -1
     has_p = result is not None and result.get("P0") is not None and cfg.roa_step is not None
     if cfg.rule == "resolve" and has_p:
-        scored = cand
-        if cfg.score_top is not None and prior:
-            top = {_NAMES[int(i)] for i in list(prior)[:cfg.score_top]}
-            scored = [n for n in cand if n in top] or cand
-        scores = _resolve_scores(theta_box, cfg, model, scored)
-        ranking = sorted(scored, key=lambda n: (scores[n], _NAMES.index(n)))
-        if math.isfinite(scores[ranking[0]][0]):
-            if ranking_out is not None:
-                ranking_out[:] = [_NAMES.index(n) for n in ranking]
-            return _NAMES.index(ranking[0])
+        scores = _resolve_scores(theta_box, cfg, model, cand)
+        best = min(cand, key=lambda n: (scores[n], _NAMES.index(n)))
+        if math.isfinite(scores[best][0]):
+            return _NAMES.index(best)
     if cfg.rule in ("roa", "resolve") and has_p:
         base_step = _roa_step_float(result["P0"], result["Pk"], theta_box, cfg, model)
         scores = _roa_split_scores(theta_box, cfg, model, cand, result)

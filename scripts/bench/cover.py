@@ -21,7 +21,7 @@ With ``--roa table4:0.012,table3:0.007`` the ROA-targeted coverage (``CoverConfi
 docs/roa.md Sec. 8) of each box and step under the time budget ``--roa-budget`` for each variant
 of ``--roa-variants`` (``peer``: rule ``roa``, Clarabel defaults, level-by-level scheduling - the
 code before the change; ``eager``: the same with eager scheduling; ``tol``: + ``solver_tol = 1e-5``;
-``resolve``: + rule ``resolve``; ``top3``: + ``score_top = 3``). ``--roa-parallel`` runs the variants of one box at the same time
+``resolve``: + rule ``resolve``). ``--roa-parallel`` runs the variants of one box at the same time
 (the same load for all: compare them within one such group). Each row: coverage, LMI solves,
 boxes per status, the summed per-box seconds (SDP solve, exact checks, split scoring) and the
 load average.
@@ -171,7 +171,6 @@ ROA_VARIANTS = {
     "eager": ({}, True),
     "tol": ({"solver_tol": 1e-5}, True),
     "resolve": ({"solver_tol": 1e-5, "rule": "resolve"}, True),
-    "top3": ({"solver_tol": 1e-5, "rule": "resolve", "score_top": 3}, True),
 }
 
 

@@ -60,10 +60,6 @@ def register(subparsers) -> None:
     p.add_argument("--solver-tol", type=float, default=None, metavar="TOL",
                    help="Clarabel gap tolerance of the box SDPs [-] in (0, 1) (default Clarabel's 1e-8; the exact "
                         "check decides every box either way; 1e-5 is faster, docs/roa.md Sec. 8)")
-    p.add_argument("--score-top", type=int, default=None, metavar="K",
-                   help="rule resolve: score only the first K dimensions (1..6) of the parent box's scoring ranking "
-                        "instead of all of them; shapes the tree only, never a status (default: score every "
-                        "dimension; docs/roa.md Sec. 8)")
     p.add_argument("--roa-step", type=float, default=None, metavar="X_PD",
                    help="region-of-attraction target [m]: every certified box must also prove, exactly, "
                         "convergence of the step X_PD from rest (docs/roa.md Sec. 8); changes the defaults to "
@@ -114,7 +110,7 @@ def _settings(args) -> tuple[dict, dict]:
            "decay_steps": args.decay_steps, "p_coords": args.p_coords, "slack": args.slack, "rule": args.rule,
            "eps": args.eps, "xp": tuple(args.xp_range) if args.xp_range else None, "pl_frac": args.pl_frac,
            "max_level": args.max_level, "roa_step": args.roa_step, "roa_reg": args.roa_reg,
-           "solver_tol": args.solver_tol, "score_top": args.score_top}
+           "solver_tol": args.solver_tol}
     for key, val in cli.items():
         if val is not None:
             cfg[key] = val
