@@ -46,9 +46,7 @@ def analyse(splits) -> dict:
     boxes = [s["box"] for s in splits]
     out = {"splits": len(splits), "roa": {1: 0, 2: 0, 3: 0}, "parent": {1: 0, 2: 0, 3: 0}, "with_parent": 0}
     for s in splits:
-        cand, res = s["cand"], s["resolve"]
-        best = min(cand, key=lambda n: (tuple(res[n]), cand.index(n)))
-        s["best"] = best
+        cand, best = s["cand"], s["best"]
         roa_order = sorted(cand, key=lambda n: (-s["roa"][n], cand.index(n)))
         for k in (1, 2, 3):
             out["roa"][k] += best in roa_order[:k]
@@ -67,6 +65,7 @@ def main(argv=None):
     import certify.cover.split as split
     from certify.cover import run_cover
     from certify.cover.config import CoverConfig
+    from hsim.model.params import UNCERTAIN
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ranges", default="table4")
@@ -99,7 +98,10 @@ def main(argv=None):
             t0 = time.perf_counter()
             roa = split._roa_split_scores(theta_box, cfg, model, cand, result)
             roa_of[key(theta_box)] = (roa, time.perf_counter() - t0)
-        return choose(theta_box, cfg, model, result)
+        d = choose(theta_box, cfg, model, result)
+        if splits and splits[-1]["box"] == {n: list(v) for n, v in theta_box.items()} and d >= 0:
+            splits[-1]["best"] = UNCERTAIN[d]                # the rule's own choice, not a re-derivation
+        return d
 
     split._resolve_scores, cover_box.choose_split = logged_resolve, logged_choose
     try:
@@ -108,6 +110,7 @@ def main(argv=None):
                         progress=False, restart=True)
     finally:
         split._resolve_scores, cover_box.choose_split = resolve_scores, choose
+    splits = [s for s in splits if "best" in s]        # a split the resolve scores did not decide is not counted
     res = analyse(splits)
     res.update(ranges=a.ranges, step=a.step, budget=a.budget, coverage=run.coverage, lmi_solves=run.lmi_solves,
                t_resolve=sum(s["t_resolve"] for s in splits), t_roa=sum(s["t_roa"] for s in splits))
