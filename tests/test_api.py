@@ -13,6 +13,7 @@ import hsim
 from hsim import ensemble as mc
 from hsim.model.controller import QFT_DEN, QFT_NUM, Controller, qft
 from hsim.model.params import UNCERTAIN, nominal
+from loops import FOURTH_ORDER
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = ROOT / "docs" / "python-api.md"
@@ -91,7 +92,7 @@ def test_monte_carlo_takes_python_control_and_static_gains(tmp_path):
     assert res.config.controller.name == "controller" and ref.config.controller is qft()
     # a proportional controller (no state) and a 4-state python-control controller run without certificates
     # (orders 0 and 4: the kernels tests/test_hsim_safety.py compiles for its controllers)
-    fourth = control.tf(list(np.polymul(QFT_NUM, [1 / 200, 1.0])), list(np.polymul(QFT_DEN, [1 / 200, 1.0])))
+    fourth = control.tf(*map(list, FOURTH_ORDER))
     for c, nc in ((50.0, 0), (fourth, 4)):
         r = hsim.monte_carlo({"k": (20e3, 40e3)}, n=2, seed=1, out=tmp_path / f"c{nc}.h5", **FAST, controller=c)
         assert r.config.controller.order == nc and r.verdicts["uncertified"] == len(r) == 6

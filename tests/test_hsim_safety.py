@@ -30,6 +30,7 @@ from hsim_certify.cli.hsim import main
 from hsim.model.controller import QFT_DEN, QFT_NUM, Controller, qft
 from hsim.io import atomic_h5, read_trajectory
 from hsim.model.params import UNCERTAIN, nominal
+from loops import FOURTH_ORDER
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -152,11 +153,9 @@ def test_certificate_is_checked_on_its_own_loop(slow_cert):
         mc.falsify(certs, cert.ranges, 10, seed=1, controller=loop, base=NOM.replace(V01=250e-6))
 
 
-CONTROLLERS = {   # (num, den) [V/m]: the ends of the range of orders (0 and 4; the QFT loop has 3): each order
-    # compiles its own Monte Carlo and batch kernels (~20 s from a cold cache), so the orders in between are
-    # left to the generic code they share
+CONTROLLERS = {   # (num, den) [V/m]: the ends of the range of orders (0 and 4; the QFT loop has 3; tests/loops.py)
     "static gain": ([50.0], [1.0]),
-    "fourth order": (np.polymul(QFT_NUM, [1 / 200, 1.0]), np.polymul(QFT_DEN, [1 / 200, 1.0])),
+    "fourth order": FOURTH_ORDER,
 }
 
 

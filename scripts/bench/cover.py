@@ -11,7 +11,9 @@ For every configuration and worker count the script runs :func:`certify.cover.ru
 with its own ``LocalCluster`` (``--restart``: nothing is resumed) and records the wall
 time to the final file (cluster start-up included, measured separately too), the
 coverage, the boxes per status and the number of LMI solves. Results go to
-``runs/bench/cover.json`` and ``runs/bench/cover.md``.
+``runs/bench/<stem>.md`` / ``.json``: ``cover`` for the configurations, ``cover_roa`` for the ROA
+runs alone, ``cover_relax_roa`` etc. for what else ran (``--name STEM`` to choose), so one section's
+run does not overwrite another's.
 
 With ``--relaxations`` it adds one LMI solve per (box, relaxation) on sub-boxes of
 Table 3 (common P, plain multi-convexity, slack, P coordinates); with ``--rules 3,4`` the
@@ -28,7 +30,7 @@ load average.
 
 Usage::
 
-    .venv/bin/python -m scripts.bench.cover [--configs default,decay3,paper] [--workers 1,2] [--out runs/bench]
+    .venv/bin/python -m scripts.bench.cover [--configs default,decay3,paper] [--workers 1,2] [--out runs/bench] [--name STEM]
         [--relaxations] [--rules 3,4] [--rule-workers 2]
         [--roa table4:0.012,table3:0.007] [--roa-variants peer,tol,resolve] [--roa-budget 600] [--roa-parallel]
 
@@ -216,10 +218,19 @@ def roa_runs(specs, variants, budget, workers, parallel):
     return rows
 
 
-def write(rows, machine, out_dir, relax=None, rules=None, roa=None):
+def stem(rows, relax=None, rules=None, roa=None) -> str:
+    """The output files' name for what ran: ``cover`` plus ``_relax``, ``_rules``, ``_roa`` for the sections
+    run (``cover_roa`` for the ROA runs alone), so a run of one section does not overwrite another's tables."""
+    parts = [name for name, ran in (("relax", relax), ("rules", rules), ("roa", roa)) if ran]
+    return "_".join(["cover", *parts]) if parts or not rows else "cover"
+
+
+def write(rows, machine, out_dir, relax=None, rules=None, roa=None, name=None) -> Path:
+    """Write ``<name>.md`` and ``<name>.json`` (default :func:`stem`) under ``out_dir``; returns the .md path."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    name = name or stem(rows, relax, rules, roa)
     data = {"machine": machine, "rows": rows, "loadavg_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
-    (out_dir / "cover.json").write_text(json.dumps(jsonable(data), indent=2))
+    (out_dir / f"{name}.json").write_text(json.dumps(jsonable(data), indent=2))
     head = ["config", "workers", "wall [s]", "cluster start [s]", "coverage [%]", "certified / refuted / undecided",
             "LMI solves", "sum of solve times [s]", "min certified decay rate [1/s]"]
     body = [[r["config"], r["workers"], r["wall_seconds"], r["cluster_startup_seconds"], 100 * r["coverage"],
@@ -273,8 +284,9 @@ def write(rows, machine, out_dir, relax=None, rules=None, roa=None):
                           f"{r['loadavg_start']:.1f} / {r['loadavg_end']:.1f}"] for r in roa])]
         data["roa"] = roa
     if relax or rules or roa:
-        (out_dir / "cover.json").write_text(json.dumps(jsonable(data), indent=2))
-    (out_dir / "cover.md").write_text("\n".join(md) + "\n")
+        (out_dir / f"{name}.json").write_text(json.dumps(jsonable(data), indent=2))
+    (out_dir / f"{name}.md").write_text("\n".join(md) + "\n")
+    return out_dir / f"{name}.md"
 
 
 def main(argv=None):
@@ -282,6 +294,7 @@ def main(argv=None):
     ap.add_argument("--configs", default="default,decay3,paper")
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--out", default=str(RUNS_BENCH))
+    ap.add_argument("--name", default=None, help="output file stem (default: cover, cover_roa, ... by what runs)")
     ap.add_argument("--relaxations", action="store_true", help="also one solve per (box, relaxation)")
     ap.add_argument("--rules", default="", help="comma-separated required decay rates for the split-rule comparison")
     ap.add_argument("--rule-workers", type=int, default=2)
@@ -310,8 +323,8 @@ def main(argv=None):
             raise SystemExit(f"unknown ROA variant(s) {bad}; choose from {sorted(ROA_VARIANTS)}")
         roa = roa_runs([x.strip() for x in args.roa.split(",") if x.strip()], variants, args.roa_budget,
                        args.roa_workers, args.roa_parallel)
-    write(rows, machine, Path(args.out), relax, rules, roa)
-    print(f"wrote {Path(args.out) / 'cover.md'} and cover.json")
+    md = write(rows, machine, Path(args.out), relax, rules, roa, name=args.name)
+    print(f"wrote {md} and {md.with_suffix('.json').name}")
 
 
 if __name__ == "__main__":
