@@ -10,7 +10,10 @@ Measured in one process, medians of interleaved repeats (docs/montecarlo.md, "Th
   at 9 as in the specialized kernel: ``W = I/(h gamma) - J`` and ``lu_factor``, one ``lu_solve`` (8 per
   step), ``full_rhs`` (8 per step), ``full_jac`` (1 per step); and ``lu_solve`` against a substitution
   that visits only the factors' nonzeros through index lists (the same operations, bit-identical);
-* the pivot sequences of ``lu_factor`` over the steps of 20 trajectories (4 step sizes each state; fewer for ``--n`` < 10).
+* the pivot sequences of ``lu_factor`` over the steps of 20 trajectories (4 step sizes each state; fewer for ``--n`` < 10);
+* over those matrices (so the pivots vary as in a run): ``W`` + ``lu_factor`` + 8 ``lu_solve`` as shipped, against
+  two variants with the same operations on finite data (results compared bit for bit): without the
+  branches that skip zero multipliers, and straight-line code generated for n = 9 (every loop unrolled).
 
 Usage: ``.venv/bin/python -m scripts.bench.mc_breakdown [--n 300] [--cert runs/bench/cover_table3.h5]
 [--out runs/bench]`` -> ``mc_breakdown.md`` / ``.json`` (~2 min; the certificate is computed first if missing).
@@ -142,6 +145,106 @@ def _solve_listed(W, piv, b, lp, li, up, ui):
 
 
 @njit
+def _lu_branchless(W, piv):
+    """lu_factor without the ``f != 0`` skip: the same values for finite W (x - 0 * y = x)."""
+    for k in range(N_STATES):
+        p = k
+        big = abs(W[k, k])
+        for i in range(k + 1, N_STATES):
+            if abs(W[i, k]) > big:
+                big = abs(W[i, k])
+                p = i
+        if not (big > 0.0) or not np.isfinite(big):
+            return False
+        piv[k] = p
+        if p != k:
+            for j in range(N_STATES):
+                W[k, j], W[p, j] = W[p, j], W[k, j]
+        inv = 1.0 / W[k, k]
+        for i in range(k + 1, N_STATES):
+            W[i, k] *= inv
+            f = W[i, k]
+            for j in range(k + 1, N_STATES):
+                W[i, j] -= f * W[k, j]
+        W[k, k] = inv
+    return True
+
+
+@njit
+def _solve_branchless(W, piv, b):
+    """lu_solve without the ``b_j != 0`` skips."""
+    for k in range(N_STATES):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for j in range(N_STATES):
+        bj = b[j]
+        for i in range(j + 1, N_STATES):
+            b[i] -= W[i, j] * bj
+    for j in range(N_STATES - 1, -1, -1):
+        bj = b[j] * W[j, j]
+        b[j] = bj
+        for i in range(j):
+            b[i] -= W[i, j] * bj
+
+
+def _unrolled_source(n: int) -> str:
+    """Straight-line ``lu_factor`` / ``lu_solve`` for size n: the shipped operations in the shipped order."""
+    f = ["def lu_factor_u(W, piv):"]
+    for k in range(n):
+        f += [f"    p = {k}", f"    big = abs(W[{k}, {k}])"]
+        for i in range(k + 1, n):
+            f += [f"    if abs(W[{i}, {k}]) > big:", f"        big = abs(W[{i}, {k}])", f"        p = {i}"]
+        f += ["    if not (big > 0.0) or not np.isfinite(big):", "        return False", f"    piv[{k}] = p",
+              f"    if p != {k}:"] + [f"        W[{k}, {j}], W[p, {j}] = W[p, {j}], W[{k}, {j}]" for j in range(n)]
+        f += [f"    inv = 1.0 / W[{k}, {k}]"]
+        for i in range(k + 1, n):
+            f += [f"    W[{i}, {k}] *= inv", f"    if W[{i}, {k}] != 0.0:"]
+            f += [f"        W[{i}, {j}] -= W[{i}, {k}] * W[{k}, {j}]" for j in range(k + 1, n)] or ["        pass"]
+        f += [f"    W[{k}, {k}] = inv"]
+    f += ["    return True", "", "def lu_solve_u(W, piv, b):"]
+    for k in range(n):
+        f += [f"    if piv[{k}] != {k}:", f"        b[{k}], b[piv[{k}]] = b[piv[{k}]], b[{k}]"]
+    for j in range(n - 1):
+        f += [f"    if b[{j}] != 0.0:"] + [f"        b[{i}] -= W[{i}, {j}] * b[{j}]" for i in range(j + 1, n)]
+    for j in range(n - 1, -1, -1):
+        f += [f"    b[{j}] = b[{j}] * W[{j}, {j}]"]
+        if j:
+            f += [f"    if b[{j}] != 0.0:"] + [f"        b[{i}] -= W[{i}, {j}] * b[{j}]" for i in range(j)]
+    return "\n".join(f) + "\n"
+
+
+_ns = {"np": np}
+exec(_unrolled_source(N_STATES), _ns)  # noqa: S102 (generated from the integer above, nothing external)
+_lu_unrolled, _solve_unrolled = njit(_ns["lu_factor_u"]), njit(_ns["lu_solve_u"])
+
+
+@njit
+def _lu_set(Js, invs, B, out, variant):
+    """W = I inv - J, factor and 8 solves for every (J, inv) of a run; variant 0 shipped, 1 branchless, 2 unrolled."""
+    W = np.empty((N_STATES, N_STATES))
+    piv = np.empty(N_STATES, dtype=np.int64)
+    b = np.empty(N_STATES)
+    for k in range(Js.shape[0]):
+        _w(Js[k], invs[k], W)
+        if variant == 0:
+            lu_factor(W, piv, N_STATES)
+        elif variant == 1:
+            _lu_branchless(W, piv)
+        else:
+            _lu_unrolled(W, piv)
+        for s in range(B.shape[1]):
+            b[:] = B[k, s]
+            if variant == 0:
+                lu_solve(W, piv, b, N_STATES)
+            elif variant == 1:
+                _solve_branchless(W, piv, b)
+            else:
+                _solve_unrolled(W, piv, b)
+            out[k, s] = b
+
+
+@njit
 def _step_solve(J, inv, n_iter, listed):
     W = np.empty((N_STATES, N_STATES))
     piv = np.empty(N_STATES, dtype=np.int64)
@@ -254,6 +357,7 @@ def main(argv=None):
     nnz = _pattern(W, lp, li, up, ui)
     # pivot sequences over 20 trajectories
     seqs = collections.Counter()
+    Js, invs = [], []
     for i in range(min(10, a.n)):
         pr = dataclasses.replace(base, **{k: float(v[3 * i]) for k, v in samples.items()})
         for xs in (0.02, 0.04):
@@ -265,11 +369,21 @@ def main(argv=None):
                     _w(J, 1.0 / (hh * float(RODAS5P.gamma)), W)
                     lu_factor(W, piv, N_STATES)
                     seqs[tuple(int(v) for v in piv)] += 1
+                    Js.append(J.copy())
+                    invs.append(1.0 / (hh * float(RODAS5P.gamma)))
+    Js, invs = np.array(Js), np.array(invs)
+    B = np.random.default_rng(1).normal(size=(Js.shape[0], 8, N_STATES))
+    outs = [np.empty_like(B) for _ in range(3)]
+    names = ("as shipped", "no zero-skip branches", "unrolled (generated)")
+    lu = _timed({nm: (lambda v=v: _lu_set(Js, invs, B, outs[v], v)) for v, nm in enumerate(names)}, a.repeats)
+    lu_ns = {nm: v / Js.shape[0] * 1e9 for nm, v in lu.items()}
+    lu_same = {nm: bool(np.array_equal(outs[0], outs[v])) for v, nm in enumerate(names)}
     tot = sum(seqs.values())
     top = [(list(k), v / tot) for k, v in seqs.most_common(5)]
     res = {"machine": machine_info(), "trajectories": N, "per_trajectory_us": per_traj, "integrator_stats": stats,
            "per_point_ns": per_point, "per_call_ns": per_call, "factor_strict_nonzeros_L_U": list(nnz),
-           "pivot_sequences": top, "distinct_pivot_sequences": len(seqs)}
+           "pivot_sequences": top, "distinct_pivot_sequences": len(seqs),
+           "lu_variants_ns": lu_ns, "lu_variants_bit_identical": lu_same, "lu_variant_matrices": int(Js.shape[0])}
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "mc_breakdown.json").write_text(json.dumps(res, indent=1))
@@ -284,7 +398,10 @@ def main(argv=None):
     lines += [f"| {k} | {v:.1f} |" for k, v in per_call.items()]
     lines += ["", f"factors' strict nonzeros (L, U) at that state: {nnz[0]}, {nnz[1]} of 36 each; "
               f"{len(seqs)} distinct pivot sequences, the most frequent: "
-              + "; ".join(f"{k} {100 * v:.1f} %" for k, v in top)]
+              + "; ".join(f"{k} {100 * v:.1f} %" for k, v in top),
+              "", f"| W + lu_factor + 8 lu_solve over those {Js.shape[0]} matrices | ns | bit-identical to shipped |",
+              "|---|---|---|"]
+    lines += [f"| {k} | {v:.0f} | {'yes' if lu_same[k] else 'NO'} |" for k, v in lu_ns.items()]
     md = "\n".join(lines) + "\n"
     (out / "mc_breakdown.md").write_text(md)
     print(md)
