@@ -229,28 +229,42 @@ def test_cli_reports_a_file(steps_file, tmp_path):
     assert r.returncode == 2 and "`--workers` must be an integer >= 0" in r.stderr
 
 
-def test_a_file_written_before_the_decay_column_still_verifies(steps_file, tampered):
-    """Files of 12 rec_head columns (before the full model's ``decay``) are reduced-model files: they load as
-    before; the same table relabelled as a full-model file does not."""
-    def drop(f):
+def _older_head(width, describe=True):
+    """An edit that makes a file as an older writer did: ``rec_head`` cut to its first ``width`` columns, and its
+    ``columns`` / ``units`` attributes cut to match (``describe=False``: left listing every column)."""
+    def edit(f):
         h = f["rec_head"][...]
         attrs = dict(f["rec_head"].attrs)
         del f["rec_head"]
-        f["rec_head"] = h[:, :12]
+        f["rec_head"] = h[:, :width]
         for k, v in attrs.items():
+            if describe and k in ("columns", "units"):
+                v = json.dumps(json.loads(v)[:width])
             f["rec_head"].attrs[k] = v
+    return edit
 
-    old = tampered(steps_file[0], drop)
-    assert old.status == "certified" and old.coverage == 1.0 and np.isnan(old.record(0)["decay"]), old.reason
+
+def test_a_file_written_before_the_decay_or_metric_columns_still_verifies(steps_file, tampered):
+    """Files of 12 rec_head columns (before the full model's ``decay``) are reduced-model files and files of 13
+    (before ``metric_rate``, ``metric_inherited``) read NaN / None there: both load as before. The same 12-column
+    table relabelled as a full-model file does not, nor a table whose description lists columns it lacks."""
+    for width in (12, 13):
+        old = tampered(steps_file[0], _older_head(width))
+        assert old.status == "certified" and old.coverage == 1.0, (width, old.reason)
+        rec = old.record(0)
+        assert np.isnan(rec["metric_rate"]) and rec["metric_inherited"] is None
+        assert np.isnan(rec["decay"])
 
     def as_full(f):
-        drop(f)
+        _older_head(12)(f)
         r = json.loads(f.attrs["recipe"])
         r["options"]["model"] = "full"
         f.attrs["recipe"] = json.dumps(r)
 
     bad = tampered(steps_file[0], as_full)
     assert bad.status == "unverified" and bad.coverage == 0.0
+    wrong = tampered(steps_file[0], _older_head(13, describe=False))
+    assert wrong.status == "unverified" and "describes itself wrongly" in wrong.reason
 
 
 def test_a_failing_box_is_split_with_the_cover_tree_and_resumes(tmp_path):
@@ -276,6 +290,16 @@ def test_a_failing_box_is_split_with_the_cover_tree_and_resumes(tmp_path):
     # not solved again: the root's bookkeeping (its solve time) is the stored one, bit for bit
     root2 = next(again.record(i) for i in range(len(again.rec_head)) if again.record(i)["level"] == 0)
     assert root2["seconds"] == root["seconds"]
+    # the split root stores the metric it tried (its children start from it) and its float rate
+    assert np.all(np.isfinite(root["L"])) and np.all(root["d"] > 0) and root["metric_rate"] < 0
+    assert root["metric_inherited"] is False
+    # resumed with one more box: the first child gets the root's metric from the file, as an uninterrupted run
+    # would pass it, and (measured) inherits it: the same L bit for bit, no metric LMI
+    more = run_steps(relative_box(0.01), [0.04], path, progress=False, max_boxes=2)
+    kid = next(more.record(i) for i in range(len(more.rec_head)) if more.record(i)["level"] == 1
+               and more.record(i)["status"] != "pending")
+    assert kid["metric_inherited"] is True and np.array_equal(kid["L"], root["L"])
+    assert np.array_equal(kid["d"], root["d"]) and np.isfinite(kid["metric_rate"])
     # the split rule without scores: widest relative side, ties in SPLIT_PRIORITY order; nothing below min_width
     names = ("Ps", "beta", "m", "d", "ksp", "k")
     box = relative_box(0.01)

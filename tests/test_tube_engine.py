@@ -569,3 +569,43 @@ def test_cutting_planes_reach_the_known_optimal_contraction_rate():
     assert worst <= lam + 0.1 * abs(lam) + 1e-9               # its own claim, over every candidate
     assert -1.0 - 1e-6 <= worst <= -0.8 + 0.05                # the optimum -1, backed off by 0.8 (bisection step)
     assert size < len(Js)                                     # a working set, not every candidate
+
+
+def test_an_inherited_metric_is_taken_only_when_it_contracts_as_its_parent_did():
+    """``propose(..., hint=(L, d, rate))``: on a child of a box (k_sp halved) the parent's metric is taken as is
+    (no LMI: the same L, the same d) when its worst float measure over the child's candidate Jacobians is
+    negative and within INHERIT_SLACK of the parent's own rate; a claimed rate it cannot match (both sides of
+    that comparison), a non-contracting claim and a metric of the wrong size are refused or rejected."""
+    from certify.roa.design import relative_box
+    from certify.tube.engine import INHERIT_SLACK, propose
+    from hsim.model.controller import qft
+    from hsim.model.params import nominal
+
+    base, ctrl = nominal(), qft()
+    box = relative_box(0.005)
+    t = np.linspace(0.0, 0.3, 301)
+    kw = dict(jac_points=10, iters=5, metric="extremes")
+    info = {}
+    *_, d0, M0 = propose("reduced", base, ctrl, 0.04, t, box, info=info, **kw)
+    rate0 = info["rate"]
+    assert info["inherited"] is False and rate0 < 0
+    L0 = metric_factor(M0)
+    lo, hi = box["ksp"]
+    child = dict(box, ksp=(lo, 0.5 * (lo + hi)))
+    got = {}
+    *_, d1, M1 = propose("reduced", base, ctrl, 0.04, t, child, hint=(L0, d0, rate0), info=got, **kw)
+    assert got["inherited"] is True and got["L"] is not L0 and np.array_equal(got["L"], L0)
+    assert np.array_equal(d1, d0) and np.array_equal(M1, L0 @ L0.T)
+    assert got["rate"] == rate0                    # the designer's rate travels with the metric
+    mu = got["measured"]                           # the parent's metric on the child
+    assert mu <= rate0 + INHERIT_SLACK * abs(rate0)
+    # the boundary: the most negative claimed rate the metric still meets on the child is mu / (1 - slack);
+    # a claim just above it is taken, one just below is not
+    edge = mu / (1 - INHERIT_SLACK)
+    for claim, taken in ((edge * (1 - 1e-9), True), (edge * (1 + 1e-9), False), (0.0, False), (float("nan"), False)):
+        g = {}
+        propose("reduced", base, ctrl, 0.04, t, child, hint=(L0, d0, claim), info=g, **kw)
+        assert g["inherited"] is taken and g["measured"] == mu, (claim, g)
+        assert taken or (g["rate"] < 0 and g["rate"] != claim)     # rejected: a metric of its own was designed
+    with pytest.raises(ValueError, match="hint"):
+        propose("reduced", base, ctrl, 0.04, t, child, hint=(L0[:4, :4], d0[:4], rate0), **kw)

@@ -104,11 +104,16 @@ class CoverJob:
         return _store.load_cover(out)
 
 
+def _hint(nd) -> dict:
+    """The task's ``hint`` keyword for node ``nd`` (its parent's ``child_hint``), or none (tasks without hints)."""
+    return {} if nd.get("hint") is None else {"hint": nd["hint"]}
+
+
 def _submit(cl, job, nd, key8):
     # shallower (larger) boxes first: with a time budget, coverage grows fastest that way
     return cl.submit(job.task, job.payload, nd["level"], nd["index"], nd["theta"], 1, pure=False,
                      priority=-int(nd["level"]),
-                     key=f"{job.name}-box-{nd['level']}-{nd['index']}-{key8}-{time.time_ns()}")
+                     key=f"{job.name}-box-{nd['level']}-{nd['index']}-{key8}-{time.time_ns()}", **_hint(nd))
 
 
 def _eager(cl, job, nodes, pending, finish, expand, write, write_interval, time_budget, t_start,
@@ -221,7 +226,8 @@ def run_tree(job, out, *, workers: int = 2, scheduler: str | None = None, time_b
             resumed += rec["status"] != "pending"
     if not nodes:
         nodes[(0, 0)] = {"level": 0, "index": 0, "theta": dict(job.ranges), "status": "pending"}
-    # expand split nodes whose children are missing (a file written mid-level)
+    # expand split nodes whose children are missing (a file written mid-level); pending children get their
+    # parent's hint, as in the run that split it
     for key in sorted(list(nodes)):
         nd = nodes[key]
         if nd["status"] == "split":
@@ -229,6 +235,8 @@ def run_tree(job, out, *, workers: int = 2, scheduler: str | None = None, time_b
                 k2 = (ch["level"], ch["index"])
                 if k2 not in nodes:
                     nodes[k2] = dict(ch, status="pending")
+                elif nodes[k2]["status"] == "pending" and "hint" in ch:
+                    nodes[k2]["hint"] = ch["hint"]
     meta = {"workers": scheduler or workers, "time_budget": time_budget, "max_boxes": max_boxes}
     last_write = [0.0]
     stopped = [""]
@@ -297,7 +305,7 @@ def run_tree(job, out, *, workers: int = 2, scheduler: str | None = None, time_b
                         budget_hit, stopped[0] = True, "time"
                         break
                     nd = nodes[k]
-                    r = job.task(job.payload, nd["level"], nd["index"], nd["theta"], threads=0)
+                    r = job.task(job.payload, nd["level"], nd["index"], nd["theta"], threads=0, **_hint(nd))
                     finish(r)
                     batch_results.append(r)
                     if time.perf_counter() - last_write[0] >= write_interval:

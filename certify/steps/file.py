@@ -55,9 +55,11 @@ __all__ = ["StepsCertificate", "STEPS", "KIND", "pack", "load", "save", "verifyi
 KIND = "steps"
 _NAMES = ("Ps", "beta", "m", "d", "ksp", "k")
 _HEAD = ("step", "x_pd", "status", "T", "c", "offset", "count", "seconds", "corner_mask", "level", "index", "split_dim",
-         "decay")
-#: rec_head columns of the files written before the ``decay`` column (reduced model only).
+         "decay", "metric_rate", "metric_inherited")
+#: rec_head columns of the files written before the ``decay`` column (reduced model only) and before the two
+#: metric columns; such files load with NaN there.
 _LEGACY_HEAD = 12
+_LEGACY_METRIC_HEAD = 13
 #: Node status codes of rec_head[:, 2] (the partition tree of each step).
 NODE_CODES = {"undecided": 0.0, "certified": 1.0, "split": 2.0, "pending": 3.0}
 _NODE_NAMES = {v: k for k, v in NODE_CODES.items()}
@@ -142,6 +144,8 @@ class StepsCertificate(ClaimInterface):
         return {"step": int(h[0]), "x_pd": float(h[1]), "status": _NODE_NAMES.get(float(h[2]), "undecided"),
                 "level": int(h[9]), "index": int(h[10]), "split_dim": int(h[11]),
                 "T": float(h[3]), "c": float(h[4]), "seconds": float(h[7]), "decay": float(h[12]),
+                "metric_rate": float(h[13]) if h.size > 13 else math.nan,
+                "metric_inherited": bool(h[14] == 1.0) if h.size > 14 and np.isfinite(h[14]) else None,
                 "corners": [j for j in range(6) if int(h[8]) >> j & 1] if np.isfinite(h[8]) else [],
                 "theta": {n: (float(self.rec_theta[i, j, 0]), float(self.rec_theta[i, j, 1])) for j, n in enumerate(_NAMES)},
                 "thc": self.rec_thc[i], "L": self.rec_L[i], "d": self.rec_d[i], "P": self.rec_P[i],
@@ -329,8 +333,12 @@ def _verify(cert: StepsCertificate, workers: int = 1):
         return result(False, f"the recipe does not describe the loop: {exc}")
     R = len(cert.rec_head)
     n = len(cert.state_names)
+    if cert.rec_head.ndim == 2:
+        cert._head_width = int(cert.rec_head.shape[1])     # the columns the file describes (_describe)
     if opts.model == "reduced" and cert.rec_head.ndim == 2 and cert.rec_head.shape[1] == _LEGACY_HEAD:
         cert.rec_head = np.column_stack([cert.rec_head, np.full(R, np.nan)])   # written before the decay column
+    if cert.rec_head.ndim == 2 and cert.rec_head.shape[1] == _LEGACY_METRIC_HEAD:
+        cert.rec_head = np.column_stack([cert.rec_head, np.full((R, 2), np.nan)])   # before the metric columns
     names = _state_names(opts.model, controller)
     if list(cert.state_names) != names:
         return result(False, f"the file's state names {list(cert.state_names)} are not the {opts.model} model's "
@@ -390,6 +398,8 @@ def _describe(cert: StepsCertificate) -> dict:
     names = list(cert.state_names)
     units = [u for u, _ in _loop_units(names, cert.controller)]
     th_units = [UNITS[n] for n in _NAMES]
+    # a file written before the metric (or decay) columns describes its own, fewer rec_head columns
+    width = int(getattr(cert, "_head_width", 0) or len(_HEAD))
     state = {"columns": names, "units": units}
     tnames, tunits = names, units          # the center's coordinates (node_*): the tube's
     if cert.model_name == "full":
@@ -404,8 +414,8 @@ def _describe(cert: StepsCertificate) -> dict:
              "tube_formula": "for record r (o = rec_head[r, offset], k = rec_head[r, count]) and theta in rec_theta[r]: "
                              "seg_lo[o - r + j] <= x(t, theta) <= seg_hi[o - r + j] for t in [node_t[o + j], "
                              "node_t[o + j + 1]], j < k - 1 (state order state_names, SI)"},
-        "rec_head": {"axes": ["record", "field (columns)"], "columns": list(_HEAD),
-                     "units": ["-", "m", "-", "s", "-", "-", "-", "s", "-", "-", "-", "-", "1/s"],
+        "rec_head": {"axes": ["record", "field (columns)"], "columns": list(_HEAD[:width]),
+                     "units": ["-", "m", "-", "s", "-", "-", "-", "s", "-", "-", "-", "-", "1/s", "1/s", "-"][:width],
                      "names": {str(v): k for k, v in NODE_CODES.items()}},
         "rec_theta": {"axes": ["record", "parameter (columns)", "bound: 0 lo, 1 hi"], "columns": list(_NAMES),
                       "units": th_units, "columns_axis": 1},
@@ -451,11 +461,15 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
                       rec.get("c", math.nan), off, k, rec.get("seconds", math.nan),
                       float(sum(1 << int(j) for j in rec.get("corners", []))) if ok else math.nan,
                       float(rec.get("level", 0)), float(rec.get("index", 0)), float(rec.get("split_dim", -1)),
-                      float(rec.get("decay", rec.get("terminal_decay", math.nan))) if ok and full else math.nan])
+                      float(rec.get("decay", rec.get("terminal_decay", math.nan))) if ok and full else math.nan,
+                      float(rec.get("metric_rate", math.nan)),
+                      math.nan if rec.get("metric_inherited") is None else float(rec["metric_inherited"])])
         th.append([rec["theta"][nm] for nm in _NAMES])
         thc.append(rec["thc"] if ok else np.full(6, np.nan))
-        Ls.append(rec["L"] if ok else np.full((n, n), np.nan))
-        ds.append(rec["d"] if ok else np.full(n, np.nan))
+        # the metric of every record that had one (a split node's children inherit it: docs/steps.md Sec. 4)
+        has_metric = ok or (st == "split" and "L" in rec)
+        Ls.append(rec["L"] if has_metric else np.full((n, n), np.nan))
+        ds.append(rec["d"] if has_metric else np.full(n, np.nan))
         Ps.append(rec["P"] if ok else np.full((ne, ne), np.nan))
         if ok:
             for key in nodes:
@@ -513,4 +527,5 @@ def load(path, *, workers: int = 1) -> StepsCertificate:
 def save(cert: StepsCertificate, path):
     """Write a steps certificate atomically (:func:`certify.certificate.write_file`)."""
     from certify.certificate import write_file
+    cert.__dict__.pop("_head_width", None)      # a loaded legacy file was padded: it is written with every column
     return write_file(cert, path, {KIND: STEPS})

@@ -43,7 +43,7 @@ def model_order_boxes(lo, hi, p, box: dict, Pr: float):
 
 
 def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions = StepOptions(),
-                     entry_share: float = 0.05) -> dict:
+                     entry_share: float = 0.05, hint=None) -> dict:
     """Try to certify the full-model step ``x_pd`` [m] from rest for every constant theta in ``box`` (name -> (lo, hi),
     SI; a parameter it does not name is fixed at ``base``; validated like ``hsim.model.params.ranges``).
 
@@ -53,7 +53,9 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
     the segment boxes ``lo``/``hi`` in the model's state order (``hsim.model.closed_loop.state_names("full")``,
     outward), ``tube_lo``/``tube_hi`` the same boxes in the tube's coordinates (:mod:`certify.tube.full`) and
     ``seconds``. ``entry_share`` is :func:`certify.steps.terminal.full_terminal`'s: a small share
-    takes the largest level whose band still exceeds the drift bound (the tube's sigma is narrow).
+    takes the largest level whose band still exceeds the drift bound (the tube's sigma is narrow). ``hint`` and
+    the metric's fields of the record (``L``, ``d``, ``metric_rate``, ``metric_inherited``) are
+    :func:`certify.steps.solve.certify_box`'s.
     """
     from hsim.model import closed_loop as cl
 
@@ -71,13 +73,15 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
     rec.update(c=float(term.c), sigma_T=float(term.sigma_T), terminal_decay=float(term.alpha))
     K = max(1, int(round(opts.t_max * opts.rate)))
     t = np.linspace(0.0, float(opts.t_max), K + 1)
+    info = {}
     X, F, S, Sd, thc, p, d, M = _eng.propose("full", base, controller, x_pd, t, box, jac_points=opts.jac_points,
-                                             iters=5, metric=opts.metric)
+                                             iters=5, metric=opts.metric, hint=hint, info=info)
     if M is None:
         rec.update(reason="no contraction metric found along the center (float LMI)",
                    seconds=time.perf_counter() - t_start)
         return rec
-    L = _eng.metric_factor(M)
+    L = info["L"] if info["inherited"] else _eng.metric_factor(M)
+    rec.update(L=L, d=d, metric_rate=float(info["rate"]), metric_inherited=bool(info["inherited"]))
     nb = X.shape[1] - 1
 
     def _scores(upto):     # the partition's split heuristic (StepOptions.split_rule "defect")

@@ -181,12 +181,15 @@ def split_scores(X, F, S, Sd, thc, box, d, L, *, base, controller, x_pd, upto: i
     return out
 
 
-def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions = StepOptions()) -> dict:
+def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions = StepOptions(), hint=None) -> dict:
     """Try to certify the step ``x_pd`` [m] from rest for every constant theta in ``box`` (name -> (lo, hi), SI).
 
     Returns a record: ``status`` ("certified" or "failed"), ``reason``, ``T`` [s], ``ratio`` (max V / c at
     T), and the data of the proof (``t``, ``X``, ``F``, ``S``, ``thc``, ``L`` metric factor, ``d``,
     ``P`` terminal, ``lo``/``hi`` the tube), ``seconds``; for a failure also ``fail_state``/``fail_time``.
+    Once a metric exists (certified or not) the record also has ``L``, ``d``, ``metric_rate`` (the metric's
+    worst float measure over the candidate Jacobians of the box that designed it [1/s]) and ``metric_inherited``. ``hint = (L, d, rate)``: a metric
+    to inherit, e.g. the parent box's (:func:`certify.tube.engine.propose`; the partition passes it on).
     """
     from hsim.model import closed_loop as cl
 
@@ -208,13 +211,15 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
         return rec
     K = max(1, int(round(opts.t_max * opts.rate)))
     t = np.linspace(0.0, float(opts.t_max), K + 1)
+    info = {}
     X, F, S, Sd, thc, p, d, M = _eng.propose("reduced", base, controller, x_pd, t, box, jac_points=opts.jac_points,
-                                             iters=5, metric=opts.metric)
+                                             iters=5, metric=opts.metric, hint=hint, info=info)
     if M is None:
         rec["reason"] = "no contraction metric found along the center (float LMI)"
         rec["seconds"] = time.perf_counter() - t_start
         return rec
-    L = _eng.metric_factor(M)
+    L = info["L"] if info["inherited"] else _eng.metric_factor(M)
+    rec.update(L=L, d=d, metric_rate=float(info["rate"]), metric_inherited=bool(info["inherited"]))
     corners = _eng.select_corners("reduced", X, thc, box, p, d, L)
     chunk = max(1, int(round(opts.check_every * opts.rate)))
     los, his, rs = [], [], [0.0]

@@ -15,9 +15,11 @@ import hashlib
 import json
 import math
 
+import numpy as np
+
 from certify.steps.solve import StepOptions, certify_box
 
-__all__ = ["StepJob", "step_box", "SPLIT_PRIORITY", "DEFAULT_MIN_WIDTH"]
+__all__ = ["StepJob", "step_box", "child_hint", "SPLIT_PRIORITY", "DEFAULT_MIN_WIDTH"]
 
 _NAMES = ("Ps", "beta", "m", "d", "ksp", "k")
 #: Tie-break order of the split rule (k_sp, beta and m widen the tube most: docs/steps.md Sec. 3).
@@ -53,16 +55,28 @@ def _split_dim(theta, root, min_width, scores=None):
     return None if best is None else _NAMES.index(best[1])
 
 
-def step_box(payload: dict, level: int, index: int, theta: dict, threads: int = 0) -> dict:
-    """The tree task: certify the step on one box, or choose how to split it (a node record)."""
+def child_hint(rec: dict):
+    """The metric a split node passes to its two children, ``(L, d, rate)`` (:func:`certify.tube.engine.propose`'s
+    ``hint``), or None: a record of another status, or one that never had a metric (a terminal-set failure)."""
+    if rec.get("status") != "split" or "L" not in rec:
+        return None
+    L, d, rate = np.asarray(rec["L"], dtype=np.float64), np.asarray(rec["d"], dtype=np.float64), rec.get("metric_rate")
+    if rate is None or not (np.all(np.isfinite(L)) and np.all(np.isfinite(d)) and math.isfinite(float(rate))):
+        return None
+    return L, d, float(rate)
+
+
+def step_box(payload: dict, level: int, index: int, theta: dict, threads: int = 0, hint=None) -> dict:
+    """The tree task: certify the step on one box, or choose how to split it (a node record). ``hint``: the
+    parent's metric (:func:`child_hint`), which the box inherits when it suits it (docs/steps.md Sec. 4)."""
     base, controller, opts = _loop(payload)
     theta = {nm: (float(theta[nm][0]), float(theta[nm][1])) for nm in _NAMES}
     if opts.model == "full":
         from certify.steps.full import certify_full_box
 
-        rec = certify_full_box(theta, payload["x_pd"], base=base, controller=controller, opts=opts)
+        rec = certify_full_box(theta, payload["x_pd"], base=base, controller=controller, opts=opts, hint=hint)
     else:
-        rec = certify_box(theta, payload["x_pd"], base=base, controller=controller, opts=opts)
+        rec = certify_box(theta, payload["x_pd"], base=base, controller=controller, opts=opts, hint=hint)
     rec.update(level=int(level), index=int(index), theta=theta)
     scores = rec.pop("split_scores", None)
     if rec["status"] == "certified":
@@ -70,6 +84,9 @@ def step_box(payload: dict, level: int, index: int, theta: dict, threads: int = 
     d = _split_dim(theta, payload["ranges"], payload["min_width"], scores if opts.split_rule == "defect" else None)
     rec["status"] = "undecided" if d is None else "split"
     rec["split_dim"] = -1 if d is None else d
+    h = child_hint(rec)
+    if h is not None:
+        rec["child_hint"] = h
     return rec
 
 
@@ -97,7 +114,14 @@ class StepJob:
         return hashlib.sha256(json.dumps(self.payload, sort_keys=True).encode()).hexdigest()
 
     def read_nodes(self, out) -> list:
-        return [dict(r) for r in self.existing]
+        out = []
+        for r in self.existing:
+            r = dict(r)
+            h = child_hint(r)       # a split node of the file passes its stored metric on, as in the run that split it
+            if h is not None:
+                r["child_hint"] = h
+            out.append(r)
+        return out
 
     def write(self, nodes: list, meta: dict, out) -> None:
         import certify.steps.file as _file

@@ -563,13 +563,28 @@ def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init=0.0, corner_para
     return int(status), int(at), lo, hi, r, lam, eps, sd
 
 
+#: An inherited metric (``propose(..., hint=...)``) is used when its worst float measure over the box's candidate
+#: Jacobians is within this fraction of the rate it had on the box that designed it (the cutting planes' slack).
+INHERIT_SLACK = 0.1
+
+
 def propose(model: str, base, controller, x_pd: float, t, box: dict, *, jac_points: int | None, iters: int = 7,
-            metric: str = "extremes"):
+            metric: str = "extremes", hint=None, info: dict | None = None):
     """The float proposals of a tube (nothing here is trusted): the center and its sensitivities (:func:`center`),
     the model's parameter vector at theta_c, the state scale and, unless ``jac_points`` is None, a metric from
     the LMI at ``jac_points`` points along the center (None if the LMI has no solution): ``metric="extremes"``
     imposes contraction at the two extreme corners of the box, ``"corners"`` at every corner, by cutting planes
-    (:func:`design_metric_cut`, started from the extremes). Returns (X, F, S, Sd, theta_c, p, d, M)."""
+    (:func:`design_metric_cut`, started from the extremes). Returns (X, F, S, Sd, theta_c, p, d, M).
+
+    ``hint = (L, d, rate)``: a metric to inherit (the factor L of M = L L^T, its state scale d and its worst float
+    measure ``rate`` [1/s] on the box it was made for, e.g. the parent box of a partition). It is taken instead of
+    a new design, with its own d, when its worst float measure over this box's candidate Jacobians (the ones the
+    design would start from) is negative and at most ``rate + INHERIT_SLACK |rate|``: the LMI solves are skipped.
+    ``info`` (a dict, optional) receives ``rate`` [1/s]: a new metric's worst float measure over those candidates,
+    an inherited one's ``rate`` unchanged (the rate of the box that designed it, so a chain of inheritances is
+    compared with the design, not with its last link), NaN without a metric; ``inherited`` (bool); with a hint
+    ``measured`` (the hint's worst measure on this box) and, when inherited, ``L`` (the hint's factor, to be used
+    as is). Like M itself these are proposals: the rigorous loop bounds the measure of any metric."""
     from hsim.model import closed_loop as cl
 
     if metric not in METRIC_DESIGNS:
@@ -578,18 +593,39 @@ def propose(model: str, base, controller, x_pd: float, t, box: dict, *, jac_poin
     X, F, S, Sd, thc = center(model, base, controller, x_pd, t, box)
     p = cl.pack(base.replace(**dict(zip(names, thc))), controller, x_pd)
     d = state_scale(model, X, tube_state_names(model, controller.order))
-    nb = X.shape[1] - MODELS[model].neutral      # a two-block model: the metric is designed on the first block
+    n = X.shape[1]
+    nb = n - MODELS[model].neutral      # a two-block model: the metric is designed on the first block
     M = None
-    if jac_points is not None and metric == "extremes":
-        thl = np.array([box[nm][0] for nm in names])
-        thh = np.array([box[nm][1] for nm in names])
-        Js = _jacobians(model, X, p, thl, thh, max(1, (len(t) - 1) // int(jac_points)))
-        M, _ = design_metric([J[:nb, :nb] for J in Js], d[:nb], iters=iters)
-    elif jac_points is not None:
-        Js, _, ext = corner_jacobians(model, X, p, box, int(jac_points))
-        M = design_metric_cut(np.ascontiguousarray(Js[:, :nb, :nb]), d[:nb], np.flatnonzero(ext), iters=iters)[0]
-    if M is not None and nb < X.shape[1]:
-        M = np.block([[M, np.zeros((nb, X.shape[1] - nb))], [np.zeros((X.shape[1] - nb, nb)), np.eye(X.shape[1] - nb)]])
+    got = {"rate": math.nan, "inherited": False}
+    if jac_points is not None:
+        if metric == "extremes":
+            thl = np.array([box[nm][0] for nm in names])
+            thh = np.array([box[nm][1] for nm in names])
+            Js = np.array([J[:nb, :nb] for J in _jacobians(model, X, p, thl, thh, max(1, (len(t) - 1) // int(jac_points)))])
+        else:
+            Jc, _, ext = corner_jacobians(model, X, p, box, int(jac_points))
+            Js = np.ascontiguousarray(Jc[:, :nb, :nb])
+        if hint is not None:
+            Lh, dh, rh = (np.asarray(hint[0], dtype=np.float64), np.asarray(hint[1], dtype=np.float64), float(hint[2]))
+            if Lh.shape != (n, n) or dh.shape != (n,):
+                raise ValueError(f"`hint`: L must be ({n}, {n}) and d ({n},), got {Lh.shape} and {dh.shape}")
+            Mh = Lh @ Lh.T
+            mu = float(float_measures(Js, dh[:nb], Mh[:nb, :nb]).max())
+            got["measured"] = mu
+            if math.isfinite(rh) and rh < 0.0 and mu < 0.0 and mu <= rh + INHERIT_SLACK * abs(rh):
+                M, d = Mh, dh.copy()
+                got.update(rate=rh, inherited=True, L=Lh.copy())
+        if M is None:
+            if metric == "extremes":
+                M, _ = design_metric(list(Js), d[:nb], iters=iters)
+                if M is not None:
+                    got["rate"] = float(float_measures(Js, d[:nb], M).max())
+            else:
+                M, _, got["rate"], _ = design_metric_cut(Js, d[:nb], np.flatnonzero(ext), iters=iters)
+            if M is not None and nb < n:
+                M = np.block([[M, np.zeros((nb, n - nb))], [np.zeros((n - nb, nb)), np.eye(n - nb)]])
+    if info is not None:
+        info.update(got)
     return X, F, S, Sd, thc, p, d, M
 
 
