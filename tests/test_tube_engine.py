@@ -607,5 +607,9 @@ def test_an_inherited_metric_is_taken_only_when_it_contracts_as_its_parent_did()
         propose("reduced", base, ctrl, 0.04, t, child, hint=(L0, d0, claim), info=g, **kw)
         assert g["inherited"] is taken and g["measured"] == mu, (claim, g)
         assert taken or (g["rate"] < 0 and g["rate"] != claim)     # rejected: a metric of its own was designed
+    for L_bad, d_bad in ((np.zeros_like(L0), d0), (L0, -d0)):    # no metric (M = 0), no scale: designed anew
+        g = {}
+        propose("reduced", base, ctrl, 0.04, t, child, hint=(L_bad, d_bad, rate0), info=g, **kw)
+        assert g["inherited"] is False and not np.isfinite(g["measured"]) and g["rate"] < 0
     with pytest.raises(ValueError, match="hint"):
         propose("reduced", base, ctrl, 0.04, t, child, hint=(L0[:4, :4], d0[:4], rate0), **kw)

@@ -610,7 +610,10 @@ def propose(model: str, base, controller, x_pd: float, t, box: dict, *, jac_poin
             if Lh.shape != (n, n) or dh.shape != (n,):
                 raise ValueError(f"`hint`: L must be ({n}, {n}) and d ({n},), got {Lh.shape} and {dh.shape}")
             Mh = Lh @ Lh.T
-            mu = float(float_measures(Js, dh[:nb], Mh[:nb, :nb]).max())
+            try:        # a hint read back from a file is not trusted: one that is no metric is not taken
+                mu = float(float_measures(Js, dh[:nb], Mh[:nb, :nb]).max()) if np.all(dh > 0) else math.nan
+            except np.linalg.LinAlgError:
+                mu = math.nan
             got["measured"] = mu
             if math.isfinite(rh) and rh < 0.0 and mu < 0.0 and mu <= rh + INHERIT_SLACK * abs(rh):
                 M, d = Mh, dh.copy()
