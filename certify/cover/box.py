@@ -178,8 +178,6 @@ def solve_box(cfg_dict: dict, level: int, index: int, theta_box: dict, threads: 
 
 
 def _children(node: dict) -> list:
-    """The two halves of a split node; a node's ``child_hint`` (what its task returned for them, e.g. the steps
-    tree's metric) becomes each child's ``hint``, which :func:`certify.cover.run.run_tree` passes to the task."""
     d = node["split_dim"]
     name = _NAMES[d]
     lo, hi = node["theta"][name]
@@ -188,8 +186,5 @@ def _children(node: dict) -> list:
     for k, (a, b) in enumerate(((lo, mid), (mid, hi))):
         th = dict(node["theta"])
         th[name] = (a, b)
-        ch = {"level": node["level"] + 1, "index": 2 * node["index"] + k, "theta": th}
-        if node.get("child_hint") is not None:
-            ch["hint"] = node["child_hint"]
-        out.append(ch)
+        out.append({"level": node["level"] + 1, "index": 2 * node["index"] + k, "theta": th})
     return out

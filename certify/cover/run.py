@@ -104,16 +104,22 @@ class CoverJob:
         return _store.load_cover(out)
 
 
-def _hint(nd) -> dict:
-    """The task's ``hint`` keyword for node ``nd`` (its parent's ``child_hint``), or none (tasks without hints)."""
-    return {} if nd.get("hint") is None else {"hint": nd["hint"]}
+def _hint(job, nodes, nd) -> dict:
+    """The task's ``hint`` keyword for node ``nd``: what ``job.child_hint`` (optional) derives from the node's
+    parent record, e.g. the steps tree's metric; the same whether the parent was solved in this run or read back
+    from the file. Empty for a root, a job without ``child_hint``, or a parent it gives nothing for."""
+    derive = getattr(job, "child_hint", None)
+    parent = nodes.get((nd["level"] - 1, nd["index"] // 2)) if nd["level"] > 0 else None
+    h = None if derive is None or parent is None else derive(parent)
+    return {} if h is None else {"hint": h}
 
 
-def _submit(cl, job, nd, key8):
+def _submit(cl, job, nodes, nd, key8):
     # shallower (larger) boxes first: with a time budget, coverage grows fastest that way
     return cl.submit(job.task, job.payload, nd["level"], nd["index"], nd["theta"], 1, pure=False,
                      priority=-int(nd["level"]),
-                     key=f"{job.name}-box-{nd['level']}-{nd['index']}-{key8}-{time.time_ns()}", **_hint(nd))
+                     key=f"{job.name}-box-{nd['level']}-{nd['index']}-{key8}-{time.time_ns()}",
+                     **_hint(job, nodes, nd))
 
 
 def _eager(cl, job, nodes, pending, finish, expand, write, write_interval, time_budget, t_start,
@@ -124,7 +130,7 @@ def _eager(cl, job, nodes, pending, finish, expand, write, write_interval, time_
     from distributed import wait
 
     key8 = job.key()[:8]
-    running = {_submit(cl, job, nodes[k], key8): k for k in pending}
+    running = {_submit(cl, job, nodes, nodes[k], key8): k for k in pending}
     seen = {k[0] for k in pending}
     while running:
         left = None if time_budget is None else time_budget - (time.perf_counter() - t_start)
@@ -146,7 +152,7 @@ def _eager(cl, job, nodes, pending, finish, expand, write, write_interval, time_
             if r["status"] == "split":
                 for ch in _children(r):
                     k2 = (ch["level"], ch["index"])
-                    running[_submit(cl, job, nodes[k2], key8)] = k2
+                    running[_submit(cl, job, nodes, nodes[k2], key8)] = k2
                     seen.add(k2[0])
         if done and time.perf_counter() - last_write[0] >= write_interval:
             write()
@@ -206,9 +212,9 @@ def run_cover(cfg: CoverConfig, out, *, workers: int = 2, scheduler: str | None 
 def run_tree(job, out, *, workers: int = 2, scheduler: str | None = None, time_budget: float | None = None,
              max_boxes: int | None = None, progress: bool = True, restart: bool = False, write_interval: float = 2.0,
              client=None, eager: bool = True, desc: str = "boxes"):
-    """The box tree of ``job`` (:class:`CoverJob` protocol) from ``job.ranges``, written to ``out`` after every
-    batch; the options are :func:`run_cover`'s. Returns (``job.load(out)``, ``{"resumed", "levels",
-    "stopped_by"}``)."""
+    """The box tree of ``job`` (:class:`CoverJob` protocol; an optional ``job.child_hint(parent_record)`` gives
+    each child's task a ``hint``) from ``job.ranges``, written to ``out`` after every batch; the options are
+    :func:`run_cover`'s. Returns (``job.load(out)``, ``{"resumed", "levels", "stopped_by"}``)."""
     t_start = time.perf_counter()
     out = Path(out)
     if max_boxes is not None and (isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1):
@@ -226,8 +232,7 @@ def run_tree(job, out, *, workers: int = 2, scheduler: str | None = None, time_b
             resumed += rec["status"] != "pending"
     if not nodes:
         nodes[(0, 0)] = {"level": 0, "index": 0, "theta": dict(job.ranges), "status": "pending"}
-    # expand split nodes whose children are missing (a file written mid-level); pending children get their
-    # parent's hint, as in the run that split it
+    # expand split nodes whose children are missing (a file written mid-level)
     for key in sorted(list(nodes)):
         nd = nodes[key]
         if nd["status"] == "split":
@@ -235,8 +240,6 @@ def run_tree(job, out, *, workers: int = 2, scheduler: str | None = None, time_b
                 k2 = (ch["level"], ch["index"])
                 if k2 not in nodes:
                     nodes[k2] = dict(ch, status="pending")
-                elif nodes[k2]["status"] == "pending" and "hint" in ch:
-                    nodes[k2]["hint"] = ch["hint"]
     meta = {"workers": scheduler or workers, "time_budget": time_budget, "max_boxes": max_boxes}
     last_write = [0.0]
     stopped = [""]
@@ -305,14 +308,14 @@ def run_tree(job, out, *, workers: int = 2, scheduler: str | None = None, time_b
                         budget_hit, stopped[0] = True, "time"
                         break
                     nd = nodes[k]
-                    r = job.task(job.payload, nd["level"], nd["index"], nd["theta"], threads=0, **_hint(nd))
+                    r = job.task(job.payload, nd["level"], nd["index"], nd["theta"], threads=0, **_hint(job, nodes, nd))
                     finish(r)
                     batch_results.append(r)
                     if time.perf_counter() - last_write[0] >= write_interval:
                         write()
             else:
                 from distributed import wait
-                futs = [_submit(cl, job, nodes[k], job.key()[:8]) for k in pending]
+                futs = [_submit(cl, job, nodes, nodes[k], job.key()[:8]) for k in pending]
                 not_done = set(futs)
                 while not_done:
                     left = None if time_budget is None else time_budget - (time.perf_counter() - t_start)

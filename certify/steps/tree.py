@@ -68,7 +68,8 @@ def child_hint(rec: dict):
 
 def step_box(payload: dict, level: int, index: int, theta: dict, threads: int = 0, hint=None) -> dict:
     """The tree task: certify the step on one box, or choose how to split it (a node record). ``hint``: the
-    parent's metric (:func:`child_hint`), which the box inherits when it suits it (docs/steps.md Sec. 4)."""
+    parent's metric (:func:`child_hint` of the parent's record, passed by ``run_tree``), which the box inherits
+    when it suits it (docs/steps.md Sec. 4)."""
     base, controller, opts = _loop(payload)
     theta = {nm: (float(theta[nm][0]), float(theta[nm][1])) for nm in _NAMES}
     if opts.model == "full":
@@ -84,9 +85,6 @@ def step_box(payload: dict, level: int, index: int, theta: dict, threads: int = 
     d = _split_dim(theta, payload["ranges"], payload["min_width"], scores if opts.split_rule == "defect" else None)
     rec["status"] = "undecided" if d is None else "split"
     rec["split_dim"] = -1 if d is None else d
-    h = child_hint(rec)
-    if h is not None:
-        rec["child_hint"] = h
     return rec
 
 
@@ -96,6 +94,7 @@ class StepJob:
 
     name = "steps"
     task = staticmethod(step_box)
+    child_hint = staticmethod(child_hint)     # run_tree hands a split box's metric to its children
 
     def __init__(self, x_pd, ranges, *, base, controller, opts: StepOptions, steps, min_width=DEFAULT_MIN_WIDTH,
                  others=(), existing=()):
@@ -114,14 +113,7 @@ class StepJob:
         return hashlib.sha256(json.dumps(self.payload, sort_keys=True).encode()).hexdigest()
 
     def read_nodes(self, out) -> list:
-        out = []
-        for r in self.existing:
-            r = dict(r)
-            h = child_hint(r)       # a split node of the file passes its stored metric on, as in the run that split it
-            if h is not None:
-                r["child_hint"] = h
-            out.append(r)
-        return out
+        return [dict(r) for r in self.existing]
 
     def write(self, nodes: list, meta: dict, out) -> None:
         import certify.steps.file as _file
