@@ -4,9 +4,46 @@
 controller. The orders 0 and 4 are the ends of the range the tests run (the QFT loop has 3); each order
 compiles its own Monte Carlo and batch kernels (~20 s from a cold cache), so every test that needs a
 controller of another order uses this one.
+
+``outside_tube(rec, x_pd, seed)``: simulated step responses (hsim's Rodas5P and scipy's Radau, integrators
+independent of the tube's arithmetic) at random theta of a steps record's box, counted outside its tube.
 """
 import numpy as np
 
 from hsim.model.controller import QFT_DEN, QFT_NUM
 
 FOURTH_ORDER = (tuple(np.polymul(QFT_NUM, [1 / 200, 1.0])), tuple(np.polymul(QFT_DEN, [1 / 200, 1.0])))
+
+
+def outside_tube(rec: dict, x_pd: float, seed: int, n: int = 3) -> int:
+    """Samples of ``n`` trajectories (each by hsim and by scipy Radau, rtol 1e-9, 600 outputs) at random theta of the
+    certified record ``rec``'s box (``certify`` steps record, reduced model) that lie outside its tube."""
+    from scipy.integrate import solve_ivp
+
+    from hsim.model import closed_loop as cl
+    from hsim.model.controller import qft
+    from hsim.model.params import nominal
+    from hsim.simulation import simulate
+    from hsim_certify.steps_plot import tube_contains
+
+    t, lo, hi = rec["t"], rec["lo"], rec["hi"]
+    rng = np.random.default_rng(seed)
+    bad = 0
+    for _ in range(n):
+        th = {k: float(rng.uniform(a, b)) for k, (a, b) in rec["theta"].items()}
+        par = nominal().replace(**th)
+        te = np.linspace(0.0, t[-1], 600)
+        tr = simulate(par, x_pd=x_pd, t_end=float(t[-1]), t_eval=te, model="reduced", rtol=1e-9)
+        bad += tube_contains(t, lo, hi, tr.t, tr.x)
+        p = cl.pack(par, qft(), x_pd)
+
+        def f(_, y):
+            dy = np.zeros(8)
+            cl.reduced_rhs(0.0, y, p, dy)
+            return dy
+
+        sol = solve_ivp(f, (0.0, float(t[-1])), np.zeros(8), method="Radau", t_eval=te, rtol=1e-9,
+                        atol=[1e-12, 1e-11, 1e-4, 1e-15, 1e-12, 1e-12, 1e-14, 1e-16])
+        assert sol.success, sol.message
+        bad += tube_contains(t, lo, hi, sol.t, sol.y.T)
+    return bad

@@ -20,7 +20,6 @@ import certify
 from certify.roa.design import relative_box
 from certify.steps import StepOptions, certify_box, run_steps
 from certify.steps import terminal as term
-from hsim.model import closed_loop as cl
 from hsim.model.controller import qft
 from hsim.model.params import nominal
 
@@ -69,34 +68,12 @@ def test_tube_api_returns_arrays_and_refuses_outside(steps_file):
 
 def test_simulated_trajectories_lie_in_the_tube(steps_file):
     """Independent of the tube's arithmetic: hsim (Rodas5P) and scipy Radau at random theta of the box."""
-    from scipy.integrate import solve_ivp
+    from loops import outside_tube
 
-    from hsim.simulation import simulate
-    from hsim_certify.steps_plot import tube_contains
-
-    path, _ = steps_file
-    cert = certify.load(path)
-    rec = cert.record(0)
-    t, lo, hi = rec["t"], rec["lo"], rec["hi"]
-    rng = np.random.default_rng(7)
-    for _ in range(3):
-        th = {n: float(rng.uniform(a, b)) for n, (a, b) in rec["theta"].items()}
-        par = nominal().replace(**th)
-        te = np.linspace(0.0, t[-1], 600)
-        tr = simulate(par, x_pd=X_PD, t_end=float(t[-1]), t_eval=te, model="reduced", rtol=1e-9)
-        assert tube_contains(t, lo, hi, tr.t, tr.x) == 0
-        p = cl.pack(par, qft(), X_PD)
-
-        def f(_, y):
-            dy = np.zeros(8)
-            cl.reduced_rhs(0.0, y, p, dy)
-            return dy
-
-        sol = solve_ivp(f, (0.0, float(t[-1])), np.zeros(8), method="Radau", t_eval=te, rtol=1e-9,
-                        atol=[1e-12, 1e-11, 1e-4, 1e-15, 1e-12, 1e-12, 1e-14, 1e-16])
-        assert sol.success and tube_contains(t, lo, hi, sol.t, sol.y.T) == 0
+    rec = certify.load(steps_file[0]).record(0)
+    assert outside_tube(rec, X_PD, seed=7) == 0
     # the tube is not trivially loose: its x_p width at the end is below 1 mm
-    assert np.max(hi[-1, 0] - lo[-1, 0]) < 1e-3
+    assert np.max(rec["hi"][-1, 0] - rec["lo"][-1, 0]) < 1e-3
 
 
 @pytest.mark.parametrize("edit, why", [
@@ -275,7 +252,8 @@ def test_a_failing_box_is_split_with_the_cover_tree_and_resumes(tmp_path):
 
     path = tmp_path / "tree.h5"
     cert = run_steps(relative_box(0.01), [0.04], path, progress=False, max_boxes=1)
-    assert cert.status == "unverified" and cert.coverage == 0.0       # nothing certified yet
+    assert cert.status == "partial" and cert.coverage == 0.0          # nothing certified yet (a consistent file)
+    assert cert.step_summary()[0]["certified"] is False and "no record certified" in cert.reason
     nodes = [cert.record(i) for i in range(len(cert.rec_head))]
     root = next(r for r in nodes if (r["level"], r["index"]) == (0, 0))
     assert root["status"] == "split" and root["split_dim"] == 4             # k_sp: the largest defect score

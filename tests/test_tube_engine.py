@@ -369,6 +369,80 @@ def test_defect_grid_is_validated():
         check_pieces((16,) * 4, np.zeros(4), np.ones(4))
 
 
+def _linear_cells_tube(rel, m, data=None):
+    """The linear tube as a piecewise family: ``m`` cells of the box, each with its own center at its midpoint
+    (``data(c)`` -> the center of cell c instead: any floats)."""
+    from certify.tube.engine import cell_grid
+
+    box = {"theta": (1.0 - rel, 1.0 + rel)}
+    t = np.linspace(0.0, T_LIN, K_LIN + 1)
+    lo, hi = cell_grid((m,), np.array([box["theta"][0]]), np.array([box["theta"][1]]))
+    thc = 0.5 * (lo + hi)
+    parts = [_linear_center(float(thc[c, 0]), t) if data is None else data(c) for c in range(m)]
+    X, F, S, Sd = (np.array([pt[i] for pt in parts]) for i in range(4))
+    d = np.ones(2)
+    M, _ = design_metric([box["theta"][0] * A0, box["theta"][1] * A0], d, lam_lo=-2.0, iters=10)
+    st, at, tlo, thi, r, lam, eps, sd = run_kernel(tm.LINEAR, t, X, F, S, Sd, thc, box, tm.linear_pack(A0), d,
+                                                   metric_factor(M), cells=(m,))
+    return t, box, {"status": st, "lo": tlo, "hi": thi, "eps": eps, "r": r}, (lo, hi)
+
+
+def test_cell_grid_tiles_the_box():
+    from certify.tube.engine import cell_grid
+
+    tl, th = np.array([0.1, 2.0, -1.0]), np.array([0.7, 2.0, 3.0])
+    lo, hi = cell_grid((3, 1, 2), tl, th)
+    assert lo.shape == (6, 3)
+    # cell c at grid index (c % 3, c // 3 % 1, c // 3): shared float edges, the box's own ends
+    assert np.array_equal(lo[:3, 0], [0.1, 0.1 + 0.6 * (1 / 3), 0.1 + 0.6 * (2 / 3)])
+    assert np.array_equal(hi[:3, 0], [lo[1, 0], lo[2, 0], 0.7])
+    assert np.all(lo[:, 1] == 2.0) and np.all(hi[:, 1] == 2.0)
+    assert np.array_equal(lo[:, 2], [-1.0] * 3 + [1.0] * 3) and np.array_equal(hi[:, 2], [1.0] * 3 + [3.0] * 3)
+    with pytest.raises(ValueError, match="degenerate side"):
+        cell_grid((1, 2, 1), tl, th)
+
+
+def test_linear_tube_with_cells_contains_the_exact_flow_and_is_tighter(linear_tube, rng):
+    """A piecewise family (4 cells, each with its own center): an enclosure of the exact flow at every cell
+    edge and random theta, with a defect bound far below the one-center family's (second order in the cell's
+    width: 1/16 of it for a quadratic error; measured 0.068 of the one-box bound) and a tube no wider."""
+    t, box, tb1 = linear_tube
+    t, box, tb, (lo, hi) = _linear_cells_tube(0.1, 4)
+    assert tb["status"] == kern.OK, kern.FAIL.get(tb["status"])
+    edges = sorted(set(lo[:, 0]) | set(hi[:, 0]))
+    for th in edges + list(rng.uniform(*box["theta"], size=10)):
+        _check_inside(t, tb["lo"], tb["hi"], lambda s, th=th: _flow(th, s), 1e-12)
+    assert np.max(tb["eps"]) <= 0.1 * np.max(tb1["eps"])
+    assert np.all(tb["hi"] - tb["lo"] <= (tb1["hi"] - tb1["lo"]) * (1 + 1e-12))
+
+
+def test_cells_data_is_not_trusted():
+    """Each cell's center is data: give every cell the center of cell 0 (wrong for the other three) and the
+    tube is wider but still contains the exact flow of every cell's parameters."""
+    t = np.linspace(0.0, T_LIN, K_LIN + 1)
+    c0 = _linear_center(0.9 + 0.025, t)
+    t, box, tb, (lo, hi) = _linear_cells_tube(0.1, 4, data=lambda c: c0)
+    _, _, good, _ = _linear_cells_tube(0.1, 4)
+    assert tb["status"] == kern.OK, kern.FAIL.get(tb["status"])
+    assert np.max(tb["eps"]) > 10 * np.max(good["eps"])
+    for th in (0.9, 0.95, 1.0, 1.05, 1.1):
+        _check_inside(t, tb["lo"], tb["hi"], lambda s, th=th: _flow(th, s), 1e-12)
+
+
+def test_cells_are_validated():
+    t = np.linspace(0.0, T_LIN, K_LIN + 1)
+    X, F, S, Sd = _linear_center(1.0, t)
+    box = {"theta": (0.9, 1.1)}
+    args = (tm.LINEAR, t, X[None], F[None], S[None], Sd[None], np.array([[1.0]]), box, tm.linear_pack(A0), np.ones(2),
+            np.eye(2))
+    with pytest.raises(ValueError, match=r"\(2, K\+1, n\)"):      # one center for two cells
+        run_kernel(*args, cells=(2,))
+    with pytest.raises(ValueError, match="1..16"):
+        run_kernel(*args, cells=(0,))
+    with pytest.raises(ValueError, match="finite"):
+        run_kernel(*args[:6], np.array([[np.nan]]), *args[7:], cells=(1,))
+
+
 @pytest.mark.parametrize("rel, max_ratio", [(0.1, 9.0), (0.01, 2.5)])
 def test_linear_tube_is_tight(rel, max_ratio):
     """Final-segment width / the true hull over that segment (theta on a 101-point grid, 11 times).

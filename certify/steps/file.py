@@ -27,6 +27,11 @@ seg_lo     (N - R, n)      tube: lower bound of x over segment [t_k, t_k+1] for 
 seg_hi     (N - R, n)      upper bound (segments of record r: seg_*[o - r : o - r + k - 1])
 ========== =============== ===================================================================
 
+With a piecewise family (``recipe["options"]["cells"]``, :attr:`certify.steps.solve.StepOptions.cells`) every
+record stores one center per cell: ``rec_thc`` (R, C, 6), ``node_X``/``node_F`` (N, C, n), ``node_S``/``node_Sd``
+(N, C, n, 6), C the product of the cells over the box's non-degenerate sides, cell c the one at grid index
+``(c % m_0, (c // m_0) % m_1, ...)`` (:func:`certify.tube.engine.cell_grid`).
+
 The model (``recipe["options"]["model"]``, :attr:`certify.steps.solve.StepOptions.model`) is the reduced one
 (Eq. 11, n = 5 + controller order) or the full one (Eq. 52, n = 6 + controller order). On load
 (:func:`_verify`) every record claimed certified is decided again by
@@ -141,6 +146,11 @@ class StepsCertificate(ClaimInterface):
         h = self.rec_head[i]
         o, k = int(h[5]), int(h[6])
         so = o - i
+        # a piecewise family (StepOptions.cells) stores one center per cell: node_X (N, C, n) -> X (C, k, n)
+        cells = self.node_X.ndim == 3
+        nodes = {key: getattr(self, f"node_{key}")[o:o + k] for key in ("X", "F", "S", "Sd")}
+        if cells:
+            nodes = {key: np.moveaxis(v, 1, 0) for key, v in nodes.items()}
         return {"step": int(h[0]), "x_pd": float(h[1]), "status": _NODE_NAMES.get(float(h[2]), "undecided"),
                 "level": int(h[9]), "index": int(h[10]), "split_dim": int(h[11]),
                 "T": float(h[3]), "c": float(h[4]), "seconds": float(h[7]), "decay": float(h[12]),
@@ -149,8 +159,7 @@ class StepsCertificate(ClaimInterface):
                 "corners": [j for j in range(6) if int(h[8]) >> j & 1] if np.isfinite(h[8]) else [],
                 "theta": {n: (float(self.rec_theta[i, j, 0]), float(self.rec_theta[i, j, 1])) for j, n in enumerate(_NAMES)},
                 "thc": self.rec_thc[i], "L": self.rec_L[i], "d": self.rec_d[i], "P": self.rec_P[i],
-                "t": self.node_t[o:o + k], "X": self.node_X[o:o + k], "F": self.node_F[o:o + k],
-                "S": self.node_S[o:o + k], "Sd": self.node_Sd[o:o + k],
+                "t": self.node_t[o:o + k], **nodes,
                 "lo": self.seg_lo[so:so + k - 1], "hi": self.seg_hi[so:so + k - 1]}
 
     def record_ids(self, x_pd, *, verified: bool = False) -> list:
@@ -344,11 +353,19 @@ def _verify(cert: StepsCertificate, workers: int = 1):
         return result(False, f"the file's state names {list(cert.state_names)} are not the {opts.model} model's "
                              f"{names}")
     ne = 5 + controller.order
-    shapes = {"rec_head": (R, len(_HEAD)), "rec_theta": (R, 6, 2), "rec_thc": (R, 6), "rec_L": (R, n, n),
+    C = math.prod(opts.cells_of(cert.box))      # cells of a piecewise family: one center each (StepOptions.cells)
+    lead = (C,) if C > 1 else ()
+    shapes = {"rec_head": (R, len(_HEAD)), "rec_theta": (R, 6, 2), "rec_thc": (R,) + lead + (6,), "rec_L": (R, n, n),
               "rec_d": (R, n), "rec_P": (R, ne, ne)}
     for name, shp in shapes.items():
         if getattr(cert, name).shape != shp:
             return result(False, f"dataset `{name}` has shape {getattr(cert, name).shape}, expected {shp}")
+    for name, nd in (("node_X", 2), ("node_F", 2), ("node_S", 3), ("node_Sd", 3)):
+        arr = getattr(cert, name)
+        if arr.ndim != nd + len(lead) or arr.shape[0] != len(cert.node_t) or arr.shape[1:1 + len(lead)] != lead:
+            return result(False, f"dataset `{name}` has shape {arr.shape}, expected {len(cert.node_t)} nodes"
+                                 + (f" x {C} cells (the options' cells {list(opts.cells)})" if C > 1 else "")
+                                 + f" x {nd - 1} more axes")
     why = _table_reason(cert.rec_head, steps, len(cert.node_t), len(cert.seg_lo))
     if why:
         return result(False, why)
@@ -383,9 +400,9 @@ def _verify(cert: StepsCertificate, workers: int = 1):
     cert.extra["verified_coverage"] = cov
     if fails:
         return result(False, "; ".join(fails[:3]) + (f" (and {len(fails) - 3} more)" if len(fails) > 3 else ""))
-    if not any(cert._verified):
-        return result(False, "no record is certified")
-    complete = all(v == 1.0 for v in cov.values())
+    # no certified record (every box failed, split or pending): a consistent file that proves nothing, partial
+    # with coverage 0 (not unverified: nothing was tampered with)
+    complete = any(cert._verified) and all(v == 1.0 for v in cov.values())
     return result(True, "", complete=complete)
 
 
@@ -409,6 +426,9 @@ def _describe(cert: StepsCertificate) -> dict:
         tunits = [u for u, _ in _loop_units(tnames[:-1], cert.controller)] + ["Pa"]    # psi [Pa]
     per_theta = [[f"({u})/({v})" for v in th_units] for u in tunits]
     center = {"columns": tnames, "units": tunits}
+    # a piecewise family (StepOptions.cells): one center per cell, cell c of the uniform grid at index
+    # (c % m_0, (c // m_0) % m_1, ...) of the record's box (certify.tube.engine.cell_grid)
+    cell = ["cell"] if cert.node_X.ndim == 3 else []
     return {
         "": {"state_units": units, "theta_names": list(_NAMES), "theta_units": th_units, "time_unit": "s",
              "tube_formula": "for record r (o = rec_head[r, offset], k = rec_head[r, count]) and theta in rec_theta[r]: "
@@ -419,16 +439,17 @@ def _describe(cert: StepsCertificate) -> dict:
                      "names": {str(v): k for k, v in NODE_CODES.items()}},
         "rec_theta": {"axes": ["record", "parameter (columns)", "bound: 0 lo, 1 hi"], "columns": list(_NAMES),
                       "units": th_units, "columns_axis": 1},
-        "rec_thc": {"axes": ["record", "parameter (columns)"], "columns": list(_NAMES), "units": th_units},
+        "rec_thc": {"axes": ["record", *cell, "parameter (columns)"], "columns": list(_NAMES), "units": th_units},
         "rec_L": {"axes": ["record", "row: scaled state x_i / d_i", "column: scaled state"]},
         "rec_d": {"axes": ["record", "state (columns)"], **center},
         "rec_P": {"axes": ["record", "row: error state", "column: error state (V = e^T P e dimensionless)"]},
         "node_t": {"axes": ["node"], "unit": "s"},
-        "node_X": {"axes": ["node", "state (columns)"], **center},
-        "node_F": {"axes": ["node", "state (columns)"], "columns": tnames, "units": [f"({u})/s" for u in tunits]},
-        "node_S": {"axes": ["node", "state", "parameter (columns)"], "columns": list(_NAMES), "columns_axis": 2,
-                   "units": per_theta},
-        "node_Sd": {"axes": ["node", "state", "parameter (columns)"], "columns": list(_NAMES), "columns_axis": 2,
+        "node_X": {"axes": ["node", *cell, "state (columns)"], **center},
+        "node_F": {"axes": ["node", *cell, "state (columns)"], "columns": tnames, "units": [f"({u})/s" for u in tunits]},
+        "node_S": {"axes": ["node", *cell, "state", "parameter (columns)"], "columns": list(_NAMES),
+                   "columns_axis": 2 + len(cell), "units": per_theta},
+        "node_Sd": {"axes": ["node", *cell, "state", "parameter (columns)"], "columns": list(_NAMES),
+                    "columns_axis": 2 + len(cell),
                     "units": [[f"{x}/s" for x in row] for row in per_theta]},
         "seg_lo": {"axes": ["segment", "state (columns)"], **state},
         "seg_hi": {"axes": ["segment", "state (columns)"], **state},
@@ -449,6 +470,8 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
     n = len(state_names)
     ne = 5 + controller.order                # the terminal P's error coordinates (the reduced model's)
     full = opts.model == "full"
+    C = math.prod(opts.cells_of(ranges))     # cells of a piecewise family (StepOptions.cells): one center each
+    lead = (C,) if C > 1 else ()
     heads, th, thc, Ls, ds, Ps = [], [], [], [], [], []
     nodes = {k: [] for k in ("t", "X", "F", "S", "Sd")}
     lo, hi = [], []
@@ -465,7 +488,7 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
                       float(rec.get("metric_rate", math.nan)),
                       math.nan if rec.get("metric_inherited") is None else float(rec["metric_inherited"])])
         th.append([rec["theta"][nm] for nm in _NAMES])
-        thc.append(rec["thc"] if ok else np.full(6, np.nan))
+        thc.append(rec["thc"] if ok else np.full(lead + (6,), np.nan))
         # the metric of every record that had one (a split node's children inherit it: docs/steps.md Sec. 4)
         has_metric = ok or (st == "split" and "L" in rec)
         Ls.append(rec["L"] if has_metric else np.full((n, n), np.nan))
@@ -473,13 +496,14 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
         Ps.append(rec["P"] if ok else np.full((ne, ne), np.nan))
         if ok:
             for key in nodes:
-                nodes[key].append(np.asarray(rec[key], dtype=np.float64))
+                v = np.asarray(rec[key], dtype=np.float64)
+                nodes[key].append(np.moveaxis(v, 0, 1) if C > 1 and key != "t" else v)   # (C, k, ...) -> (k, C, ...)
             lo.append(rec["lo"])
             hi.append(rec["hi"])
         else:
             nodes["t"].append(np.zeros(1))
-            for key, shp in (("X", (1, n)), ("F", (1, n)), ("S", (1, n, 6)), ("Sd", (1, n, 6))):
-                nodes[key].append(np.full(shp, np.nan))
+            for key, shp in (("X", (n,)), ("F", (n,)), ("S", (n, 6)), ("Sd", (n, 6))):
+                nodes[key].append(np.full((1,) + lead + shp, np.nan))
         off += k
     cat = lambda xs, shp: np.concatenate(xs) if xs else np.zeros(shp)  # noqa: E731
     fails = [r for r in records if r["status"] in ("undecided", "failed", "split") and r.get("reason")]
@@ -495,13 +519,14 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
     any_ok = any(r["status"] == "certified" for r in records)
     return StepsCertificate(
         rec_head=np.array(heads, dtype=np.float64).reshape(-1, len(_HEAD)), rec_theta=np.array(th).reshape(-1, 6, 2),
-        rec_thc=np.array(thc).reshape(-1, 6), rec_L=np.array(Ls).reshape(-1, n, n), rec_d=np.array(ds).reshape(-1, n),
-        rec_P=np.array(Ps).reshape(-1, ne, ne), node_t=cat(nodes["t"], (0,)), node_X=cat(nodes["X"], (0, n)),
-        node_F=cat(nodes["F"], (0, n)), node_S=cat(nodes["S"], (0, n, 6)), node_Sd=cat(nodes["Sd"], (0, n, 6)),
-        seg_lo=cat(lo, (0, n)), seg_hi=cat(hi, (0, n)), status="certified" if any_ok else "unverified",
+        rec_thc=np.array(thc).reshape((-1,) + lead + (6,)), rec_L=np.array(Ls).reshape(-1, n, n),
+        rec_d=np.array(ds).reshape(-1, n), rec_P=np.array(Ps).reshape(-1, ne, ne), node_t=cat(nodes["t"], (0,)),
+        node_X=cat(nodes["X"], (0,) + lead + (n,)), node_F=cat(nodes["F"], (0,) + lead + (n,)),
+        node_S=cat(nodes["S"], (0,) + lead + (n, 6)), node_Sd=cat(nodes["Sd"], (0,) + lead + (n, 6)),
+        seg_lo=cat(lo, (0, n)), seg_hi=cat(hi, (0, n)), status="certified" if any_ok else "partial",
         state_names=list(state_names), ranges={k: [float(v[0]), float(v[1])] for k, v in ranges.items()},
         sector={"terminal": {"half_width": opts.half_width, "pl_frac": opts.pl_frac}},
-        version=package_version(), reason="" if any_ok else "no record certified", extra=plain(extra), recipe=plain(recipe))
+        version=package_version(), reason="" if any_ok else "no record certified (coverage 0)", extra=plain(extra), recipe=plain(recipe))
 
 
 def verifying_kind(workers: int = 1) -> Kind:

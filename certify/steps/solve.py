@@ -20,7 +20,7 @@ import certify.steps.terminal as _term
 from certify.tube import engine as _eng
 
 __all__ = ["StepOptions", "certify_box", "check_record", "split_scores", "DEFAULT_PL_FRAC", "SPLIT_RULES", "MODELS",
-           "validate_steps", "center_reason"]
+           "validate_steps", "center_reason", "cell_centers", "node_enclosure", "MAX_CELLS", "metric_scores"]
 
 #: Split rules of the partition (:attr:`StepOptions.split_rule`).
 SPLIT_RULES = ("defect", "widest")
@@ -31,6 +31,8 @@ MODELS = ("reduced", "full")
 #: f [-] of the terminal region |P_L| <= f P_s: narrow enough for a common P over Table 4, wide enough for
 #: the equilibrium load pressure k x_pd / A of every step of Fig. 2 (2.3 MPa at 40 mm, k = 36 kN/m).
 DEFAULT_PL_FRAC = 0.4
+#: Largest number of cells of a piecewise family (:attr:`StepOptions.cells`).
+MAX_CELLS = 256
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,13 @@ class StepOptions:
         The model whose steps are proven (:data:`MODELS`): ``"reduced"`` (Eq. 11, default;
         :func:`certify_box`) or ``"full"`` (Eq. 52, the two chamber pressures; the two-block tube into the
         full terminal set of docs/steps.md Sec. 6-7, :func:`certify.steps.full.certify_full_box`).
+    cells : tuple
+        Cells per parameter side (6 ints >= 1, the order ``Ps, beta, m, d, ksp, k``; default all 1): a
+        **piecewise family**. The box is cut into that uniform grid and every cell gets a center of its own
+        (its midpoint's trajectory and sensitivities); one metric and one radius serve them all, and the tube
+        is the union of the cells' families plus that ball (``cells`` of :func:`certify.tube.engine.run_kernel`).
+        The family's second-order error shrinks with the square of the cell's side, at about 1/8 of a box
+        solve's cost per cell (docs/steps.md Sec. 4). Reduced model only.
     """
 
     t_max: float = 1.0
@@ -81,8 +90,16 @@ class StepOptions:
     defect_split: int = 1
     split_rule: str = "defect"
     model: str = "reduced"
+    cells: tuple = (1, 1, 1, 1, 1, 1)
 
     def __post_init__(self):
+        cells = self.cells
+        if (not isinstance(cells, (tuple, list)) or len(cells) != 6
+                or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 16 for v in cells)):
+            raise ValueError(f"`cells` must be 6 integers in 1..16 (cells per side, order {_names()}), got {cells!r}")
+        object.__setattr__(self, "cells", tuple(int(v) for v in cells))
+        if math.prod(self.cells) > MAX_CELLS:
+            raise ValueError(f"`cells` {self.cells}: at most {MAX_CELLS} cells, got {math.prod(self.cells)}")
         for name, unit in (("t_max", "s"), ("check_every", "s"), ("half_width", "m")):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
@@ -101,16 +118,23 @@ class StepOptions:
             raise ValueError(f"`metric` must be one of {_eng.METRIC_DESIGNS}, got {self.metric!r}")
         if self.model not in MODELS:
             raise ValueError(f"`model` must be one of {MODELS}, got {self.model!r}")
+        if self.model != "reduced" and self.cells != (1,) * 6:
+            raise ValueError(f"`cells` {self.cells}: a piecewise family is implemented for the reduced model only "
+                             f"(model {self.model!r} takes cells = (1, 1, 1, 1, 1, 1))")
 
     def to_dict(self) -> dict:
         return {"t_max": float(self.t_max), "rate": int(self.rate), "check_every": float(self.check_every),
                 "half_width": float(self.half_width), "pl_frac": float(self.pl_frac), "jac_points": int(self.jac_points),
                 "metric": str(self.metric), "defect_split": int(self.defect_split), "split_rule": str(self.split_rule),
-                "model": str(self.model)}
+                "model": str(self.model), **({"cells": list(self.cells)} if self.cells != (1,) * 6 else {})}
 
     def pieces(self, box: dict) -> tuple:
         """The defect grid of a box (name -> (lo, hi)): ``defect_split`` on every non-degenerate side."""
         return tuple(int(self.defect_split) if box[nm][1] > box[nm][0] else 1 for nm in _names())
+
+    def cells_of(self, box: dict) -> tuple:
+        """The cell grid of a box (name -> (lo, hi)): ``cells`` on every non-degenerate side, 1 on the others."""
+        return tuple(int(m) if box[nm][1] > box[nm][0] else 1 for m, nm in zip(self.cells, _names()))
 
 
 def validate_steps(steps, base) -> list:
@@ -181,6 +205,60 @@ def split_scores(X, F, S, Sd, thc, box, d, L, *, base, controller, x_pd, upto: i
     return out
 
 
+def metric_scores(X, p, box, d, *, points: int = 10) -> dict:
+    """Per parameter (name -> float [1/s]): how much halving its side lowers the best contraction rate a metric
+    reaches on the candidate Jacobians (every corner of the box at ``points`` nodes of the center ``X``): the
+    box's worst float measure minus the better half's, each from its own cutting-plane design
+    (:func:`certify.tube.engine.design_metric_cut`, 2 rounds; 13 designs of ~3 s). The split heuristic of a box
+    whose metric does not contract (its design rate >= 0): there the defect does not decide, the parameters that
+    spoil the contraction do (on Table 4: m and beta, whose defect scores are the smallest; docs/steps.md
+    Sec. 4). A metric kept fixed ranks them wrongly (it rewards the halves it was not designed for), so each half
+    gets its own. Float, a split heuristic only."""
+    d = np.asarray(d, dtype=np.float64)
+
+    def rate(b):
+        Jc, _, ext = _eng.corner_jacobians("reduced", X, p, b, int(points))
+        _, _, worst, _ = _eng.design_metric_cut(np.ascontiguousarray(Jc), d, np.flatnonzero(ext), iters=4, rounds=2)
+        return worst if math.isfinite(worst) else math.inf
+
+    w0 = rate(box)
+    out = {}
+    for nm in _names():
+        lo, hi = box[nm]
+        if not hi > lo:
+            out[nm] = 0.0
+            continue
+        mid = 0.5 * (lo + hi)
+        out[nm] = w0 - min(rate(dict(box, **{nm: (lo, mid)})), rate(dict(box, **{nm: (mid, hi)})))
+    return out
+
+
+def cell_centers(box: dict, x_pd: float, t, counts, *, base, controller) -> tuple:
+    """The centers of a piecewise family (:attr:`StepOptions.cells`): per cell of the grid ``counts`` of ``box``
+    (:func:`certify.tube.engine.cell_grid`), the trajectory at the cell's midpoint and its sensitivities
+    (:func:`certify.tube.engine.center`). Returns X, F (C, K+1, n), S, Sd (C, K+1, n, 6), thc (C, 6)."""
+    names = _names()
+    lo, hi = _eng.cell_grid(counts, np.array([box[nm][0] for nm in names]), np.array([box[nm][1] for nm in names]))
+    out = [_eng.center("reduced", base, controller, x_pd, t, {nm: (lo[c, j], hi[c, j]) for j, nm in enumerate(names)})
+           for c in range(lo.shape[0])]
+    return tuple(np.array([o[i] for o in out]) for i in range(5))
+
+
+def node_enclosure(X, S, thc, k: int, box: dict, counts, r: float, sd, d) -> tuple:
+    """Outward box of x(t_k, theta) for every theta in ``box`` at node k: the node box of the family
+    (:func:`certify.tube.engine.node_box`), or with cells (``X`` (C, K+1, n), ``counts`` the grid) the union of
+    every cell's over its own part of the box."""
+    if math.prod(counts) == 1:
+        return _eng.node_box(X[k], S[k], thc, box, r, sd, d)
+    names = _names()
+    lo, hi = _eng.cell_grid(counts, np.array([box[nm][0] for nm in names]), np.array([box[nm][1] for nm in names]))
+    nl, nh = None, None
+    for c in range(lo.shape[0]):
+        a, b = _eng.node_box(X[c, k], S[c, k], thc[c], {nm: (lo[c, j], hi[c, j]) for j, nm in enumerate(names)}, r, sd, d)
+        nl, nh = (a, b) if nl is None else (np.minimum(nl, a), np.maximum(nh, b))
+    return nl, nh
+
+
 def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions = StepOptions(), hint=None) -> dict:
     """Try to certify the step ``x_pd`` [m] from rest for every constant theta in ``box`` (name -> (lo, hi), SI).
 
@@ -221,6 +299,12 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
     L = info["L"] if info["inherited"] else _eng.metric_factor(M)
     rec.update(L=L, d=d, metric_rate=float(info["rate"]), metric_inherited=bool(info["inherited"]))
     corners = _eng.select_corners("reduced", X, thc, box, p, d, L)
+    counts = opts.cells_of(box)
+    cellular = math.prod(counts) > 1
+    # the tube's family: the box's center, or one center per cell (the box's center still proposes the metric)
+    Xf, Ff, Sf, Sdf, thf = (cell_centers(box, x_pd, t, counts, base=base, controller=controller) if cellular
+                            else (X, F, S, Sd, thc))
+    part = (lambda A, s: A[:, s]) if cellular else (lambda A, s: A[s])  # noqa: E731 (the nodes s of every cell)
     chunk = max(1, int(round(opts.check_every * opts.rate)))
     los, his, rs = [], [], [0.0]
     r = 0.0
@@ -230,8 +314,10 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
     while k0 < K:
         k1 = min(K, k0 + chunk)
         sl = slice(k0, k1 + 1)
-        st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("reduced", t[sl], X[sl], F[sl], S[sl], Sd[sl], thc, box, p, d, L,
-                                                             r_init=r, corner_params=corners, pieces=opts.pieces(box))
+        st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("reduced", t[sl], part(Xf, sl), part(Ff, sl), part(Sf, sl),
+                                                             part(Sdf, sl), thf, box, p, d, L, r_init=r,
+                                                             corner_params=corners, pieces=opts.pieces(box),
+                                                             cells=counts if cellular else None)
         if st != 0:
             from certify.tube.kernel import FAIL
             kk = k0 + at
@@ -239,8 +325,11 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
             half = rad * sd * d                     # the ball's half-width per state [SI]
             i = int(np.argmax(rad * sd))            # the widest state relative to its scale
             name = cl.state_names("reduced", controller.order)[i]
-            rec["split_scores"] = split_scores(X, F, S, Sd, thc, box, d, L, base=base, controller=controller,
-                                               x_pd=x_pd, upto=kk)
+            if rec["metric_rate"] >= 0.0:   # the metric does not contract even at the candidates: split for it
+                rec.update(split_scores=metric_scores(X, p, box, d), split_basis="metric")
+            else:
+                rec["split_scores"] = split_scores(X, F, S, Sd, thc, box, d, L, base=base, controller=controller,
+                                                   x_pd=x_pd, upto=kk)
             rec.update(reason=f"tube: {FAIL[st]} at t = {t[kk]:.4g} s (radius {rad:.3g} in the metric; widest "
                               f"relative to its scale: {name} +- {half[i]:.3g} {cl.STATE_UNITS.get(name, 'SI')})",
                        fail_time=float(t[kk]), fail_radius=rad, fail_state=name, fail_half_width=float(half[i]))
@@ -251,7 +340,7 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
         rs.extend(rr[1:].tolist())
         r = float(rr[-1])
         k0 = k1
-        nlo, nhi = _eng.node_box(X[k1], S[k1], thc, box, r, sd, d)
+        nlo, nhi = node_enclosure(Xf, Sf, thf, k1, box, counts, r, sd, d)
         # before the last chunk a clear miss is decided from one vertex (the same answer, exactly)
         ok, ratio = _term.inclusion(P, c, nlo, nhi, x_pd, box, base.A, quick=k1 < K)
         if ok:
@@ -263,23 +352,29 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
                                                           controller=controller, x_pd=x_pd, upto=K))
         rec["seconds"] = time.perf_counter() - t_start
         return rec
-    rec.update(status="certified", reason="", T=float(t[Tk]), ratio=ratio, t=t[:Tk + 1], X=X[:Tk + 1], F=F[:Tk + 1],
-               S=S[:Tk + 1], Sd=Sd[:Tk + 1], thc=thc, L=L, d=d, P=P, c=floor_float(c), lo=np.concatenate(los), hi=np.concatenate(his),
+    keep = slice(0, Tk + 1)
+    rec.update(status="certified", reason="", T=float(t[Tk]), ratio=ratio, t=t[:Tk + 1], X=part(Xf, keep),
+               F=part(Ff, keep), S=part(Sf, keep), Sd=part(Sdf, keep), thc=thf, L=L, d=d, P=P, c=floor_float(c), lo=np.concatenate(los), hi=np.concatenate(his),
                r=np.array(rs), seconds=time.perf_counter() - t_start, terminal_decay=float(term.decay_rate),
                corners=list(corners))
     return rec
 
 
-def center_reason(rec: dict, n: int, y0) -> str:
+def center_reason(rec: dict, n: int, y0, cells: int = 1) -> str:
     """Why a stored center is not one the tube may start from ("" if it is): ``t`` (K+1,) from 0 increasing,
-    ``X``, ``F`` (K+1, n), ``S``, ``Sd`` (K+1, n, 6), ``X[0]`` the exact rest state ``y0`` (tube coordinates) and
-    ``S[0] = 0`` (the rest state does not depend on theta)."""
+    ``X``, ``F`` (K+1, n), ``S``, ``Sd`` (K+1, n, 6), ``thc`` (6,) (with ``cells`` C > 1: one of each per cell,
+    (C, K+1, n), (C, K+1, n, 6), (C, 6)), ``X[0]`` the exact rest state ``y0`` (tube coordinates) and
+    ``S[0] = 0`` (the rest state does not depend on theta), for every cell."""
     t, X, F, S, Sd = rec["t"], rec["X"], rec["F"], rec["S"], rec["Sd"]
-    if X.shape != (t.size, n) or F.shape != X.shape or S.shape != (t.size, n, len(_names())) or Sd.shape != S.shape:
-        return "the stored center, its derivative and sensitivities have inconsistent shapes"
+    lead = (cells,) if cells > 1 else ()
+    if (X.shape != lead + (t.size, n) or F.shape != X.shape or S.shape != lead + (t.size, n, len(_names()))
+            or Sd.shape != S.shape or np.shape(rec["thc"]) != lead + (len(_names()),)):
+        return (f"the stored center, its derivative and sensitivities have inconsistent shapes (X {X.shape}, S "
+                f"{S.shape}, thc {np.shape(rec['thc'])} for {cells} cell(s) of {t.size} nodes)")
     if not (t.ndim == 1 and t.size >= 2 and t[0] == 0.0 and np.all(np.diff(t) > 0)):
         return "tube times must start at 0 and increase"
-    if not (np.array_equal(X[0], y0) and np.all(S[0] == 0.0)):
+    X0, S0 = (X[:, 0], S[:, 0]) if cells > 1 else (X[None, 0], S[0])
+    if not (all(np.array_equal(x0, y0) for x0 in X0) and np.all(S0 == 0.0)):
         return "the center must start at the rest state (tube coordinates) with zero sensitivity"
     return ""
 
@@ -294,7 +389,9 @@ def check_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     box = {nm: (float(rec["theta"][nm][0]), float(rec["theta"][nm][1])) for nm in names}
     x_pd = float(rec["x_pd"])
     t, X, F, S, Sd = rec["t"], rec["X"], rec["F"], rec["S"], rec["Sd"]
-    why = center_reason(rec, 5 + controller.order, cl.initial_state("reduced", base, controller.order))
+    counts = opts.cells_of(box)
+    C = math.prod(counts)
+    why = center_reason(rec, 5 + controller.order, cl.initial_state("reduced", base, controller.order), C)
     if why:
         return why
     region = _term.terminal_region(x_pd, opts.half_width, opts.pl_frac)
@@ -317,16 +414,19 @@ def check_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     if not np.array_equal(L, np.tril(L)):
         return "the metric factor L must be lower triangular"
     thc = np.asarray(rec["thc"], dtype=np.float64)
-    p = cl.pack(base.replace(**dict(zip(names, thc))), controller, x_pd)
+    # the model's constants at the box's midpoint (as certify_box packs them; the kernel takes theta from the box)
+    mid = [0.5 * (box[nm][0] + box[nm][1]) for nm in names]
+    p = cl.pack(base.replace(**dict(zip(names, thc if C == 1 else mid))), controller, x_pd)
     corners = tuple(int(j) for j in rec.get("corners", _eng.MODELS["reduced"].affine))
     st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("reduced", t, X, F, S, Sd, thc, box, p, np.asarray(rec["d"]), L,
-                                                         corner_params=corners, pieces=opts.pieces(box))
+                                                         corner_params=corners, pieces=opts.pieces(box),
+                                                         cells=counts if C > 1 else None)
     if st != 0:
         from certify.tube.kernel import FAIL
         return f"the tube does not re-verify: {FAIL[st]} on segment {at}"
     if lo.shape != rec["lo"].shape or not (np.all(rec["lo"] <= lo) and np.all(rec["hi"] >= hi)):
         return "the stored tube does not contain the re-verified one (edited or truncated tube)"
-    nlo, nhi = _eng.node_box(X[-1], S[-1], thc, box, float(rr[-1]), sd, np.asarray(rec["d"]))
+    nlo, nhi = node_enclosure(X, S, thc, t.size - 1, box, counts, float(rr[-1]), sd, np.asarray(rec["d"]))
     ok, ratio = _term.inclusion(rec["P"], c, nlo, nhi, x_pd, box, base.A)
     if not ok:
         return f"the tube's end is not inside the terminal set (max V / c = {ratio:.6g})"

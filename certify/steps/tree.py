@@ -5,7 +5,10 @@ count and time budgets, deterministic tree): one tree per step, the task :func:`
 (:func:`certify.steps.solve.certify_box`; the full model :func:`certify.steps.full.certify_full_box`) or names
 the dimension to split. Split rule (a heuristic, recorded
 as ``StepOptions.split_rule``): ``defect`` the side whose parameter alone gives the family the largest float
-defect along the center (:func:`certify.steps.solve.split_scores`; after a terminal-set failure: ``widest``),
+defect along the center (:func:`certify.steps.solve.split_scores`, divided by the square of the side's cells, ``StepOptions.cells``: the
+error of a cell's family; when the box's metric does not contract even at its candidate Jacobians, the side whose
+halving most lowers their worst measure, :func:`certify.steps.solve.metric_scores`; after a terminal-set failure:
+``widest``),
 ``widest`` the widest side relative to its centre value; ties broken in the order of :data:`SPLIT_PRIORITY`;
 a side narrower than ``min_width`` of the root's is not split; a box with no side left is ``undecided``.
 """
@@ -80,8 +83,11 @@ def step_box(payload: dict, level: int, index: int, theta: dict, threads: int = 
         rec = certify_box(theta, payload["x_pd"], base=base, controller=controller, opts=opts, hint=hint)
     rec.update(level=int(level), index=int(index), theta=theta)
     scores = rec.pop("split_scores", None)
+    basis = rec.pop("split_basis", "defect")
     if rec["status"] == "certified":
         return rec
+    if scores is not None and basis == "defect":   # with cells: the error of a cell's family, 1 / m^2 of the side's
+        scores = {nm: float(scores[nm]) / m ** 2 for nm, m in zip(_NAMES, opts.cells_of(theta))}
     d = _split_dim(theta, payload["ranges"], payload["min_width"], scores if opts.split_rule == "defect" else None)
     rec["status"] = "undecided" if d is None else "split"
     rec["split_dim"] = -1 if d is None else d

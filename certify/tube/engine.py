@@ -23,7 +23,7 @@ from certify.tube import reduced as _red
 from certify.tube.interval import down, up
 
 __all__ = ["Tube", "TubeModel", "reach", "propose", "center", "design_metric", "MODELS", "run_kernel",
-           "metric_factor", "select_corners", "node_box", "family_defect"]
+           "metric_factor", "select_corners", "node_box", "family_defect", "cell_grid"]
 
 
 @dataclass(frozen=True)
@@ -501,8 +501,26 @@ def check_pieces(pieces, tl, th) -> np.ndarray:
     return np.array(pcs, dtype=np.int64)
 
 
+def cell_grid(cells, tl, th) -> tuple[np.ndarray, np.ndarray]:
+    """The cells of a uniform grid of the box [tl, th] (``cells``: q ints, :func:`check_pieces`' rules) as
+    (C, q) lower and upper bounds, cell ``c`` at grid index ``(c % m_0, (c // m_0) % m_1, ...)``; adjacent cells
+    share their float edge ``tl + (th - tl) (i / m)``, so the cells tile the box exactly."""
+    m = check_pieces(cells, tl, th)
+    C = int(np.prod(m))
+    lo = np.empty((C, len(tl)))
+    hi = np.empty((C, len(tl)))
+    for c in range(C):
+        idx = c
+        for j, mj in enumerate(m):
+            i = idx % mj
+            idx //= mj
+            lo[c, j] = tl[j] if i == 0 else tl[j] + (th[j] - tl[j]) * (i / mj)
+            hi[c, j] = th[j] if i == mj - 1 else tl[j] + (th[j] - tl[j]) * ((i + 1) / mj)
+    return lo, hi
+
+
 def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init=0.0, corner_params=None, pieces=None,
-               couplings=None):
+               couplings=None, cells=None):
     """The rigorous loop on given float data (the center, sensitivities and metric are only data).
 
     ``model``: a name of :data:`MODELS` or a :class:`TubeModel`; ``t`` (K+1,) [s]; ``X``, ``F`` (K+1, n)
@@ -517,11 +535,15 @@ def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init=0.0, corner_para
     the others are intervals; :func:`select_corners` picks the ones that matter); ``pieces`` (q ints >= 1,
     default all 1) the grid on which the defect is bounded sub-box by sub-box, each around its own center
     (the mean-value form's remainder shrinks with the square of the sub-box width: a tighter defect
-    for prod(pieces) times its cost; any grid is sound). Returns (status, failed_at, lo, hi, r, lam, eps, sd).
+    for prod(pieces) times its cost; any grid is sound). ``cells`` (q ints >= 1, optional): a piecewise family,
+    one center per cell of that uniform grid of the box (:func:`cell_grid`): then ``X``, ``F`` are (C, K+1, n),
+    ``S``, ``Sd`` (C, K+1, n, q) and ``thc`` (C, q), each cell's family is compared with the solutions of its own
+    parameters, the defect bound is the largest over the cells (each cell with its own ``pieces`` grid) and the
+    tube the union of the cells' families plus one ball. Returns (status, failed_at, lo, hi, r, lam, eps, sd).
     """
     tm = MODELS[model] if isinstance(model, str) else model
     names = tm.theta
-    n = X.shape[1]
+    n = X.shape[-1]
     L = np.ascontiguousarray(L, dtype=np.float64)
     d = np.ascontiguousarray(d, dtype=np.float64)
     if L.shape != (n, n) or not np.array_equal(L, np.tril(L)) or not np.all(np.diag(L) > 0) or not np.all(np.isfinite(L)):
@@ -538,12 +560,30 @@ def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init=0.0, corner_para
     Lil, Lih, sd = _k.metric_data(L)
     tl = np.array([float(box[nm][0]) for nm in names])
     th = np.array([float(box[nm][1]) for nm in names])
-    dtl, dth = _dtheta(thc, {nm: box[nm] for nm in names})
+    if cells is None:
+        X, F, S, Sd = X[None], F[None], S[None], Sd[None]
+        thc = np.asarray(thc, dtype=np.float64)[None]
+        ctl, cth = tl[None], th[None]
+    else:
+        ctl, cth = cell_grid(cells, tl, th)
+        thc = np.asarray(thc, dtype=np.float64)
+    C = ctl.shape[0]
+    if (X.ndim != 3 or X.shape[0] != C or F.shape != X.shape or S.shape != X.shape + (len(names),)
+            or Sd.shape != S.shape or thc.shape != (C, len(names)) or not np.all(np.isfinite(thc))):
+        raise ValueError(f"`X`, `F` must be ({C}, K+1, n), `S`, `Sd` ({C}, K+1, n, {len(names)}) and `thc` "
+                         f"({C}, {len(names)}) finite for {C} cell(s), got {X.shape}, {F.shape}, {S.shape}, "
+                         f"{Sd.shape}, {thc.shape}")
+    dtl = np.empty((C, len(names)))
+    dth = np.empty((C, len(names)))
+    for c in range(C):
+        dtl[c], dth[c] = _dtheta(thc[c], {nm: (ctl[c, j], cth[c, j]) for j, nm in enumerate(names)})
     cps = tuple(tm.affine) if corner_params is None else tuple(int(j) for j in corner_params)
     if any(j not in tm.affine for j in cps):
         raise ValueError(f"`corner_params` {cps} must be among the model's multi-affine parameters {tuple(tm.affine)}")
     corners = _k.corner_table(len(names), cps, tl, th)
     pcs = check_pieces(pieces, tl, th)
+    for c in range(C):      # the sub-box grid of every cell must tile it too
+        check_pieces(pcs, ctl[c], cth[c])
     K = t.size - 1
     lo = np.full((K, n), np.nan)
     hi = np.full((K, n), np.nan)
@@ -553,7 +593,7 @@ def run_kernel(model, t, X, F, S, Sd, thc, box, p, d, L, r_init=0.0, corner_para
     cpl = np.full((K, 2), np.nan)
     fn = _compiled(tm, n)
     status, at = fn(np.ascontiguousarray(t), np.ascontiguousarray(X), np.ascontiguousarray(F), np.ascontiguousarray(S),
-                    np.ascontiguousarray(Sd), thc, dtl, dth, tl, th,
+                    np.ascontiguousarray(Sd), np.ascontiguousarray(thc), dtl, dth, ctl, cth, tl, th,
                     corners, pcs, p, d, L, Lil, Lih, sd, float(r0[0]), float(r0[-1]) if tm.neutral else 0.0,
                     lo, hi, r, lam, eps, cpl)
     if couplings is not None:

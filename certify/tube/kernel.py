@@ -180,6 +180,19 @@ def _hermite(x0, x1, f0, f1, Hl, Hh, H2l, H2h, H3l, H3h):
 
 
 @njit(cache=True)
+def _coeffs(X, F, S, Sd, k, Hl_, Hh_, H2l, H2h, H3l, H3h, al, ah, sl, sh, el, eh, ggl, ggh, SA, SB, SC, SD):
+    """The cubic Hermite coefficients of segment k of one center (X, F) and its sensitivity (S, Sd)."""
+    n, q = S.shape[1], S.shape[2]
+    for i in range(n):
+        al[i], ah[i], sl[i], sh[i], el[i], eh[i], ggl[i], ggh[i] = _hermite(
+            X[k, i], X[k + 1, i], F[k, i], F[k + 1, i], Hl_, Hh_, H2l, H2h, H3l, H3h)
+        for j in range(q):
+            (SA[0, i, j], SA[1, i, j], SB[0, i, j], SB[1, i, j], SC[0, i, j], SC[1, i, j], SD[0, i, j],
+             SD[1, i, j]) = _hermite(S[k, i, j], S[k + 1, i, j], Sd[k, i, j], Sd[k + 1, i, j], Hl_, Hh_, H2l, H2h,
+                                     H3l, H3h)
+
+
+@njit(cache=True)
 def _poly3(al, ah, bl, bh, el, eh, gl, gh, taul, tauh, t2l, t2h, t3l, t3h):
     """a + tau b + tau^2 e + tau^3 g with tau, tau^2, tau^3 given as intervals."""
     xl, xh = imul(taul, tauh, bl, bh)
@@ -204,18 +217,22 @@ def _tail(vl, vh, el, eh, gl, gh, jbl, jbh, jel, jeh, jgl, jgh, taul, tauh, t2l,
     return isub(vl, vh, cl, ch)
 
 
-def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Lil, Lih, sd, r_init, r2_init,
+def template(t, X, F, S, Sd, thc, dtl, dth, ctl, cth, tl, th, corners, pieces, p, d, L, Lil, Lih, sd, r_init, r2_init,
              box_lo, box_hi, r_out, lam_out, eps_out, cpl_out):
     """The loop over segments (bound per model: F_BOX, JAC_BOX, DOMAIN, N, Q).
 
-    Arrays (SI unless scaled): t (K+1,), X (K+1, N) center nodes, F (K+1, N) its derivatives (the center
-    is the cubic Hermite interpolant of (X, F)), S (K+1, N, Q) sensitivities and Sd their derivatives (the
-    sensitivity is the Hermite interpolant of (S, Sd)), thc/dtl/dth/tl/th (Q,), corners
-    (C, Q) parameter boxes (lo, hi interleaved: corners[c, j] is 0 for lo, 1 for hi, 2 for the whole
+    Arrays (SI unless scaled): t (K+1,); per **cell** c of the parameter box (C cells that tile it; one cell:
+    the whole box): X (C, K+1, N) center nodes, F (C, K+1, N) their derivatives (the center is the cubic
+    Hermite interpolant of (X, F)), S (C, K+1, N, Q) sensitivities and Sd their derivatives (the sensitivity is
+    the Hermite interpolant of (S, Sd)), thc (C, Q) the cell's expansion point, dtl/dth (C, Q) enclosures of
+    theta - thc over the cell, ctl/cth (C, Q) the cell's bounds; tl/th (Q,) the whole box; corners
+    (C', Q) parameter boxes (lo, hi interleaved: corners[c, j] is 0 for lo, 1 for hi, 2 for the whole
     interval) whose union of Jacobian hulls bounds the matrix measure (see :func:`corner_table`), pieces
-    (Q,) int >= 1: the defect is bounded on each of the prod(pieces) sub-boxes of a uniform grid of the
-    parameter box, each by the mean-value form around its own center (all ones: one box, around
-    theta_c), and the largest bound taken, p (model
+    (Q,) int >= 1: the defect is bounded on each of the prod(pieces) sub-boxes of a uniform grid of each
+    cell, each by the mean-value form around its own center (all ones: one box, around the cell's
+    theta_c), and the largest bound over all cells and sub-boxes taken (each cell's family is compared with
+    the solutions of its own parameters; one radius bounds them all, and the tube is the union of the
+    cells' families plus that ball), p (model
     floats), d (N,) scale (powers of two), L (N, N) the metric M = L L^T of the scaled coordinates
     (float lower triangular: M is exact), [Lil, Lih] an enclosure of L^-1, sd (N,) (|y_i| <= r sd_i for
     |y|_M <= r, scaled), r_init (radius at t_0). Outputs: box_lo/box_hi (K, N) the
@@ -298,6 +315,13 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
     eth = np.empty(q)
     hul = np.empty(q)
     huh = np.empty(q)
+    ncell = X.shape[0]
+    cxl = np.empty((ncell, n))
+    cxh = np.empty((ncell, n))
+    chl = np.empty(n)
+    chh = np.empty(n)
+    cbl = np.empty(q)
+    cbh = np.empty(q)
     nsub = 1
     for j in range(q):
         nsub *= pieces[j]
@@ -345,151 +369,165 @@ def template(t, X, F, S, Sd, thc, dtl, dth, tl, th, corners, pieces, p, d, L, Li
         t3l, t3h = imul(taul, tauh, t2l, t2h)
         H2l, H2h = imul(Hl_, Hh_, Hl_, Hh_)
         H3l, H3h = imul(H2l, H2h, Hl_, Hh_)
-        # cubic Hermite pieces on tau in [-H, H] (H = h / 2): value + tau b + tau^2 e + tau^3 g
+        # the family's hull on the segment, cell by cell: c(tau) + S(tau) dth over the cell; the union over the cells
         for i in range(n):
-            al[i], ah[i], sl[i], sh[i], el[i], eh[i], ggl[i], ggh[i] = _hermite(
-                X[k, i], X[k + 1, i], F[k, i], F[k + 1, i], Hl_, Hh_, H2l, H2h, H3l, H3h)
-            for j in range(q):
-                (SA[0, i, j], SA[1, i, j], SB[0, i, j], SB[1, i, j], SC[0, i, j], SC[1, i, j], SD[0, i, j],
-                 SD[1, i, j]) = _hermite(S[k, i, j], S[k + 1, i, j], Sd[k, i, j], Sd[k + 1, i, j], Hl_, Hh_, H2l, H2h,
-                                         H3l, H3h)
-        # the family's hull on the segment: c(tau) + S(tau) dth
-        for i in range(n):
-            xl_, xh_ = _poly3(al[i], ah[i], sl[i], sh[i], el[i], eh[i], ggl[i], ggh[i], taul, tauh, t2l, t2h, t3l, t3h)
-            xcl[i], xch[i] = xl_, xh_
-            for j in range(q):
-                cl, ch = _poly3(SA[0, i, j], SA[1, i, j], SB[0, i, j], SB[1, i, j], SC[0, i, j], SC[1, i, j],
-                                SD[0, i, j], SD[1, i, j], taul, tauh, t2l, t2h, t3l, t3h)
-                cl, ch = imul(cl, ch, dtl[j], dth[j])
-                xl_, xh_ = iadd(xl_, xh_, cl, ch)
-            xhl[i] = xl_
-            xhh[i] = xh_
+            xhl[i] = np.inf
+            xhh[i] = -np.inf
+        for c in range(ncell):
+            _coeffs(X[c], F[c], S[c], Sd[c], k, Hl_, Hh_, H2l, H2h, H3l, H3h, al, ah, sl, sh, el, eh, ggl, ggh,
+                    SA, SB, SC, SD)
+            for i in range(n):
+                xl_, xh_ = _poly3(al[i], ah[i], sl[i], sh[i], el[i], eh[i], ggl[i], ggh[i], taul, tauh, t2l, t2h, t3l,
+                                  t3h)
+                for j in range(q):
+                    cl, ch = _poly3(SA[0, i, j], SA[1, i, j], SB[0, i, j], SB[1, i, j], SC[0, i, j], SC[1, i, j],
+                                    SD[0, i, j], SD[1, i, j], taul, tauh, t2l, t2h, t3l, t3h)
+                    cl, ch = imul(cl, ch, dtl[c, j], dth[c, j])
+                    xl_, xh_ = iadd(xl_, xh_, cl, ch)
+                cxl[c, i] = xl_
+                cxh[c, i] = xh_
+                xhl[i] = min(xhl[i], xl_)
+                xhh[i] = max(xhh[i], xh_)
         if not DOMAIN(xhl, xhh, tl, th, p):  # noqa: F821 (bound)
             return FAIL_DOMAIN, k
-        # defect: on each sub-box sigma of the parameter grid, the mean-value form around (a_s, theta_s),
-        # a_s = a + S_A ds (ds = theta_s - theta_c): the expansion of the module docstring with
-        # b, e, g shifted by S_B ds, S_C ds, S_D ds and dth replaced by eta = theta - theta_s on the sub-box
-        for i in range(n):
-            for j in range(q):
-                CSl[i, j], CSh[i, j] = _poly3(SA[0, i, j], SA[1, i, j], SB[0, i, j], SB[1, i, j], SC[0, i, j],
-                                              SC[1, i, j], SD[0, i, j], SD[1, i, j], taul, tauh, t2l, t2h, t3l, t3h)
-        if nsub > 1:    # tau (2 S_C - [J] S_B) + tau^2 (3 S_D - [J] S_C) - tau^3 [J] S_D over the whole box
-            JAC_BOX(xhl, xhh, tl, th, p, 0, Jl, Jh, Tl, Th)  # noqa: F821 (bound)
-            for j in range(q):
-                for i in range(n):
-                    pb_l = pb_h = pc_l = pc_h = pd_l = pd_h = 0.0
-                    for r_ in range(n):
-                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SB[0, r_, j], SB[1, r_, j])
-                        pb_l, pb_h = iadd(pb_l, pb_h, a1, a2)
-                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SC[0, r_, j], SC[1, r_, j])
-                        pc_l, pc_h = iadd(pc_l, pc_h, a1, a2)
-                        a1, a2 = imul(Jl[i, r_], Jh[i, r_], SD[0, r_, j], SD[1, r_, j])
-                        pd_l, pd_h = iadd(pd_l, pd_h, a1, a2)
-                    GTl[i, j], GTh[i, j] = _tail(0.0, 0.0, SC[0, i, j], SC[1, i, j], SD[0, i, j], SD[1, i, j], pb_l,
-                                                 pb_h, pc_l, pc_h, pd_l, pd_h, taul, tauh, t2l, t2h, t3l, t3h)
         eps = 0.0
         eps2 = 0.0
-        for sb in range(nsub):
-            idx = sb
-            for j in range(q):
-                m = pieces[j]
-                ij = idx % m
-                idx = idx // m
-                if m == 1:
-                    sgl[j], sgh[j] = tl[j], th[j]
-                    ths[j] = thc[j]
-                    dsl[j], dsh[j] = 0.0, 0.0
-                    etl[j], eth[j] = dtl[j], dth[j]
-                    hul[j], huh[j] = dtl[j], dth[j]
-                else:
-                    sgl[j] = tl[j] if ij == 0 else tl[j] + (th[j] - tl[j]) * (ij / m)
-                    sgh[j] = th[j] if ij == m - 1 else tl[j] + (th[j] - tl[j]) * ((ij + 1) / m)
-                    ths[j] = 0.5 * (sgl[j] + sgh[j])
-                    dsl[j], dsh[j] = isub(ths[j], ths[j], thc[j], thc[j])
-                    etl[j], eth[j] = down(sgl[j] - ths[j]), up(sgh[j] - ths[j])
-                    hul[j], huh[j] = down(sgl[j] - thc[j]), up(sgh[j] - thc[j])
+        for c in range(ncell):
+            if ncell > 1:   # (one cell: its coefficients are still those of the hull above)
+                _coeffs(X[c], F[c], S[c], Sd[c], k, Hl_, Hh_, H2l, H2h, H3l, H3h, al, ah, sl, sh, el, eh, ggl, ggh,
+                        SA, SB, SC, SD)
+            for j in range(q):     # this cell's parameter box
+                cbl[j] = ctl[c, j]
+                cbh[j] = cth[c, j]
+            for i in range(n):     # its family's hull and its center's range on the segment
+                chl[i] = cxl[c, i]
+                chh[i] = cxh[c, i]
+                xcl[i], xch[i] = _poly3(al[i], ah[i], sl[i], sh[i], el[i], eh[i], ggl[i], ggh[i], taul, tauh, t2l, t2h,
+                                        t3l, t3h)
+            # defect: on each sub-box sigma of the parameter grid, the mean-value form around (a_s, theta_s),
+            # a_s = a + S_A ds (ds = theta_s - theta_c): the expansion of the module docstring with
+            # b, e, g shifted by S_B ds, S_C ds, S_D ds and dth replaced by eta = theta - theta_s on the sub-box
             for i in range(n):
-                asl[i], ash[i] = al[i], ah[i]
-                bsl[i], bsh[i] = sl[i], sh[i]
-                esl[i], esh[i] = el[i], eh[i]
-                gsl[i], gsh[i] = ggl[i], ggh[i]
-                hxl, hxh = xcl[i], xch[i]
                 for j in range(q):
-                    if pieces[j] > 1:
-                        c1, c2 = imul(SA[0, i, j], SA[1, i, j], dsl[j], dsh[j])
-                        asl[i], ash[i] = iadd(asl[i], ash[i], c1, c2)
-                        c1, c2 = imul(SB[0, i, j], SB[1, i, j], dsl[j], dsh[j])
-                        bsl[i], bsh[i] = iadd(bsl[i], bsh[i], c1, c2)
-                        c1, c2 = imul(SC[0, i, j], SC[1, i, j], dsl[j], dsh[j])
-                        esl[i], esh[i] = iadd(esl[i], esh[i], c1, c2)
-                        c1, c2 = imul(SD[0, i, j], SD[1, i, j], dsl[j], dsh[j])
-                        gsl[i], gsh[i] = iadd(gsl[i], gsh[i], c1, c2)
-                    c1, c2 = imul(CSl[i, j], CSh[i, j], hul[j], huh[j])
-                    hxl, hxh = iadd(hxl, hxh, c1, c2)
-                ysl[i], ysh[i] = hxl, hxh
-            F_BOX(asl, ash, ths, ths, p, f0l, f0h)  # noqa: F821 (bound)
-            JAC_BOX(ysl, ysh, sgl, sgh, p, 0, Jl, Jh, Tl, Th)  # noqa: F821 (bound)
-            # time part: (b - f(a)) + tau (2 e - [J] b) + tau^2 (3 g - [J] e) - tau^3 [J] g
-            mat_vec(Jl, Jh, bsl, bsh, tmpl, tmph)
-            mat_vec(Jl, Jh, esl, esh, tm2l, tm2h)
-            mat_vec(Jl, Jh, gsl, gsh, tm3l, tm3h)
-            for i in range(n):
-                vl_, vh_ = isub(bsl[i], bsh[i], f0l[i], f0h[i])
-                vl[i], vh[i] = _tail(vl_, vh_, esl[i], esh[i], gsl[i], gsh[i], tmpl[i], tmph[i], tm2l[i], tm2h[i],
-                                     tm3l[i], tm3h[i], taul, tauh, t2l, t2h, t3l, t3h)
-            # parameter part: G(tau) eta, G = (S_B - [J] S_A - [J_th]) + tau (2 S_C - [J] S_B)
-            #                                  + tau^2 (3 S_D - [J] S_C) - tau^3 [J] S_D
-            if nsub == 1:
+                    CSl[i, j], CSh[i, j] = _poly3(SA[0, i, j], SA[1, i, j], SB[0, i, j], SB[1, i, j], SC[0, i, j],
+                                                  SC[1, i, j], SD[0, i, j], SD[1, i, j], taul, tauh, t2l, t2h, t3l, t3h)
+            if nsub > 1:    # tau (2 S_C - [J] S_B) + tau^2 (3 S_D - [J] S_C) - tau^3 [J] S_D over the whole cell
+                JAC_BOX(chl, chh, cbl, cbh, p, 0, Jl, Jh, Tl, Th)  # noqa: F821 (bound)
                 for j in range(q):
                     for i in range(n):
-                        pa_l = pa_h = pb_l = pb_h = pc_l = pc_h = pd_l = pd_h = 0.0
+                        pb_l = pb_h = pc_l = pc_h = pd_l = pd_h = 0.0
                         for r_ in range(n):
-                            a1, a2 = imul(Jl[i, r_], Jh[i, r_], SA[0, r_, j], SA[1, r_, j])
-                            pa_l, pa_h = iadd(pa_l, pa_h, a1, a2)
                             a1, a2 = imul(Jl[i, r_], Jh[i, r_], SB[0, r_, j], SB[1, r_, j])
                             pb_l, pb_h = iadd(pb_l, pb_h, a1, a2)
                             a1, a2 = imul(Jl[i, r_], Jh[i, r_], SC[0, r_, j], SC[1, r_, j])
                             pc_l, pc_h = iadd(pc_l, pc_h, a1, a2)
                             a1, a2 = imul(Jl[i, r_], Jh[i, r_], SD[0, r_, j], SD[1, r_, j])
                             pd_l, pd_h = iadd(pd_l, pd_h, a1, a2)
-                        cl, ch = isub(SB[0, i, j], SB[1, i, j], pa_l, pa_h)
-                        cl, ch = isub(cl, ch, Tl[i, j], Th[i, j])
-                        cl, ch = _tail(cl, ch, SC[0, i, j], SC[1, i, j], SD[0, i, j], SD[1, i, j], pb_l, pb_h, pc_l,
-                                       pc_h, pd_l, pd_h, taul, tauh, t2l, t2h, t3l, t3h)
-                        a1, a2 = imul(cl, ch, etl[j], eth[j])
-                        vl[i], vh[i] = iadd(vl[i], vh[i], a1, a2)
-            else:   # the tau terms with the whole box's [J] (it encloses every sub-box's): computed once above
+                        GTl[i, j], GTh[i, j] = _tail(0.0, 0.0, SC[0, i, j], SC[1, i, j], SD[0, i, j], SD[1, i, j], pb_l,
+                                                     pb_h, pc_l, pc_h, pd_l, pd_h, taul, tauh, t2l, t2h, t3l, t3h)
+            eps = 0.0
+            eps2 = 0.0
+            for sb in range(nsub):
+                idx = sb
                 for j in range(q):
-                    for i in range(n):
-                        pa_l = pa_h = 0.0
-                        for r_ in range(n):
-                            a1, a2 = imul(Jl[i, r_], Jh[i, r_], SA[0, r_, j], SA[1, r_, j])
-                            pa_l, pa_h = iadd(pa_l, pa_h, a1, a2)
-                        cl, ch = isub(SB[0, i, j], SB[1, i, j], pa_l, pa_h)
-                        cl, ch = isub(cl, ch, Tl[i, j], Th[i, j])
-                        cl, ch = iadd(cl, ch, GTl[i, j], GTh[i, j])
-                        a1, a2 = imul(cl, ch, etl[j], eth[j])
-                        vl[i], vh[i] = iadd(vl[i], vh[i], a1, a2)
-            for i in range(n):  # scaled defect
-                vl[i] = vl[i] / d[i]
-                vh[i] = vh[i] / d[i]
-            if two:
-                for i in range(nb):
-                    v1l[i] = vl[i]
-                    v1h[i] = vh[i]
-                for i in range(m2):
-                    v2l[i] = vl[nb + i]
-                    v2h[i] = vh[nb + i]
-                es = _norm_ub(v1l, v1h, L1)
-                es2 = _norm_ub(v2l, v2h, L2)
-                if not math.isfinite(es2):
+                    m = pieces[j]
+                    ij = idx % m
+                    idx = idx // m
+                    if m == 1:
+                        sgl[j], sgh[j] = cbl[j], cbh[j]
+                        ths[j] = thc[c, j]
+                        dsl[j], dsh[j] = 0.0, 0.0
+                        etl[j], eth[j] = dtl[c, j], dth[c, j]
+                        hul[j], huh[j] = dtl[c, j], dth[c, j]
+                    else:
+                        sgl[j] = cbl[j] if ij == 0 else cbl[j] + (cbh[j] - cbl[j]) * (ij / m)
+                        sgh[j] = cbh[j] if ij == m - 1 else cbl[j] + (cbh[j] - cbl[j]) * ((ij + 1) / m)
+                        ths[j] = 0.5 * (sgl[j] + sgh[j])
+                        dsl[j], dsh[j] = isub(ths[j], ths[j], thc[c, j], thc[c, j])
+                        etl[j], eth[j] = down(sgl[j] - ths[j]), up(sgh[j] - ths[j])
+                        hul[j], huh[j] = down(sgl[j] - thc[c, j]), up(sgh[j] - thc[c, j])
+                for i in range(n):
+                    asl[i], ash[i] = al[i], ah[i]
+                    bsl[i], bsh[i] = sl[i], sh[i]
+                    esl[i], esh[i] = el[i], eh[i]
+                    gsl[i], gsh[i] = ggl[i], ggh[i]
+                    hxl, hxh = xcl[i], xch[i]
+                    for j in range(q):
+                        if pieces[j] > 1:
+                            c1, c2 = imul(SA[0, i, j], SA[1, i, j], dsl[j], dsh[j])
+                            asl[i], ash[i] = iadd(asl[i], ash[i], c1, c2)
+                            c1, c2 = imul(SB[0, i, j], SB[1, i, j], dsl[j], dsh[j])
+                            bsl[i], bsh[i] = iadd(bsl[i], bsh[i], c1, c2)
+                            c1, c2 = imul(SC[0, i, j], SC[1, i, j], dsl[j], dsh[j])
+                            esl[i], esh[i] = iadd(esl[i], esh[i], c1, c2)
+                            c1, c2 = imul(SD[0, i, j], SD[1, i, j], dsl[j], dsh[j])
+                            gsl[i], gsh[i] = iadd(gsl[i], gsh[i], c1, c2)
+                        c1, c2 = imul(CSl[i, j], CSh[i, j], hul[j], huh[j])
+                        hxl, hxh = iadd(hxl, hxh, c1, c2)
+                    ysl[i], ysh[i] = hxl, hxh
+                F_BOX(asl, ash, ths, ths, p, f0l, f0h)  # noqa: F821 (bound)
+                JAC_BOX(ysl, ysh, sgl, sgh, p, 0, Jl, Jh, Tl, Th)  # noqa: F821 (bound)
+                # time part: (b - f(a)) + tau (2 e - [J] b) + tau^2 (3 g - [J] e) - tau^3 [J] g
+                mat_vec(Jl, Jh, bsl, bsh, tmpl, tmph)
+                mat_vec(Jl, Jh, esl, esh, tm2l, tm2h)
+                mat_vec(Jl, Jh, gsl, gsh, tm3l, tm3h)
+                for i in range(n):
+                    vl_, vh_ = isub(bsl[i], bsh[i], f0l[i], f0h[i])
+                    vl[i], vh[i] = _tail(vl_, vh_, esl[i], esh[i], gsl[i], gsh[i], tmpl[i], tmph[i], tm2l[i], tm2h[i],
+                                         tm3l[i], tm3h[i], taul, tauh, t2l, t2h, t3l, t3h)
+                # parameter part: G(tau) eta, G = (S_B - [J] S_A - [J_th]) + tau (2 S_C - [J] S_B)
+                #                                  + tau^2 (3 S_D - [J] S_C) - tau^3 [J] S_D
+                if nsub == 1:
+                    for j in range(q):
+                        for i in range(n):
+                            pa_l = pa_h = pb_l = pb_h = pc_l = pc_h = pd_l = pd_h = 0.0
+                            for r_ in range(n):
+                                a1, a2 = imul(Jl[i, r_], Jh[i, r_], SA[0, r_, j], SA[1, r_, j])
+                                pa_l, pa_h = iadd(pa_l, pa_h, a1, a2)
+                                a1, a2 = imul(Jl[i, r_], Jh[i, r_], SB[0, r_, j], SB[1, r_, j])
+                                pb_l, pb_h = iadd(pb_l, pb_h, a1, a2)
+                                a1, a2 = imul(Jl[i, r_], Jh[i, r_], SC[0, r_, j], SC[1, r_, j])
+                                pc_l, pc_h = iadd(pc_l, pc_h, a1, a2)
+                                a1, a2 = imul(Jl[i, r_], Jh[i, r_], SD[0, r_, j], SD[1, r_, j])
+                                pd_l, pd_h = iadd(pd_l, pd_h, a1, a2)
+                            cl, ch = isub(SB[0, i, j], SB[1, i, j], pa_l, pa_h)
+                            cl, ch = isub(cl, ch, Tl[i, j], Th[i, j])
+                            cl, ch = _tail(cl, ch, SC[0, i, j], SC[1, i, j], SD[0, i, j], SD[1, i, j], pb_l, pb_h, pc_l,
+                                           pc_h, pd_l, pd_h, taul, tauh, t2l, t2h, t3l, t3h)
+                            a1, a2 = imul(cl, ch, etl[j], eth[j])
+                            vl[i], vh[i] = iadd(vl[i], vh[i], a1, a2)
+                else:   # the tau terms with the whole cell's [J] (it encloses every sub-box's): computed once above
+                    for j in range(q):
+                        for i in range(n):
+                            pa_l = pa_h = 0.0
+                            for r_ in range(n):
+                                a1, a2 = imul(Jl[i, r_], Jh[i, r_], SA[0, r_, j], SA[1, r_, j])
+                                pa_l, pa_h = iadd(pa_l, pa_h, a1, a2)
+                            cl, ch = isub(SB[0, i, j], SB[1, i, j], pa_l, pa_h)
+                            cl, ch = isub(cl, ch, Tl[i, j], Th[i, j])
+                            cl, ch = iadd(cl, ch, GTl[i, j], GTh[i, j])
+                            a1, a2 = imul(cl, ch, etl[j], eth[j])
+                            vl[i], vh[i] = iadd(vl[i], vh[i], a1, a2)
+                for i in range(n):  # scaled defect
+                    vl[i] = vl[i] / d[i]
+                    vh[i] = vh[i] / d[i]
+                if two:
+                    for i in range(nb):
+                        v1l[i] = vl[i]
+                        v1h[i] = vh[i]
+                    for i in range(m2):
+                        v2l[i] = vl[nb + i]
+                        v2h[i] = vh[nb + i]
+                    es = _norm_ub(v1l, v1h, L1)
+                    es2 = _norm_ub(v2l, v2h, L2)
+                    if not math.isfinite(es2):
+                        return FAIL_STEP, k
+                    eps2 = max(eps2, es2)
+                else:
+                    es = _norm_ub(vl, vh, L)
+                if not math.isfinite(es):
                     return FAIL_STEP, k
-                eps2 = max(eps2, es2)
-            else:
-                es = _norm_ub(vl, vh, L)
-            if not math.isfinite(es):
-                return FAIL_STEP, k
-            eps = max(eps, es)
+                eps = max(eps, es)
         if not (math.isfinite(eps) and math.isfinite(eps2)):
             return FAIL_STEP, k
         # contraction over the family's hull plus the ball of the a-priori radius rg (block 2: rg2)

@@ -81,12 +81,13 @@ def _cmd(args) -> int:
         try:
             opts = StepOptions(t_max=args.t_max, rate=args.rate, half_width=args.terminal_half_width,
                                pl_frac=args.terminal_pl_frac, metric=args.metric,
-                               defect_split=args.defect_split, split_rule=args.split_rule, model=args.model)
+                               defect_split=args.defect_split, split_rule=args.split_rule, model=args.model,
+                               cells=_cells(args.cells))
         except ValueError as exc:     # name the command-line option, not the field
             msg = str(exc)
             for field, opt in (("t_max", "--t-max"), ("rate", "--rate"), ("half_width", "--terminal-half-width"),
                                ("pl_frac", "--terminal-pl-frac"), ("metric", "--metric"),
-                               ("defect_split", "--defect-split")):
+                               ("defect_split", "--defect-split"), ("cells", "--cells")):
                 msg = msg.replace(f"`{field}`", f"`{opt}`")
             raise ValueError(msg) from None
         path = Path(args.out or f"runs/steps/steps_{label}.h5")
@@ -112,6 +113,23 @@ def _cmd(args) -> int:
             code = 1
     emit(args, res, text)
     return code
+
+
+def _cells(spec):
+    """``--cells NAME=N[,NAME=N ...]`` as StepOptions.cells (6 ints, the order of the uncertain parameters)."""
+    from certify.steps.solve import _names
+
+    names = list(_names())
+    out = [1] * len(names)
+    for item in ([] if spec is None else spec.split(",")):
+        nm, sep, val = item.strip().partition("=")
+        if not sep or nm not in names:
+            raise ValueError(f"`--cells`: {item!r} must be NAME=N with NAME one of {names}")
+        try:
+            out[names.index(nm)] = int(val)
+        except ValueError:
+            raise ValueError(f"`--cells`: {item!r}: N must be an integer in 1..16 (cells on that side)") from None
+    return tuple(out)
 
 
 def register(sub) -> None:
@@ -145,6 +163,9 @@ def register(sub) -> None:
     p.add_argument("--defect-split", type=int, default=d.defect_split, metavar="N",
                    help="bound the tube's defect on an N x ... x N grid of the parameter box, each sub-box around its "
                         f"own center (tighter; N^6 sub-boxes, 2: the tube ~4x slower; default {d.defect_split})")
+    p.add_argument("--cells", default=None, metavar="NAME=N[,NAME=N]",
+                   help="a piecewise family: cut every box into N cells along NAME (Ps, beta, m, d, ksp, k), each with "
+                        "a center of its own, one metric and one radius (e.g. ksp=4,Ps=2; default one cell)")
     p.add_argument("--split-rule", choices=("defect", "widest"), default=d.split_rule,
                    help="side of a failed box to halve: the parameter with the largest float defect of the tube's "
                         f"family, or the widest relative side (default {d.split_rule})")
