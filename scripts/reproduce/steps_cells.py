@@ -63,8 +63,9 @@ def _case(G: int, spec: str, x_pd: float) -> dict:
     end = at if st else SEGMENTS
     k = {tt: min(int(round(tt / T_END * SEGMENTS)), max(0, end - 1)) for tt in (0.02, 0.1, 0.3)}
     return {"G": G, "cells": dict(zip(names, counts)), "n_cells": int(np.prod(counts)), "metric_rate": info["rate"],
-            "outcome": "certified to t_end" if st == 0 else f"{FAIL[st]} at t = {t[at]:.4g} s",
+            "outcome": "certified to t_end" if st == 0 else f"fails at t = {t[at]:.4g} s: {FAIL[st]}",
             "max_r": float(np.nanmax(r[:end + 1])), "eps": {str(tt): float(eps[kk]) for tt, kk in k.items()},
+            "lam_0.3": float(lam[k[0.3]]),
             "seconds": {"metric": t1 - t0, "centers": t2 - t1, "tube": t3 - t2}}
 
 
@@ -99,11 +100,11 @@ def main(argv=None):
     lines = [f"# Piecewise families on boxes of Table 4 ({a.x_pd} m, reduced model, {SEGMENTS} segments over {T_END} s)", "",
              "`python -m scripts.reproduce.steps_cells`", "",
              "| box (sides 1/G of Table 4's) | cells | metric rate [1/s] | outcome | max r | defect bound 0.02 / 0.1 / 0.3 s "
-             "| metric / centers / tube [s] |", "|---|---|---|---|---|---|---|"]
+             "| certified measure at 0.3 s [1/s] | metric / centers / tube [s] |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = ", ".join(f"{k} {v}" for k, v in r["cells"].items() if v > 1) or "one center"
-        lines.append(f"| 1/{r['G']} | {cells} ({r['n_cells']}) | {r['metric_rate']:.3g} | {r['outcome'][:70]} | "
-                     f"{r['max_r']:.3g} | " + " / ".join(f"{v:.3g}" for v in r["eps"].values()) + " | "
+        lines.append(f"| 1/{r['G']} | {cells} ({r['n_cells']}) | {r['metric_rate']:.3g} | {r['outcome'][:40]} | "
+                     f"{r['max_r']:.3g} | " + " / ".join(f"{v:.3g}" for v in r["eps"].values()) + f" | {r['lam_0.3']:.3g} | "
                      + " / ".join(f"{v:.1f}" for v in r["seconds"].values()) + " |")
     data = {"cases": rows, "x_pd": a.x_pd}
     if a.metric:
