@@ -208,6 +208,8 @@ def v_tolerance(P, e, xabs):
 def lyapunov_point(x, p, model, P, e, xabs, edot, mag, dx):
     """(V, Vdot) at state x; e, xabs, edot, mag are (8,) and dx (n_states,) scratch arrays.
 
+    ``P`` must be symmetric (:func:`hsim.ensemble.certificates.kernel_arrays` makes it so): one product
+    ``P e`` gives both ``V = e^T (P e)`` and ``Vdot = 2 edot^T (P e)`` (= 2 e^T P edot).
     On return e, xabs, edot hold what :func:`vdot_tolerance` and :func:`v_tolerance`
     need (with ``row_magnitudes(x, p, model, mag)``) to bound the rounding of Vdot and V.
     """
@@ -218,10 +220,8 @@ def lyapunov_point(x, p, model, P, e, xabs, edot, mag, dx):
     Vd = 0.0
     for i in range(n):
         Pe = 0.0
-        Pd = 0.0
         for j in range(n):
             Pe += P[i, j] * e[j]
-            Pd += P[i, j] * edot[j]
         V += e[i] * Pe
-        Vd += e[i] * Pd
+        Vd += edot[i] * Pe
     return V, 2.0 * Vd

@@ -307,3 +307,54 @@ def test_cli_mc_json(small_cert, tmp_path, capsys):
     assert res["n"] == 8 and res["seed"] == 1 and res["trajectories_per_s"] > 0
     assert set(res["verdicts"]) >= {"decreasing", "left-region", "uncertified", "violation"}
     assert res["verdicts"]["decreasing"] == (64 + 8) * 3
+
+
+def test_vdot_is_the_derivative_of_v_along_the_vector_field(small_cert):
+    """lyapunov_point's Vdot = 2 edot^T (P e) against an independent central difference of V along the flow,
+    (V(x + h f) - V(x - h f)) / 2h: its truncation error is O(h^2) (f and V are smooth away from x_v = 0) and its
+    rounding ~eps V / (h |Vdot|) ~ 1e-9 relative here (measured agreement ~1e-10), both models."""
+    _, cert = small_cert
+    P = np.ascontiguousarray(cert.P(), dtype=np.float64)
+    rng = np.random.default_rng(5)
+    for model, mid in (("reduced", hl.MODEL_REDUCED), ("full", hl.MODEL_FULL)):
+        p = hm.pack(NOM, qft(), 0.01)
+        rhs = hm.MODELS[model][0]
+        n = 8 if model == "reduced" else 9
+        s = (8, 8, 8, 8)
+        for _ in range(5):
+            x = np.zeros(n)
+            x[0], x[1] = rng.uniform(-0.02, 0.02), rng.uniform(-0.05, 0.05)
+            if model == "reduced":
+                x[2], off = rng.uniform(-2e6, 2e6), 3
+            else:
+                pl = rng.uniform(-2e6, 2e6)
+                x[2], x[3], off = 0.5 * (NOM.Ps + NOM.Pr + pl), 0.5 * (NOM.Ps + NOM.Pr - pl), 4
+            x[off], x[off + 1] = rng.uniform(1e-5, 1e-4), rng.uniform(-1e-3, 1e-3)   # x_v > 0: smooth side
+            x[off + 2:] = rng.uniform(-1e-4, 1e-4, 3)
+            V, Vd = hl.lyapunov_point(x, p, mid, P, *(np.empty(k) for k in s), np.empty(n))
+            f = np.empty(n)
+            rhs(0.0, x, p, f)
+            h = 1e-7
+            Vp = hl.lyapunov_point(x + h * f, p, mid, P, *(np.empty(k) for k in s), np.empty(n))[0]
+            Vm = hl.lyapunov_point(x - h * f, p, mid, P, *(np.empty(k) for k in s), np.empty(n))[0]
+            ref = (Vp - Vm) / (2 * h)
+            assert abs(Vd - ref) <= 1e-7 * max(abs(ref), V), (model, Vd, ref)
+
+
+def test_an_asymmetric_p_from_a_lookup_is_replaced_by_its_symmetric_part():
+    """V = e^T P e depends on the symmetric part only, and dV/dt = e^T (P + P^T) edot: the kernel's one-product
+    Vdot needs P symmetric, so kernel_arrays symmetrizes a lookup's P (an exactly symmetric one is kept as is)."""
+    from types import SimpleNamespace
+
+    from hsim.ensemble.certificates import SECT_FIELDS, kernel_arrays
+
+    rng = np.random.default_rng(2)
+    S = rng.standard_normal((2, 8, 8))
+    sym = S + np.swapaxes(S, 1, 2)
+    for P, expect in ((sym + np.triu(np.ones((8, 8)), 1), sym + 0.5 * (np.ones((8, 8)) - np.eye(8))), (sym, sym)):
+        found = SimpleNamespace(P=P, index=np.zeros(2, dtype=int), **{f: np.zeros(2) for f in SECT_FIELDS})
+        certs = SimpleNamespace(lookup=lambda theta, found=found: found)
+        Pk, _, _ = kernel_arrays(certs, {}, 2, NOM)
+        assert np.array_equal(Pk, np.swapaxes(Pk, 1, 2)) and np.allclose(Pk, expect, rtol=0, atol=1e-15)
+        if P is sym:
+            assert np.array_equal(Pk, sym)

@@ -87,6 +87,10 @@ def kernel_arrays(certificates, samples: dict, n: int, base) -> tuple:
     P = np.ascontiguousarray(found.P, dtype=np.float64)
     if P.shape != (n, 8, 8):
         raise ValueError(f"certificate lookup: `P` must have shape ({n}, 8, 8), got {P.shape}")
+    if not np.array_equal(P, np.swapaxes(P, 1, 2)):
+        # V = e^T P e is the form of the symmetric part, and Vdot = e^T (P + P^T) edot: the kernel, which takes
+        # Vdot = 2 edot^T (P e), needs P symmetric (certificates store exactly symmetric P, so this is rare)
+        P = np.ascontiguousarray(0.5 * (P + np.swapaxes(P, 1, 2)))
     cols = []
     for f in SECT_FIELDS + ("index",):
         a = np.asarray(getattr(found, f))
