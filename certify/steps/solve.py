@@ -76,8 +76,9 @@ class StepOptions:
         **piecewise family**. The box is cut into that uniform grid and every cell gets a center of its own
         (its midpoint's trajectory and sensitivities); one metric and one radius serve them all, and the tube
         is the union of the cells' families plus that ball (``cells`` of :func:`certify.tube.engine.run_kernel`).
-        The family's second-order error shrinks with the square of the cell's side, at about 1/8 of a box
-        solve's cost per cell (docs/steps.md Sec. 4). Reduced model only.
+        The family's second-order error shrinks with the square of the cell's side; a cell costs its center
+        (13 simulations, ~0.1 s) and one defect evaluation per segment (~1 s for 5 000 segments), a box solve
+        7-30 s (docs/steps.md Sec. 2). Reduced model only.
     """
 
     t_max: float = 1.0
