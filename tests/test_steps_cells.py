@@ -3,7 +3,9 @@
 Both sides of the boundary: the +-0.5 % box certifies the 20 mm step with two cells along k_sp, its file
 re-verifies from the file alone and its tube contains hsim and scipy Radau trajectories at random theta (two
 integrators independent of the tube's arithmetic); an edited cell center, a shrunk tube, a moved cell
-expansion point or a recipe whose cells do not match the stored centers load as ``unverified``.
+expansion point or a recipe whose cells do not match the stored centers load as ``unverified``. The full model
+(Eq. 52): the +-0.25 % box with two cells certifies, re-verifies, contains scipy Radau trajectories of Eq. 52, and
+an edited cell center of its psi state loads as ``unverified``.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import pytest
 import certify
 from certify.roa.design import relative_box
 from certify.steps import StepOptions, run_steps
+from hsim.model import closed_loop as cl
 from hsim.model.controller import qft
 from hsim.model.params import nominal
 
@@ -93,8 +96,6 @@ def test_cells_are_validated():
             StepOptions(cells=bad)
     with pytest.raises(ValueError, match="at most 256 cells"):
         StepOptions(cells=(4, 4, 4, 4, 2, 1))
-    with pytest.raises(ValueError, match="reduced model only"):
-        StepOptions(model="full", cells=CELLS)
     # recorded only when not the default (files without cells keep their recipe)
     assert "cells" not in StepOptions().to_dict() and StepOptions(cells=CELLS).to_dict()["cells"] == list(CELLS)
     box = dict(relative_box(0.005), d=(250.0, 250.0))
@@ -136,3 +137,43 @@ def test_cli_refuses_bad_cells_naming_the_option(arg, msg, tmp_path):
     r = subprocess.run([sys.executable, "-m", "certify", "steps", "--cells", arg, "--out", str(out), "--no-progress"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and msg in r.stderr and not out.exists(), r.stderr
+
+
+@pytest.fixture(scope="module")
+def full_cells_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("cells_full") / "full_cells.h5"
+    cert = run_steps(relative_box(0.0025), [X_PD], path, opts=StepOptions(model="full", cells=CELLS), progress=False)
+    return path, cert
+
+
+def test_the_full_model_takes_cells_too(full_cells_file, tampered):
+    """Eq. 52 with two cells along k_sp: certified, re-verified from the file, each cell's center in the tube's
+    coordinates (9 states with psi), independent scipy Radau trajectories of Eq. 52 (rtol 1e-10) at random theta
+    inside the stored boxes (the model's state order); an edited psi of cell 1's center fails closed."""
+    from scipy.integrate import solve_ivp
+
+    path, cert = full_cells_file
+    assert cert.status == "certified" and cert.coverage == 1.0
+    again = certify.load(path)
+    assert again.status == "certified" and again.model_name == "full"
+    rec = again.record(0)
+    t, lo, hi, box = rec["t"], rec["lo"], rec["hi"], rec["theta"]
+    assert rec["X"].shape == (2, t.size, 9) and rec["thc"].shape == (2, 6)
+    te = np.linspace(0.0, float(t[-1]), 951)
+    k = np.clip(np.searchsorted(t, te, side="right") - 1, 0, len(lo) - 1)
+    rng = np.random.default_rng(24)
+    for _ in range(3):
+        par = nominal().replace(**{n: float(rng.uniform(*box[n])) for n in box})
+        p = cl.pack(par, qft(), X_PD)
+
+        def fun(_t, y, p=p):
+            dy = np.empty(9)
+            cl.full_rhs(_t, y, p, dy)
+            return dy
+
+        sol = solve_ivp(fun, (0.0, float(t[-1])), cl.initial_state("full", par, 3), method="Radau", rtol=1e-10,
+                        atol=[1e-12, 1e-11, 1e-4, 1e-4, 1e-15, 1e-12, 1e-12, 1e-14, 1e-16], t_eval=te)
+        assert sol.success, sol.message
+        assert not np.any((sol.y.T < lo[k]) | (sol.y.T > hi[k]))
+    bad = tampered(path, lambda f: f["node_X"].__setitem__((40, 1, 8), f["node_X"][40, 1, 8] + 1e3))
+    assert bad.status == "unverified" and "re-verif" in bad.reason, bad.reason

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 import certify.steps.terminal as _term
-from certify.steps.solve import StepOptions, center_reason, split_scores, validate_steps
+from certify.steps.solve import StepOptions, cell_centers, center_reason, node_enclosure, split_scores, validate_steps
 from certify.tube import engine as _eng
 from certify.tube import full as _full
 
@@ -83,6 +83,12 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
     L = info["L"] if info["inherited"] else _eng.metric_factor(M)
     rec.update(L=L, d=d, metric_rate=float(info["rate"]), metric_inherited=bool(info["inherited"]))
     nb = X.shape[1] - 1
+    counts = opts.cells_of(box)
+    cellular = math.prod(counts) > 1
+    # the tube's family: the box's center, or one center per cell (the box's center still proposes the metric)
+    Xf, Ff, Sf, Sdf, thf = (cell_centers(box, x_pd, t, counts, base=base, controller=controller, model="full")
+                            if cellular else (X, F, S, Sd, thc))
+    part = (lambda A, s: A[:, s]) if cellular else (lambda A, s: A[s])  # noqa: E731 (the nodes s of every cell)
 
     def _scores(upto):     # the partition's split heuristic (StepOptions.split_rule "defect")
         return split_scores(X, F, S, Sd, thc, box, d, L, base=base, controller=controller, x_pd=x_pd, upto=upto,
@@ -98,8 +104,10 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
         k1 = min(K, k0 + chunk)
         sl = slice(k0, k1 + 1)
         cpl = np.empty((k1 - k0, 2))
-        st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("full", t[sl], X[sl], F[sl], S[sl], Sd[sl], thc, box, p, d,
-                                                             L, r_init=r, pieces=opts.pieces(box), couplings=cpl)
+        st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("full", t[sl], part(Xf, sl), part(Ff, sl), part(Sf, sl),
+                                                             part(Sdf, sl), thf, box, p, d, L, r_init=r,
+                                                             pieces=opts.pieces(box), couplings=cpl,
+                                                             cells=counts if cellular else None)
         if st != 0:
             from certify.tube.kernel import FAIL
 
@@ -118,7 +126,8 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
         cpls.append(cpl)
         r = rr[-1].copy()
         k0 = k1
-        nlo, nhi = node_box2(X[k1], S[k1], thc, box, r[0], r[1], sd, d, nb)
+        nlo, nhi = node_enclosure(Xf, Sf, thf, k1, box, counts,
+                                  lambda x, S_, c_, b: node_box2(x, S_, c_, b, r[0], r[1], sd, d, nb))
         s_lo, s_hi = _full.sigma_interval(nlo, nhi, p)
         ok, ratio = term.contains_split(nlo[:nb], nhi[:nb], s_lo, s_hi, quick=k1 < K)    # a clear miss: one vertex
         if ok:
@@ -140,8 +149,9 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
         return rec
     # the data of the proof, for the file and check_full_record: the center (tube coordinates), its metric, the
     # terminal P with its decay rate and level (a float: full_terminal's levels are)
-    rec.update(status="certified", T=float(t[Tk]), X=X[:Tk + 1], F=F[:Tk + 1], S=S[:Tk + 1], Sd=Sd[:Tk + 1],
-               thc=thc, L=L, d=d, P=np.array(term.P, dtype=np.float64), c=float(term.c),
+    keep = slice(0, Tk + 1)
+    rec.update(status="certified", T=float(t[Tk]), X=part(Xf, keep), F=part(Ff, keep), S=part(Sf, keep),
+               Sd=part(Sdf, keep), thc=thf, L=L, d=d, P=np.array(term.P, dtype=np.float64), c=float(term.c),
                corners=list(_eng.MODELS["full"].affine), seconds=time.perf_counter() - t_start)
     return rec
 
@@ -160,7 +170,9 @@ def check_full_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     x_pd = float(rec["x_pd"])
     t, X, F, S, Sd = rec["t"], rec["X"], rec["F"], rec["S"], rec["Sd"]
     n = 6 + controller.order
-    why = center_reason(rec, n, np.zeros(n))      # at rest P_L = psi = 0 for every theta (certify.tube.full)
+    counts = opts.cells_of(box)
+    C = math.prod(counts)
+    why = center_reason(rec, n, np.zeros(n), C)   # at rest P_L = psi = 0 for every theta (certify.tube.full)
     if why:
         return why
     decay = float(rec.get("decay", math.nan))
@@ -173,19 +185,23 @@ def check_full_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     if not float(rec["T"]) == float(t[-1]):
         return f"the record's entry time T = {rec['T']!r} s is not the end of its tube ({float(t[-1])!r} s)"
     thc = np.asarray(rec["thc"], dtype=np.float64)
-    p = cl.pack(base.replace(**dict(zip(names, thc))), controller, x_pd)
+    # the model's constants at the box's midpoint (as certify_full_box packs them; the kernel takes theta from the box)
+    mid = [0.5 * (box[nm][0] + box[nm][1]) for nm in names]
+    p = cl.pack(base.replace(**dict(zip(names, thc if C == 1 else mid))), controller, x_pd)
     d = np.asarray(rec["d"], dtype=np.float64)
     corners = tuple(int(j) for j in rec.get("corners", _eng.MODELS["full"].affine))
     st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("full", t, X, F, S, Sd, thc, box, p, d, rec["L"],
                                                          r_init=np.zeros(2), corner_params=corners,
-                                                         pieces=opts.pieces(box))
+                                                         pieces=opts.pieces(box), cells=counts if C > 1 else None)
     if st != 0:
         return f"the tube does not re-verify: {FAIL[st]} on segment {at}"
     flo, fhi = model_order_boxes(lo, hi, p, box, base.Pr)
     if flo.shape != rec["lo"].shape or not (np.all(rec["lo"] <= flo) and np.all(rec["hi"] >= fhi)):
         return "the stored tube does not contain the re-verified one (edited or truncated tube)"
     nb = n - 1
-    nlo, nhi = node_box2(X[-1], S[-1], thc, box, float(rr[-1, 0]), float(rr[-1, 1]), sd, d, nb)
+    r1, r2 = float(rr[-1, 0]), float(rr[-1, 1])
+    nlo, nhi = node_enclosure(X, S, thc, t.size - 1, box, counts, lambda x, S_, c_, b: node_box2(x, S_, c_, b, r1, r2, sd,
+                                                                                               d, nb))
     s_lo, s_hi = _full.sigma_interval(nlo, nhi, p)
     ok, ratio = term.contains_split(nlo[:nb], nhi[:nb], s_lo, s_hi)
     if not ok:

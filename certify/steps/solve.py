@@ -78,7 +78,7 @@ class StepOptions:
         is the union of the cells' families plus that ball (``cells`` of :func:`certify.tube.engine.run_kernel`).
         The family's second-order error shrinks with the square of the cell's side; a cell costs its center
         (13 simulations, ~0.1 s) and one defect evaluation per segment (~1 s for 5 000 segments), a box solve
-        7-30 s (docs/steps.md Sec. 2). Reduced model only.
+        7-30 s (docs/steps.md Sec. 2). Both models.
     """
 
     t_max: float = 1.0
@@ -119,9 +119,6 @@ class StepOptions:
             raise ValueError(f"`metric` must be one of {_eng.METRIC_DESIGNS}, got {self.metric!r}")
         if self.model not in MODELS:
             raise ValueError(f"`model` must be one of {MODELS}, got {self.model!r}")
-        if self.model != "reduced" and self.cells != (1,) * 6:
-            raise ValueError(f"`cells` {self.cells}: a piecewise family is implemented for the reduced model only "
-                             f"(model {self.model!r} takes cells = (1, 1, 1, 1, 1, 1))")
 
     def to_dict(self) -> dict:
         return {"t_max": float(self.t_max), "rate": int(self.rate), "check_every": float(self.check_every),
@@ -234,28 +231,31 @@ def metric_scores(X, p, box, d, *, points: int = 10) -> dict:
     return out
 
 
-def cell_centers(box: dict, x_pd: float, t, counts, *, base, controller) -> tuple:
-    """The centers of a piecewise family (:attr:`StepOptions.cells`): per cell of the grid ``counts`` of ``box``
-    (:func:`certify.tube.engine.cell_grid`), the trajectory at the cell's midpoint and its sensitivities
-    (:func:`certify.tube.engine.center`). Returns X, F (C, K+1, n), S, Sd (C, K+1, n, 6), thc (C, 6)."""
+def _cells_of_box(box: dict, counts) -> list:
+    """The cells of the grid ``counts`` of ``box`` as boxes (name -> (lo, hi)), in :func:`certify.tube.engine.cell_grid`'s order."""
     names = _names()
     lo, hi = _eng.cell_grid(counts, np.array([box[nm][0] for nm in names]), np.array([box[nm][1] for nm in names]))
-    out = [_eng.center("reduced", base, controller, x_pd, t, {nm: (lo[c, j], hi[c, j]) for j, nm in enumerate(names)})
-           for c in range(lo.shape[0])]
+    return [{nm: (lo[c, j], hi[c, j]) for j, nm in enumerate(names)} for c in range(lo.shape[0])]
+
+
+def cell_centers(box: dict, x_pd: float, t, counts, *, base, controller, model: str = "reduced") -> tuple:
+    """The centers of a piecewise family (:attr:`StepOptions.cells`): per cell of the grid ``counts`` of ``box``
+    (:func:`certify.tube.engine.cell_grid`), the trajectory at the cell's midpoint and its sensitivities in the tube's
+    coordinates of ``model`` (:func:`certify.tube.engine.center`). Returns X, F (C, K+1, n), S, Sd (C, K+1, n, 6),
+    thc (C, 6)."""
+    out = [_eng.center(model, base, controller, x_pd, t, cb) for cb in _cells_of_box(box, counts)]
     return tuple(np.array([o[i] for o in out]) for i in range(5))
 
 
-def node_enclosure(X, S, thc, k: int, box: dict, counts, r: float, sd, d) -> tuple:
-    """Outward box of x(t_k, theta) for every theta in ``box`` at node k: the node box of the family
-    (:func:`certify.tube.engine.node_box`), or with cells (``X`` (C, K+1, n), ``counts`` the grid) the union of
-    every cell's over its own part of the box."""
+def node_enclosure(X, S, thc, k: int, box: dict, counts, node) -> tuple:
+    """Outward box of x(t_k, theta) for every theta in ``box`` at node k: ``node(x_k, S_k, thc, box)`` (the node box of
+    the family plus its ball, e.g. :func:`certify.tube.engine.node_box`), or with cells (``X`` (C, K+1, n),
+    ``counts`` the grid) the union of every cell's over its own part of the box."""
     if math.prod(counts) == 1:
-        return _eng.node_box(X[k], S[k], thc, box, r, sd, d)
-    names = _names()
-    lo, hi = _eng.cell_grid(counts, np.array([box[nm][0] for nm in names]), np.array([box[nm][1] for nm in names]))
+        return node(X[k], S[k], thc, box)
     nl, nh = None, None
-    for c in range(lo.shape[0]):
-        a, b = _eng.node_box(X[c, k], S[c, k], thc[c], {nm: (lo[c, j], hi[c, j]) for j, nm in enumerate(names)}, r, sd, d)
+    for c, cb in enumerate(_cells_of_box(box, counts)):
+        a, b = node(X[c, k], S[c, k], thc[c], cb)
         nl, nh = (a, b) if nl is None else (np.minimum(nl, a), np.maximum(nh, b))
     return nl, nh
 
@@ -341,7 +341,7 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
         rs.extend(rr[1:].tolist())
         r = float(rr[-1])
         k0 = k1
-        nlo, nhi = node_enclosure(Xf, Sf, thf, k1, box, counts, r, sd, d)
+        nlo, nhi = node_enclosure(Xf, Sf, thf, k1, box, counts, lambda x, S_, c_, b: _eng.node_box(x, S_, c_, b, r, sd, d))
         # before the last chunk a clear miss is decided from one vertex (the same answer, exactly)
         ok, ratio = _term.inclusion(P, c, nlo, nhi, x_pd, box, base.A, quick=k1 < K)
         if ok:
@@ -427,7 +427,8 @@ def check_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
         return f"the tube does not re-verify: {FAIL[st]} on segment {at}"
     if lo.shape != rec["lo"].shape or not (np.all(rec["lo"] <= lo) and np.all(rec["hi"] >= hi)):
         return "the stored tube does not contain the re-verified one (edited or truncated tube)"
-    nlo, nhi = node_enclosure(X, S, thc, t.size - 1, box, counts, float(rr[-1]), sd, np.asarray(rec["d"]))
+    r_end, d_ = float(rr[-1]), np.asarray(rec["d"])
+    nlo, nhi = node_enclosure(X, S, thc, t.size - 1, box, counts, lambda x, S_, c_, b: _eng.node_box(x, S_, c_, b, r_end, sd, d_))
     ok, ratio = _term.inclusion(rec["P"], c, nlo, nhi, x_pd, box, base.A)
     if not ok:
         return f"the tube's end is not inside the terminal set (max V / c = {ratio:.6g})"
