@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 import certify.steps.terminal as _term
-from certify.steps.solve import StepOptions, cell_centers, center_reason, node_enclosure, split_scores, validate_steps
+from certify.steps.solve import StepOptions, center_reason, node_enclosure, split_scores, tube_family, validate_steps
 from certify.tube import engine as _eng
 from certify.tube import full as _full
 
@@ -83,12 +83,9 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
     L = info["L"] if info["inherited"] else _eng.metric_factor(M)
     rec.update(L=L, d=d, metric_rate=float(info["rate"]), metric_inherited=bool(info["inherited"]))
     nb = X.shape[1] - 1
-    counts = opts.cells_of(box)
-    cellular = math.prod(counts) > 1
     # the tube's family: the box's center, or one center per cell (the box's center still proposes the metric)
-    Xf, Ff, Sf, Sdf, thf = (cell_centers(box, x_pd, t, counts, base=base, controller=controller, model="full")
-                            if cellular else (X, F, S, Sd, thc))
-    part = (lambda A, s: A[:, s]) if cellular else (lambda A, s: A[s])  # noqa: E731 (the nodes s of every cell)
+    Xf, Ff, Sf, Sdf, thf, counts, cells, part = tube_family(box, x_pd, t, opts, (X, F, S, Sd, thc), base=base,
+                                                            controller=controller, model="full")
 
     def _scores(upto):     # the partition's split heuristic (StepOptions.split_rule "defect")
         return split_scores(X, F, S, Sd, thc, box, d, L, base=base, controller=controller, x_pd=x_pd, upto=upto,
@@ -107,7 +104,7 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
         st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("full", t[sl], part(Xf, sl), part(Ff, sl), part(Sf, sl),
                                                              part(Sdf, sl), thf, box, p, d, L, r_init=r,
                                                              pieces=opts.pieces(box), couplings=cpl,
-                                                             cells=counts if cellular else None)
+                                                             cells=cells)
         if st != 0:
             from certify.tube.kernel import FAIL
 

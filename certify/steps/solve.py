@@ -20,7 +20,8 @@ import certify.steps.terminal as _term
 from certify.tube import engine as _eng
 
 __all__ = ["StepOptions", "certify_box", "check_record", "split_scores", "DEFAULT_PL_FRAC", "SPLIT_RULES", "MODELS",
-           "validate_steps", "center_reason", "cell_centers", "node_enclosure", "MAX_CELLS", "metric_scores"]
+           "validate_steps", "parse_cells", "center_reason", "cell_centers", "node_enclosure", "MAX_CELLS", "metric_scores",
+           "tube_family"]
 
 #: Split rules of the partition (:attr:`StepOptions.split_rule`).
 SPLIT_RULES = ("defect", "widest")
@@ -135,6 +136,22 @@ class StepOptions:
         return tuple(int(m) if box[nm][1] > box[nm][0] else 1 for m, nm in zip(self.cells, _names()))
 
 
+def parse_cells(spec) -> tuple:
+    """``"NAME=N[,NAME=N ...]"`` (``certify steps --cells``; None or ``"-"``: one cell) as :attr:`StepOptions.cells`
+    (6 ints, the order of the uncertain parameters; names not given take 1). Raises ValueError naming the item."""
+    names = list(_names())
+    out = [1] * len(names)
+    for item in ([] if spec in (None, "-") else str(spec).split(",")):
+        nm, sep, val = item.strip().partition("=")
+        if not sep or nm not in names:
+            raise ValueError(f"`--cells`: {item!r} must be NAME=N with NAME one of {names}")
+        try:
+            out[names.index(nm)] = int(val)
+        except ValueError:
+            raise ValueError(f"`--cells`: {item!r}: N must be an integer in 1..16 (cells on that side)") from None
+    return tuple(out)
+
+
 def validate_steps(steps, base) -> list:
     """Steps x_pd [m] as floats: finite, positive, distinct, inside the stroke (L/2)."""
     out = []
@@ -247,6 +264,19 @@ def cell_centers(box: dict, x_pd: float, t, counts, *, base, controller, model: 
     return tuple(np.array([o[i] for o in out]) for i in range(5))
 
 
+def tube_family(box: dict, x_pd: float, t, opts: StepOptions, center: tuple, *, base, controller,
+                model: str = "reduced") -> tuple:
+    """The family a box's tube runs on: the box's own center (``center`` = X, F, S, Sd, thc of
+    :func:`certify.tube.engine.propose`), or with cells one center per cell (:func:`cell_centers`). Returns
+    (X, F, S, Sd, thc, counts, cells, part): ``counts`` the box's cell grid, ``cells`` the ``cells`` argument of
+    :func:`certify.tube.engine.run_kernel` (None for one cell), ``part(A, s)`` the nodes ``s`` of every cell of A."""
+    counts = opts.cells_of(box)
+    if math.prod(counts) == 1:
+        return (*center, counts, None, lambda A, s: A[s])
+    fam = cell_centers(box, x_pd, t, counts, base=base, controller=controller, model=model)
+    return (*fam, counts, counts, lambda A, s: A[:, s])
+
+
 def node_enclosure(X, S, thc, k: int, box: dict, counts, node) -> tuple:
     """Outward box of x(t_k, theta) for every theta in ``box`` at node k: ``node(x_k, S_k, thc, box)`` (the node box of
     the family plus its ball, e.g. :func:`certify.tube.engine.node_box`), or with cells (``X`` (C, K+1, n),
@@ -300,12 +330,9 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
     L = info["L"] if info["inherited"] else _eng.metric_factor(M)
     rec.update(L=L, d=d, metric_rate=float(info["rate"]), metric_inherited=bool(info["inherited"]))
     corners = _eng.select_corners("reduced", X, thc, box, p, d, L)
-    counts = opts.cells_of(box)
-    cellular = math.prod(counts) > 1
     # the tube's family: the box's center, or one center per cell (the box's center still proposes the metric)
-    Xf, Ff, Sf, Sdf, thf = (cell_centers(box, x_pd, t, counts, base=base, controller=controller) if cellular
-                            else (X, F, S, Sd, thc))
-    part = (lambda A, s: A[:, s]) if cellular else (lambda A, s: A[s])  # noqa: E731 (the nodes s of every cell)
+    Xf, Ff, Sf, Sdf, thf, counts, cells, part = tube_family(box, x_pd, t, opts, (X, F, S, Sd, thc), base=base,
+                                                            controller=controller)
     chunk = max(1, int(round(opts.check_every * opts.rate)))
     los, his, rs = [], [], [0.0]
     r = 0.0
@@ -318,7 +345,7 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
         st, at, lo, hi, rr, lam, eps, sd = _eng.run_kernel("reduced", t[sl], part(Xf, sl), part(Ff, sl), part(Sf, sl),
                                                              part(Sdf, sl), thf, box, p, d, L, r_init=r,
                                                              corner_params=corners, pieces=opts.pieces(box),
-                                                             cells=counts if cellular else None)
+                                                             cells=cells)
         if st != 0:
             from certify.tube.kernel import FAIL
             kk = k0 + at

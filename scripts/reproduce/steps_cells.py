@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from certify.steps.solve import cell_centers
+from certify.steps.solve import cell_centers, parse_cells
 from certify.tube import engine as E
 from certify.tube.kernel import FAIL
 from hsim.model.controller import qft
@@ -32,16 +32,6 @@ from scripts.reproduce.common import centred_subbox, write_outputs
 T_END = 1.0
 SEGMENTS = 5000
 DEFAULT_CASES = ("8:-", "8:ksp=2", "8:ksp=4", "4:Ps=2,ksp=8,k=2", "4:Ps=4,ksp=8,k=2")
-
-
-def _cells(spec: str) -> tuple:
-    names = list(E.MODELS["reduced"].theta)
-    out = [1] * len(names)
-    if spec != "-":
-        for item in spec.split(","):
-            nm, _, v = item.partition("=")
-            out[names.index(nm)] = int(v)
-    return tuple(out)
 
 
 def _case(G: int, spec: str, x_pd: float, widen: tuple | None = None) -> dict:
@@ -58,7 +48,7 @@ def _case(G: int, spec: str, x_pd: float, widen: tuple | None = None) -> dict:
     L = E.metric_factor(M)
     corners = E.select_corners("reduced", X, thc, box, p, d, L)
     t1 = time.perf_counter()
-    counts = _cells(spec)
+    counts = parse_cells(spec)
     cellular = int(np.prod(counts)) > 1
     data = cell_centers(box, x_pd, t, counts, base=nominal(), controller=qft()) if cellular else (X, F, S, Sd, thc)
     t2 = time.perf_counter()

@@ -54,6 +54,7 @@ def _load(path, workers: int):
 def _cmd(args) -> int:
     from certify.roa.design import relative_box
     from certify.steps import StepOptions, run_steps
+    from certify.steps.solve import parse_cells
 
     if args.plot and args.n_traj < 1:
         raise ValueError(f"`--n-traj` must be an integer >= 1 (simulated trajectories), got {args.n_traj!r}")
@@ -82,7 +83,7 @@ def _cmd(args) -> int:
             opts = StepOptions(t_max=args.t_max, rate=args.rate, half_width=args.terminal_half_width,
                                pl_frac=args.terminal_pl_frac, metric=args.metric,
                                defect_split=args.defect_split, split_rule=args.split_rule, model=args.model,
-                               cells=_cells(args.cells))
+                               cells=parse_cells(args.cells))
         except ValueError as exc:     # name the command-line option, not the field
             msg = str(exc)
             for field, opt in (("t_max", "--t-max"), ("rate", "--rate"), ("half_width", "--terminal-half-width"),
@@ -113,23 +114,6 @@ def _cmd(args) -> int:
             code = 1
     emit(args, res, text)
     return code
-
-
-def _cells(spec):
-    """``--cells NAME=N[,NAME=N ...]`` as StepOptions.cells (6 ints, the order of the uncertain parameters)."""
-    from certify.steps.solve import _names
-
-    names = list(_names())
-    out = [1] * len(names)
-    for item in ([] if spec is None else spec.split(",")):
-        nm, sep, val = item.strip().partition("=")
-        if not sep or nm not in names:
-            raise ValueError(f"`--cells`: {item!r} must be NAME=N with NAME one of {names}")
-        try:
-            out[names.index(nm)] = int(val)
-        except ValueError:
-            raise ValueError(f"`--cells`: {item!r}: N must be an integer in 1..16 (cells on that side)") from None
-    return tuple(out)
 
 
 def register(sub) -> None:
