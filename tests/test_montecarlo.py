@@ -119,6 +119,27 @@ def test_certificate_paths_are_refused(small_cert):
         mc.run(_cfg(), "unused.h5", certificates=small_cert[1], progress=False)
 
 
+def test_run_arguments_are_validated():
+    """Every argument of simulate_checked is checked before the kernel, with the argument named (a NaN or
+    out-of-stroke step would otherwise run and come back as `failed` / a guard stop)."""
+    s = {"m": np.array([12.0, 12.3])}
+    bad = [({"t_end": -1.0}, r"`t_end` must be a positive finite time"), ({"n_eval": 1}, r"`n_eval` must be an integer >= 2"),
+           ({"n_eval": 11.0}, r"`n_eval` must be an integer"), ({"decimate": 0}, r"`decimate` must be an integer >= 1"),
+           ({"max_steps": 0}, r"`max_steps` must be a positive integer"), ({"model": "half"}, r"`model` must be one of")]
+    for kw, msg in bad:
+        with pytest.raises(ValueError, match=msg):
+            mc.simulate_checked(s, 0.02, **kw)
+    for x_pd, msg in ((np.nan, r"`x_pd\[0\]` = nan \[m\]: every step must be finite"),
+                      ([0.02, 0.31], r"`x_pd\[1\]` = 0.31 \[m\]: .*inside the stroke"),
+                      ([0.02, 0.03, 0.04], r"`x_pd` must be a scalar or one step per sample \(2,\)")):
+        with pytest.raises(ValueError, match=msg):
+            mc.simulate_checked(s, x_pd)
+    # the other side of each bound runs: n_eval 2, decimate 1, a step just inside the stroke, one step per sample
+    out = mc.simulate_checked(s, [0.02, 0.3], t_end=0.01, n_eval=2, decimate=1, max_steps=1000)
+    assert out["dec"].shape == (2, 2, 3) and out["n_out"].tolist() == [2, 2]
+    np.testing.assert_array_equal(out["x_pd"], [0.02, 0.3])
+
+
 def test_metric_table():
     from hsim.metrics import METRIC_NAMES
     assert tuple(m.name for m in mc.METRICS[:4]) == METRIC_NAMES       # written by hsim.metrics.step_metrics

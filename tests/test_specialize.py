@@ -125,6 +125,15 @@ def test_monte_carlo_kernel_matches_generic_solver():
     np.testing.assert_array_equal(out["stats"], g["stats"])
     ix = [d.name for d in DECIMATED].index("x_p")
     np.testing.assert_array_equal(out["dec"][:, :, ix], g["y"][:, ::5, 0])
+    # the per-trajectory maxima, recomputed from the generic solver's states (the same floats, bit for bit)
+    from hsim.ensemble.kernel import METRIC_INDEX
+    y, B = g["y"], nominal()
+    ps = B.Ps - B.Pr
+    met = out["metrics"]
+    np.testing.assert_array_equal(met[:, METRIC_INDEX["max_PL_over_Ps"]], np.max(np.abs(y[:, :, 2] - y[:, :, 3]), axis=1) / ps)
+    np.testing.assert_array_equal(met[:, METRIC_INDEX["max_xv"]], np.max(np.abs(y[:, :, 4]), axis=1))
+    np.testing.assert_array_equal(met[:, METRIC_INDEX["sum_pressure_drift"]],
+                                  np.max(np.abs(y[:, :, 2] + y[:, :, 3] - B.Ps - B.Pr), axis=1) / ps)
 
 
 def test_specialize_rejects_bad_size():

@@ -40,8 +40,9 @@ from hsim.model import closed_loop as _m
 from hsim.model.controller import Controller, as_controller, qft
 from hsim.model.params import Params, nominal
 from hsim.ode.common import GUARD_STOP, MAX_RTOL, NOT_RUN, STATS_FIELDS, SUCCESS, validate_rtol
+from hsim.ode.solve import validate_max_steps
 from hsim.ode.specialize import bind, specialize
-from hsim.simulation import default_atol, pack_batch, validate_samples
+from hsim.simulation import _check_model, _t_end, default_atol, pack_batch, validate_samples
 
 __all__ = ["simulate_checked", "simulate_resolved", "VERDICTS", "METRICS", "METRIC_INDEX", "Metric", "DECIMATED",
            "COUNTERS",
@@ -142,10 +143,12 @@ def _analyze(traj, loop, cert, check, out):
     mag = np.empty(8)
     dx = np.empty(n)
     xlo, xhi, plf, g1, g2, h1, h2, rate = sect[0], sect[1], sect[2], sect[3], sect[4], sect[5], sect[6], sect[7]
+    # max |P_L| and max |P_1 + P_2 - P_s - P_r| are divided by ps once at the end: a correctly rounded division by
+    # ps > 0 is monotone, so max(a_i) / ps is max(a_i / ps) bit for bit, without a division per point
     maxpl = 0.0
     maxxv = 0.0
     peaku = 0.0
-    drift = 0.0 if model == MODEL_FULL else math.nan
+    drift = 0.0
     exit_code = 0
     exit_time = math.nan
     n_region = 0
@@ -157,15 +160,17 @@ def _analyze(traj, loop, cert, check, out):
     Vprev = math.nan
     prev_inside = False
     in_env = n_out == ne
+    j_dec = 0           # the next decimated row and its point (no integer division per point)
+    i_dec = 0
     for i in range(n_out):
         x = Y[i]
         pl = x[2] - x[3] if model == MODEL_FULL else x[2]
-        maxpl = max(maxpl, abs(pl) / ps)
+        maxpl = max(maxpl, abs(pl))
         maxxv = max(maxxv, abs(x[off - 2]))
         u = _u_of(x, p, off)
         peaku = max(peaku, abs(u))
         if model == MODEL_FULL:
-            drift = max(drift, abs(x[2] + x[3] - p[_m.IPS] - p[_m.IPR]) / ps)
+            drift = max(drift, abs(x[2] + x[3] - p[_m.IPS] - p[_m.IPR]))
         r = x[0] / xpd
         if r < env_lo[i] or r > env_hi[i]:
             in_env = False
@@ -208,18 +213,20 @@ def _analyze(traj, loop, cert, check, out):
                         n_incr += 1
                 prev_inside = True
             Vprev = V
-        if i % dec == 0 and i // dec < dec_out.shape[0]:
-            j = i // dec
-            dec_out[j, 0] = x[0]
-            dec_out[j, 1] = u
-            dec_out[j, 2] = V
+        if i == i_dec:
+            if j_dec < dec_out.shape[0]:
+                dec_out[j_dec, 0] = x[0]
+                dec_out[j_dec, 1] = u
+                dec_out[j_dec, 2] = V
+            j_dec += 1
+            i_dec += dec
     if status == GUARD_STOP and cid >= 0 and exit_code == 0:
         exit_code = 1 if x_last[0] < xlo else 2
         exit_time = t_last
-    met[_MAX_PL] = maxpl
+    met[_MAX_PL] = maxpl / ps
     met[_MAX_XV] = maxxv
     met[_PEAK_U] = peaku
-    met[_DRIFT] = drift
+    met[_DRIFT] = drift / ps if model == MODEL_FULL else math.nan
     met[_V0] = V0
     met[_V_END] = Vend
     met[_MIN_DECAY] = min_decay if n_region > 0 and min_decay < math.inf else math.nan
@@ -247,7 +254,7 @@ def _mc_template(model, Y0, Pp, t_eval, rtol, atol, max_steps, Pm, cid, sect, en
     n = Y0.shape[1]
     ne = t_eval.size
     for k in prange(N):
-        Y = np.full((ne, n), np.nan)
+        Y = np.empty((ne, n))   # rows >= n_out are never read
         ylast = np.empty(n)
         st, tl, no = INTEGRATE(Y0[k], t_eval[0], t_eval[ne - 1], t_eval, Pp[k], rtol, atol, 0.0,  # noqa: F821
                                np.inf, max_steps, True, Y, stats[k], counters[k], ylast)
@@ -268,6 +275,23 @@ def _mc_kernel(model: str, n: int):
     return bind(_mc_template, parallel=True, INTEGRATE=specialize(rhs, jac, guard, n))
 
 
+def _validate_steps(x_pd, n: int, base: Params) -> np.ndarray:
+    """``x_pd`` [m] broadcast to the n samples, each finite and inside the stroke, else ``ValueError`` (first
+    offending index named)."""
+    try:
+        x = np.broadcast_to(np.asarray(x_pd, dtype=float), (n,))
+    except ValueError:
+        raise ValueError(f"`x_pd` must be a scalar or one step per sample ({n},) [m], got shape "
+                         f"{np.shape(x_pd)}") from None
+    half = 0.5 * base.L
+    bad = np.flatnonzero(~(np.abs(x) < half))       # NaN fails the comparison
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"`x_pd[{i}]` = {float(x[i])!r} [m]: every step must be finite and inside the stroke "
+                         f"(-{half}, {half}) m")
+    return x.copy()
+
+
 def simulate_checked(samples, x_pd, *, certificates=None, t_end=1.0, n_eval=1001, rtol=1e-6, model="full",
                      base: Params | None = None, controller: Controller | None = None,
                      envelope: Envelope | None = None, decimate=5, max_steps=200_000) -> dict:
@@ -282,14 +306,23 @@ def simulate_checked(samples, x_pd, *, certificates=None, t_end=1.0, n_eval=1001
     parameters, 3 controller states), else ``ValueError``. ``rtol`` [-] follows the rules
     of :func:`hsim.simulate` (in [100 eps, 0.1)). A trajectory whose integration failed
     has the verdict ``failed`` unless a violation was found before the failure or it
-    left the validity region first.
+    left the validity region first. ``n_eval`` must be an integer >= 2, ``decimate`` (every how many output
+    points a row of ``dec`` is kept) an integer >= 1, ``max_steps`` an integer >= 1, and every ``x_pd`` finite
+    and inside the stroke, else ``ValueError`` naming the argument.
     """
     base = nominal() if base is None else base
     controller = qft() if controller is None else as_controller(controller)
     certificates = as_certificates(certificates)
     certificates.check_loop(base, controller)
     rtol = validate_rtol(rtol, upper=MAX_RTOL)
+    _check_model(model)
+    t_end = _t_end(t_end)
+    for name, value, least in (("n_eval", n_eval, 2), ("decimate", decimate, 1)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+            raise ValueError(f"`{name}` must be an integer >= {least}, got {value!r}")
+    max_steps = validate_max_steps(max_steps)
     samples, n = validate_samples(samples, base)
+    x_pd = _validate_steps(x_pd, n, base)
     return simulate_resolved(samples, n, x_pd, kernel_arrays(certificates, samples, n, base), t_end=t_end,
                              n_eval=n_eval, rtol=rtol, model=model, base=base, controller=controller,
                              envelope=envelope, decimate=decimate, max_steps=max_steps)
