@@ -337,10 +337,11 @@ def design_metric(Js, d, *, lam_target=None, lam_lo=-40.0, iters=7):
     return _back_off(solve, M, lam)
 
 
-def corner_jacobians(model, X, p, box, points: int, kink_tol: float = 5e-6):
+def corner_jacobians(model, X, p, box, points: int, kink_tol: float = 5e-6, thetas: bool = False):
     """Float Jacobians at ``points`` nodes along X times every corner of the box (both one-sided ones
     where the kink state is within ``kink_tol`` [SI] of zero). Returns the stack (n_cand, n, n), the node of
-    each and a mask of the two extreme corners (all parameters low, all high: :func:`propose`'s start)."""
+    each and a mask of the two extreme corners (all parameters low, all high: :func:`propose`'s start); with
+    ``thetas`` also the corner of each, (n_cand, q) in the model's theta order [SI]."""
     tm = MODELS[model] if isinstance(model, str) else model
     names = tm.theta
     n, q = X.shape[1], len(names)
@@ -353,7 +354,7 @@ def corner_jacobians(model, X, p, box, points: int, kink_tol: float = 5e-6):
     for k in range(K):      # the sign changes of the kink state: where the one-sided Jacobians differ
         if tm.kink >= 0 and X[k, tm.kink] * X[k + 1, tm.kink] <= 0.0:
             nodes.add(k)
-    out, at, ext = [], [], []
+    out, at, ext, ths = [], [], [], []
     top = (1 << len(free)) - 1
     for k in sorted(nodes):
         x = np.ascontiguousarray(X[k])
@@ -368,6 +369,9 @@ def corner_jacobians(model, X, p, box, points: int, kink_tol: float = 5e-6):
                 out.append(0.5 * (Jl + Jh))
                 at.append(k)
                 ext.append(c in (0, top))
+                ths.append(th.copy())
+    if thetas:
+        return np.array(out), np.array(at), np.array(ext), np.array(ths)
     return np.array(out), np.array(at), np.array(ext)
 
 
