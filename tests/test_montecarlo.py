@@ -110,6 +110,26 @@ def test_falsification_without_integrator(small_cert, model):
     assert f["n_checked"] == 300 and f["n_violations"] == 0 and f["max_vdot_over_v"] < 0
 
 
+def test_falsification_refuses_what_it_cannot_check(small_cert):
+    certs = CertificateSet([small_cert[1]])
+    for x_pd, msg in ((np.nan, r"`x_pd` must be finite"), (0.4, r"`x_pd` must lie inside the stroke")):
+        with pytest.raises(ValueError, match=msg):
+            mc.falsify(certs, SMALL_BOX, 10, seed=1, x_pd=x_pd)
+
+    class NanP:     # a certificate set whose P is NaN: every point would have "passed" (NaN > tau is False)
+        check_loop, describe = certs.check_loop, certs.describe
+
+        def lookup(self, theta):
+            found = certs.lookup(theta)
+            found.P[:] = np.nan
+            return found
+
+    with pytest.raises(RuntimeError, match=r"falsify: V = nan, Vdot = nan at sample 0 .*not finite"):
+        mc.falsify(NanP(), SMALL_BOX, 10, seed=1)
+    f = mc.falsify(certs, SMALL_BOX, 10, seed=1, x_pd=0.3)       # the other side: a step inside the stroke runs
+    assert f["n_checked"] == 10 and f["n_violations"] == 0 and f["max_vdot_over_v"] < 0
+
+
 def test_certificate_paths_are_refused(small_cert):
     # hsim reads no certificate file: the caller builds the set (certify.lookup) and passes it
     for given in (small_cert[0], [str(small_cert[0])]):

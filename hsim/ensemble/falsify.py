@@ -33,10 +33,11 @@ def falsify(certificates, box, n: int, *, seed: int, model: str = "reduced", bas
     uniform in +-50 times its peak response to a 1 mm error step (the response to a
     50 mm error, the region's half width).
     """
-    from hsim.simulation import _controller_scales
+    from hsim.simulation import _check_xpd_scalar, _controller_scales
     if model not in ("full", "reduced"):
         raise ValueError(f"`model` must be 'full' or 'reduced', got {model!r}")
     base = nominal() if base is None else base
+    x_pd = _check_xpd_scalar(x_pd, base)
     controller = qft() if controller is None else as_controller(controller)
     certificates = as_certificates(certificates)
     certificates.check_loop(base, controller)
@@ -70,6 +71,9 @@ def falsify(certificates, box, n: int, *, seed: int, model: str = "reduced", bas
             continue
         P = Pm[i]
         V, Vd = lyapunov_point(x, p, mid, P, e, xa, ed, mg, np.empty(x.size))
+        if not (np.isfinite(V) and np.isfinite(Vd)):   # a check that cannot be evaluated is not a pass
+            raise RuntimeError(f"falsify: V = {V!r}, Vdot = {Vd!r} at sample {i} (state {x.tolist()!r}, certificate "
+                               f"{int(cid[i])}): not finite")
         row_magnitudes(x, p, mid, mg)
         n_checked += 1
         if Vd > vdot_tolerance(P, e, ed, mg, xa):
