@@ -399,3 +399,42 @@ def test_an_asymmetric_p_from_a_lookup_is_replaced_by_its_symmetric_part():
         assert np.array_equal(Pk, np.swapaxes(Pk, 1, 2)) and np.allclose(Pk, expect, rtol=0, atol=1e-15)
         if P is sym:
             assert np.array_equal(Pk, sym)
+
+
+def test_a_nan_from_a_lookup_never_passes():
+    """A NaN in P or in the region of a certificate that applies is refused by kernel_arrays (the kernel would
+    read NaN > tau as no violation); rows no certificate covers are not read. And the kernel fails closed: a
+    point inside the region whose V or Vdot is not finite counts as a violation, never as decreasing."""
+    from types import SimpleNamespace
+
+    from hsim.ensemble.certificates import SECT_FIELDS, kernel_arrays
+    from hsim.ensemble.kernel import simulate_resolved
+
+    def lookup(P, sect, index):
+        found = SimpleNamespace(P=P, index=np.asarray(index), **{f: sect[:, j] for j, f in enumerate(SECT_FIELDS)})
+        return SimpleNamespace(lookup=lambda theta: found)
+
+    P = np.tile(np.eye(8), (2, 1, 1))
+    sect = np.zeros((2, len(SECT_FIELDS)))
+    bad_P = P.copy()
+    bad_P[1, 2, 3] = bad_P[1, 3, 2] = np.nan
+    with pytest.raises(ValueError, match=r"`P` is not finite at sample 1 \(certificate 0\)"):
+        kernel_arrays(lookup(bad_P, sect, [0, 0]), {}, 2, NOM)
+    bad_sect = sect.copy()
+    bad_sect[0, SECT_FIELDS.index("h1")] = np.nan
+    with pytest.raises(ValueError, match=r"`h1` is not finite at sample 0"):
+        kernel_arrays(lookup(P, bad_sect, [0, -1]), {}, 2, NOM)
+    # the other side: the same NaN in a row no certificate covers is not read
+    Pk, sk, idx = kernel_arrays(lookup(bad_P, bad_sect[::-1].copy(), [0, -1]), {}, 2, NOM)
+    assert idx.tolist() == [0, -1] and np.isnan(Pk[1]).any() and np.isnan(sk[1]).any()
+    # the kernel itself (past kernel_arrays, as a Dask worker receives the arrays): NaN P -> violation
+    samples = {"m": np.array([12.3, 12.3])}
+    region = np.array([-0.3, 0.3, 1.0, 1e3, -1e3, 1e30, -1e30, 0.0])     # wide: every point is inside
+    nanP = np.full((2, 8, 8), np.nan)
+    nanP[1] = np.eye(8)
+    out = simulate_resolved(samples, 2, np.array([0.02, 0.02]), (nanP, np.tile(region, (2, 1)), np.array([0, 0])),
+                            t_end=0.05, n_eval=51, rtol=1e-6, model="reduced", base=NOM, controller=qft(),
+                            envelope=None, decimate=5, max_steps=100_000)
+    viol = out["metrics"][:, mc.METRIC_INDEX["n_vdot_violations"]]
+    assert out["verdict"][0] == mc.V_VIOLATION and viol[0] == 51
+    assert viol[1] < 51 and out["metrics"][1, mc.METRIC_INDEX["n_region_points"]] == 51    # finite P: evaluated

@@ -98,4 +98,12 @@ def kernel_arrays(certificates, samples: dict, n: int, base) -> tuple:
             raise ValueError(f"certificate lookup: `{f}` must have shape ({n},), got {a.shape}")
         cols.append(a)
     index = np.ascontiguousarray(cols.pop(), dtype=np.int64)
-    return P, np.ascontiguousarray(np.column_stack(cols), dtype=np.float64), index
+    sect = np.ascontiguousarray(np.column_stack(cols), dtype=np.float64)
+    used = index >= 0
+    # the kernel would read a NaN as "no violation" (NaN > tau is False): refuse it where a certificate applies
+    for name, arr in (("P", P.reshape(n, -1)), *((f, sect[:, [j]]) for j, f in enumerate(SECT_FIELDS))):
+        bad = np.flatnonzero(used & ~np.all(np.isfinite(arr), axis=1))
+        if bad.size:
+            raise ValueError(f"certificate lookup: `{name}` is not finite at sample {int(bad[0])} (certificate "
+                             f"{int(index[bad[0]])}); every value of a certificate that applies must be finite")
+    return P, sect, index

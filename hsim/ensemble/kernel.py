@@ -17,7 +17,8 @@ then analysed at every output point:
   ``uncertified``  no certificate covers the parameters;
   ``violation``    Vdot >= its rounding bound at a point inside the region, or V
                    increased between two points inside the region by more than the
-                   integration allowance: a contradiction of the certificate;
+                   integration allowance: a contradiction of the certificate (also
+                   where V or Vdot is not finite at such a point: it fails closed);
   ``failed``       the integration failed (step-size underflow, max steps).
 
 :func:`simulate_checked` is the validating Python layer over the kernel.
@@ -74,7 +75,7 @@ METRICS = (
     Metric("V_end", "-", "V at the last output point"),
     Metric("min_decay_observed", "1/s", "min -Vdot / (2 V) over the points inside the region"),
     Metric("n_region_points", "-", "output points inside the validity region"),
-    Metric("n_vdot_violations", "-", "points inside the region where Vdot exceeds its rounding bound"),
+    Metric("n_vdot_violations", "-", "points inside the region where Vdot exceeds its rounding bound (or V, Vdot are not finite)"),
     Metric("n_v_increases", "-", "rises of V between points inside the region beyond the integration allowance"),
     Metric("in_envelope", "-", "1 if x_p / x_pd stayed inside the envelope, else 0"),
 )
@@ -190,7 +191,9 @@ def _analyze(traj, loop, cert, check, out):
                 n_region += 1
                 # the certificate claims Vdot <= -2 rate V in the region (rate = 0: Vdot < 0); the rounding
                 # bounds (>= 0) are only needed when the computed value is not already negative
-                if Vd + 2.0 * rate * V > 0.0:
+                if not (math.isfinite(V) and math.isfinite(Vd)):
+                    n_viol += 1     # not evaluable is never "decreasing" (NaN > tau would be False)
+                elif Vd + 2.0 * rate * V > 0.0:
                     row_magnitudes(x, p, model, mag)
                     tau = vdot_tolerance(P, e, edot, mag, xabs)
                     if Vd + 2.0 * rate * V > tau + 2.0 * rate * v_tolerance(P, e, xabs):
