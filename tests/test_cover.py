@@ -194,6 +194,25 @@ def test_tampered_file_fails_load(small_run, tmp_path):
 
     assert tampered(sector).status == "unverified"
 
+    # NaN where an integer code or a box bound belongs: a clear error naming the dataset (not a crash in int())
+    for name, idx in (("box_status", (k,)), ("box_id", (k, 1)), ("box_merged", (k, 0)), ("box_theta", (k, 2, 0))):
+        def nan_at(f, name=name, idx=idx):
+            a = f[name][...]
+            a[idx] = np.nan
+            f[name][...] = a
+        with pytest.raises(ValueError, match=rf"`{name}` must (hold integers|be finite)"):
+            tampered(nan_at)
+
+    # a certified box whose stored decay rate is NaN is decided (and reported) at rate 0: Vdot < 0 only
+    def nan_decay(f):
+        a = f["box_decay"][...]
+        a[k] = np.nan
+        f["box_decay"][...] = a
+
+    c = tampered(nan_decay)
+    assert c.status == cert.status and c.nodes[k].status == "certified" and c.nodes[k].decay_rate == 0.0
+    assert cert.nodes[k].decay_rate > 0.0                   # the untouched file keeps its verified rate
+
 
 def test_refuted_boxes_have_exact_witnesses(client, tmp_path):
     cfg = cover.CoverConfig.make(UNSTABLE, min_width=1 / 4, decay_steps=0)

@@ -277,6 +277,16 @@ class CoverCertificate(ClaimInterface):
             a = np.asarray(getattr(self, name))
             if a.shape != shp:
                 raise ValueError(f"pdlf-cover certificate: `{name}` has shape {a.shape}, expected {shp}")
+        for name in ("box_id", "box_status", "box_merged"):     # integer codes stored as floats
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            bad = ~(np.isfinite(a) & (a == np.round(a)))
+            if bad.any():
+                raise ValueError(f"pdlf-cover certificate: `{name}` must hold integers, got {float(a[bad][0])!r} at "
+                                 f"{tuple(int(i) for i in np.argwhere(bad)[0])}")
+        a = np.asarray(self.box_theta, dtype=np.float64)     # (box_phi is decided by the verifier: unverified)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"pdlf-cover certificate: `box_theta` must be finite, got NaN or inf at "
+                             f"{tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])}")
         svars = list(self.extra["svars"])
         nodes = []
         for b in range(nb):

@@ -113,6 +113,7 @@ def _verify_cover(cert: CoverCertificate):
                 b.reason = why
                 fails.append(f"box {b.id}: {why}")
             else:
+                b.decay_rate = dr   # the rate the exact check decided (a stored NaN or negative one: 0, Vdot < 0)
                 cert_boxes.append(b)
         elif b.claimed_status == "refuted":
             w = b.witness
