@@ -214,6 +214,36 @@ def test_tampered_file_fails_load(small_run, tmp_path):
     assert cert.nodes[k].decay_rate > 0.0                   # the untouched file keeps its verified rate
 
 
+def test_a_nan_in_a_claim_never_certifies(small_run, tmp_path):
+    """Every float dataset of a coverage file, NaN in the first element of a certified box (and of model_terms):
+    the file never loads `certified`, or it is refused, except in what no claim rests on (solver statistics
+    and timings, the refutation witness of a box that is not refuted) and the decay rate (decided at 0)."""
+    out, _ = small_run
+    cert = certify.load(out)
+    k = next(i for i, nd in enumerate(cert.nodes) if nd.status == "certified")
+    allowed = {"box_info", "box_witness", "box_decay"}
+    with h5py.File(out) as f:
+        names = [n for n in f if isinstance(f[n], h5py.Dataset) and np.issubdtype(f[n].dtype, np.floating)]
+    assert {"box_P0", "box_Pk", "box_Mk", "box_phi", "box_theta", "model_terms"} <= set(names)
+    for name in names:
+        p = tmp_path / f"nan_{name}.h5"
+        shutil.copy(out, p)
+        with h5py.File(p, "r+") as f:
+            a = f[name][...]
+            a[(0,) * a.ndim if name == "model_terms" else (k,) + (0,) * (a.ndim - 1)] = np.nan
+            f[name][...] = a
+        try:
+            c = certify.load(p)
+        except ValueError:
+            continue
+        if name in allowed:
+            assert c.status == cert.status and c.nodes[k].status == "certified", name
+        else:
+            assert c.status != "certified" and c.nodes[k].status != "certified", name
+        if name == "box_decay":
+            assert c.nodes[k].decay_rate == 0.0
+
+
 def test_refuted_boxes_have_exact_witnesses(client, tmp_path):
     cfg = cover.CoverConfig.make(UNSTABLE, min_width=1 / 4, decay_steps=0)
     out = tmp_path / "unstable.h5"

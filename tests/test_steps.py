@@ -103,6 +103,39 @@ def test_tampered_files_do_not_verify(steps_file, edit, why, tampered):
         cert.tube({"k": 30e3}, X_PD)
 
 
+#: rec_head columns that may hold NaN in a reduced-model file: seconds (a timing), decay (NaN for the reduced
+#: model), metric_rate and metric_inherited (how the metric was found, NaN in older files; the tube decides)
+_NAN_ALLOWED_HEAD = {7, 12, 13, 14}
+
+
+def test_a_nan_anywhere_never_certifies(steps_file, tampered):
+    """Every float dataset of the file, one element at a time set to NaN (its middle and its first element;
+    every column of rec_head): the file never loads `certified` (NaN comparisons are false, so a check that
+    forgot them would pass), except in the rec_head columns no claim rests on."""
+    import h5py
+
+    path, _ = steps_file
+    with h5py.File(path) as f:
+        names = [k for k in f if isinstance(f[k], h5py.Dataset) and np.issubdtype(f[k].dtype, np.floating)
+                 and f[k].ndim > 0]
+        shapes = {k: f[k].shape for k in names}
+    assert {"node_X", "node_S", "seg_lo", "seg_hi", "rec_P", "rec_L", "rec_head"} <= set(names)
+    for name in names:
+        where = {tuple(s // 2 for s in shapes[name]), (0,) * len(shapes[name])}
+        if name == "rec_head":
+            where = {(0, c) for c in range(shapes[name][1]) if c not in _NAN_ALLOWED_HEAD}
+        for idx in where:
+            def nan_at(f, name=name, idx=idx):
+                a = f[name][...]
+                a[idx] = np.nan
+                f[name][...] = a
+            try:
+                status = tampered(path, nan_at).status
+            except ValueError:
+                status = "refused"
+            assert status != "certified", (name, idx)
+
+
 @pytest.mark.parametrize("value", [9, "x", None])
 def test_an_invalid_option_in_the_recipe_loads_as_unverified(steps_file, value, tampered):
     """The recipe's options drive the re-verification (the tube is re-run with them): an option that

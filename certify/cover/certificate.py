@@ -283,7 +283,7 @@ class CoverCertificate(ClaimInterface):
             if bad.any():
                 raise ValueError(f"pdlf-cover certificate: `{name}` must hold integers, got {float(a[bad][0])!r} at "
                                  f"{tuple(int(i) for i in np.argwhere(bad)[0])}")
-        a = np.asarray(self.box_theta, dtype=np.float64)     # (box_phi is decided by the verifier: unverified)
+        a = np.asarray(self.box_theta, dtype=np.float64)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"pdlf-cover certificate: `box_theta` must be finite, got NaN or inf at "
                              f"{tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])}")
@@ -297,6 +297,10 @@ class CoverCertificate(ClaimInterface):
                      for k, nm in enumerate(_NAMES)}
             st = _CODE_STATUS[code]
             has_p = st in ("certified", "unverified")
+            if has_p and not np.all(np.isfinite(self.box_phi[b])):
+                # (a pending or split box has no phi yet; a claim's phi is finite, also where the model does
+                # not read it)
+                raise ValueError(f"pdlf-cover certificate: `box_phi` of box {b} (status {st}) must be finite")
             phi = {c: (float(self.box_phi[b, k, 0]), float(self.box_phi[b, k, 1])) for k, c in enumerate(self.coords)}
             merged = [(c, svars[int(self.box_merged[b, k])]) for k, c in enumerate(self.coords)
                       if self.box_merged[b, k] >= 0]

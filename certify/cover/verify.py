@@ -30,8 +30,14 @@ def _verify_cover(cert: CoverCertificate):
     fails = []
 
     counts = {"boxes_checked": 0, "witnesses_checked": 0}
+    cert_boxes_checked = False
 
     def result(ok, reason, complete=False):
+        if not ok and not cert_boxes_checked:
+            # the file failed before its boxes were decided: none of its claims stands (the nodes say so too)
+            for b in cert.nodes:
+                if b.claimed_status in ("certified", "refuted"):
+                    b.status, b.reason = "unverified", reason
         return _pdlf.PDLFVerification(ok=ok, reason=reason, decay_rate=0.0, decay_rate_verified=ok,
                                       min_eig_P=min_eig if math.isfinite(min_eig) else float("nan"),
                                       max_vertex_eig=max_eig if math.isfinite(max_eig) else float("nan"),
@@ -70,6 +76,7 @@ def _verify_cover(cert: CoverCertificate):
     except ValueError as exc:
         return result(False, f"cannot enclose the model coefficients: {exc}")
     cert_boxes = []
+    cert_boxes_checked = True      # from here on every box gets its own status and reason
     for b in cert.boxes:
         if b.claimed_status == "certified":
             why = ""
