@@ -218,6 +218,45 @@ def test_resolve_scores_every_dimension_and_takes_the_smallest_better_half(monke
         assert sorted(calls) == sorted((n, h) for n in gammas for h in (0, 1))
 
 
+def test_resolve_half_scores_the_predicted_half_and_both_on_a_tie(monkeypatch):
+    """``resolve-half``: per dimension only the half on which the box's own P certifies the larger float step is
+    re-solved (both where the estimate does not tell them apart, as for ``d``, on which P does not depend), and
+    the smallest score wins. The scoring SDP and the float estimate are replaced by tables."""
+    from certify.cover import split
+    from hsim.model.params import UNCERTAIN
+
+    root = dict(PDK)
+    calls = []
+
+    def which(tb):
+        (name,) = [n for n in tb if tb[n] != root[n]]
+        return name, 0 if tb[name][0] == root[name][0] else 1
+
+    def tables(gammas, steps):
+        def score(tb, cfg, model):
+            calls.append(which(tb))
+            return gammas[which(tb)[0]][which(tb)[1]]
+
+        def step(P0, Pk, tb, cfg, model):
+            return steps[which(tb)[0]][which(tb)[1]]
+        return score, step
+
+    cfg = cover.CoverConfig.make(PDK, roa_step=0.012, rule="resolve-half")
+    model = cfg.model()
+    sol = {"P0": np.eye(8), "Pk": {}}
+    steps = {"Ps": (0.010, 0.011), "d": (0.0105, 0.0105), "ksp": (0.0102, 0.0101)}
+    for gammas, dim in (({"Ps": (0.80, 1.2), "d": (1.4, 0.89), "ksp": (1.3, 1.5)}, "d"),    # Ps's 0.80 is not scored
+                        ({"Ps": (1.2, 0.85), "d": (1.4, 0.89), "ksp": (1.3, 1.5)}, "Ps")):
+        calls.clear()
+        score, step = tables(gammas, steps)
+        monkeypatch.setattr(split, "_score_half", score)
+        monkeypatch.setattr(split, "_roa_step_float", step)
+        assert UNCERTAIN[split.choose_split(root, cfg, model, sol)] == dim
+        assert sorted(calls) == [("Ps", 1), ("d", 0), ("d", 1), ("ksp", 0)]
+    with pytest.raises(ValueError, match=r"`rule` = 'resolve-half' needs `roa_step`"):
+        cover.CoverConfig.make(SMALL, rule="resolve-half")
+
+
 def test_the_cli_offers_every_split_rule():
     from hsim_certify.cli.commands import cover as cli_cover
 

@@ -25,7 +25,7 @@ from certify.model.sector import PRESETS, Region
 __all__ = ["CoverConfig", "config_from_toml", "RULES", "ROA_P_COORDS", "DEFAULT_ROA_REG"]
 
 #: Split rules (docs/pdlf.md compares them; ``roa`` only with ``roa_step``, docs/roa.md Sec. 8).
-RULES = ("lyapunov", "widest", "roa", "resolve")
+RULES = ("lyapunov", "widest", "roa", "resolve", "resolve-half")
 #: Coordinates P(phi) is affine in by default in ROA mode (measured: docs/roa.md Sec. 8).
 ROA_P_COORDS = {"physical": ("sqrtPs", "beta", "k", "minv", "ksp"), "paper": ("k", "minv", "ksp")}
 #: Weight of the condition bound tau in the ROA objective gamma + reg tau (scaled coordinates).
@@ -69,11 +69,12 @@ class CoverConfig:
         LMI margin (scaled coordinates).
     min_width : float
         A dimension whose width is at most ``min_width`` times its root width is not split.
-    rule : {"lyapunov", "widest", "roa", "resolve"}
+    rule : {"lyapunov", "widest", "roa", "resolve", "resolve-half"}
         Split rule (:func:`certify.cover.split.choose_split`): ``"lyapunov"``: the dimension at
         whose ends the common P of the box centre is violated most; ``"widest"``: the widest in
-        normalized terms; ``"roa"`` and ``"resolve"`` (ROA mode only): the box's own P on the
-        halves, or the ROA SDP re-solved on the halves.
+        normalized terms; ``"roa"``, ``"resolve"`` and ``"resolve-half"`` (ROA mode only): the box's own P
+        on the halves, the ROA SDP re-solved on both halves, or re-solved on the half the box's own P
+        favours (both where it does not tell them apart).
     max_level : int
         Depth limit of the tree (safety; boxes at it are undecided).
     roa_step : float or None
@@ -180,7 +181,7 @@ class CoverConfig:
                                  f"{self.pl_frac:.6g} P_s for some parameter of the box")
             if not (math.isfinite(self.roa_reg) and self.roa_reg >= 0.0):
                 raise ValueError(f"`roa_reg` must be finite and >= 0, got {self.roa_reg!r}")
-        elif self.rule in ("roa", "resolve"):
+        elif self.rule in ("roa", "resolve", "resolve-half"):
             raise ValueError(f"`rule` = {self.rule!r} needs `roa_step` (a region-of-attraction target [m])")
         coords = _coords.PHYSICAL_COORDS if self.preset == "physical" else _coords.PAPER_COORDS
         if self.p_coords is not None:

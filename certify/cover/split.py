@@ -1,4 +1,5 @@
-"""Which dimension of a box to halve (:func:`choose_split`; rules ``lyapunov``, ``widest``, ``roa``, ``resolve``).
+"""Which dimension of a box to halve (:func:`choose_split`; rules ``lyapunov``, ``widest``, ``roa``, ``resolve``,
+``resolve-half``).
 
 docs/pdlf.md Sec. 6-7 compares the rules. Only float estimates are used here: a split
 choice never decides a status, it only shapes the tree (a function of the box alone, so
@@ -129,6 +130,32 @@ def _resolve_scores(theta_box, cfg, model, cand) -> dict:
     return scores
 
 
+#: Relative difference below which the ``resolve-half`` rule's float estimate does not tell two halves apart [-].
+HALF_TIE = 1e-3
+
+
+def _resolve_half_scores(theta_box, cfg, model, cand, result) -> dict:
+    """Per candidate dimension: the scoring ``gamma`` (:func:`_score_half`) of one half only, the one on which the
+    box's own P certifies the larger float ROA step (:func:`_roa_step_float`), or the smaller of both halves' when
+    those steps agree to :data:`HALF_TIE` (relative; e.g. ``d``, on which P does not depend): at most the scoring
+    solves of :func:`_resolve_scores`, half of them where the estimate tells the halves apart."""
+    scores = {}
+    for n in cand:
+        lo, hi = theta_box[n]
+        mid = 0.5 * (lo + hi)
+        halves = []
+        for half in ((lo, mid), (mid, hi)):
+            tb = dict(theta_box)
+            tb[n] = half
+            halves.append(tb)
+        steps = [_roa_step_float(result["P0"], result["Pk"], tb, cfg, model) for tb in halves]
+        if abs(steps[0] - steps[1]) <= HALF_TIE * max(abs(steps[0]), abs(steps[1])):
+            scores[n] = min(_score_half(tb, cfg, model) for tb in halves)
+        else:
+            scores[n] = _score_half(halves[0] if steps[0] > steps[1] else halves[1], cfg, model)
+    return scores
+
+
 def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | None = None) -> int:
     """Index (in :data:`hsim.model.params.UNCERTAIN`) of the dimension to halve, or -1 if none.
 
@@ -146,8 +173,9 @@ def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | 
     re-solved on both halves of every splittable dimension (:func:`_resolve_scores`, a cheaper SDP
     than the box's) and the dimension with the smallest solver ``gamma`` on its better half is
     chosen (then: on its worse half): the split that most nearly certifies one half at once
-    (``gamma <= 1``). If every scoring solve fails, the ``roa`` rule decides. Ties go to the first
-    dimension in UNCERTAIN order.
+    (``gamma <= 1``). ``resolve-half``: the same with one scoring solve per dimension, on the half where the
+    box's own P certifies the larger float step (both halves where that estimate ties, :func:`_resolve_half_scores`).
+    If every scoring solve fails, the ``roa`` rule decides. Ties go to the first dimension in UNCERTAIN order.
     """
     cand, wn = _splittable(theta_box, cfg, model)
     if not cand:
@@ -158,7 +186,12 @@ def choose_split(theta_box: Mapping, cfg: CoverConfig, model, result: Mapping | 
         best = min(cand, key=lambda n: (scores[n], _NAMES.index(n)))
         if math.isfinite(scores[best][0]):
             return _NAMES.index(best)
-    if cfg.rule in ("roa", "resolve") and has_p:
+    if cfg.rule == "resolve-half" and has_p:
+        scores = _resolve_half_scores(theta_box, cfg, model, cand, result)
+        best = min(cand, key=lambda n: (scores[n], _NAMES.index(n)))
+        if math.isfinite(scores[best]):
+            return _NAMES.index(best)
+    if cfg.rule in ("roa", "resolve", "resolve-half") and has_p:
         base_step = _roa_step_float(result["P0"], result["Pk"], theta_box, cfg, model)
         scores = _roa_split_scores(theta_box, cfg, model, cand, result)
         best = max(cand, key=lambda n: (scores[n], -_NAMES.index(n)))

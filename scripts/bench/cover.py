@@ -23,7 +23,8 @@ With ``--roa table4:0.012,table3:0.007`` the ROA-targeted coverage (``CoverConfi
 docs/roa.md Sec. 8) of each box and step under the time budget ``--roa-budget`` for each variant
 of ``--roa-variants`` (``peer``: rule ``roa``, Clarabel defaults, level-by-level scheduling - the
 code before the change; ``eager``: the same with eager scheduling; ``tol``: + ``solver_tol = 1e-5``;
-``resolve``: + rule ``resolve``). ``--roa-parallel`` runs the variants of one box at the same time
+``resolve``: + rule ``resolve``; ``resolve4``: rule ``resolve`` with ``solver_tol = 1e-4``; ``half``, ``half4``: rule ``resolve-half`` with
+``solver_tol`` 1e-5, 1e-4). ``--roa-parallel`` runs the variants of one box at the same time
 (the same load for all: compare them within one such group). Each row: coverage, LMI solves,
 boxes per status, the summed per-box seconds (SDP solve, exact checks, split scoring) and the
 load average.
@@ -173,6 +174,9 @@ ROA_VARIANTS = {
     "eager": ({}, True),
     "tol": ({"solver_tol": 1e-5}, True),
     "resolve": ({"solver_tol": 1e-5, "rule": "resolve"}, True),
+    "resolve4": ({"solver_tol": 1e-4, "rule": "resolve"}, True),
+    "half": ({"solver_tol": 1e-5, "rule": "resolve-half"}, True),
+    "half4": ({"solver_tol": 1e-4, "rule": "resolve-half"}, True),
 }
 
 

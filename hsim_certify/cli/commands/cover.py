@@ -23,7 +23,7 @@ from hsim_certify.cli.commands._common import (add_json, add_region, add_time_bu
                                                resolve_ranges, time_budget)
 
 #: The split rules (certify.cover.config.RULES, written out: building the parser imports no solver).
-RULES = ("lyapunov", "widest", "roa", "resolve")
+RULES = ("lyapunov", "widest", "roa", "resolve", "resolve-half")
 
 _DEFAULTS = {"preset": "physical", "workers": 2, "time_budget": None, "min_width": 1.0 / 32.0,
              "decay_rate": 0.0, "decay_steps": 4, "slack": "free", "rule": "lyapunov", "eps": None,
@@ -56,7 +56,8 @@ def register(subparsers) -> None:
     p.add_argument("--slack", choices=("free", "plain"), default=None, help="convexity relaxation (default free)")
     p.add_argument("--rule", choices=RULES, default=None,  # == certify.cover.RULES (tests/test_cover_roa.py)
                    help="split rule (default lyapunov; with --roa-step: roa; resolve: rank the halves by a "
-                        "cheap re-solve, ROA mode only, docs/roa.md Sec. 8)")
+                        "cheap re-solve, ROA mode only; resolve-half: re-solve only the half the box's own P "
+                        "favours, both on a tie; docs/roa.md Sec. 8)")
     p.add_argument("--solver-tol", type=float, default=None, metavar="TOL",
                    help="Clarabel gap tolerance of the box SDPs [-] in (0, 1) (default Clarabel's 1e-8; the exact "
                         "check decides every box either way; 1e-5 is faster, docs/roa.md Sec. 8)")
