@@ -81,19 +81,17 @@ def _roa_step_float(P0, Pk, theta_box, cfg: CoverConfig, model) -> float:
     return best if math.isfinite(best) else 0.0
 
 
+def _halves(theta_box, n) -> tuple:
+    """The lower and the upper half of ``theta_box`` along ``n`` (two dicts)."""
+    lo, hi = theta_box[n]
+    mid = 0.5 * (lo + hi)
+    return tuple(dict(theta_box, **{n: half}) for half in ((lo, mid), (mid, hi)))
+
+
 def _roa_split_scores(theta_box, cfg, model, cand, result) -> dict:
     """Per candidate dimension: the float ROA step of the box's P on the worse of its two halves."""
-    scores = {}
-    for n in cand:
-        lo, hi = theta_box[n]
-        mid = 0.5 * (lo + hi)
-        worst = math.inf
-        for half in ((lo, mid), (mid, hi)):
-            tb = dict(theta_box)
-            tb[n] = half
-            worst = min(worst, _roa_step_float(result["P0"], result["Pk"], tb, cfg, model))
-        scores[n] = worst
-    return scores
+    return {n: min(_roa_step_float(result["P0"], result["Pk"], tb, cfg, model) for tb in _halves(theta_box, n))
+            for n in cand}
 
 
 #: Clarabel gap tolerance of the scoring SDPs of the ``resolve`` rule [-] (a ranking, never a decision).
@@ -119,13 +117,7 @@ def _resolve_scores(theta_box, cfg, model, cand) -> dict:
     A failed solve scores ``inf``."""
     scores = {}
     for n in cand:
-        lo, hi = theta_box[n]
-        mid = 0.5 * (lo + hi)
-        g = []
-        for half in ((lo, mid), (mid, hi)):
-            tb = dict(theta_box)
-            tb[n] = half
-            g.append(_score_half(tb, cfg, model))
+        g = [_score_half(tb, cfg, model) for tb in _halves(theta_box, n)]
         scores[n] = (min(g), max(g))
     return scores
 
@@ -141,13 +133,7 @@ def _resolve_half_scores(theta_box, cfg, model, cand, result) -> dict:
     solves of :func:`_resolve_scores`, half of them where the estimate tells the halves apart."""
     scores = {}
     for n in cand:
-        lo, hi = theta_box[n]
-        mid = 0.5 * (lo + hi)
-        halves = []
-        for half in ((lo, mid), (mid, hi)):
-            tb = dict(theta_box)
-            tb[n] = half
-            halves.append(tb)
+        halves = _halves(theta_box, n)
         steps = [_roa_step_float(result["P0"], result["Pk"], tb, cfg, model) for tb in halves]
         if abs(steps[0] - steps[1]) <= HALF_TIE * max(abs(steps[0]), abs(steps[1])):
             scores[n] = min(_score_half(tb, cfg, model) for tb in halves)
