@@ -110,22 +110,33 @@ def test_falsification_without_integrator(small_cert, model):
     assert f["n_checked"] == 300 and f["n_violations"] == 0 and f["max_vdot_over_v"] < 0
 
 
-def test_falsification_refuses_what_it_cannot_check(small_cert):
+def test_falsification_refuses_what_it_cannot_check(small_cert, monkeypatch):
     certs = CertificateSet([small_cert[1]])
     for x_pd, msg in ((np.nan, r"`x_pd` must be finite"), (0.4, r"`x_pd` must lie inside the stroke")):
         with pytest.raises(ValueError, match=msg):
             mc.falsify(certs, SMALL_BOX, 10, seed=1, x_pd=x_pd)
 
-    class NanP:     # a certificate set whose P is NaN: every point would have "passed" (NaN > tau is False)
+    class Scaled:   # a certificate set whose P is scaled (by NaN)
         check_loop, describe = certs.check_loop, certs.describe
+
+        def __init__(self, factor):
+            self.factor = factor
 
         def lookup(self, theta):
             found = certs.lookup(theta)
-            found.P[:] = np.nan
+            found.P[:] = found.P * self.factor
             return found
 
-    with pytest.raises(RuntimeError, match=r"falsify: V = nan, Vdot = nan at sample 0 .*not finite"):
-        mc.falsify(NanP(), SMALL_BOX, 10, seed=1)
+    # every point would have "passed" (NaN > tau is False): a NaN P is refused before the loop, and a V or Vdot
+    # that is not finite where it arises (here the evaluation is replaced by one that overflows)
+    with pytest.raises(ValueError, match=r"`P` is not finite at sample 0"):
+        mc.falsify(Scaled(np.nan), SMALL_BOX, 10, seed=1)
+    import importlib
+    fz = importlib.import_module("hsim.ensemble.falsify")     # (the package exports the function of that name)
+    monkeypatch.setattr(fz, "lyapunov_point", lambda *a: (np.inf, -np.inf))
+    with pytest.raises(RuntimeError, match=r"falsify: V = inf, Vdot = -inf at sample 0 .*not finite"):
+        mc.falsify(certs, SMALL_BOX, 10, seed=1)
+    monkeypatch.undo()
     f = mc.falsify(certs, SMALL_BOX, 10, seed=1, x_pd=0.3)       # the other side: a step inside the stroke runs
     assert f["n_checked"] == 10 and f["n_violations"] == 0 and f["max_vdot_over_v"] < 0
 

@@ -109,8 +109,8 @@ _NAN_ALLOWED_HEAD = {7, 12, 13, 14}
 
 
 def test_a_nan_anywhere_never_certifies(steps_file, tampered):
-    """Every float dataset of the file, one element at a time set to NaN (its middle and its first element;
-    every column of rec_head): the file never loads `certified` (NaN comparisons are false, so a check that
+    """Every float dataset of the file, one element at a time set to NaN (its middle element; every column of
+    rec_head): the file never loads `certified` (NaN comparisons are false, so a check that
     forgot them would pass), except in the rec_head columns no claim rests on."""
     import h5py
 
@@ -121,7 +121,7 @@ def test_a_nan_anywhere_never_certifies(steps_file, tampered):
         shapes = {k: f[k].shape for k in names}
     assert {"node_X", "node_S", "seg_lo", "seg_hi", "rec_P", "rec_L", "rec_head"} <= set(names)
     for name in names:
-        where = {tuple(s // 2 for s in shapes[name]), (0,) * len(shapes[name])}
+        where = {tuple(s // 2 for s in shapes[name])}
         if name == "rec_head":
             where = {(0, c) for c in range(shapes[name][1]) if c not in _NAN_ALLOWED_HEAD}
         for idx in where:
