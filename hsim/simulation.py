@@ -110,12 +110,16 @@ def _t_eval(t_end, t_eval):
 
 
 def _check_xpd(x_pd, params: Params):
+    """``x_pd`` [m] (scalar or array) as a float array, every step finite and inside the stroke, else
+    ``ValueError`` naming the first offending element."""
     x = np.asarray(x_pd, dtype=float)
-    if not np.all(np.isfinite(x)):
-        raise ValueError(f"`x_pd` must be finite [m], got {x_pd!r}")
     half = 0.5 * params.L
-    if np.any(np.abs(x) >= half):
-        raise ValueError(f"`x_pd` must lie inside the stroke (-{half}, {half}) [m], got {x_pd!r}")
+    bad = np.flatnonzero(~(np.abs(x.ravel()) < half))       # NaN fails the comparison
+    if bad.size:
+        i = int(bad[0])
+        name = "`x_pd`" if x.ndim == 0 else f"`x_pd[{i}]`"
+        raise ValueError(f"{name} = {float(x.ravel()[i])!r} [m]: every step must be finite and inside the stroke "
+                         f"(-{half}, {half}) m")
     return x
 
 

@@ -155,7 +155,7 @@ def test_run_arguments_are_validated():
     out-of-stroke step would otherwise run and come back as `failed` / a guard stop)."""
     s = {"m": np.array([12.0, 12.3])}
     bad = [({"t_end": -1.0}, r"`t_end` must be a positive finite time"), ({"n_eval": 1}, r"`n_eval` must be an integer >= 2"),
-           ({"n_eval": 11.0}, r"`n_eval` must be an integer"), ({"decimate": 0}, r"`decimate` must be an integer >= 1"),
+           ({"n_eval": 11.5}, r"`n_eval` must be an integer"), ({"decimate": 0}, r"`decimate` must be an integer >= 1"),
            ({"max_steps": 0}, r"`max_steps` must be a positive integer"), ({"model": "half"}, r"`model` must be one of")]
     for kw, msg in bad:
         with pytest.raises(ValueError, match=msg):

@@ -11,7 +11,7 @@ from hsim.ensemble.design import METHODS
 from hsim.ensemble.envelope import Envelope
 from hsim.model.controller import Controller, as_controller, load_controller, qft
 from hsim.model.params import UNCERTAIN, UNITS, Params, load_config, nominal
-from hsim.ode.common import MAX_RTOL, validate_rtol
+from hsim.ode.common import MAX_RTOL, validate_count, validate_rtol
 
 __all__ = ["MCConfig", "STEPS"]
 
@@ -72,14 +72,8 @@ class MCConfig:
             raise ValueError(f"the Lyapunov check needs a double-rod actuator: `alpha` must be 1 [-], got {self.base.alpha!r}")
         for name, rule in (("n", 0), ("seed", 0), ("chunk", 1), ("n_eval", 2), ("decimate", 1), ("store", 0),
                            ("max_steps", 1)):
-            v = getattr(self, name)
-            try:
-                ok = not isinstance(v, bool) and int(v) == v and v >= rule
-            except (TypeError, ValueError, OverflowError):
-                ok = False
-            if not ok:
-                raise ValueError(f"`{name}` must be an integer >= {rule}, got {v!r}")
-            object.__setattr__(self, name, int(v))   # plain int: JSON and the fingerprint
+            # plain int: JSON and the fingerprint
+            object.__setattr__(self, name, validate_count(name, getattr(self, name), rule))
         if self.method not in METHODS:
             raise ValueError(f"`method` must be one of 'sobol', 'lhs', 'uniform', got {self.method!r}")
         if not isinstance(self.corners, (bool, np.bool_)):

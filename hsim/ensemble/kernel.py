@@ -40,10 +40,10 @@ from hsim.metrics import RISE_TIME_LIMITS, SETTLING_TIME_THRESHOLD, step_metrics
 from hsim.model import closed_loop as _m
 from hsim.model.controller import Controller, as_controller, qft
 from hsim.model.params import Params, nominal
-from hsim.ode.common import GUARD_STOP, MAX_RTOL, NOT_RUN, STATS_FIELDS, SUCCESS, validate_rtol
+from hsim.ode.common import GUARD_STOP, MAX_RTOL, NOT_RUN, STATS_FIELDS, SUCCESS, validate_count, validate_rtol
 from hsim.ode.solve import validate_max_steps
 from hsim.ode.specialize import bind, specialize
-from hsim.simulation import _check_model, _t_end, default_atol, pack_batch, validate_samples
+from hsim.simulation import _check_model, _check_xpd, _t_end, default_atol, pack_batch, validate_samples
 
 __all__ = ["simulate_checked", "simulate_resolved", "VERDICTS", "METRICS", "METRIC_INDEX", "Metric", "DECIMATED",
            "COUNTERS",
@@ -279,20 +279,14 @@ def _mc_kernel(model: str, n: int):
 
 
 def _validate_steps(x_pd, n: int, base: Params) -> np.ndarray:
-    """``x_pd`` [m] broadcast to the n samples, each finite and inside the stroke, else ``ValueError`` (first
-    offending index named)."""
+    """``x_pd`` [m] broadcast to the n samples, each finite and inside the stroke (:func:`hsim.simulation._check_xpd`),
+    else ``ValueError``."""
     try:
         x = np.broadcast_to(np.asarray(x_pd, dtype=float), (n,))
     except ValueError:
         raise ValueError(f"`x_pd` must be a scalar or one step per sample ({n},) [m], got shape "
                          f"{np.shape(x_pd)}") from None
-    half = 0.5 * base.L
-    bad = np.flatnonzero(~(np.abs(x) < half))       # NaN fails the comparison
-    if bad.size:
-        i = int(bad[0])
-        raise ValueError(f"`x_pd[{i}]` = {float(x[i])!r} [m]: every step must be finite and inside the stroke "
-                         f"(-{half}, {half}) m")
-    return x.copy()
+    return _check_xpd(x, base).copy()
 
 
 def simulate_checked(samples, x_pd, *, certificates=None, t_end=1.0, n_eval=1001, rtol=1e-6, model="full",
@@ -320,9 +314,7 @@ def simulate_checked(samples, x_pd, *, certificates=None, t_end=1.0, n_eval=1001
     rtol = validate_rtol(rtol, upper=MAX_RTOL)
     _check_model(model)
     t_end = _t_end(t_end)
-    for name, value, least in (("n_eval", n_eval, 2), ("decimate", decimate, 1)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
-            raise ValueError(f"`{name}` must be an integer >= {least}, got {value!r}")
+    n_eval, decimate = validate_count("n_eval", n_eval, 2), validate_count("decimate", decimate, 1)
     max_steps = validate_max_steps(max_steps)
     samples, n = validate_samples(samples, base)
     x_pd = _validate_steps(x_pd, n, base)

@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["SUCCESS", "STEP_UNDERFLOW", "MAX_STEPS", "GUARD_STOP", "NONFINITE", "NOT_RUN", "Status", "MESSAGES",
-           "STATS_FIELDS", "MAX_RTOL", "MIN_RTOL", "validate_rtol", "validate_tolerances"]
+           "STATS_FIELDS", "MAX_RTOL", "MIN_RTOL", "validate_count", "validate_rtol", "validate_tolerances"]
 
 # status codes returned by the kernels (never exceptions inside numba)
 SUCCESS = 0
@@ -170,6 +170,18 @@ def lu_solve(W, piv, b, n):
 MAX_RTOL = 0.1
 #: Lower bound on ``rtol``: 100 machine epsilons (the error estimate is meaningless below).
 MIN_RTOL = 100 * float(np.finfo(float).eps)
+
+
+def validate_count(name: str, value, least: int) -> int:
+    """``value`` as a plain int >= ``least`` (an integer-valued number; a bool is refused), else ``ValueError``
+    naming ``name``."""
+    try:
+        ok = not isinstance(value, bool) and int(value) == value and value >= least
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ValueError(f"`{name}` must be an integer >= {least}, got {value!r}")
+    return int(value)
 
 
 def validate_rtol(rtol, *, upper: float | None = None) -> float:

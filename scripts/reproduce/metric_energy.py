@@ -49,9 +49,8 @@ BOXES = (("Table 4", "table4", 1), ("Table 4, sides 1/4", "table4", 4), ("Table 
 T_END, SEGMENTS = 1.0, 5000
 
 
-def scalings(ths, thc, which) -> np.ndarray | None:
+def scalings(ths, thc, which, n: int) -> np.ndarray | None:
     """s (n_cand, n): x = diag(s) z per candidate corner (1 at theta_c); None if a scaling is undefined there."""
-    n = 8
     s = np.ones((ths.shape[0], n))
     if "m" in which:
         s[:, VP] = np.sqrt(thc[IX["m"]] / ths[:, IX["m"]])
@@ -72,7 +71,7 @@ def probe(box: dict, x_pd: float, points: int) -> dict:
     Js, _, ext, ths = E.corner_jacobians("reduced", X, p, box, points, thetas=True)
     out = {}
     for name, which in VARIANTS.items():
-        s = scalings(ths, thc, which)
+        s = scalings(ths, thc, which, Js.shape[1])
         if s is None:
             out[name] = None
             continue
