@@ -57,7 +57,14 @@ Parameter boxes
   ``c^T P(phi)^{-1} c`` is convex in phi (matrix-fractional function of an affine
   P), so its maximum ``Q`` is at a phi corner; ``b`` is smallest at ``P_s,min`` and
   a kappa end. Conditions ``(W, Q, b0, b1)`` for both kappa ends then *suffice*
-  (a rigorous bound, not necessary). The phi corners are an outward-rounded
+  (a rigorous bound, not necessary). Sharper, and the default (``per_corner``): with the
+  common level ``L = x_pd^2 W``, a P_L face needs ``P(phi) >= L c c^T / b^2`` at every theta,
+  and ``1 / b^2`` is convex along ``sqrt(P_s - P_r)`` (when ``5 f (P_s - P_r) >= f P_r + b1 x_pd``,
+  checked at both kappa ends) and along ``kappa``, so ``v^T P(phi) v - L (c^T v)^2 / b^2`` is concave
+  along every coordinate (moving along kappa first, then sqrtPs) and its minimum over the box is at a
+  corner: each phi corner is tested
+  with its own ``q = c^T P(corner)^{-1} c`` and its own offset ``b`` (its ``P_s`` when P depends
+  on ``sqrtPs``, its ``kappa = k / A`` when P depends on ``k``; docs/roa.md Sec. 3). The phi corners are an outward-rounded
   rational enclosure of the image of the theta box (``sqrt(P_s - P_r)``, ``1/m``)
   and ``P`` is evaluated there exactly from the stored ``P0``, ``Pk``.
 """
@@ -105,6 +112,9 @@ class Condition:
         Face offset ``b = b0 + b1 x_pd`` [m or Pa].
     theta : dict
         Parameter values of the corner the condition belongs to (k [N/m], Ps [Pa]).
+    pre : (Fraction, Fraction) or None
+        ``(p0, p1)``: the condition also requires ``p0 + p1 x_pd >= 0`` (the convexity in ``P_s`` a
+        per-corner P_L condition rests on, :func:`pdlf_box_bound`); None: no such requirement.
     """
 
     face: str
@@ -113,18 +123,22 @@ class Condition:
     b0: Fraction
     b1: Fraction
     theta: dict = field(default_factory=dict, compare=False)
+    pre: tuple | None = None
 
     def b(self, s: Fraction) -> Fraction:
         return self.b0 + self.b1 * s
 
+    def _pre_ok(self, s: Fraction) -> bool:
+        return self.pre is None or self.pre[0] + self.pre[1] * s >= 0
+
     def holds(self, s: Fraction) -> bool:
         b = self.b(s)
-        return b >= 0 and s * s * self.w * self.q <= b * b
+        return b >= 0 and self._pre_ok(s) and s * s * self.w * self.q <= b * b
 
     def level(self, s: Fraction) -> Fraction:
-        """``b^2 / q`` (0 if ``b < 0``): the largest level of a sublevel set inside this face."""
+        """``b^2 / q`` (0 if ``b < 0`` or ``pre`` fails): the largest level of a sublevel set inside this face."""
         b = self.b(s)
-        return b * b / self.q if b >= 0 else Fraction(0)
+        return b * b / self.q if b >= 0 and self._pre_ok(s) else Fraction(0)
 
     def step_estimate(self, direction: int) -> float:
         """Float estimate of the end ``s_j`` of this condition's interval of ``|x_pd|`` (inf if unbounded)."""
@@ -133,6 +147,8 @@ class Condition:
         lim = [b0 / (r - b1)] if r - b1 > 0 else []
         if b1 < 0:
             lim.append(b0 / -b1)
+        if self.pre is not None and float(self.pre[1]) * direction < 0:
+            lim.append(float(self.pre[0]) / -(float(self.pre[1]) * direction))
         return min(lim) if lim else math.inf
 
 
@@ -258,7 +274,7 @@ def _pk_dict(Pk):
 
 
 def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0, label: str = "",
-                   check=None) -> BoxBound:
+                   check=None, per_corner: bool = True) -> BoxBound:
     """Sufficient exact conditions for ``P(phi) = P0 + sum_c phi_c Pk[c]`` over one parameter box.
 
     Parameters
@@ -278,6 +294,10 @@ def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0,
     check : callable, optional
         ``check(theta) -> (n, n)`` float P at a theta (e.g. ``cover.P``): compared with the affine
         form at the box centre (relative 1e-9) to catch a different coordinate convention.
+    per_corner : bool
+        P_L faces tested per phi corner with that corner's ``q``, ``P_s`` and ``kappa`` (default; module
+        docstring); False: the decoupled worst case (``Q`` the largest ``q``, ``P_s,min``, both kappa ends
+        with every corner), which every per-corner condition is implied by.
 
     Raises
     ------
@@ -314,6 +334,9 @@ def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0,
     kappas = sorted({klo / Af, khi / Af})
     E = max([e0] + [Ik[c][1] for c in coords])
     W, Qmax = None, {STATE_XP: None, STATE_PL: None}
+    Ps_lo = Fraction(float(bounds["Ps"][0]))
+    Prf = Fraction(float(Pr))
+    per = []   # per corner: (q_PL, P_s of the corner's offset, kappas of the corner's offset)
     for corner in itertools.product(*(ivals[c] for c in coords)):
         # exact integer form of the corner matrix: P(phi) = N / (2^E L), L = lcm of the phi denominators
         L = 1
@@ -340,11 +363,24 @@ def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0,
             W = w if W is None or w > W else W
         for i in (STATE_XP, STATE_PL):
             Qmax[i] = qd[i] if Qmax[i] is None or qd[i] > Qmax[i] else Qmax[i]
-    Ps_lo = Fraction(float(bounds["Ps"][0]))
+        at = dict(zip(coords, corner))
+        per.append((qd[STATE_PL], at["sqrtPs"] ** 2 + Prf if "sqrtPs" in at else Ps_lo,
+                    [at["k"] / Af] if "k" in at else kappas))
     conds = []
     for kap in kappas:
         for face, i, b0, b1 in faces(region, Ps_lo, kap):
-            conds.append(Condition(face, W, Qmax[i], b0, b1, {"k": float(kap * Af), "Ps": float(Ps_lo)}))
+            if i == STATE_XP or not per_corner:
+                conds.append(Condition(face, W, Qmax[i], b0, b1, {"k": float(kap * Af), "Ps": float(Ps_lo)}))
+    if per_corner:
+        f = Fraction(region.pl_frac)
+        # 1/b^2 convex along sqrtPs on the box: 6 f phi^2 >= b, i.e. 5 f phi_lo^2 - f P_r - b1 x_pd >= 0
+        conv0 = 5 * f * ivals["sqrtPs"][0] ** 2 - f * Prf if "sqrtPs" in ivals else None
+        for q, Ps_v, kaps_v in per:
+            for kap in kaps_v:
+                for face, i, b0, b1 in faces(region, Ps_v, kap):
+                    if i == STATE_PL:
+                        conds.append(Condition(face, W, q, b0, b1, {"k": float(kap * Af), "Ps": float(Ps_v)},
+                                               None if conv0 is None else (conv0, -b1)))
     return BoxBound(conds, {k: tuple(map(float, v)) for k, v in bounds.items()}, "pdlf", label)
 
 

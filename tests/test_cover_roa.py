@@ -46,6 +46,15 @@ def test_roa_defaults_and_validation():
         pdlf.RoaTarget(faces=((np.eye(n)[0], -1.0),), e0=(np.ones(n),)).check(n)
     with pytest.raises(ValueError, match="initial error must be a finite"):
         pdlf.RoaTarget(faces=((np.eye(n)[0], 1.0),), e0=(np.full(n, np.nan),)).check(n)
+    face = ((np.eye(n)[0], 1.0),)
+    with pytest.raises(ValueError, match="`ps_slopes` must give one finite slope >= 0 per face"):
+        pdlf.RoaTarget(faces=face, e0=(np.ones(n),), ps_slopes=(-1.0,), ps_ref=1e7).check(n)
+    with pytest.raises(ValueError, match="`ps_ref` must be finite and > 0"):
+        pdlf.RoaTarget(faces=face, e0=(np.ones(n),), ps_slopes=(0.5,)).check(n)
+    with pytest.raises(ValueError, match="`kappa_slopes` must give one finite slope <= 0 per face"):
+        pdlf.RoaTarget(faces=face, e0=(np.ones(n),), kappa_slopes=(0.1, 0.0), kappa_ref=1.0, area=1.0).check(n)
+    with pytest.raises(ValueError, match="`area` finite and > 0"):
+        pdlf.RoaTarget(faces=face, e0=(np.ones(n),), kappa_slopes=(-0.1,), kappa_ref=1.0).check(n)
 
 
 def test_roa_cover_proves_its_step_exactly(roa_run):
@@ -82,6 +91,32 @@ def test_step_beyond_frozen_bound_is_not_certified(tmp_path):
     c = certify.load(out)
     assert c.coverage == 0.0 and c.counts["certified"] == 0 and c.counts["undecided"] == 1
     assert c.status != "certified"
+
+
+def test_per_corner_faces_relax_the_box_lmi_and_pass_the_exact_test():
+    # The box LMI with each P corner's own P_L offset (f P_s - kappa S at that corner) is a relaxation of the
+    # worst-case one (every offset only grows), so its optimum gamma is not larger (to solver accuracy), and
+    # its P passes the exact per-corner test of certify.bounds.pdlf_box_bound at the design step whenever
+    # gamma < 1 (docs/roa.md Sec. 3, 8). Box: P_s and k over +-5 %, beta and m +-2 %.
+    import dataclasses
+
+    from certify.cover.config import _model_of
+    from certify.cover.target import roa_target
+    from certify.model import coords as _coords
+
+    box = dict(SMALL, Ps=(16.2e6 * 0.95, 16.2e6 * 1.05), k=(30e3 * 0.95, 30e3 * 1.05))
+    cfg = cover.CoverConfig.make(box, roa_step=0.012)
+    model = _model_of(cfg)
+    phi = _coords.phi_box(cfg.ranges, model.base.Pr, model.coords)
+    tg = roa_target(cfg.ranges, cfg, model)
+    worst = dataclasses.replace(tg, ps_slopes=None, kappa_slopes=None)
+    res = {}
+    for name, t in (("per", tg), ("worst", worst)):
+        res[name] = pdlf.solve_pdlf(model, phi, p_coords=cfg.p_coords, solver_opts=cfg.solver_opts(1), roa=t)
+    assert res["per"].gamma <= res["worst"].gamma * (1 + 1e-6)
+    assert res["per"].gamma < res["worst"].gamma * 0.999                       # and here strictly
+    r = res["per"]
+    assert r.certified and r.gamma < 1.0 and _roa_bound(r.P0, r.Pk, cfg.ranges, cfg, model).ok(0.012)
 
 
 def test_cli_roa_step(roa_run, tmp_path, capsys):

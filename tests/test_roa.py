@@ -22,7 +22,7 @@ from hsim_certify.cli.certify import main
 from hsim_certify.roa_plot import plot_roa, projection_ellipse
 from certify.exact.dyadic import ceil_float, floor_float
 from certify.exact.linalg import exact_inverse
-from certify.bounds import cqlf_box_bound, quadratic_step_bound
+from certify.bounds import Condition, cqlf_box_bound, pdlf_box_bound, quadratic_step_bound
 from certify.roa import analyze, check_trajectory, design_roa, nominal_ranges, relative_box
 from certify.model.sector import Region
 from hsim.model import params as hp
@@ -313,6 +313,52 @@ def test_cover_bound_is_sound_for_theta_dependent_P(box_design):
         x = F(s)
         for q, b in ((Q[0][0], F(an.region.xp[1]) - x), (Q[2][2], fps - kap * x), (Q[2][2], fps + kap * x)):
             assert b >= 0 and x * x * w * q <= b * b
+
+
+def test_per_corner_pl_faces_are_sound_and_sharper(box_design):
+    # P(phi) = P_common (1 - a (sqrtPs - s0)) (1 + 1e-6 (k - k0)) over the P_s and k ranges of Table 3 with the
+    # rest at +-0.5 %: the worst q = c^T P^-1 c sits at high P_s, where the P_L face is far (b = f P_s - kappa x_pd).
+    # The per-corner test (docs/roa.md Sec. 3) uses each corner's own q and b: never less than the decoupled test,
+    # here more; at its largest step every theta (P_s with a rational sqrt(P_s), so P(theta) is exact) satisfies
+    # the inequality the proof rests on, L q(theta) <= b(theta)^2 with L = x_pd^2 max W, in exact arithmetic.
+    an = box_design.analysis
+    bounds = dict(an.ranges, Ps=(13.8e6, 18.6e6), k=(0.0, 60e3))
+    s0, k0, a = math.sqrt(16.2e6), 30e3, 4e-5
+    Pc = an.P
+    P0 = Pc * (1 + a * s0) * (1 - 1e-6 * k0)
+    Pk = {"sqrtPs": -a * Pc * (1 - 1e-6 * k0), "k": 1e-6 * Pc * (1 + a * s0)}   # the cross term a 1e-6 dropped
+    sym = {c: np.triu(M) + np.triu(M, 1).T for c, M in Pk.items()}
+    P0 = np.triu(P0) + np.triu(P0, 1).T
+    per = pdlf_box_bound(P0, sym, bounds, region=an.region, A=an.A)
+    dec = pdlf_box_bound(P0, sym, bounds, region=an.region, A=an.A, per_corner=False)
+    s = per.max_step()
+    assert s > dec.max_step() > 0.0
+    assert per.ok(s) and not per.ok(math.nextafter(s, 1.0)) and not dec.ok(s)
+    F = Fraction
+    W = max(c.w for c in per.conditions)
+    x = F(s)
+    rng = np.random.default_rng(11)
+    lo_s, hi_s = math.sqrt(bounds["Ps"][0]), math.sqrt(bounds["Ps"][1])
+    for phs in [lo_s * (1 + 1e-15), hi_s * (1 - 1e-15)] + list(rng.uniform(lo_s, hi_s, 10)):
+        for kk in (0.0, 60e3, float(rng.uniform(0.0, 60e3))):
+            ps = F(float(phs)) ** 2                        # P_s with an exact rational square root (P_r = 0)
+            Pth = [[F(float(P0[i, j])) + F(float(phs)) * F(float(sym["sqrtPs"][i, j])) + F(kk) * F(float(sym["k"][i, j]))
+                    for j in range(8)] for i in range(8)]
+            q = exact_inverse(Pth)[2][2]
+            kap = F(kk) / F(an.A)
+            fps = F(an.region.pl_frac) * ps
+            for b in (fps - kap * x, fps + kap * x):
+                assert b >= 0 and x * x * W * q <= b * b
+            u = {0: F(1), 2: kap}
+            assert sum(u[i] * Pth[i][j] * u[j] for i in u for j in u) <= W          # V(e0) <= x_pd^2 W
+
+
+def test_a_condition_with_a_precondition_fails_where_it_fails():
+    F = Fraction
+    c = Condition("P_L <= f P_s", F(1), F(1), F(10), F(0), {}, (F(1), F(-1)))   # needs 1 - x_pd >= 0
+    assert c.holds(F(1, 2)) and c.holds(F(1)) and not c.holds(F(3, 2)) and c.level(F(3, 2)) == 0
+    assert c.step_estimate(1) == 1.0 and c.step_estimate(-1) == 10.0
+    assert Condition("P_L <= f P_s", F(1), F(1), F(10), F(0)).holds(F(3, 2))
 
 
 def test_cover_convention_check_and_uncovered_boxes(box_design):

@@ -52,10 +52,13 @@ def _roa_step_float(P0, Pk, theta_box, cfg: CoverConfig, model) -> float:
     A = model.base.A
     kaps = sorted({float(theta_box["k"][0]) / A, float(theta_box["k"][1]) / A})
     W, q = -math.inf, {0: -math.inf, 2: -math.inf}
+    per = []   # per corner: q_PL, P_s and kappas of its P_L offset (certify.bounds.pdlf_box_bound, per_corner)
     for bits in range(2 ** len(coords)):
         P = np.array(P0, dtype=np.float64)
+        at = {}
         for j, c in enumerate(coords):
-            P = P + phi[c][(bits >> j) & 1] * Pk[c]
+            at[c] = phi[c][(bits >> j) & 1]
+            P = P + at[c] * Pk[c]
         d = np.sqrt(np.abs(np.diag(P))) + 1e-300
         Pn = P / d[:, None] / d[None, :]
         try:
@@ -68,16 +71,19 @@ def _roa_step_float(P0, Pk, theta_box, cfg: CoverConfig, model) -> float:
             q[i] = max(q[i], Qn[i, i] / d[i] ** 2)
         for kk in kaps:
             W = max(W, P[0, 0] + 2.0 * kk * P[0, 2] + kk * kk * P[2, 2])
+        per.append((Qn[2, 2] / d[2] ** 2, at["sqrtPs"] ** 2 + model.base.Pr if "sqrtPs" in at else float(theta_box["Ps"][0]),
+                    [at["k"] / A] if "k" in at else kaps))
     lo, hi = cfg.xp
-    fps = cfg.pl_frac * float(theta_box["Ps"][0])
+    rows = [(q[0], hi, -1.0), (q[0], -lo, 1.0)]
+    for qv, ps, kv in per:
+        rows += [(qv, cfg.pl_frac * ps, -kk) for kk in kv] + [(qv, cfg.pl_frac * ps, kk) for kk in kv]
     best = math.inf
-    for kk in kaps:
-        for i, b0, b1 in ((0, hi, -1.0), (0, -lo, 1.0), (2, fps, -kk), (2, fps, kk)):
-            r = math.sqrt(max(W * q[i], 0.0))
-            if r - b1 > 0.0:
-                best = min(best, b0 / (r - b1))
-            if b1 < 0.0:
-                best = min(best, b0 / -b1)
+    for qi, b0, b1 in rows:
+        r = math.sqrt(max(W * qi, 0.0))
+        if r - b1 > 0.0:
+            best = min(best, b0 / (r - b1))
+        if b1 < 0.0:
+            best = min(best, b0 / -b1)
     return best if math.isfinite(best) else 0.0
 
 

@@ -39,7 +39,8 @@ def roa_target(theta_box: Mapping, cfg: CoverConfig, model=None, step: float | N
     """The ROA constraints of one box for the step ``step`` (default ``cfg.roa_step``) [m].
 
     Faces ``e_1`` (x_p) and ``e_3`` (P_L) with their smallest offsets over the box
-    (:func:`_roa_faces`: ``P_s,min`` of the box, both ends of kappa) and the initial errors
+    (:func:`_roa_faces`: ``P_s,min`` of the box, both ends of kappa; the LMI raises the P_L offset at each
+    corner of the P coordinates to that corner's ``f P_s - kappa S``, as the exact test does) and the initial errors
     ``e0 = -S [1, 0, kappa, 0, ...]`` of the step from rest at both ends of kappa: the data
     :func:`certify.bounds.pdlf_box_bound` bounds over the box, so that ``gamma <= 1`` in the LMI
     means (to solver accuracy) that its sufficient conditions hold.
@@ -55,7 +56,12 @@ def roa_target(theta_box: Mapping, cfg: CoverConfig, model=None, step: float | N
         e = np.zeros(n)
         e[0], e[2] = -S, -kk * S
         e0.append(e)
-    return _pdlf.RoaTarget(faces=((e1, b_xp), (e3, b_pl)), e0=tuple(e0), reg=float(cfg.roa_reg), step=S)
+    # per-corner offsets of the P_L face (b = f P_s - kappa S at the corner's P_s and kappa), as the exact
+    # test takes them (certify.bounds.pdlf_box_bound, per_corner): x_p face 0, P_L face f and -S
+    return _pdlf.RoaTarget(faces=((e1, b_xp), (e3, b_pl)), e0=tuple(e0), reg=float(cfg.roa_reg), step=S,
+                           ps_slopes=(0.0, float(cfg.region().pl_frac)), ps_ref=float(theta_box["Ps"][0]),
+                           pr=float(model.base.Pr), kappa_slopes=(0.0, -S), kappa_ref=max(kaps),
+                           area=float(model.base.A))
 
 
 def _roa_bound(P0, Pk, theta_box, cfg: CoverConfig, model):

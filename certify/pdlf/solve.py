@@ -114,6 +114,19 @@ class RoaTarget:
         Weight of ``tau`` (``Q(v) <= tau I``, scaled) in the objective (bounds the condition number).
     step : float
         The design step [m] (recorded only).
+    ps_slopes : tuple of float, optional
+        Per face, ``d b / d P_s`` [-] (``f`` for a ``P_L`` face, 0 for ``x_p``). The offsets ``b`` are the
+        worst case over the box, at ``P_s = ps_ref`` [Pa] and ``kappa = kappa_ref`` [Pa/m]; when
+        ``sqrtPs = sqrt(P_s - pr)`` is a P coordinate, each corner ``v`` of the P coordinates gets its own
+        ``b + slope (P_s(v) - ps_ref)``, as the exact test takes it (:func:`certify.bounds.pdlf_box_bound`,
+        ``per_corner``; docs/roa.md Sec. 3). None: every corner keeps the worst case.
+    kappa_slopes : tuple of float, optional
+        Per face, ``d b / d kappa`` [m] (``-S`` for the upper ``P_L`` face): likewise, when ``k`` is a P
+        coordinate, ``+ slope (k(v) / area - kappa_ref)`` at each corner (``kappa_ref`` the box's largest kappa).
+    ps_ref, pr : float
+        [Pa], see ``ps_slopes``.
+    kappa_ref, area : float
+        [Pa/m], [m^2], see ``kappa_slopes``.
     """
 
     faces: tuple
@@ -121,6 +134,12 @@ class RoaTarget:
     gamma_max: float | None = None
     reg: float = 1e-5
     step: float = float("nan")
+    ps_slopes: tuple | None = None
+    ps_ref: float = float("nan")
+    pr: float = 0.0
+    kappa_slopes: tuple | None = None
+    kappa_ref: float = float("nan")
+    area: float = float("nan")
 
     def check(self, n: int) -> None:
         if not self.faces or not self.e0:
@@ -138,6 +157,21 @@ class RoaTarget:
                 raise ValueError(f"RoaTarget: initial error must be a finite ({n},) vector, got {e!r}")
         if not (math.isfinite(self.reg) and self.reg >= 0.0):
             raise ValueError(f"RoaTarget: `reg` must be finite and >= 0, got {self.reg!r}")
+        if self.ps_slopes is not None:
+            if len(self.ps_slopes) != len(self.faces) or not all(math.isfinite(v) and v >= 0.0 for v in self.ps_slopes):
+                raise ValueError(f"RoaTarget: `ps_slopes` must give one finite slope >= 0 per face, got "
+                                 f"{self.ps_slopes!r} for {len(self.faces)} faces")
+            if not (math.isfinite(self.ps_ref) and self.ps_ref > 0.0 and math.isfinite(self.pr) and self.pr >= 0.0):
+                raise ValueError(f"RoaTarget: `ps_ref` must be finite and > 0 and `pr` finite and >= 0 [Pa], got "
+                                 f"{self.ps_ref!r}, {self.pr!r}")
+        if self.kappa_slopes is not None:
+            if len(self.kappa_slopes) != len(self.faces) or not all(math.isfinite(v) and v <= 0.0 for v in self.kappa_slopes):
+                raise ValueError(f"RoaTarget: `kappa_slopes` must give one finite slope <= 0 per face, got "
+                                 f"{self.kappa_slopes!r} for {len(self.faces)} faces")
+            if not (math.isfinite(self.kappa_ref) and self.kappa_ref >= 0.0 and math.isfinite(self.area)
+                    and self.area > 0.0):
+                raise ValueError(f"RoaTarget: `kappa_ref` must be finite and >= 0 [Pa/m] and `area` finite and > 0 "
+                                 f"[m^2], got {self.kappa_ref!r}, {self.area!r}")
 
 
 def _is_thin(lo, hi):
@@ -287,6 +321,21 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
         dc = [np.asarray(c, dtype=np.float64) * sc.s for c, _ in roa.faces]
         sigma = math.ldexp(1.0, int(round(math.log2(min(b * b / float(v @ v) for v, (_, b) in zip(dc, roa.faces))))))
         ch = [math.sqrt(sigma) * v / b for v, (_, b) in zip(dc, roa.faces)]
+        per_ps = roa.ps_slopes is not None and "sqrtPs" in pc
+        per_k = roa.kappa_slopes is not None and "k" in pc
+
+        def corner_faces(v):
+            """The scaled face vectors at the P corner v (own P_s and kappa offsets, or the worst case)."""
+            if not (per_ps or per_k):
+                return ch
+            out = []
+            for i, (w, (_, b)) in enumerate(zip(dc, roa.faces)):
+                if per_ps:
+                    b += roa.ps_slopes[i] * max(v["sqrtPs"] ** 2 + roa.pr - roa.ps_ref, 0.0)
+                if per_k:
+                    b += roa.kappa_slopes[i] * min(v["k"] / roa.area - roa.kappa_ref, 0.0)
+                out.append(math.sqrt(sigma) * w / b)
+            return out
         eh = [np.asarray(e, dtype=np.float64) / sc.s / math.sqrt(sigma) for e in roa.e0]
         g_e = [np.einsum("ij,qij->q", np.outer(e, e), B.E)[None, :] for e in eh]
     qlow = eps if roa is not None else 1.0
@@ -298,7 +347,7 @@ def solve_pdlf(model: PolyModel, box: Mapping, *, p_coords=None, slack: str = "f
         bld.lmi(pos, -qlow * np.eye(n))
         bld.lmi(pblocks(tv, -B.S_id) + [(tau, B.s_I[:, None])], np.zeros((n, n)))
         if roa is not None:
-            for h in ch:
+            for h in corner_faces(v):
                 bld.lmi(pos, -np.outer(h, h))
             for g in g_e:
                 bld.nonneg([(gam, np.ones((1, 1)))] + pblocks(tv, -g), 0.0)

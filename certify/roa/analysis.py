@@ -346,8 +346,9 @@ def _analyze_cover(cover, *, base=None, source=""):
                        "certified boxes only")
     if not boxes:
         reasons.append("no certified box")
-    notes.append("per box: V(e0) bounded over (phi corners) x (kappa ends), c^T P^-1 c maximized over phi "
-                 "corners (convex), faces at P_s,min and kappa ends: sufficient conditions")
+    notes.append("per box: V(e0) bounded over (phi corners) x (kappa ends); x_p faces with c^T P^-1 c maximized "
+                 "over phi corners (convex); P_L faces per phi corner with that corner's c^T P^-1 c, P_s and kappa "
+                 "(concave along every coordinate): sufficient conditions")
     return RoaAnalysis(kind="pdlf-cover", boxes=boxes, region=region, ranges=ranges, A=base.A, preset=preset,
                        proof=not reasons, reasons=reasons, notes=notes, coverage=coverage, P=None, base=base,
                        decay_rate=float(getattr(cover, "decay_rate", float("nan"))), source=source)

@@ -321,7 +321,7 @@ def build_parser():
     p.add_argument("--cover-budget", dest="time_budget", action=common.Deprecated, new="--time-budget")
     p.add_argument("--roa-cover", action="append", default=None, metavar="RANGES=STEP",
                    help="ROA-targeted coverage to run: RANGES table3 or table4, STEP the step x_pd [m] it must "
-                        "prove, e.g. table4=0.0105 (repeatable; default table4=0.0105 and table3=0.006; "
+                        "prove, e.g. table4=0.0105 (repeatable; default table4=0.011 and table3=0.006; "
                         "'none' runs none)")
     p.add_argument("--tube-boxes", default=None, metavar="B1,B2",
                    help="parameter boxes of the reachable-tube stage (certify steps): nominal_0p5pct (the +-0.5 %% box), "

@@ -87,7 +87,8 @@ def reproduce_roa_coverage(out, ranges_spec="table4", step: float = 0.0105, *, w
     ranges_spec : str, path or mapping
         Covered box (default Table 4).
     step : float
-        Target step [m]; default 10.5 mm (Table 4: 3 boxes, 3 LMI solves, ~40-60 s on 2 workers).
+        Target step [m]; default 10.5 mm (Table 4: 1 box, 1 LMI solve, ~13 s on 2 workers; the main job runs
+        11 mm: 9 boxes, 17 solves, ~110 s).
     workers, time_budget, max_boxes, progress, scheduler
         As for :func:`run_cover`.
     plot : path, optional

@@ -17,13 +17,13 @@ from hsim_certify.reproduce.report import fmt, write_report, write_summary
 __all__ = ["reproduce", "MAX_BOXES", "ROA_COVER_STEPS"]
 
 #: Count budget of every coverage stage of the main job [box solves]. The stages need 1 (Table 3),
-#: 2 (Table 4 at 10.5 mm) and 6 (Table 3 at 6 mm) boxes (docs/roa.md Sec. 8); the budget only guards
+#: 9 (Table 4 at 11 mm) and 6 (Table 3 at 6 mm) boxes (docs/roa.md Sec. 8); the budget only guards
 #: against a configuration that partitions without end. A count, not a time: the main job gives the
 #: same answer on a slow or loaded machine.
 MAX_BOXES = 64
 #: Design steps [m] of the ROA-targeted coverages of the main job (docs/roa.md Sec. 8: the largest
 #: steps measured to be certified by a few boxes, so that the stage stays within about 3 minutes).
-ROA_COVER_STEPS = {"table4": 0.0105, "table3": 0.006}
+ROA_COVER_STEPS = {"table4": 0.011, "table3": 0.006}
 
 
 def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_BOXES, time_budget=None,

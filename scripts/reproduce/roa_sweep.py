@@ -11,7 +11,10 @@ exactly and analysed exactly. Parameter sets:
 * ``paper-table4``: the paper preset on Table 4 (printed Eq. 61 sectors: NOT A PROOF;
   with this preset the sectors do not depend on the region);
 * frozen corners of Table 4 and Table 3 (physical): a numerical upper bound on what any
-  quadratic certificate, even a parameter-dependent one (coverage), can certify there.
+  quadratic certificate, even a parameter-dependent one (coverage), can certify there. Only the 8
+  corners in (P_s, beta, k), with m, d, k_sp at mid-range, each also in its own best region: a loose
+  bound. For a coverage in one region, over all 64 corners: ``scripts/reproduce/roa_frozen_bound.py``
+  (docs/roa.md Sec. 5).
 
 Then a Monte Carlo cross-check of the best ``box05`` certificate (reduced model,
 ``hsim.simulate_batch``; V non-increasing and the state inside the region for steps
