@@ -304,6 +304,8 @@ def pdlf_box_bound(P0, Pk, bounds, *, region: Region, A: float, Pr: float = 0.0,
     ValueError
         P not positive definite at some corner of the enclosure, or the convention check fails.
     """
+    if not isinstance(per_corner, (bool, np.bool_)):
+        raise ValueError(f"`per_corner` must be True or False, got {per_corner!r}")
     P0 = np.asarray(P0, dtype=np.float64)
     Pk = _pk_dict(Pk)
     unknown = set(Pk) - set(_coords.THETA_OF)

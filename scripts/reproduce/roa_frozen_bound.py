@@ -11,14 +11,16 @@ the region the coverage uses (the paper's, unless given):
   lower bound of the point's optimum, exact);
 * for each ``--step``, the optimum ``gamma`` of the point's ROA SDP (``certify.pdlf.solve_pdlf`` on the thin
   box, no conditioning term, margin 1e-7): ``gamma > 1`` means that no centred quadratic V of this form certifies
-  that step at that point (numerical, not a proof), hence none over the box.
+  that step at that point (numerical, not a proof), hence none over the box;
+* for each ``--step``, the whole box as one box: the solver ``gamma`` of its box LMI with the worst-case P_L
+  offsets and with the per-corner ones (docs/roa.md Sec. 8).
 
 Usage::
 
     .venv/bin/python -m scripts.reproduce.roa_frozen_bound [--ranges table3 table4] [--step table3:0.007
         --step table4:0.012] [--out runs/roa]
 
--> ``frozen_bound.md`` / ``.json`` (~4 min for both tables on one core).
+-> ``frozen_bound.md`` / ``.json`` (~5 min for both tables on one core).
 """
 from __future__ import annotations
 
@@ -45,6 +47,7 @@ PROBE_EPS = 1e-7
 def corner_rows(spec: str, steps) -> dict:
     cfg = cover.CoverConfig.make(spec)
     model = _model_of(cfg)
+    cfgs = {s: cover.CoverConfig.make(spec, roa_step=s) for s in steps}
     R = cfg.ranges
     names = sorted(R)
     rows = []
@@ -52,17 +55,49 @@ def corner_rows(spec: str, steps) -> dict:
         theta = {n: R[n][b] for n, b in zip(names, bits)}
         box = {n: (v, v) for n, v in theta.items()}
         d = design_roa(box, region=cfg.region())
+        phi = _coords.phi_box(box, model.base.Pr, model.coords)
         gam = {}
-        for s in steps:
-            c = cover.CoverConfig.make(spec, roa_step=s)
+        for s, c in cfgs.items():
             tg = dataclasses.replace(roa_target(box, c, model), reg=0.0)
-            phi = _coords.phi_box(box, model.base.Pr, model.coords)
             r = pdlf.solve_pdlf(model, phi, p_coords=(), solver_opts=c.solver_opts(1), verify=False, roa=tg,
                                 eps=PROBE_EPS)
             gam[str(s)] = {"gamma": r.gamma, "solver_status": r.solver_status}
         rows.append({"theta": theta, "max_step_m": d.max_step, "certified": bool(d.certified), "probe": gam})
     rows.sort(key=lambda r: r["max_step_m"])
-    return {"ranges": spec, "region": cfg.region().to_dict(), "corners": rows}
+    return {"ranges": spec, "region": cfg.region().to_dict(), "corners": rows, "roots": root_rows(spec, steps)}
+
+
+def root_rows(spec: str, steps) -> list:
+    """The whole box as one box (the coverage's root) at each step: the solver gamma of the box LMI with the
+    worst-case P_L offsets and with each P corner's own (``RoaTarget`` slopes; docs/roa.md Sec. 3, 8), Clarabel
+    at ``solver_tol = 1e-4`` as the ``half4`` bench variant."""
+    out = []
+    for s in steps:
+        c = cover.CoverConfig.make(spec, roa_step=s, solver_tol=1e-4)
+        model = _model_of(c)
+        phi = _coords.phi_box(c.ranges, model.base.Pr, model.coords)
+        per = roa_target(c.ranges, c, model)
+        row = {"step": s}
+        for name, tg in (("worst_case", dataclasses.replace(per, ps_slopes=None, kappa_slopes=None)),
+                         ("per_corner", per)):
+            r = pdlf.solve_pdlf(model, phi, p_coords=c.p_coords, solver_opts=c.solver_opts(1), verify=False, roa=tg)
+            row[name] = r.gamma
+        out.append(row)
+    return out
+
+
+def _parse_steps(items, parser) -> dict:
+    probes = {}
+    for item in items:
+        spec, sep, val = item.partition(":")
+        try:
+            s = float(val)
+        except ValueError:
+            s = float("nan")
+        if not sep or not spec or not (s > 0.0 and s < 1.0):
+            parser.error(f"--step must be RANGES:S with a step 0 < S < 1 [m], e.g. table3:0.007; got {item!r}")
+        probes.setdefault(spec, []).append(s)
+    return probes
 
 
 def render(results: dict) -> str:
@@ -84,7 +119,10 @@ def render(results: dict) -> str:
                       f"{t['k'] / 1e3:g} | {1e3 * r['max_step_m']:.3f} | "
                       + " | ".join(f"{r['probe'][s]['gamma']:.4f}" for s in steps) + " |")
         md += ["", f"Worst of the {len(rows)} corners: **{1e3 * rows[0]['max_step_m']:.3f} mm** (the 8 worst listed); "
-               f"best corner {1e3 * rows[-1]['max_step_m']:.3f} mm.", ""]
+               f"best corner {1e3 * rows[-1]['max_step_m']:.3f} mm.", "",
+               "The whole box as one box (solver gamma of the box LMI, `solver_tol = 1e-4`):", "",
+               "| step [mm] | worst-case P_L offsets | per-corner P_L offsets |", "|---|---|---|"]
+        md += [f"| {1e3 * r['step']:g} | {r['worst_case']:.4f} | {r['per_corner']:.4f} |" for r in res["roots"]] + [""]
     return "\n".join(md) + "\n"
 
 
@@ -95,10 +133,7 @@ def main(argv=None):
                     help="probe step [m] for one box, e.g. table3:0.007 (repeatable; default table3:0.007, table4:0.012)")
     ap.add_argument("--out", default="runs/roa")
     a = ap.parse_args(argv)
-    probes = {}
-    for item in a.step or ["table3:0.007", "table4:0.012"]:
-        spec, s = item.split(":")
-        probes.setdefault(spec, []).append(float(s))
+    probes = _parse_steps(a.step or ["table3:0.007", "table4:0.012"], ap)
     t0 = time.perf_counter()
     results = {spec: corner_rows(spec, probes.get(spec, [])) for spec in a.ranges}
     out = Path(a.out)
