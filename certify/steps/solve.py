@@ -19,12 +19,15 @@ from certify.exact.dyadic import floor_float
 import certify.steps.terminal as _term
 from certify.tube import engine as _eng
 
-__all__ = ["StepOptions", "certify_box", "check_record", "split_scores", "DEFAULT_PL_FRAC", "SPLIT_RULES", "MODELS",
+__all__ = ["StepOptions", "certify_box", "check_record", "split_scores", "DEFAULT_PL_FRAC", "SPLIT_RULES", "MODELS", "ENGINES",
            "validate_steps", "parse_cells", "center_reason", "cell_centers", "node_enclosure", "MAX_CELLS", "metric_scores",
            "tube_family"]
 
 #: Split rules of the partition (:attr:`StepOptions.split_rule`).
 SPLIT_RULES = ("defect", "widest")
+#: Tube engines (:attr:`StepOptions.engine`): contraction plus a parameter family (:mod:`certify.tube.kernel`) and
+#: zonotopes by conservative linearization (:mod:`certify.tube.zonotope`, :mod:`certify.steps.zono`).
+ENGINES = ("contraction", "zonotope")
 #: Models a step certificate proves (:attr:`StepOptions.model`): the reduced P_L model (Eq. 11) and the full
 #: two-chamber model (Eq. 52).
 MODELS = ("reduced", "full")
@@ -80,6 +83,13 @@ class StepOptions:
         The family's second-order error shrinks with the square of the cell's side; a cell costs its center
         (13 simulations, ~0.1 s) and one defect evaluation per segment (~1 s for 5 000 segments), a box solve
         7-30 s (docs/steps.md Sec. 2). Both models.
+    engine : str
+        The tube engine (:data:`ENGINES`): ``"contraction"`` (default; the options above) or ``"zonotope"``
+        (:func:`certify.steps.zono.certify_box_zonotope`: reduced model only; steps of ``1 / rate`` s, halved
+        where needed; ``metric``, ``jac_points``, ``defect_split`` and ``cells`` do not apply and must keep their
+        defaults; docs/steps.md Sec. 8).
+    max_gens : int
+        Generators the zonotope keeps (order reduction beyond; zonotope engine only, >= 20).
     """
 
     t_max: float = 1.0
@@ -93,6 +103,8 @@ class StepOptions:
     split_rule: str = "defect"
     model: str = "reduced"
     cells: tuple = (1, 1, 1, 1, 1, 1)
+    engine: str = "contraction"
+    max_gens: int = 800
 
     def __post_init__(self):
         cells = self.cells
@@ -120,12 +132,25 @@ class StepOptions:
             raise ValueError(f"`metric` must be one of {_eng.METRIC_DESIGNS}, got {self.metric!r}")
         if self.model not in MODELS:
             raise ValueError(f"`model` must be one of {MODELS}, got {self.model!r}")
+        if self.engine not in ENGINES:
+            raise ValueError(f"`engine` must be one of {ENGINES}, got {self.engine!r}")
+        if isinstance(self.max_gens, bool) or not isinstance(self.max_gens, int) or self.max_gens < 20:
+            raise ValueError(f"`max_gens` must be an integer >= 20 (generators), got {self.max_gens!r}")
+        if self.engine == "zonotope":
+            d = StepOptions()
+            for name in ("metric", "jac_points", "defect_split", "cells"):
+                if getattr(self, name) != getattr(d, name):
+                    raise ValueError(f"`{name}` applies to the contraction engine only: with engine 'zonotope' it must "
+                                     f"keep its default {getattr(d, name)!r}, got {getattr(self, name)!r}")
+            if self.model != "reduced":
+                raise ValueError(f"`engine` 'zonotope' proves the reduced model only, got model {self.model!r}")
 
     def to_dict(self) -> dict:
         return {"t_max": float(self.t_max), "rate": int(self.rate), "check_every": float(self.check_every),
                 "half_width": float(self.half_width), "pl_frac": float(self.pl_frac), "jac_points": int(self.jac_points),
                 "metric": str(self.metric), "defect_split": int(self.defect_split), "split_rule": str(self.split_rule),
-                "model": str(self.model), **({"cells": list(self.cells)} if self.cells != (1,) * 6 else {})}
+                "model": str(self.model), **({"cells": list(self.cells)} if self.cells != (1,) * 6 else {}),
+                **({"engine": str(self.engine), "max_gens": int(self.max_gens)} if self.engine != "contraction" else {})}
 
     def pieces(self, box: dict) -> tuple:
         """The defect grid of a box (name -> (lo, hi)): ``defect_split`` on every non-degenerate side."""
@@ -302,6 +327,9 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
     """
     from hsim.model import closed_loop as cl
 
+    if opts.engine == "zonotope":
+        from certify.steps.zono import certify_box_zonotope
+        return certify_box_zonotope(box, x_pd, base=base, controller=controller, opts=opts)
     t_start = time.perf_counter()
     names = _names()
     box = {nm: (float(box[nm][0]), float(box[nm][1])) for nm in names}
@@ -413,6 +441,9 @@ def check_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     it), and the exact terminal inclusion at the stored end time."""
     from hsim.model import closed_loop as cl
 
+    if opts.engine == "zonotope":
+        from certify.steps.zono import check_zonotope_record
+        return check_zonotope_record(rec, base=base, controller=controller, opts=opts)
     names = _names()
     box = {nm: (float(rec["theta"][nm][0]), float(rec["theta"][nm][1])) for nm in names}
     x_pd = float(rec["x_pd"])
@@ -422,22 +453,9 @@ def check_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     why = center_reason(rec, 5 + controller.order, cl.initial_state("reduced", base, controller.order), C)
     if why:
         return why
-    region = _term.terminal_region(x_pd, opts.half_width, opts.pl_frac)
-    from certify.exact.checks import verify_cqlf
-    from certify.model.rebuild import vertex_radius
-    from certify.model.tsmodel import qft_vertices
-
-    model = qft_vertices(box, preset="physical", region=region, base=base, controller=controller)
-    ver = verify_cqlf(rec["P"], model.vertices, symmetrize=False, radius=vertex_radius(model))
-    if not ver.ok:
-        return f"terminal P: {ver.reason}"
-    c = _term.terminal_level(rec["P"], region, box, base.A, x_pd)
-    # the record's own claims (reported by step_summary and terminal()) must be the re-derived ones
-    if not float(rec["c"]) == floor_float(c):
-        return (f"the record's terminal level c = {rec['c']!r} is not the exact level of its P on the region "
-                f"(rounded down: {floor_float(c)!r})")
-    if not float(rec["T"]) == float(t[-1]):
-        return f"the record's entry time T = {rec['T']!r} s is not the end of its tube ({float(t[-1])!r} s)"
+    why, c = _term.check_record_terminal(rec, box, base=base, controller=controller, opts=opts)
+    if why:
+        return why
     L = np.asarray(rec["L"], dtype=np.float64)
     if not np.array_equal(L, np.tril(L)):
         return "the metric factor L must be lower triangular"

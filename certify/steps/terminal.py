@@ -28,7 +28,9 @@ import numpy as np
 from certify.exact.dyadic import ceil_float, floor_float, sqrt_bound
 from certify.model.sector import Region
 
-__all__ = ["terminal_region", "terminal_certificate", "terminal_level", "inclusion", "DEFAULT_HALF_WIDTH",
+__all__ = ["terminal_region", "terminal_certificate", "terminal_level", "inclusion", "error_box_inclusion",
+           "check_record_terminal",
+           "DEFAULT_HALF_WIDTH",
            "full_terminal", "FullTerminal"]
 
 #: Half-width X [m] of the terminal region's x_p interval around the target.
@@ -58,6 +60,31 @@ def terminal_level(P, region: Region, box: dict, A: float, x_pd: float) -> Fract
     from certify.bounds import cqlf_box_bound
 
     return cqlf_box_bound(P, region=region, ranges=box, A=A).c_star(x_pd)   # Condition.level: 0 if b < 0
+
+
+def check_record_terminal(rec: dict, box: dict, *, base, controller, opts) -> tuple:
+    """``(reason, c)``: the record's terminal P verified exactly on the rebuilt vertex model of the region around
+    its target over ``box``, ``c`` its exact level; the record's ``c`` and ``T`` must be the re-derived level
+    (rounded down) and the end of its tube. ``reason`` is "" when all hold (either engine)."""
+    from certify.exact.checks import verify_cqlf
+    from certify.exact.dyadic import floor_float
+    from certify.model.rebuild import vertex_radius
+    from certify.model.tsmodel import qft_vertices
+
+    x_pd = float(rec["x_pd"])
+    region = terminal_region(x_pd, opts.half_width, opts.pl_frac)
+    model = qft_vertices(box, preset="physical", region=region, base=base, controller=controller)
+    ver = verify_cqlf(rec["P"], model.vertices, symmetrize=False, radius=vertex_radius(model))
+    if not ver.ok:
+        return f"terminal P: {ver.reason}", None
+    c = terminal_level(rec["P"], region, box, base.A, x_pd)
+    # the record's own claims (reported by step_summary and terminal()) must be the re-derived ones
+    if not float(rec["c"]) == floor_float(c):
+        return (f"the record's terminal level c = {rec['c']!r} is not the exact level of its P on the region "
+                f"(rounded down: {floor_float(c)!r})"), None
+    if not float(rec["T"]) == float(rec["t"][-1]):
+        return f"the record's entry time T = {rec['T']!r} s is not the end of its tube ({float(rec['t'][-1])!r} s)", None
+    return "", c
 
 
 def _error_box(lo, hi, x_pd: float, box: dict, A: float):
@@ -98,9 +125,20 @@ def inclusion(P, c: Fraction, lo, hi, x_pd: float, box: dict, A: float, *, quick
     maximum's; otherwise, and always without ``quick``, every vertex is evaluated exactly. The decision
     is the same either way.
     """
+    elo, ehi = _error_box(lo, hi, x_pd, box, A)
+    return error_box_inclusion(P, c, elo, ehi, quick=quick)
+
+
+def error_box_inclusion(P, c: Fraction, elo, ehi, *, quick: bool = False) -> tuple[bool, float]:
+    """Is every error ``e`` in the box ``[elo, ehi]`` (floats or Fractions, the model's state order) inside
+    ``{e^T P e <= c}``? Decided exactly at the 2^n vertices (the maximum of the convex form over a box is at
+    one); ``quick`` as in :func:`inclusion`. Returns (decided exactly, the float ratio max e^T P e / c)."""
     Pa = np.asarray(P, dtype=np.float64)
     Pf = [[Fraction(float(v)) for v in row] for row in Pa]
-    elo, ehi = _error_box(lo, hi, x_pd, box, A)
+    elo = [Fraction(v) for v in elo]
+    ehi = [Fraction(v) for v in ehi]
+    if any(a > b for a, b in zip(elo, ehi)):
+        raise ValueError("error box: every lower bound must be <= its upper bound")
     n = len(elo)
     if c <= 0:
         return False, float("inf")

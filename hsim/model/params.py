@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = [
-    "Params", "nominal", "ranges", "UNCERTAIN", "UNITS", "RANGE_SETS",
+    "Params", "nominal", "ranges", "centre_box", "UNCERTAIN", "UNITS", "RANGE_SETS",
     "load_config", "read_toml", "parse_overrides", "apply_overrides", "range_box_volume_fraction",
     "AlleyneParams", "HapticParams", "CASE1", "CASE2",
 ]
@@ -189,6 +189,19 @@ def _ranges_from_mapping(mapping: Mapping, base: Params) -> dict[str, tuple[floa
             v = getattr(base, name)
             out[name] = (v, v)
     return {name: out[name] for name in UNCERTAIN}
+
+
+def centre_box(box, frac: float) -> dict[str, tuple[float, float]]:
+    """The box around the centre of ``box`` (name -> (lo, hi), SI) with every side ``frac`` (0 < frac <= 1) of
+    its side, e.g. ``centre_box(ranges("table4"), 0.25)``."""
+    frac = float(frac)
+    if not (math.isfinite(frac) and 0.0 < frac <= 1.0):
+        raise ValueError(f"`frac` must satisfy 0 < frac <= 1 [-], got {frac!r}")
+    out = {}
+    for n, (lo, hi) in box.items():
+        c, h = 0.5 * (float(lo) + float(hi)), 0.5 * (float(hi) - float(lo)) * frac
+        out[n] = (c - h, c + h)
+    return out
 
 
 def ranges(spec="table3", *, base: Params | None = None) -> dict[str, tuple[float, float]]:

@@ -83,12 +83,13 @@ def _cmd(args) -> int:
             opts = StepOptions(t_max=args.t_max, rate=args.rate, half_width=args.terminal_half_width,
                                pl_frac=args.terminal_pl_frac, metric=args.metric,
                                defect_split=args.defect_split, split_rule=args.split_rule, model=args.model,
-                               cells=parse_cells(args.cells))
+                               cells=parse_cells(args.cells), engine=args.engine, max_gens=args.max_gens)
         except ValueError as exc:     # name the command-line option, not the field
             msg = str(exc)
             for field, opt in (("t_max", "--t-max"), ("rate", "--rate"), ("half_width", "--terminal-half-width"),
                                ("pl_frac", "--terminal-pl-frac"), ("metric", "--metric"),
-                               ("defect_split", "--defect-split"), ("cells", "--cells")):
+                               ("defect_split", "--defect-split"), ("cells", "--cells"), ("engine", "--engine"),
+                               ("max_gens", "--max-gens")):
                 msg = msg.replace(f"`{field}`", f"`{opt}`")
             raise ValueError(msg) from None
         path = Path(args.out or f"runs/steps/steps_{label}.h5")
@@ -150,6 +151,11 @@ def register(sub) -> None:
     p.add_argument("--cells", default=None, metavar="NAME=N[,NAME=N]",
                    help="a piecewise family: cut every box into N cells along NAME (Ps, beta, m, d, ksp, k), each with "
                         "a center of its own, one metric and one radius (e.g. ksp=4,Ps=2; default one cell)")
+    p.add_argument("--engine", choices=("contraction", "zonotope"), default=d.engine,
+                   help=f"tube engine (default {d.engine}): contraction plus a parameter family, or zonotopes by "
+                        "conservative linearization (reduced model; steps of 1/--rate s; docs/steps.md Sec. 8)")
+    p.add_argument("--max-gens", type=int, default=d.max_gens, metavar="N",
+                   help=f"zonotope engine: generators kept (default {d.max_gens})")
     p.add_argument("--split-rule", choices=("defect", "widest"), default=d.split_rule,
                    help="side of a failed box to halve: the parameter with the largest float defect of the tube's "
                         f"family, or the widest relative side (default {d.split_rule})")
