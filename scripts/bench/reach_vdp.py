@@ -49,9 +49,10 @@ whose hull at T and largest y are *lower* bounds of the true ones.
 Usage::
 
     .venv/bin/python -m scripts.bench.reach_vdp [--mu 1] [--splits 1x1,10x5,20x10,40x20,60x30]
-        [--segments-per-s 500] [--out runs/bench]
+        [--segments-per-s 500] [--engine contraction|zonotope] [--max-gens 200] [--out runs/bench]
 
-Writes ``reach_vdp.json`` and ``reach_vdp.md`` under ``--out``.
+Writes ``reach_vdp.json`` and ``reach_vdp.md`` under ``--out`` (``reach_vdp_zonotope.*`` with ``--engine zonotope``:
+the zonotope engine, :mod:`certify.tube.zonotope`, one zonotope per sub-box, steps of 1 / segments-per-s).
 """
 from __future__ import annotations
 
@@ -187,6 +188,40 @@ def run_grid(nx, ny, t, xb, yb, mu, L, d):
     }
 
 
+def run_grid_zonotope(nx, ny, xb, yb, mu, T, h, max_gens):
+    """The same grid with the zonotope engine (certify.tube.zonotope): one zonotope per sub-box, the initial set as
+    parameters (``x(0) = theta``, ``S0 = I``), steps of ``h``; the keys of :func:`run_grid`."""
+    from certify.tube import testmodels as tm
+    from certify.tube.zonotope import reach_zonotope
+
+    xe = np.linspace(xb[0], xb[1], nx + 1)
+    ye = np.linspace(yb[0], yb[1], ny + 1)
+    xe[0], xe[-1], ye[0], ye[-1] = xb[0], xb[1], yb[0], yb[1]
+    reached, y_max, failures, steps = T, -np.inf, {}, 0
+    fin_lo, fin_hi = np.full(2, np.inf), np.full(2, -np.inf)
+    c0 = time.perf_counter()
+    for i in range(nx):
+        for j in range(ny):
+            lo, hi = np.array([xe[i], ye[j]]), np.array([xe[i + 1], ye[j + 1]])
+            z = reach_zonotope(tm.VANDERPOL, np.array([mu]), 0.5 * (lo + hi), lo, hi, T, h, S0=np.eye(2),
+                               max_gens=max_gens)
+            steps = max(steps, len(z.t) - 1)
+            if len(z.hi):
+                y_max = max(y_max, float(z.hi[:, 1].max()))
+            if z.status != "ok":
+                failures[z.status] = failures.get(z.status, 0) + 1
+                reached = min(reached, z.failed_at)
+                continue
+            flo, fhi = z.final.hull()
+            fin_lo, fin_hi = np.minimum(fin_lo, flo[:2]), np.maximum(fin_hi, fhi[:2])
+    complete = not failures
+    return {"splits": [nx, ny], "sub_boxes": nx * ny, "segments": steps, "horizon_reached": float(reached),
+            "complete": complete, "failures": failures, "y_max_upper_bound": y_max if np.isfinite(y_max) else None,
+            "final_box": [[float(a), float(b)] for a, b in zip(fin_lo, fin_hi)] if complete else None,
+            "final_width": [float(b - a) for a, b in zip(fin_lo, fin_hi)] if complete else None,
+            "seconds": {"center": 0.0, "kernel": time.perf_counter() - c0}}
+
+
 def sampled_truth(xb, yb, T, mu, n_side=60):
     """Trajectories from the boundary of the initial box (the flow map keeps the boundary on the boundary):
     their hull at T and the largest y on [0, T] are lower bounds of the true set's."""
@@ -210,13 +245,28 @@ def sampled_truth(xb, yb, T, mu, n_side=60):
             "final_width": [float(w) for w in fin.max(0) - fin.min(0)]}
 
 
-def run(mu, grids, segments_per_s):
+def run(mu, grids, segments_per_s, engine="contraction", max_gens=200):
     from certify.tube import testmodels as tm
     from certify.tube.engine import metric_factor, run_kernel
 
     xb, yb, T, y_safe = BENCHMARKS[mu]
     K = round(segments_per_s * T)
     t = np.linspace(0.0, T, K + 1)
+    if engine == "zonotope":
+        rows = []
+        for nx, ny in grids:
+            r = run_grid_zonotope(nx, ny, xb, yb, mu, T, 1.0 / segments_per_s, max_gens)
+            r["seconds"]["metric"] = 0.0
+            r["seconds"]["total"] = r["seconds"]["kernel"]
+            r["verified"] = bool(r["complete"] and r["y_max_upper_bound"] is not None and r["y_max_upper_bound"] < y_safe)
+            rows.append(r)
+            print(f"mu={mu:g} {nx}x{ny} (zonotope): reached t = {r['horizon_reached']:.4g} of {T:g}, "
+                  f"max y <= {fmt(r['y_max_upper_bound'], 5)}, verified {r['verified']}, "
+                  f"{r['seconds']['total']:.1f} s", flush=True)
+        return {"mu": mu, "x0": list(xb), "y0": list(yb), "T": T, "safety": f"y(t) < {y_safe} for t in [0, {T:g}]",
+                "y_safe": y_safe, "segments": K, "h": T / K, "engine": "zonotope", "max_gens": max_gens,
+                "compile_or_cache_load_s": 0.0, "metric": None, "grids": rows,
+                "sampled_truth": sampled_truth(xb, yb, T, mu)}
     # warm-up: compile (or load from numba's cache) the kernel for this model
     c = time.perf_counter()
     X, F, S, Sd = center(np.array([1.4, 2.4]), t[:3], mu)
@@ -246,15 +296,20 @@ def run(mu, grids, segments_per_s):
 
 
 def render(res) -> str:
-    lines = ["# ARCH-COMP NLN Van der Pol with the tube engine (certify.tube)", "",
+    engine = res["settings"].get("engine", "contraction")
+    lines = [f"# ARCH-COMP NLN Van der Pol with the {engine} tube engine (certify.tube)", "",
              (f"Machine: {res['machine'].get('cpu_model')}, load average at start "
               f"{fmt(res['machine'].get('loadavg_start', [None])[0])}; single process, numba kernel."), ""]
     for b in res["benchmarks"]:
         tr = b["sampled_truth"]
-        lines += [f"## mu = {b['mu']:g}: x0 in {b['x0']}, y0 in {b['y0']}, T = {b['T']:g}, safety {b['safety']}", "",
-                  (f"{b['segments']} segments (h = {fmt(b['h'])}); metric rate: smallest feasible "
-                   f"{fmt(b['metric']['lam_smallest_feasible'])}, used {fmt(b['metric']['lam_target'])}; "
-                   f"kernel compile / cache load {fmt(b['compile_or_cache_load_s'])} s (not counted)."), ""]
+        lines += [f"## mu = {b['mu']:g}: x0 in {b['x0']}, y0 in {b['y0']}, T = {b['T']:g}, safety {b['safety']}", ""]
+        if b["metric"] is None:
+            lines += [(f"Zonotope engine: steps of h = {fmt(b['h'])} (halved where needed), {b['max_gens']} generators "
+                       "kept; \"total\" is the engine's wall time."), ""]
+        else:
+            lines += [(f"{b['segments']} segments (h = {fmt(b['h'])}); metric rate: smallest feasible "
+                       f"{fmt(b['metric']['lam_smallest_feasible'])}, used {fmt(b['metric']['lam_target'])}; "
+                       f"kernel compile / cache load {fmt(b['compile_or_cache_load_s'])} s (not counted)."), ""]
         rows = []
         for g in b["grids"]:
             w = g["final_width"] or [None, None]
@@ -296,6 +351,9 @@ def main(argv=None):
     ap.add_argument("--mu", default="1", help="comma-separated mu values among 1, 2")
     ap.add_argument("--splits", default="1x1,10x5,20x10,40x20,60x30", help="grids nx x ny of the initial box")
     ap.add_argument("--segments-per-s", type=float, default=500.0, help="uniform segments per unit time")
+    ap.add_argument("--engine", choices=("contraction", "zonotope"), default="contraction",
+                    help="tube engine (zonotope: certify.tube.zonotope; writes reach_vdp_zonotope.*)")
+    ap.add_argument("--max-gens", type=int, default=200, help="zonotope engine: generators kept")
     ap.add_argument("--out", default=str(RUNS_BENCH))
     args = ap.parse_args(argv)
     out_dir = Path(args.out)
@@ -306,12 +364,13 @@ def main(argv=None):
             raise SystemExit(f"--mu must be among {sorted(BENCHMARKS)}, got {m}")
     import numba  # noqa: F401  (machine_info reads numba's configuration)
     res = {"machine": machine_info(), "settings": vars(args),
-           "benchmarks": [run(m, _grids(args.splits), args.segments_per_s) for m in mus],
+           "benchmarks": [run(m, _grids(args.splits), args.segments_per_s, args.engine, args.max_gens) for m in mus],
            "published": PUBLISHED}
     res["machine"]["loadavg_end"] = list(os.getloadavg())
     md = render(res)
-    (out_dir / "reach_vdp.json").write_text(json.dumps(jsonable(res), indent=1))
-    (out_dir / "reach_vdp.md").write_text(md)
+    stem = "reach_vdp" if args.engine == "contraction" else "reach_vdp_zonotope"
+    (out_dir / f"{stem}.json").write_text(json.dumps(jsonable(res), indent=1))
+    (out_dir / f"{stem}.md").write_text(md)
     print(md)
 
 
