@@ -253,3 +253,22 @@ def test_tampered_zonotope_files_do_not_verify(zono_file, edit, why, tampered):
     cert = tampered(zono_file[0], edit)
     assert cert.status == "unverified" and why in cert.reason, cert.reason
     assert cert.coverage == 0.0
+
+
+def test_a_nan_in_a_zonotope_record_never_certifies(zono_file, tampered):
+    """The middle element of every per-record float dataset set to NaN, the unused ones included (node_F,
+    node_Sd, rec_L, rec_d, rec_thc: the zonotope engine writes zero, I, 1 and the midpoint there)."""
+    path = zono_file[0]
+    for name in ("node_t", "node_X", "node_F", "node_S", "node_Sd", "seg_lo", "seg_hi", "rec_L", "rec_d", "rec_P",
+                 "rec_thc", "rec_theta"):
+        def nan_at(f, name=name):
+            a = f[name][...]
+            a[tuple(s // 2 for s in a.shape)] = np.nan
+            f[name][...] = a
+        try:
+            status = tampered(path, nan_at).status
+        except ValueError:
+            status = "refused"
+        assert status != "certified", name
+    cert = tampered(path, lambda f: f["node_F"].__setitem__((3, 0), 1.0))
+    assert cert.status == "unverified" and "node_F" in cert.reason

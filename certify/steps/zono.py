@@ -186,6 +186,14 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
     n = 5 + controller.order
     if K < 1 or rec["lo"].shape != (K, n) or rec["hi"].shape != (K, n):
         return f"the stored tube must have {K} boxes of {n} states, got {rec['lo'].shape} / {rec['hi'].shape}"
+    # the fields this engine does not use must hold what it writes (a NaN or an edit there never passes)
+    mid = np.array([0.5 * (box[nm][0] + box[nm][1]) for nm in names])
+    unused = {"node_F": np.all(rec["F"] == 0.0), "node_Sd": np.all(rec["Sd"] == 0.0),
+              "rec_L": np.array_equal(rec["L"], np.eye(n)), "rec_d": np.array_equal(rec["d"], np.ones(n)),
+              "rec_thc": np.array_equal(rec["thc"], mid)}
+    bad = [k for k, ok in unused.items() if not ok]
+    if bad:
+        return f"{', '.join(bad)} of a zonotope record must be what the engine writes (zero, I, 1, the box's midpoint)"
     tube, _ = _tube(box, x_pd, base, controller, opts, lambda k, tt, Z: k == K, 1)
     if tube.status != "stopped":
         return f"the tube does not re-verify: it stops ({tube.status}) at t = {tube.failed_at:.6g} s, before the stored end"
@@ -194,7 +202,12 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
     if not (np.all(rec["lo"] <= tube.lo) and np.all(rec["hi"] >= tube.hi)):
         return "the stored tube does not contain the re-verified one (edited or truncated tube)"
     X, S = _family(tube, box, names)
-    if not (np.allclose(rec["X"], X, rtol=1e-9, atol=0.0) and np.allclose(rec["S"], S, rtol=1e-9, atol=1e-300)):
+    # informative data (no claim rests on them), compared to 1e-9 of each state's largest value: another machine's
+    # BLAS may round the re-run differently by a few ulps
+    tol_x = 1e-9 * np.max(np.abs(X), axis=0) + 1e-300
+    tol_s = 1e-9 * np.max(np.abs(S), axis=(0, 2))[None, :, None] + 1e-300
+    if not (rec["X"].shape == X.shape and rec["S"].shape == S.shape and np.all(np.abs(rec["X"] - X) <= tol_x)
+            and np.all(np.abs(rec["S"] - S) <= tol_s)):
         return "the stored centres or parameter columns are not the engine's"
     elo, ehi = error_hull(tube.final, n, x_pd, base.A)
     ok, ratio = _term.error_box_inclusion(rec["P"], c, elo, ehi)

@@ -154,8 +154,8 @@ def expm_enclosure(A, h, s):
     N = A.shape[0]
     Em, Er = mr_mul(Ahm, Ahr, Pm, Pr)
     Em, Er = _mr_add(np.eye(N), 0.0, Em, Er)
-    # back to SI: X = diag(s) X^ diag(1/s) (exact); Phi = h Psi
-    Em, Er = Em * S, Er * S
+    # back to SI: X = diag(s) X^ diag(1/s) (exact but for underflow, which the absolute pad covers); Phi = h Psi
+    Em, Er = Em * S, Er * S + _ABS
     Phm = Pm * S * h
     Phr = ub(Pr * S * h + U * np.abs(Phm))
     pa = _series_psi(np.abs(Ahm), Ahr)
