@@ -89,16 +89,12 @@ def _family(tube, box, names):
     return tube.centers, S
 
 
-def _split_scores(tube, names) -> dict:
-    """Per parameter: the largest share, over the tube's steps and the plant states, of a step box's half-width
-    that its zonotope column carries (the partition halves the largest; a heuristic, never a proof). Taken over
-    the whole tube, not only at the failure, where the boxed remainder dominates every column."""
-    if not len(tube.lo):
-        return {nm: 1.0 for nm in names}
-    half = 0.5 * (tube.hi[:, :5] - tube.lo[:, :5])                        # (K, 5) plant states
-    cols = np.abs(tube.param_gens[1:, :5, :])                              # (K, 5, q) at the step ends
-    share = cols / np.where(half > 0.0, half, np.inf)[:, :, None]
-    return {nm: float(v) for nm, v in zip(names, share.max(axis=(0, 1)))}
+def _split_scores(Z: Zonotope, n: int, names) -> dict:
+    """Per parameter: its column's largest share of a plant state's hull radius in the last zonotope (the
+    partition halves the largest; a heuristic, never a proof)."""
+    r = np.abs(Z.G[:5]).sum(axis=1)
+    share = np.abs(Z.G[:5, :len(names)]) / np.where(r > 0.0, r, 1.0)[:, None]
+    return {nm: float(v) for nm, v in zip(names, share.max(axis=0))}
 
 
 def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> dict:
@@ -154,7 +150,7 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
                    corners=[], terminal_decay=float(term.decay_rate))
         assert X.shape[0] == K + 1
         return rec
-    rec["split_scores"] = _split_scores(tube, names)
+    rec["split_scores"] = _split_scores(tube.final, n, names)
     rec["split_basis"] = "zonotope"
     if tube.status == "ok":
         rec["reason"] = f"the tube did not enter the terminal set by t_max = {opts.t_max} s (max V / c = {last['ratio']:.3g})"
