@@ -187,7 +187,10 @@ def test_zonotope_step_on_a_wide_box_fails_with_the_reason_and_split_scores():
     assert rec["status"] == "failed"
     assert "leaves the model's domain" in rec["reason"] and 0.3 < rec["fail_time"] < 0.6
     assert set(rec["split_scores"]) == {"Ps", "beta", "m", "d", "ksp", "k"}
-    assert all(0.0 <= v <= 1.0 + 1e-12 for v in rec["split_scores"].values())
+    scores = rec["split_scores"]        # the remainder each side's range caused along the tube
+    assert all(np.isfinite(v) and v >= 0.0 for v in scores.values()) and scores["ksp"] > 0.0
+    # the measured order of harm (one side at a time, docs/steps.md Sec. 8): k_sp and P_s above d
+    assert min(scores["ksp"], scores["Ps"]) > scores["d"]
 
 
 def test_zonotope_options_are_checked_by_name():

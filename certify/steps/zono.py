@@ -66,7 +66,7 @@ def _pad(lo, hi):
             np.nextafter(hi + _PAD_WIDTH * w + _PAD_VALUE * np.abs(hi), np.inf))
 
 
-def _tube(box: dict, x_pd: float, base, controller, opts, stop, stop_every: int):
+def _tube(box: dict, x_pd: float, base, controller, opts, stop, stop_every: int, attribute_every: int = 0):
     """The zonotope tube of the reduced loop from rest over the box (name -> (lo, hi)), steps of 1 / rate s."""
     from certify.tube.engine import MODELS
     from hsim.model import closed_loop as cl
@@ -78,7 +78,7 @@ def _tube(box: dict, x_pd: float, base, controller, opts, stop, stop_every: int)
     p = cl.pack(pc, controller, x_pd)
     x0 = cl.initial_state("reduced", pc, controller.order)
     return reach_zonotope(MODELS["reduced"], p, x0, lo, hi, opts.t_max, 1.0 / opts.rate, max_gens=opts.max_gens,
-                          stop=stop, stop_every=stop_every), names
+                          stop=stop, stop_every=stop_every, attribute_every=attribute_every), names
 
 
 def _family(tube, box, names):
@@ -89,12 +89,8 @@ def _family(tube, box, names):
     return tube.centers, S
 
 
-def _split_scores(Z: Zonotope, n: int, names) -> dict:
-    """Per parameter: its column's largest share of a plant state's hull radius in the last zonotope (the
-    partition halves the largest; a heuristic, never a proof)."""
-    r = np.abs(Z.G[:5]).sum(axis=1)
-    share = np.abs(Z.G[:5, :len(names)]) / np.where(r > 0.0, r, 1.0)[:, None]
-    return {nm: float(v) for nm, v in zip(names, share.max(axis=0))}
+#: Steps between two remainder attributions (the partition's split score, ZonotopeTube.attribution).
+_ATTRIBUTE_EVERY = 25
 
 
 def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> dict:
@@ -136,7 +132,8 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
         last["ratio"] = ratio
         return ok
 
-    tube, _ = _tube(box, x_pd, base, controller, opts, stop, max(1, int(round(opts.check_every * opts.rate))))
+    tube, _ = _tube(box, x_pd, base, controller, opts, stop, max(1, int(round(opts.check_every * opts.rate))),
+                    _ATTRIBUTE_EVERY)
     t2 = time.perf_counter()
     rec.update(steps=len(tube.t) - 1, halvings=tube.halvings, ratio=last["ratio"], seconds=t2 - t0,
                parts={"terminal": t1 - t0, "tube": t2 - t1})
@@ -150,7 +147,8 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
                    corners=[], terminal_decay=float(term.decay_rate))
         assert X.shape[0] == K + 1
         return rec
-    rec["split_scores"] = _split_scores(tube.final, n, names)
+    # which side to halve: the remainder each parameter's range caused along the tube (a heuristic)
+    rec["split_scores"] = {nm: float(v) for nm, v in zip(names, tube.attribution)}
     rec["split_basis"] = "zonotope"
     if tube.status == "ok":
         rec["reason"] = f"the tube did not enter the terminal set by t_max = {opts.t_max} s (max V / c = {last['ratio']:.3g})"

@@ -192,7 +192,8 @@ class ZonotopeTube:
     ``"picard"``: no a-priori box closed at the smallest step; ``"nonfinite"``), at ``failed_at`` [s];
     ``seconds`` the wall time; ``halvings`` how many steps were shortened; ``centers`` (K+1, n) and ``param_gens``
     (K+1, n, q): the zonotope's centre and parameter columns at each ``t_k`` (its affine part ``c + G_theta
-    (theta - theta_c) / r_theta``; informative, not part of the enclosure's proof).
+    (theta - theta_c) / r_theta``; informative, not part of the enclosure's proof); ``attribution`` (q,): see
+    ``attribute_every`` of :func:`reach_zonotope` (zeros without it).
     """
 
     t: np.ndarray
@@ -205,6 +206,7 @@ class ZonotopeTube:
     halvings: int
     centers: np.ndarray
     param_gens: np.ndarray
+    attribution: np.ndarray
 
 
 def _hansen(tm, p, n, q, Bl, Bh, zs, Jl, Jh, Tl, Th):
@@ -221,6 +223,17 @@ def _hansen(tm, p, n, q, Bl, Bh, zs, Jl, Jh, Tl, Th):
         else:
             Ml[:, j], Mh[:, j] = Tl[:, j - n], Th[:, j - n]
     return Ml, Mh
+
+
+def _remainder(tm, p, n, q, Bl, Bh, zs, A, fl, fh, fm, Jl, Jh, Tl, Th):
+    """``[Ll, Lh]`` containing ``f(z) - f~ - A (z - zs)`` for every z in the box ``[Bl, Bh]`` (step 2 of the module
+    docstring; ``[fl, fh]`` encloses ``f(zs)``, ``fm`` is f~)."""
+    Ml, Mh = _hansen(tm, p, n, q, Bl, Bh, zs, Jl, Jh, Tl, Th)
+    dl = np.nextafter(Bl - zs, -np.inf)
+    dh = np.nextafter(Bh - zs, np.inf)
+    Ll, Lh = _imatvec(Ml - A[:n], Mh - A[:n], dl, dh)   # (M - A) formed in float: padded below
+    corr = ub(2.0 * U * (np.abs(Ml) + np.abs(Mh) + np.abs(A[:n])) @ np.maximum(np.abs(dl), np.abs(dh)))
+    return Ll - corr + np.nextafter(fl - fm, -np.inf), Lh + corr + np.nextafter(fh - fm, np.inf)
 
 
 def _imatvec(Ml, Mh, vl, vh):
@@ -283,14 +296,17 @@ def _reduce(G, q, max_gens):
 
 def reach_zonotope(tm, p, x0, theta_lo, theta_hi, t_end: float, h: float, *, S0=None,
                    max_gens: int = 800, picard_iter: int = 10, min_h: float | None = None, stop=None,
-                   stop_every: int = 1) -> ZonotopeTube:
+                   stop_every: int = 1, attribute_every: int = 0) -> ZonotopeTube:
     """Reachable tube of ``x' = f(x, theta)`` from ``x0 + S0 (theta - theta_c)`` for every constant ``theta`` in
     the box ``[theta_lo, theta_hi]``, over ``[0, t_end]`` [s] in steps of ``h`` [s] (halved, down to ``min_h``
     (default h / 64), where the a-priori box does not close or the scaled step is too large).
 
     ``tm``: a :class:`certify.tube.engine.TubeModel` (``f_box``, ``jac_box``, ``domain_ok``); ``p`` its float
     parameter vector; ``S0`` (n, q), default 0; ``stop(k, t, Z) -> bool`` is asked every ``stop_every`` steps with the zonotope at ``t``
-    and ends the tube there (status ``"stopped"``) when it returns True.
+    and ends the tube there (status ``"stopped"``) when it returns True. ``attribute_every`` > 0: every that many
+    steps, the remainder bound is recomputed with each parameter's side thin at the centre, and the drop (largest
+    over the states, per unit of the step box's half-width, times the step) is summed per parameter into
+    ``ZonotopeTube.attribution`` (a split heuristic, not part of the proof).
     """
     t_start = time.perf_counter()
     x0 = np.asarray(x0, dtype=np.float64)
@@ -321,6 +337,7 @@ def reach_zonotope(tm, p, x0, theta_lo, theta_hi, t_end: float, h: float, *, S0=
     Tl, Th = np.empty((n, q)), np.empty((n, q))
     ts, los, his = [0.0], [], []
     cs, gs = [Z.c[:n].copy()], [Z.G[:n, :q].copy()]
+    attribution = np.zeros(q)
     t = 0.0
     k = 0
     halved = 0
@@ -360,13 +377,17 @@ def reach_zonotope(tm, p, x0, theta_lo, theta_hi, t_end: float, h: float, *, S0=
             break
         (Em, Er), (Phm, Phr), Pabs = enc
         fm = 0.5 * (fl + fh)
-        Ml, Mh = _hansen(tm, p, n, q, Bl, Bh, zs, Jl, Jh, Tl, Th)
-        dl = np.nextafter(Bl - zs, -np.inf)
-        dh = np.nextafter(Bh - zs, np.inf)
-        Ll, Lh = _imatvec(Ml - A[:n], Mh - A[:n], dl, dh)   # (M - A) formed in float: padded below
-        corr = ub(2.0 * U * (np.abs(Ml) + np.abs(Mh) + np.abs(A[:n])) @ np.maximum(np.abs(dl), np.abs(dh)))
-        Ll = Ll - corr + np.nextafter(fl - fm, -np.inf)
-        Lh = Lh + corr + np.nextafter(fh - fm, np.inf)
+        Ll, Lh = _remainder(tm, p, n, q, Bl, Bh, zs, A, fl, fh, fm, Jl, Jh, Tl, Th)
+        if attribute_every and k % attribute_every == 0:
+            # the remainder each parameter's range causes: the box with that side thin at the centre (a
+            # heuristic for the partition's split, not part of the enclosure)
+            r0 = 0.5 * (Lh - Ll)
+            wid = np.maximum(0.5 * (Bh[:n] - Bl[:n]), 1e-300)
+            for j in range(q):
+                tl2, th2 = Bl.copy(), Bh.copy()
+                tl2[n + j] = th2[n + j] = zs[n + j]
+                lj, hj = _remainder(tm, p, n, q, tl2, th2, zs, A, fl, fh, fm, Jl, Jh, Tl, Th)
+                attribution[j] += float(np.max(np.maximum(r0 - 0.5 * (hj - lj), 0.0) * hk / wid))
         if not (np.all(np.isfinite(Ll)) and np.all(np.isfinite(Lh))):
             status, failed = "nonfinite", t
             break
@@ -405,4 +426,4 @@ def reach_zonotope(tm, p, x0, theta_lo, theta_hi, t_end: float, h: float, *, S0=
     hi = np.array(his).reshape(-1, n)
     return ZonotopeTube(t=np.array(ts), lo=lo, hi=hi, final=Z, status=status, failed_at=failed,
                         seconds=time.perf_counter() - t_start, halvings=halved, centers=np.array(cs),
-                        param_gens=np.array(gs))
+                        param_gens=np.array(gs), attribution=attribution)
