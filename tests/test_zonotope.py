@@ -117,6 +117,22 @@ def test_invalid_input_is_refused_by_name():
         reach_zonotope(tmod.LINEAR, p, np.array([1.0]), [1.0], [1.0], 1.0, -0.01)
     with pytest.raises(ValueError, match="x0"):
         reach_zonotope(tmod.LINEAR, p, np.array([np.nan]), [1.0], [1.0], 1.0, 0.01)
+    with pytest.raises(ValueError, match="`stop_every` must be an integer >= 1, got 0"):
+        reach_zonotope(tmod.LINEAR, p, np.array([1.0]), [1.0], [1.0], 1.0, 0.01, stop_every=0)
+    with pytest.raises(ValueError, match="`min_h`"):
+        reach_zonotope(tmod.LINEAR, p, np.array([1.0]), [1.0], [1.0], 1.0, 0.01, min_h=0.1)
+    with pytest.raises(ValueError, match="`S0` must have shape"):
+        reach_zonotope(tmod.LINEAR, p, np.array([1.0]), [1.0], [1.0], 1.0, 0.01, S0=np.eye(2))
+
+
+def test_centre_box_refuses_bad_input_by_name():
+    from hsim.model.params import centre_box
+
+    assert centre_box({"k": (20e3, 36e3)}, 0.25) == {"k": (26e3, 30e3)}
+    with pytest.raises(ValueError, match="`frac`"):
+        centre_box({"k": (20e3, 36e3)}, 0.0)
+    with pytest.raises(ValueError, match="box\\['k'\\]"):
+        centre_box({"k": (36e3, 20e3)}, 0.5)
 
 
 def test_zonotope_hull_is_outward():
@@ -235,6 +251,15 @@ def test_zonotope_steps_file_certifies_and_reloads(zono_file):
     assert outside_tube(again.record(0), 0.04, seed=3, n=2) == 0
 
 
+def _recipe_engine(f, value):
+    import json
+
+    r = json.loads(f.attrs["recipe"])
+    r["options"]["engine"] = value
+    r["options"].pop("max_gens")
+    f.attrs["recipe"] = json.dumps(r)
+
+
 def _recipe_max_gens(f, value):
     import json
 
@@ -251,6 +276,7 @@ def _recipe_max_gens(f, value):
     (lambda f: f["rec_P"].__setitem__((0, 0, 0), 1e-30), "terminal P"),
     (lambda f: f["rec_theta"].__setitem__((0, 5, 1), 31e3), "not inside"),
     (lambda f: _recipe_max_gens(f, 40), "does not re-verify"),      # 40 generators: the tube fails early
+    (lambda f: _recipe_engine(f, "contraction"), ""),                # relabelled: decided as a contraction record
 ])
 def test_tampered_zonotope_files_do_not_verify(zono_file, edit, why, tampered):
     cert = tampered(zono_file[0], edit)

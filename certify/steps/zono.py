@@ -30,8 +30,10 @@ from certify.tube.zonotope import U, Zonotope, reach_zonotope, ub
 
 __all__ = ["certify_box_zonotope", "check_zonotope_record", "error_hull"]
 
-#: Row of k in the parameter block (certify.tube.reduced.THETA) and of P_L in the state block.
-_K, _PL, _XP = 5, 2, 0
+#: Row of k in the parameter block (certify.tube.reduced.THETA); the state rows x_eq moves in are the terminal
+#: set's own (x_p, P_L: certify.steps.terminal).
+_K = 5
+_XP, _PL = _term._E_XP, _term._E_PL
 
 
 def error_hull(Z: Zonotope, n: int, x_pd: float, A: float) -> tuple[np.ndarray, np.ndarray]:
@@ -139,13 +141,11 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
                parts={"terminal": t1 - t0, "tube": t2 - t1})
     if tube.status == "stopped":
         X, S = _family(tube, box, names)
-        K = len(tube.t) - 1
         lo, hi = _pad(tube.lo, tube.hi)
         rec.update(status="certified", T=float(tube.t[-1]), t=tube.t, lo=lo, hi=hi, P=P, c_exact=c, c=floor_float(c),
                    final=tube.final, X=X, S=S, F=np.zeros_like(X), Sd=np.zeros_like(S),
                    thc=np.array([0.5 * (box[nm][0] + box[nm][1]) for nm in names]), L=np.eye(n), d=np.ones(n),
                    corners=[], terminal_decay=float(term.decay_rate))
-        assert X.shape[0] == K + 1
         return rec
     # which side to halve: the remainder each parameter's range caused along the tube (a heuristic)
     rec["split_scores"] = {nm: float(v) for nm, v in zip(names, tube.attribution)}

@@ -186,8 +186,8 @@ class ZonotopeTube:
     """Result of :func:`reach_zonotope`.
 
     ``t`` (K+1,) step boundaries [s]; ``lo``, ``hi`` (K, n): a box of the states over each step (the Picard
-    box, valid for every theta of the box and every t in ``[t_k, t_k+1]``); ``sets``: the zonotope at each
-    ``t_k`` where the caller's ``stop`` was asked (list of ``(k, Zonotope)``); ``status`` ``"ok"``,
+    box, valid for every theta of the box and every t in ``[t_k, t_k+1]``); ``final``: the zonotope at ``t[-1]``;
+    ``status`` ``"ok"``,
     ``"stopped"`` (``stop`` returned True) or why it failed (``"domain"``: a box left the model's domain;
     ``"picard"``: no a-priori box closed at the smallest step; ``"nonfinite"``), at ``failed_at`` [s];
     ``seconds`` the wall time; ``halvings`` how many steps were shortened; ``centers`` (K+1, n) and ``param_gens``
@@ -318,9 +318,17 @@ def reach_zonotope(tm, p, x0, theta_lo, theta_hi, t_end: float, h: float, *, S0=
         raise ValueError(f"x0 must be finite, got {x0}")
     if not (h > 0.0 and t_end > 0.0 and math.isfinite(h) and math.isfinite(t_end)):
         raise ValueError(f"`h` and `t_end` must be positive and finite [s], got {h}, {t_end}")
-    if int(max_gens) < 1:
-        raise ValueError(f"`max_gens` must be a positive integer, got {max_gens!r}")
+    for name, v, least in (("max_gens", max_gens, 1), ("picard_iter", picard_iter, 1), ("stop_every", stop_every, 1),
+                           ("attribute_every", attribute_every, 0)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
+            raise ValueError(f"`{name}` must be an integer >= {least}, got {v!r}")
+    if min_h is not None and not (math.isfinite(min_h) and 0.0 < min_h <= h):
+        raise ValueError(f"`min_h` must satisfy 0 < min_h <= h [s], got {min_h!r}")
+    if tl.shape != th.shape or tl.ndim != 1:
+        raise ValueError(f"theta box: lo and hi must be 1-D of one length, got shapes {tl.shape}, {th.shape}")
     n, q = x0.size, tl.size
+    if S0 is not None and np.shape(S0) != (n, q):
+        raise ValueError(f"`S0` must have shape (n, q) = {(n, q)}, got {np.shape(S0)}")
     N = n + q
     min_h = h / 64.0 if min_h is None else float(min_h)
     thc = 0.5 * (tl + th)

@@ -199,6 +199,8 @@ def centre_box(box, frac: float) -> dict[str, tuple[float, float]]:
         raise ValueError(f"`frac` must satisfy 0 < frac <= 1 [-], got {frac!r}")
     out = {}
     for n, (lo, hi) in box.items():
+        if not (math.isfinite(float(lo)) and math.isfinite(float(hi)) and float(lo) <= float(hi)):
+            raise ValueError(f"`box[{n!r}]` must be a finite (lo, hi) with lo <= hi, got ({lo!r}, {hi!r})")
         c, h = 0.5 * (float(lo) + float(hi)), 0.5 * (float(hi) - float(lo)) * frac
         out[n] = (c - h, c + h)
     return out

@@ -51,12 +51,9 @@ def cases(which: str) -> list:
     return out
 
 
-PL_FRAC = StepOptions().pl_frac
-
-
-def run_one(box, base, x_pd, engine) -> dict:
+def run_one(box, base, x_pd, engine, pl_frac) -> dict:
     t0 = time.perf_counter()
-    rec = certify_box(box, x_pd, base=base, controller=qft(), opts=StepOptions(engine=engine, pl_frac=PL_FRAC))
+    rec = certify_box(box, x_pd, base=base, controller=qft(), opts=StepOptions(engine=engine, pl_frac=pl_frac))
     wall = time.perf_counter() - t0
     lo, hi = rec.get("lo"), rec.get("hi")
     half = (0.5 * (hi[-1] - lo[-1])).tolist() if lo is not None and len(lo) else [float("nan")] * 8
@@ -64,24 +61,24 @@ def run_one(box, base, x_pd, engine) -> dict:
             "half_xp": half[0], "half_PL": half[2], "fail_time": rec.get("fail_time")}
 
 
-def widen(out: Path) -> None:
+def widen(out: Path, pl_frac: float) -> None:
     """The 1/4 box of Table 4 with one side (or beta and d) at Table 4's full side, zonotope engine, 40 mm."""
     full = ranges("table4")
     quarter, base = table4_centre(0.25)
     lines = ["# One side at a time at Table 4's full width, the others at 1/4 (`python -m scripts.reproduce.tube_engines "
-             f"--cases widen --pl-frac {PL_FRAC:g}`)", "", f"{time.strftime('%Y-%m-%d %H:%M')}; zonotope engine, 40 mm, "
-             f"StepOptions defaults but the terminal region |P_L| <= {PL_FRAC:g} P_s.",
+             f"--cases widen --pl-frac {pl_frac:g}`)", "", f"{time.strftime('%Y-%m-%d %H:%M')}; zonotope engine, 40 mm, "
+             f"StepOptions defaults but the terminal region |P_L| <= {pl_frac:g} P_s.",
              "", "| full-width sides | result | T [s] | box solve [s] |", "|---|---|---|---|"]
     for sides in (("Ps",), ("beta",), ("m",), ("d",), ("ksp",), ("k",), ("beta", "d")):
         box = dict(quarter, **{k: full[k] for k in sides})
-        r = run_one(box, base, 0.04, "zonotope")
+        r = run_one(box, base, 0.04, "zonotope", pl_frac)
         res = r["status"] if r["status"] == "certified" else f"failed: {r['reason']}"
         lines.append(f"| {', '.join(sides)} | {res} | {r['T']:.3g} | {r['seconds']:.1f} |")
         print(lines[-1], flush=True)
-    (out / f"widen_{PL_FRAC:g}.md").write_text("\n".join(lines) + "\n")
+    (out / f"widen_{pl_frac:g}.md").write_text("\n".join(lines) + "\n")
 
 
-def spread(out: Path) -> None:
+def spread(out: Path, pl_frac: float) -> None:
     """Zonotope hull vs the 64 corners' spread (+-0.5 % box, 40 mm)."""
     import itertools
 
@@ -112,17 +109,16 @@ def main(argv=None):
     ap.add_argument("--pl-frac", type=float, default=StepOptions().pl_frac,
                     help="terminal region |P_L| <= F P_s [-] (default the StepOptions default)")
     a = ap.parse_args(argv)
-    global PL_FRAC
-    PL_FRAC = StepOptions(pl_frac=a.pl_frac).pl_frac
+    pl_frac = StepOptions(pl_frac=a.pl_frac).pl_frac          # refused by name if outside (0, 1)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     if a.cases in ("widen", "spread"):
-        {"widen": widen, "spread": spread}[a.cases](out)
+        {"widen": widen, "spread": spread}[a.cases](out, pl_frac)
         return
     rows = []
     for label, box, base, x_pd in cases(a.cases):
         for engine in ("contraction", "zonotope"):
-            r = run_one(box, base, x_pd, engine)
+            r = run_one(box, base, x_pd, engine, pl_frac)
             r.update(box=label, x_pd=x_pd, engine=engine, theta={k: list(v) for k, v in box.items()})
             rows.append(r)
             print(f"{label:28s} {x_pd * 1e3:4.0f} mm {engine:12s} {r['status']:9s} T={r['T']:.3g} s "
