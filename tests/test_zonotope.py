@@ -185,7 +185,7 @@ def test_zonotope_terminal_inclusion_is_decided_exactly_at_the_level(nominal_40m
     rec = nominal_40mm
     elo, ehi = error_hull(rec["final"], 8, 0.04, nominal().A)
     ok, ratio = error_box_inclusion(rec["P"], rec["c_exact"], elo, ehi)
-    assert ok and ratio == pytest.approx(rec["ratio"])
+    assert ok and ratio >= rec["ratio"] * (1 - 1e-9)      # the record's: the smaller of this and the parallelotope's
     lower = rec["c_exact"] * Fraction(ratio) * Fraction(999, 1000)
     assert error_box_inclusion(rec["P"], lower, elo, ehi) [0] is False
     # the error hull keeps the P_L - k correlation: narrower in P_L than the box test's [lo - max x_eq, hi - min x_eq]
@@ -199,7 +199,8 @@ def test_zonotope_step_on_a_wide_box_fails_with_the_reason_and_split_scores():
     from hsim.model.controller import qft
     from hsim.model.params import nominal
 
-    rec = certify_box(_box(0.02), 0.04, base=nominal(), controller=qft(), opts=_opts(t_max=0.6))
+    # the common terminal P only: with a shaped one (the default) this box certifies (tests/test_terminal_shapes.py)
+    rec = certify_box(_box(0.02), 0.04, base=nominal(), controller=qft(), opts=_opts(t_max=0.6, shaped=False))
     assert rec["status"] == "failed"
     assert "leaves the model's domain" in rec["reason"] and 0.3 < rec["fail_time"] < 0.6
     assert set(rec["split_scores"]) == {"Ps", "beta", "m", "d", "ksp", "k"}
@@ -301,3 +302,88 @@ def test_a_nan_in_a_zonotope_record_never_certifies(zono_file, tampered):
         assert status != "certified", name
     cert = tampered(path, lambda f: f["node_F"].__setitem__((3, 0), 1.0))
     assert cert.status == "unverified" and "node_F" in cert.reason
+
+
+# ---- terminal candidates (StepOptions.pl_frac), stored per record; more in tests/test_terminal_shapes.py ----
+
+@pytest.fixture(scope="module")
+def zono_file_f9(tmp_path_factory):
+    from certify.roa.design import relative_box
+    from certify.steps import run_steps
+
+    path = tmp_path_factory.mktemp("zsteps9") / "nominal_f9.h5"
+    cert = run_steps(relative_box(0.005), [0.04], path, opts=_opts(pl_frac=(0.9, 0.4)), progress=False)
+    return path, cert
+
+
+def test_a_larger_terminal_set_is_entered_earlier_and_reloads(zono_file, zono_file_f9):
+    import certify
+    from loops import outside_tube
+
+    path, cert = zono_file_f9
+    assert cert.status == "certified"
+    again = certify.load(path)
+    assert again.status == "certified" and again.options.pl_fracs == (0.9, 0.4)
+    rec = again.record(0)
+    assert rec["pl_frac"] == 0.9
+    assert rec["T"] < zono_file[1].record(0)["T"]           # f = 0.9 is entered before f = 0.4 (0.32 s)
+    assert outside_tube(rec, 0.04, seed=5, n=2) == 0
+    assert zono_file[1].record(0)["pl_frac"] == 0.4           # one candidate: recorded too
+
+
+def _set_pl(f, value):
+    h = f["rec_head"][...]
+    h[0, 15] = value
+    f["rec_head"][...] = h
+
+
+def test_a_file_written_before_the_pl_frac_column_loads_with_the_recipes_f(zono_file, tampered):
+    def drop(f):
+        h = f["rec_head"][...]
+        del f["rec_head"]
+        f["rec_head"] = h[:, :15]
+    cert = tampered(zono_file[0], drop)
+    assert cert.status == "certified" and cert.record(0)["pl_frac"] == 0.4
+    cert = tampered(zono_file[0], lambda f: _set_pl(f, float("nan")))     # a NaN in a file with the column
+    assert cert.status == "unverified" and "names no terminal fraction" in cert.reason
+
+
+def _recipe_pl(f, value):
+    import json
+
+    r = json.loads(f.attrs["recipe"])
+    r["options"]["pl_frac"] = value
+    f.attrs["recipe"] = json.dumps(r)
+
+
+@pytest.mark.parametrize("edit, why", [
+    (lambda f: _set_pl(f, 0.4), "terminal"),                         # the other candidate: P or c do not match
+    (lambda f: _set_pl(f, 0.5), "is not one of the recipe's"),
+    (lambda f: _set_pl(f, float("nan")), "names no terminal fraction"),
+    (lambda f: _recipe_pl(f, [0.8, 0.4]), "is not one of the recipe's"),
+    (lambda f: _recipe_pl(f, 0.4), "is not one of the recipe's"),
+])
+def test_an_edited_terminal_fraction_does_not_verify(zono_file_f9, edit, why, tampered):
+    cert = tampered(zono_file_f9[0], edit)
+    assert cert.status == "unverified" and why in cert.reason, cert.reason
+
+
+def test_the_error_parallelotope_holds_the_zonotope_and_decides_at_the_level(nominal_40mm):
+    from certify.steps.zono import error_parallelotope, error_zonotope, terminal_inclusion
+    from hsim.model.params import nominal
+
+    rec = nominal_40mm
+    Z, A = rec["final"], nominal().A
+    c, G, _ = error_zonotope(Z, 8, 0.04, A)
+    T = np.triu(np.linalg.cholesky(rec["P"]).T)
+    ylo, yhi = error_parallelotope(Z, 8, 0.04, A, T)
+    rng = np.random.default_rng(2)
+    S = rng.choice([-1.0, 1.0], size=(500, G.shape[1]))          # vertices of the zonotope's generator cube
+    Y = (c + S @ G.T) @ T.T
+    assert np.all(Y >= ylo) and np.all(Y <= yhi)
+    ok, ratio = terminal_inclusion(rec["P"], rec["c_exact"], Z, 8, 0.04, A)
+    assert ok and ratio == pytest.approx(rec["ratio"])
+    lower = rec["c_exact"] * Fraction(ratio) * Fraction(999, 1000)
+    assert terminal_inclusion(rec["P"], lower, Z, 8, 0.04, A)[0] is False
+
+

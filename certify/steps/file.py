@@ -5,12 +5,15 @@ Layout (HDF5, one file; every dataset float64; ``R`` records, node ranges by off
 ========== =============== ===================================================================
 dataset    shape           content
 ========== =============== ===================================================================
-rec_head   (R, 13)         step index, x_pd [m], node status (NODE_CODES: 1 certified, 0 undecided, 2 split,
+rec_head   (R, 16)         step index, x_pd [m], node status (NODE_CODES: 1 certified, 0 undecided, 2 split,
                            3 pending), T [s], c [-], node offset, node count, seconds, corner mask (bit j:
                            parameter j bounded at its corners in the matrix measure, else an interval: both
                            sound), tree level, index, split dimension (the partition of certify cover), decay
                            [1/s] (the full model's terminal decay rate alpha, re-verified; NaN for the reduced
-                           model; files of 12 columns, written before it, are read as reduced files with NaN)
+                           model; files of 12 columns, written before it, are read as reduced files with NaN),
+                           the metric's rate [1/s] and whether it was inherited (1/0), and pl_frac [-], the
+                           terminal region's f of a certified record (|P_L| <= f P_s; one of the recipe's
+                           candidates ``options.pl_frac``; files written before it are read with the recipe's f)
 rec_theta  (R, 6, 2)       the parameter box (UNCERTAIN order) [SI]
 rec_thc    (R, 6)          expansion point theta_c of the center [SI]
 rec_L      (R, n, n)       metric factor (M = L L^T of the scaled state x / d; block diagonal for the full model)
@@ -60,11 +63,13 @@ __all__ = ["StepsCertificate", "STEPS", "KIND", "pack", "load", "save", "verifyi
 KIND = "steps"
 _NAMES = ("Ps", "beta", "m", "d", "ksp", "k")
 _HEAD = ("step", "x_pd", "status", "T", "c", "offset", "count", "seconds", "corner_mask", "level", "index", "split_dim",
-         "decay", "metric_rate", "metric_inherited")
-#: rec_head columns of the files written before the ``decay`` column (reduced model only) and before the two
-#: metric columns; such files load with NaN there.
+         "decay", "metric_rate", "metric_inherited", "pl_frac")
+#: rec_head columns of the files written before the ``decay`` column (reduced model only), before the two
+#: metric columns and before the ``pl_frac`` column; such files load with NaN there (``pl_frac``: the recipe's
+#: one terminal fraction).
 _LEGACY_HEAD = 12
 _LEGACY_METRIC_HEAD = 13
+_LEGACY_PL_HEAD = 15
 #: Node status codes of rec_head[:, 2] (the partition tree of each step).
 NODE_CODES = {"undecided": 0.0, "certified": 1.0, "split": 2.0, "pending": 3.0}
 _NODE_NAMES = {v: k for k, v in NODE_CODES.items()}
@@ -156,6 +161,7 @@ class StepsCertificate(ClaimInterface):
                 "T": float(h[3]), "c": float(h[4]), "seconds": float(h[7]), "decay": float(h[12]),
                 "metric_rate": float(h[13]) if h.size > 13 else math.nan,
                 "metric_inherited": bool(h[14] == 1.0) if h.size > 14 and np.isfinite(h[14]) else None,
+                "pl_frac": float(h[15]) if h.size > 15 else math.nan,
                 "corners": [j for j in range(6) if int(h[8]) >> j & 1] if np.isfinite(h[8]) else [],
                 "theta": {n: (float(self.rec_theta[i, j, 0]), float(self.rec_theta[i, j, 1])) for j, n in enumerate(_NAMES)},
                 "thc": self.rec_thc[i], "L": self.rec_L[i], "d": self.rec_d[i], "P": self.rec_P[i],
@@ -348,6 +354,11 @@ def _verify(cert: StepsCertificate, workers: int = 1):
         cert.rec_head = np.column_stack([cert.rec_head, np.full(R, np.nan)])   # written before the decay column
     if cert.rec_head.ndim == 2 and cert.rec_head.shape[1] == _LEGACY_METRIC_HEAD:
         cert.rec_head = np.column_stack([cert.rec_head, np.full((R, 2), np.nan)])   # before the metric columns
+    if cert.rec_head.ndim == 2 and cert.rec_head.shape[1] == _LEGACY_PL_HEAD:
+        # written before the pl_frac column: every record used the recipe's one f (NaN if it names several,
+        # which such a file cannot: those records then fail)
+        fs = opts.pl_fracs
+        cert.rec_head = np.column_stack([cert.rec_head, np.full(R, fs[0] if len(fs) == 1 else np.nan)])
     names = _state_names(opts.model, controller)
     if list(cert.state_names) != names:
         return result(False, f"the file's state names {list(cert.state_names)} are not the {opts.model} model's "
@@ -435,7 +446,7 @@ def _describe(cert: StepsCertificate) -> dict:
                              "seg_lo[o - r + j] <= x(t, theta) <= seg_hi[o - r + j] for t in [node_t[o + j], "
                              "node_t[o + j + 1]], j < k - 1 (state order state_names, SI)"},
         "rec_head": {"axes": ["record", "field (columns)"], "columns": list(_HEAD[:width]),
-                     "units": ["-", "m", "-", "s", "-", "-", "-", "s", "-", "-", "-", "-", "1/s", "1/s", "-"][:width],
+                     "units": ["-", "m", "-", "s", "-", "-", "-", "s", "-", "-", "-", "-", "1/s", "1/s", "-", "-"][:width],
                      "names": {str(v): k for k, v in NODE_CODES.items()}},
         "rec_theta": {"axes": ["record", "parameter (columns)", "bound: 0 lo, 1 hi"], "columns": list(_NAMES),
                       "units": th_units, "columns_axis": 1},
@@ -486,7 +497,8 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
                       float(rec.get("level", 0)), float(rec.get("index", 0)), float(rec.get("split_dim", -1)),
                       float(rec.get("decay", rec.get("terminal_decay", math.nan))) if ok and full else math.nan,
                       float(rec.get("metric_rate", math.nan)),
-                      math.nan if rec.get("metric_inherited") is None else float(rec["metric_inherited"])])
+                      math.nan if rec.get("metric_inherited") is None else float(rec["metric_inherited"]),
+                      float(rec.get("pl_frac", math.nan)) if ok else math.nan])
         th.append([rec["theta"][nm] for nm in _NAMES])
         thc.append(rec["thc"] if ok else np.full(lead + (6,), np.nan))
         # the metric of every record that had one (a split node's children inherit it: docs/steps.md Sec. 4)
@@ -525,7 +537,7 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
         node_S=cat(nodes["S"], (0,) + lead + (n, 6)), node_Sd=cat(nodes["Sd"], (0,) + lead + (n, 6)),
         seg_lo=cat(lo, (0, n)), seg_hi=cat(hi, (0, n)), status="certified" if any_ok else "partial",
         state_names=list(state_names), ranges={k: [float(v[0]), float(v[1])] for k, v in ranges.items()},
-        sector={"terminal": {"half_width": opts.half_width, "pl_frac": opts.pl_frac}},
+        sector={"terminal": {"half_width": opts.half_width, "pl_frac": opts.to_dict()["pl_frac"]}},
         version=package_version(), reason="" if any_ok else "no record certified (coverage 0)", extra=plain(extra), recipe=plain(recipe))
 
 

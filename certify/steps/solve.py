@@ -53,8 +53,12 @@ class StepOptions:
         Interval between the terminal-inclusion checks [s].
     half_width : float
         X [m]: the terminal region's x_p interval is [x_pd - X, x_pd + X].
-    pl_frac : float
-        f [-]: the terminal region's |P_L| <= f P_s.
+    pl_frac : float or tuple of floats
+        f [-]: the terminal region's |P_L| <= f P_s; several values (strictly decreasing, each in (0, 1), at most
+        8) are candidates tried in that order: a box's terminal set is the first whose common P verifies exactly
+        on that box (a larger f gives a larger terminal set, so the tube may stop earlier, but its sectors are
+        wider, so a wide box may have no common P; docs/steps.md Sec. 8). The record stores the f it used.
+        Reduced model only (the full model's terminal set takes one f).
     jac_points : int
         Points along the center where the metric LMI imposes contraction.
     metric : str
@@ -90,6 +94,11 @@ class StepOptions:
         defaults; docs/steps.md Sec. 8).
     max_gens : int
         Generators the zonotope keeps (order reduction beyond; zonotope engine only, >= 20).
+    shaped : bool
+        Zonotope engine only (default True): when the tube does not enter the common P's terminal set, try a
+        terminal P shaped for the tube's error at its best check times (:func:`certify.steps.terminal.
+        shaped_terminal`: the same region, verified exactly, the inclusion decided exactly; docs/steps.md Sec. 8).
+        The record stores whichever P it used, and the check on load does not depend on how it was found.
     """
 
     t_max: float = 1.0
@@ -105,6 +114,7 @@ class StepOptions:
     cells: tuple = (1, 1, 1, 1, 1, 1)
     engine: str = "contraction"
     max_gens: int = 800
+    shaped: bool = True
 
     def __post_init__(self):
         cells = self.cells
@@ -122,8 +132,10 @@ class StepOptions:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"`{name}` must be an integer >= 1, got {v!r}")
-        if not (isinstance(self.pl_frac, (int, float)) and 0.0 < self.pl_frac < 1.0):
-            raise ValueError(f"`pl_frac` must satisfy 0 < pl_frac < 1 [-], got {self.pl_frac!r}")
+        object.__setattr__(self, "pl_frac", _pl_candidates(self.pl_frac))
+        if isinstance(self.pl_frac, tuple) and self.model != "reduced":
+            raise ValueError(f"`pl_frac`: several candidates {list(self.pl_frac)} apply to the reduced model only, "
+                             f"got model {self.model!r}")
         if self.defect_split > 4:
             raise ValueError(f"`defect_split` must be an integer in 1..4 (pieces per side), got {self.defect_split!r}")
         if self.split_rule not in SPLIT_RULES:
@@ -136,6 +148,11 @@ class StepOptions:
             raise ValueError(f"`engine` must be one of {ENGINES}, got {self.engine!r}")
         if isinstance(self.max_gens, bool) or not isinstance(self.max_gens, int) or self.max_gens < 20:
             raise ValueError(f"`max_gens` must be an integer >= 20 (generators), got {self.max_gens!r}")
+        if not isinstance(self.shaped, bool):
+            raise ValueError(f"`shaped` must be True or False, got {self.shaped!r}")
+        if self.engine != "zonotope" and not self.shaped:
+            raise ValueError("`shaped` applies to the zonotope engine only: with engine 'contraction' it must keep its "
+                             "default True")
         if self.engine == "zonotope":
             d = StepOptions()
             for name in ("metric", "jac_points", "defect_split", "cells"):
@@ -147,10 +164,18 @@ class StepOptions:
 
     def to_dict(self) -> dict:
         return {"t_max": float(self.t_max), "rate": int(self.rate), "check_every": float(self.check_every),
-                "half_width": float(self.half_width), "pl_frac": float(self.pl_frac), "jac_points": int(self.jac_points),
+                "half_width": float(self.half_width),
+                "pl_frac": list(self.pl_frac) if isinstance(self.pl_frac, tuple) else float(self.pl_frac),
+                "jac_points": int(self.jac_points),
                 "metric": str(self.metric), "defect_split": int(self.defect_split), "split_rule": str(self.split_rule),
                 "model": str(self.model), **({"cells": list(self.cells)} if self.cells != (1,) * 6 else {}),
-                **({"engine": str(self.engine), "max_gens": int(self.max_gens)} if self.engine != "contraction" else {})}
+                **({"engine": str(self.engine), "max_gens": int(self.max_gens), "shaped": bool(self.shaped)}
+                   if self.engine != "contraction" else {})}
+
+    @property
+    def pl_fracs(self) -> tuple:
+        """The terminal fractions f [-] a box tries, in order (one or more)."""
+        return self.pl_frac if isinstance(self.pl_frac, tuple) else (self.pl_frac,)
 
     def pieces(self, box: dict) -> tuple:
         """The defect grid of a box (name -> (lo, hi)): ``defect_split`` on every non-degenerate side."""
@@ -159,6 +184,21 @@ class StepOptions:
     def cells_of(self, box: dict) -> tuple:
         """The cell grid of a box (name -> (lo, hi)): ``cells`` on every non-degenerate side, 1 on the others."""
         return tuple(int(m) if box[nm][1] > box[nm][0] else 1 for m, nm in zip(self.cells, _names()))
+
+
+def _pl_candidates(v):
+    """:attr:`StepOptions.pl_frac` normalized: a float, or a tuple of >= 2 strictly decreasing floats in (0, 1)."""
+    many = isinstance(v, (tuple, list, np.ndarray))
+    vals = list(v) if many else [v]
+    if not 1 <= len(vals) <= 8:
+        raise ValueError(f"`pl_frac` must be one fraction or 1..8 candidates [-], got {v!r}")
+    for f in vals:
+        if isinstance(f, bool) or not isinstance(f, (int, float, np.floating)) or not 0.0 < f < 1.0:
+            raise ValueError(f"`pl_frac` must satisfy 0 < pl_frac < 1 [-], got {f!r}")
+    vals = [float(f) for f in vals]
+    if any(a <= b for a, b in zip(vals, vals[1:])):
+        raise ValueError(f"`pl_frac` candidates must be strictly decreasing (the order they are tried), got {vals!r}")
+    return tuple(vals) if len(vals) > 1 else vals[0]
 
 
 def parse_cells(spec) -> tuple:
@@ -334,18 +374,12 @@ def certify_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions =
     names = _names()
     box = {nm: (float(box[nm][0]), float(box[nm][1])) for nm in names}
     rec = {"status": "failed", "reason": "", "x_pd": float(x_pd), "theta": box, "T": math.nan, "ratio": math.nan}
-    region = _term.terminal_region(x_pd, opts.half_width, opts.pl_frac)
-    term = _term.terminal_certificate(box, region, base=base, controller=controller)
-    if term.status != "certified":
-        rec["reason"] = f"terminal set: no exactly verified common P on the region around the target ({term.status})"
+    f, P, c, term = _term.terminal_set(box, x_pd, opts, base=base, controller=controller)
+    if f is None:
+        rec["reason"] = term
         rec["seconds"] = time.perf_counter() - t_start
         return rec
-    P = np.array(term.P, dtype=np.float64)
-    c = _term.terminal_level(P, region, box, base.A, x_pd)
-    if c <= 0:
-        rec["reason"] = "terminal set: the equilibrium leaves the terminal region"
-        rec["seconds"] = time.perf_counter() - t_start
-        return rec
+    rec["pl_frac"] = f
     K = max(1, int(round(opts.t_max * opts.rate)))
     t = np.linspace(0.0, float(opts.t_max), K + 1)
     info = {}

@@ -29,7 +29,7 @@ from certify.exact.dyadic import ceil_float, floor_float, sqrt_bound
 from certify.model.sector import Region
 
 __all__ = ["terminal_region", "terminal_certificate", "terminal_level", "inclusion", "error_box_inclusion",
-           "check_record_terminal",
+           "check_record_terminal", "terminal_set", "record_pl_frac", "parallelotope_inclusion", "shaped_terminal",
            "DEFAULT_HALF_WIDTH",
            "full_terminal", "FullTerminal"]
 
@@ -62,6 +62,123 @@ def terminal_level(P, region: Region, box: dict, A: float, x_pd: float) -> Fract
     return cqlf_box_bound(P, region=region, ranges=box, A=A).c_star(x_pd)   # Condition.level: 0 if b < 0
 
 
+def terminal_set(box: dict, x_pd: float, opts, *, base, controller) -> tuple:
+    """The terminal set of a box for the step ``x_pd`` [m]: ``(f, P, c, reason)`` for the first candidate f of
+    ``opts.pl_fracs`` (:class:`certify.steps.solve.StepOptions`) whose region has an exactly verified common P
+    over the box and a positive exact level c; ``(None, None, None, reason)`` when none has (the reason names
+    every f tried)."""
+    tried = []
+    for f in opts.pl_fracs:
+        region = terminal_region(x_pd, opts.half_width, f)
+        term = terminal_certificate(box, region, base=base, controller=controller)
+        if term.status != "certified":
+            tried.append(f"f = {f:g}: {term.status}")
+            continue
+        P = np.array(term.P, dtype=np.float64)
+        c = terminal_level(P, region, box, base.A, x_pd)
+        if c <= 0:
+            tried.append(f"f = {f:g}: the equilibrium leaves the terminal region")
+            continue
+        return f, P, c, term
+    if len(tried) == 1 and "leaves" in tried[0]:
+        return None, None, None, "terminal set: the equilibrium leaves the terminal region"
+    return None, None, None, ("terminal set: no exactly verified common P on the region around the target ("
+                              + "; ".join(tried) + ")")
+
+
+#: Strictness margins of the vertex LMIs of :func:`shaped_terminal` (scaled coordinates), tried in turn.
+SHAPED_EPS = (1e-7, 1e-6, 1e-5)
+#: Weight of t (P_hat <= t I) in its objective gamma + REG t (bounds the condition number; as certify.roa.design).
+SHAPED_REG = 1e-5
+
+
+def shaped_terminal(box: dict, x_pd: float, pl_frac: float, half_width: float, points, *, base, controller) -> dict:
+    """A common P shaped for one error set: the terminal set that best holds ``points`` (m x n errors ``e = x -
+    x_eq``, e.g. the vertices of a parallelotope around the tube's error at a time T).
+
+    Solves, in the power-of-two scaled coordinates of :func:`certify.lmi.scale_vertices` (the ROA design LMI of
+    :func:`certify.roa.design.design_roa`, Boyd et al. 1994 Sec. 5.2, with the points in place of the initial
+    error)::
+
+        min gamma + reg t  s.t.  At^T Ph + Ph At <= -eps I (every vertex of the region's T-S model over the box),
+                                 Ph <= t I, (Ph^-1)_ii <= b_i^2 (i = x_p, P_L: the region's nearest faces),
+                                 p^T Ph p <= gamma (every point, scaled)
+
+    so that ``{V <= 1}`` lies in the region and ``max V(points) = gamma``. The solution is mapped back exactly
+    (powers of two), verified exactly (:func:`certify.exact.checks.verify_cqlf`) and its exact level c over the
+    box computed (:func:`terminal_level`); float proposes, the caller decides the inclusion exactly. Returns
+    ``{"P", "c", "gamma", "reason"}`` (``P`` None and ``reason`` why when no verified P came out).
+    """
+    import cvxpy as cp
+
+    from certify.bounds import STATE_PL, STATE_XP
+    from certify.conic import DEFAULT_SOLVER_OPTS, mirror, solve_cvxpy
+    from certify.exact.checks import verify_cqlf
+    from certify.lmi import scale_vertices
+    from certify.model.rebuild import vertex_radius
+
+    region = terminal_region(x_pd, half_width, pl_frac)
+    model = _vertex_model(box, region, base=base, controller=controller)
+    V = model.vertices
+    n = V.shape[1]
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, n)
+    out = {"P": None, "c": Fraction(0), "gamma": math.inf, "reason": ""}
+    if not np.all(np.isfinite(pts)):
+        out["reason"] = "the error points are not finite"
+        return out
+    Vu = np.unique(V.reshape(V.shape[0], -1), axis=0).reshape(-1, n, n)
+    At, e, _k = scale_vertices(Vu)
+    d = np.ldexp(1.0, e)
+    bx = float(half_width)
+    bp = min(float(pl_frac) * float(box["Ps"][0]) - float(kk) * float(x_pd) / base.A for kk in box["k"])
+    if not (bx > 0.0 and bp > 0.0):
+        out["reason"] = "the equilibrium leaves the terminal region"
+        return out
+    bsq = (bx * bx / d[STATE_XP] ** 2, bp * bp / d[STATE_PL] ** 2)
+    sigma = 2.0 ** round(math.log2(min(bsq)))
+    S = pts / d[None, :] / math.sqrt(sigma)
+    I = np.eye(n)
+    reasons = []
+    for eps in SHAPED_EPS:
+        Ph, gamma, t = cp.Variable((n, n), symmetric=True), cp.Variable(), cp.Variable()
+        cons = [Ph << t * I] + [a.T @ Ph + Ph @ a + eps * I << 0 for a in At]
+        for b2, idx in zip(bsq, (STATE_XP, STATE_PL)):
+            ei = I[idx][None, :]
+            cons.append(cp.bmat([[np.array([[b2 / sigma]]), ei], [ei.T, Ph]]) >> 0)
+        cons.append(cp.sum(cp.multiply(S @ Ph, S), axis=1) <= gamma)
+        prob = cp.Problem(cp.Minimize(gamma + SHAPED_REG * t), cons)
+        status, info = solve_cvxpy(prob, dict(DEFAULT_SOLVER_OPTS), warm_start=False)
+        if Ph.value is None or not str(status).startswith("optimal") or not np.all(np.isfinite(Ph.value)):
+            reasons.append(f"eps {eps:g}: {status}")
+            continue
+        Pm = mirror(np.array(Ph.value, dtype=np.float64))
+        P = Pm / d[:, None] / d[None, :] / sigma                      # exact: powers of two
+        ver = verify_cqlf(P, V, symmetrize=False, radius=vertex_radius(model))
+        if not ver.ok:
+            reasons.append(f"eps {eps:g}: {ver.reason}")
+            continue
+        c = terminal_level(P, region, box, base.A, x_pd)
+        if c <= 0:
+            reasons.append(f"eps {eps:g}: the equilibrium leaves the terminal region")
+            continue
+        vals = np.einsum("ki,ij,kj->k", pts, P, pts)
+        return {"P": P, "c": c, "gamma": float(np.max(vals) / float(c)), "reason": ""}
+    out["reason"] = "shaped terminal P: " + "; ".join(reasons)
+    return out
+
+
+def record_pl_frac(rec: dict, opts) -> tuple:
+    """``(f, reason)``: the terminal fraction f [-] a record used, which must be one of the recipe's candidates
+    (``opts.pl_fracs``; a file written before the column is read with the recipe's one f)."""
+    f = rec.get("pl_frac", math.nan)
+    f = math.nan if f is None else float(f)
+    if math.isnan(f):
+        return None, f"the record names no terminal fraction pl_frac (the recipe's: {list(opts.pl_fracs)})"
+    if f not in opts.pl_fracs:
+        return None, f"the record's terminal fraction pl_frac = {f!r} is not one of the recipe's {list(opts.pl_fracs)}"
+    return f, ""
+
+
 def check_record_terminal(rec: dict, box: dict, *, base, controller, opts) -> tuple:
     """``(reason, c)``: the record's terminal P verified exactly on the rebuilt vertex model of the region around
     its target over ``box``, ``c`` its exact level; the record's ``c`` and ``T`` must be the re-derived level
@@ -72,7 +189,10 @@ def check_record_terminal(rec: dict, box: dict, *, base, controller, opts) -> tu
     from certify.model.tsmodel import qft_vertices
 
     x_pd = float(rec["x_pd"])
-    region = terminal_region(x_pd, opts.half_width, opts.pl_frac)
+    f, why = record_pl_frac(rec, opts)
+    if why:
+        return why, None
+    region = terminal_region(x_pd, opts.half_width, f)
     model = qft_vertices(box, preset="physical", region=region, base=base, controller=controller)
     ver = verify_cqlf(rec["P"], model.vertices, symmetrize=False, radius=vertex_radius(model))
     if not ver.ok:
@@ -156,6 +276,71 @@ def error_box_inclusion(P, c: Fraction, elo, ehi, *, quick: bool = False) -> tup
         v = _quad(Pf, [ehi[i] if b else elo[i] for i, b in enumerate(bits)])
         if v > worst:
             worst = v
+    return worst <= c, float(worst / c)
+
+
+def _exact_inverse(Tf: list) -> list | None:
+    """The exact inverse of a square matrix of Fractions (Gauss-Jordan), None if it is singular."""
+    n = len(Tf)
+    M = [list(row) + [Fraction(int(i == j)) for j in range(n)] for i, row in enumerate(Tf)]
+    for col in range(n):
+        piv = next((r for r in range(col, n) if M[r][col] != 0), None)
+        if piv is None:
+            return None
+        M[col], M[piv] = M[piv], M[col]
+        inv = 1 / M[col][col]
+        M[col] = [v * inv for v in M[col]]
+        for r in range(n):
+            if r != col and M[r][col] != 0:
+                fac = M[r][col]
+                M[r] = [a - fac * b for a, b in zip(M[r], M[col])]
+    return [row[n:] for row in M]
+
+
+def parallelotope_inclusion(P, c: Fraction, T, ylo, yhi, *, quick: bool = False) -> tuple[bool, float]:
+    """Is every error ``e`` with ``T e`` in the box ``[ylo, yhi]`` inside ``{e^T P e <= c}``? ``T`` a square float
+    matrix (e.g. ``L^T``, ``L`` the float Cholesky factor of P: the parallelotope then has nearly the
+    ellipsoid's shape; or the error set's own principal axes, :func:`certify.steps.zono.principal_axes`). The
+    convex form's maximum over the parallelotope is at one of its 2^n vertices ``T^-1 y``, ``y`` a vertex of the
+    box: ``T^-1`` is formed exactly (Gauss-Jordan in rationals; a singular T decides "no"), each vertex and its
+    ``e^T P e`` evaluated exactly. ``quick``: first the float estimate, which must be below 1 + 1e-6 for the exact
+    pass to run. Returns (decided exactly, the float ratio)."""
+    Ta = np.asarray(T, dtype=np.float64)
+    n = Ta.shape[0]
+    ylo = np.asarray(ylo, dtype=np.float64)
+    yhi = np.asarray(yhi, dtype=np.float64)
+    if Ta.shape != (n, n) or ylo.shape != (n,) or yhi.shape != (n,):
+        raise ValueError(f"`T` must be square and the box of T e have its {n} rows, got {Ta.shape}, {ylo.shape}")
+    if not (np.all(np.isfinite(Ta)) and np.all(np.isfinite(ylo)) and np.all(np.isfinite(yhi)) and np.all(ylo <= yhi)):
+        return False, float("inf")
+    if c <= 0:
+        return False, float("inf")
+    Pa = np.asarray(P, dtype=np.float64)
+    bits = np.array(list(itertools.product((0, 1), repeat=n)), dtype=bool)
+    Y = np.where(bits, yhi, ylo)
+    try:
+        E = np.linalg.solve(Ta, Y.T).T
+        vf = np.einsum("ki,ij,kj->k", E, Pa, E)
+        ratio = float(np.max(vf) / float(c)) if np.all(np.isfinite(vf)) else float("inf")
+    except np.linalg.LinAlgError:
+        ratio = float("inf")
+    if quick and not ratio <= 1.0 + 1e-6:
+        return False, ratio
+    Ti = _exact_inverse([[Fraction(float(v)) for v in row] for row in Ta])
+    if Ti is None:
+        return False, float("inf")
+    Pf = [[Fraction(float(v)) for v in row] for row in Pa]
+    # e^T P e = y^T Q y with Q = T^-T P T^-1, exact
+    PTi = [[sum((Pf[i][k] * Ti[k][j] for k in range(n) if Ti[k][j]), Fraction(0)) for j in range(n)] for i in range(n)]
+    Q = [[sum((Ti[k][i] * PTi[k][j] for k in range(n) if Ti[k][i]), Fraction(0)) for j in range(n)] for i in range(n)]
+    worst = Fraction(0)
+    order = np.argsort(-vf) if np.isfinite(ratio) else range(len(Y))
+    for idx in order:
+        v = _quad(Q, [Fraction(float(x)) for x in Y[idx]])
+        if v > worst:
+            worst = v
+            if worst > c:
+                break
     return worst <= c, float(worst / c)
 
 

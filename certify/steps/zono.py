@@ -26,9 +26,9 @@ import numpy as np
 
 from certify.exact.dyadic import floor_float
 import certify.steps.terminal as _term
-from certify.tube.zonotope import U, Zonotope, reach_zonotope, ub
+from certify.tube.zonotope import U, Zonotope, mr_mul, reach_zonotope, ub
 
-__all__ = ["certify_box_zonotope", "check_zonotope_record", "error_hull"]
+__all__ = ["certify_box_zonotope", "check_zonotope_record", "error_hull", "error_zonotope", "terminal_inclusion"]
 
 #: Row of k in the parameter block (certify.tube.reduced.THETA); the state rows x_eq moves in are the terminal
 #: set's own (x_p, P_L: certify.steps.terminal).
@@ -36,8 +36,9 @@ _K = 5
 _XP, _PL = _term._E_XP, _term._E_PL
 
 
-def error_hull(Z: Zonotope, n: int, x_pd: float, A: float) -> tuple[np.ndarray, np.ndarray]:
-    """Outward hull of ``e = x - x_eq(theta)`` over the zonotope ``Z`` (rows: the n reduced states, then theta)."""
+def error_zonotope(Z: Zonotope, n: int, x_pd: float, A: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(c, G, r)``: every ``e = x - x_eq(theta)`` over the zonotope ``Z`` (rows: the n reduced states, then
+    theta) lies in ``{c + G s : |s|_inf <= 1} + [-r, r]`` (``r`` bounds the roundings of forming c and G)."""
     c = Z.c[:n].copy()
     G = Z.G[:n].copy()
     extra = np.zeros(n)
@@ -53,8 +54,108 @@ def error_hull(Z: Zonotope, n: int, x_pd: float, A: float) -> tuple[np.ndarray, 
                   + 2.0 * U * (np.abs(G[_PL]) + np.abs(km * Gk) + np.abs(G2)).sum())
     c[_PL] = c2
     G[_PL] = G2
-    r = ub(np.abs(G).sum(axis=1) + ub(extra))
+    return c, G, ub(extra)
+
+
+def error_hull(Z: Zonotope, n: int, x_pd: float, A: float) -> tuple[np.ndarray, np.ndarray]:
+    """Outward hull of ``e = x - x_eq(theta)`` over the zonotope ``Z`` (:func:`error_zonotope`)."""
+    c, G, extra = error_zonotope(Z, n, x_pd, A)
+    r = ub(np.abs(G).sum(axis=1) + extra)
     return np.nextafter(c - r, -np.inf), np.nextafter(c + r, np.inf)
+
+
+def error_parallelotope(Z: Zonotope, n: int, x_pd: float, A: float, T) -> tuple[np.ndarray, np.ndarray]:
+    """Outward box ``[ylo, yhi]`` of ``T e`` over the error zonotope (:func:`error_zonotope`), ``T`` a float matrix:
+    ``e`` then lies in the parallelotope ``{e : T e in [ylo, yhi]}`` (midpoint-radius products, :func:`mr_mul`)."""
+    c, G, extra = error_zonotope(Z, n, x_pd, A)
+    T = np.asarray(T, dtype=np.float64)
+    ym, yr = mr_mul(T, 0.0, c, 0.0)
+    Hm, Hr = mr_mul(T, 0.0, G, 0.0)
+    r = ub(np.abs(Hm).sum(axis=1) + Hr.sum(axis=1) + np.abs(T) @ extra + yr)
+    return np.nextafter(ym - r, -np.inf), np.nextafter(ym + r, np.inf)
+
+
+def principal_axes(G, W=None) -> np.ndarray:
+    """A float matrix ``T`` whose rows are the principal axes of the generator matrix ``G`` (n x m) in the
+    coordinates ``W e`` (default: those where every row of the hull has radius 1), rows normalized again to
+    radius 1: ``T = U^T diag(1 / r) W``, ``U`` the left singular vectors of ``diag(1 / r) W G``. The box of ``T e``
+    over the zonotope is then a tight parallelotope around a thin set."""
+    G = np.asarray(G, dtype=np.float64)
+    if W is None:
+        r0 = np.abs(G).sum(axis=1)
+        W = np.diag(1.0 / np.where(r0 > 0.0, r0, 1.0))
+    M = W @ G
+    r = np.abs(M).sum(axis=1)
+    r = np.where(r > 0.0, r, 1.0)
+    U = np.linalg.svd(M / r[:, None], full_matrices=False)[0]
+    if U.shape[1] < G.shape[0]:                   # fewer generators than rows: complete the basis
+        U = np.linalg.qr(np.hstack([U, np.eye(G.shape[0])]))[0][:, :G.shape[0]]
+    return U.T @ (W / r[:, None])
+
+
+def _parallelotopes(P, Z: Zonotope, n: int, x_pd: float, A: float) -> list:
+    """The transforms T of the parallelotope tests: the error's principal axes in its own unit-radius coordinates
+    and in the ellipsoid's (``L^T e``), and the ellipsoid's axes (``L^T``; ``L`` the float Cholesky factor of P)."""
+    G = error_zonotope(Z, n, x_pd, A)[1]
+    finite = bool(np.all(np.isfinite(G)))
+    Ts = [principal_axes(G)] if finite else []
+    try:
+        L = np.linalg.cholesky(np.asarray(P, dtype=np.float64))
+    except np.linalg.LinAlgError:
+        return Ts
+    if np.all(np.isfinite(L)):
+        if finite:
+            Ts.append(principal_axes(G, L.T))
+        Ts.append(np.triu(L.T))
+    return Ts
+
+
+def terminal_inclusion(P, c, Z: Zonotope, n: int, x_pd: float, A: float, *, quick: bool = False) -> tuple[bool, float]:
+    """Does every ``e = x - x_eq(theta)`` over the zonotope ``Z`` lie in ``{e^T P e <= c}``? Decided exactly by
+    any of three enclosures of the error: the parallelotopes on the error's principal axes
+    (:func:`principal_axes`) and on the ellipsoid's (``T = L^T``, ``L`` the float Cholesky factor of P), each by
+    :func:`certify.steps.terminal.parallelotope_inclusion`, or the error's box
+    (:func:`certify.steps.terminal.error_box_inclusion`). Returns (decided, the smallest float ratio)."""
+    import itertools
+
+    P = np.asarray(P, dtype=np.float64)
+    bits = np.array(list(itertools.product((0, 1), repeat=n)), dtype=bool)
+
+    def fratio(E):
+        v = np.einsum("ki,ij,kj->k", E, P, E)
+        return float(np.max(v) / float(c)) if float(c) > 0.0 and np.all(np.isfinite(v)) else math.inf
+
+    tests = []       # (float ratio, exact decision): decided in the order of the float ratio
+    for T in _parallelotopes(P, Z, n, x_pd, A):
+        ylo, yhi = error_parallelotope(Z, n, x_pd, A, T)
+        try:
+            r = fratio(np.linalg.solve(T, np.where(bits, yhi, ylo).T).T)
+        except np.linalg.LinAlgError:
+            r = math.inf
+        tests.append((r, lambda T=T, ylo=ylo, yhi=yhi: _term.parallelotope_inclusion(P, c, T, ylo, yhi)))
+    elo, ehi = error_hull(Z, n, x_pd, A)
+    tests.append((fratio(np.where(bits, ehi, elo)), lambda: _term.error_box_inclusion(P, c, elo, ehi)))
+    tests.sort(key=lambda x: x[0])
+    for r, decide in tests:
+        if quick and not r <= 1.0 + 1e-6:
+            break
+        ok, ratio = decide()
+        if ok:
+            return True, ratio
+    return False, tests[0][0]
+
+
+def _vertices(Z: Zonotope, n: int, x_pd: float, A: float, P=None) -> np.ndarray:
+    """The 2^n vertices (float) of the principal-axes parallelotope around the error of ``Z`` (in the metric of
+    ``P`` when given: :func:`principal_axes`), the points a shaped terminal P is designed for (the exact test is
+    :func:`terminal_inclusion`'s)."""
+    import itertools
+
+    G = error_zonotope(Z, n, x_pd, A)[1]
+    T = principal_axes(G) if P is None else principal_axes(G, np.linalg.cholesky(P).T)
+    ylo, yhi = error_parallelotope(Z, n, x_pd, A, T)
+    bits = np.array(list(itertools.product((0, 1), repeat=n)), dtype=bool)
+    return np.linalg.solve(T, np.where(bits, yhi, ylo).T).T
 
 
 #: Outward pad of a stored tube box, relative to its width and to its bounds: the re-run on load (another
@@ -113,45 +214,56 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
     box = {nm: (float(box[nm][0]), float(box[nm][1])) for nm in names}
     rec = {"status": "failed", "reason": "", "x_pd": float(x_pd), "theta": box, "T": math.nan, "ratio": math.nan,
            "engine": "zonotope"}
-    region = _term.terminal_region(x_pd, opts.half_width, opts.pl_frac)
-    term = _term.terminal_certificate(box, region, base=base, controller=controller)
-    if term.status != "certified":
-        rec.update(reason=f"terminal set: no exactly verified common P on the region around the target ({term.status})",
-                   seconds=time.perf_counter() - t0)
+    f, P, c, term = _term.terminal_set(box, x_pd, opts, base=base, controller=controller)
+    if f is None:
+        rec.update(reason=term, seconds=time.perf_counter() - t0)
         return rec
-    P = np.array(term.P, dtype=np.float64)
-    c = _term.terminal_level(P, region, box, base.A, x_pd)
-    if c <= 0:
-        rec.update(reason="terminal set: the equilibrium leaves the terminal region", seconds=time.perf_counter() - t0)
-        return rec
+    rec["pl_frac"] = f
     t1 = time.perf_counter()
     n = 5 + controller.order
     last = {"ratio": math.nan}
+    checks = []      # (steps so far, ratio, zonotope) at every check: where a shaped terminal P may be tried
 
     def stop(k, t, Z):
-        elo, ehi = error_hull(Z, n, x_pd, base.A)
-        ok, ratio = _term.error_box_inclusion(P, c, elo, ehi, quick=True)
+        ok, ratio = terminal_inclusion(P, c, Z, n, x_pd, base.A, quick=True)
         last["ratio"] = ratio
+        checks.append((k, ratio, Z))
         return ok
 
     tube, _ = _tube(box, x_pd, base, controller, opts, stop, max(1, int(round(opts.check_every * opts.rate))),
                     _ATTRIBUTE_EVERY)
     t2 = time.perf_counter()
     rec.update(steps=len(tube.t) - 1, halvings=tube.halvings, ratio=last["ratio"], seconds=t2 - t0,
-               parts={"terminal": t1 - t0, "tube": t2 - t1})
-    if tube.status == "stopped":
+               parts={"terminal": t1 - t0, "tube": t2 - t1}, terminal="common")
+    K, final = len(tube.t) - 1, tube.final
+    if tube.status != "stopped" and opts.shaped:
+        shaped = _shaped(box, x_pd, f, opts, checks, base=base, controller=controller)
+        rec["parts"]["shaped"] = time.perf_counter() - t2
+        rec["shaped_tries"] = shaped["tries"]
+        if shaped["P"] is not None:
+            K, final, P, c = shaped["k"], shaped["Z"], shaped["P"], shaped["c"]
+            rec.update(ratio=shaped["ratio"], terminal="shaped", terminal_decay=0.0)
+    if tube.status == "stopped" or rec["terminal"] == "shaped":
         X, S = _family(tube, box, names)
-        lo, hi = _pad(tube.lo, tube.hi)
-        rec.update(status="certified", T=float(tube.t[-1]), t=tube.t, lo=lo, hi=hi, P=P, c_exact=c, c=floor_float(c),
-                   final=tube.final, X=X, S=S, F=np.zeros_like(X), Sd=np.zeros_like(S),
-                   thc=np.array([0.5 * (box[nm][0] + box[nm][1]) for nm in names]), L=np.eye(n), d=np.ones(n),
-                   corners=[], terminal_decay=float(term.decay_rate))
+        lo, hi = _pad(tube.lo[:K], tube.hi[:K])
+        rec.update(status="certified", T=float(tube.t[K]), t=tube.t[:K + 1], lo=lo, hi=hi, P=P, c_exact=c,
+                   c=floor_float(c), final=final, X=X[:K + 1], S=S[:K + 1], F=np.zeros_like(X[:K + 1]),
+                   Sd=np.zeros_like(S[:K + 1]), thc=np.array([0.5 * (box[nm][0] + box[nm][1]) for nm in names]),
+                   L=np.eye(n), d=np.ones(n), corners=[], seconds=time.perf_counter() - t0)
+        rec.setdefault("terminal_decay", float(term.decay_rate))
         return rec
     # which side to halve: the remainder each parameter's range caused along the tube (a heuristic)
     rec["split_scores"] = {nm: float(v) for nm, v in zip(names, tube.attribution)}
     rec["split_basis"] = "zonotope"
+    tried = [r for r in rec.get("shaped_tries", []) if math.isfinite(r["gamma"])]
+    shaped_note = ""
+    if tried:
+        best = min(tried, key=lambda r: r["gamma"])
+        shaped_note = (f"; shaped terminal P: best max V / c = {best['gamma']:.3g} at t = {float(tube.t[best['k']]):.3g} s"
+                       f" ({len(rec['shaped_tries'])} tried)")
     if tube.status == "ok":
-        rec["reason"] = f"the tube did not enter the terminal set by t_max = {opts.t_max} s (max V / c = {last['ratio']:.3g})"
+        rec["reason"] = (f"the tube did not enter the terminal set by t_max = {opts.t_max} s (max V / c = "
+                         f"{last['ratio']:.3g}){shaped_note}")
         return rec
     what = {"domain": "leaves the model's domain", "picard": "no a-priori box at the smallest step",
             "nonfinite": "a non-finite bound"}[tube.status]
@@ -162,8 +274,70 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
         i = int(np.argmax(half / np.maximum(np.abs(tube.hi[-1]) + np.abs(tube.lo[-1]), 1e-300)))
         wide = (f"; last box: x_p +- {half[0]:.3g} m, P_L +- {half[2]:.3g} Pa, x_v +- {half[3]:.3g} m")
         rec["fail_state"] = st[i]
-    rec.update(reason=f"tube: {what} at t = {tube.failed_at:.4g} s{wide}", fail_time=float(tube.failed_at))
+    rec.update(reason=f"tube: {what} at t = {tube.failed_at:.4g} s{wide}{shaped_note}", fail_time=float(tube.failed_at))
     return rec
+
+
+#: Check times a shaped terminal P is tried at (:func:`_shaped`), at most this many + 3.
+_SHAPED_TRIES = 3
+#: A shaped P is tried only where the common P came within this max V / c of the tube's error (a budget, not a
+#: proof: measured, the shaped P cut the ratio 2.5 -> 0.74 on Table 4's 1/2 box, a factor 3.4; the factor
+#: 10 leaves room for about three times that).
+_SHAPED_MAX_RATIO = 10.0
+
+
+def _shaped(box, x_pd, f, opts, checks, *, base, controller) -> dict:
+    """A terminal P shaped for the tube's error at one of its check times (:func:`certify.steps.terminal.
+    shaped_terminal`, two rounds: the parallelotope on the error's principal axes, then on its axes in the first
+    P's metric), decided exactly by :func:`terminal_inclusion`. The check times: the one where the common P came
+    closest, then earlier ones while the shaped P improves, then the one after. Returns ``{"P", "c", "k", "Z",
+    "ratio", "tries"}`` (``P`` None if none holds)."""
+    n = 5 + controller.order
+    out = {"P": None, "c": None, "k": None, "Z": None, "ratio": math.nan, "tries": []}
+    good = [i for i, (_, r, _) in enumerate(checks) if math.isfinite(r)]
+    if not good or min(checks[i][1] for i in good) > _SHAPED_MAX_RATIO:
+        return out
+    done = {}
+
+    def attempt(i):
+        """gamma (max V / c over the parallelotope) of the P shaped at check i; certifies when <= 1 and exact."""
+        if i in done:
+            return done[i]
+        k, _, Z = checks[i]
+        P = None
+        for _round in range(2):     # the principal axes in the metric of the first round's P
+            sh = _term.shaped_terminal(box, x_pd, f, opts.half_width, _vertices(Z, n, x_pd, base.A, P), base=base,
+                                       controller=controller)
+            if sh["P"] is None:
+                break
+            P = sh["P"]
+            row = {"k": int(k), "gamma": sh["gamma"], "reason": sh["reason"], "included": False}
+            out["tries"].append(row)
+            if sh["gamma"] <= 1.0 + 1e-6:
+                ok, ratio = terminal_inclusion(sh["P"], sh["c"], Z, n, x_pd, base.A)
+                row["included"] = bool(ok)
+                if ok:
+                    out.update(P=sh["P"], c=sh["c"], k=int(k), Z=Z, ratio=ratio)
+                    done[i] = -1.0
+                    return done[i]
+        if sh["P"] is None:
+            out["tries"].append({"k": int(k), "gamma": math.inf, "reason": sh["reason"], "included": False})
+        done[i] = min((r["gamma"] for r in out["tries"] if r["k"] == k), default=math.inf)
+        return done[i]
+
+    # from the check where the common P came closest, walk to the earlier checks while the shaped P gets better
+    # (the error is smaller earlier, until the transient's width dominates), then one later
+    i0 = min(good, key=lambda i: checks[i][1])
+    best = attempt(i0)
+    i = i0
+    while best >= 0.0 and len(done) < _SHAPED_TRIES + 3 and i - 1 in good:
+        g = attempt(i - 1)
+        if g < 0.0 or g >= best:
+            break
+        best, i = g, i - 1
+    if out["P"] is None and i0 + 1 in good:
+        attempt(i0 + 1)
+    return out
 
 
 def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
@@ -207,8 +381,7 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
     if not (rec["X"].shape == X.shape and rec["S"].shape == S.shape and np.all(np.abs(rec["X"] - X) <= tol_x)
             and np.all(np.abs(rec["S"] - S) <= tol_s)):
         return "the stored centres or parameter columns are not the engine's"
-    elo, ehi = error_hull(tube.final, n, x_pd, base.A)
-    ok, ratio = _term.error_box_inclusion(rec["P"], c, elo, ehi)
+    ok, ratio = terminal_inclusion(rec["P"], c, tube.final, n, x_pd, base.A)
     if not ok:
         return f"the tube's end is not inside the terminal set (max V / c = {ratio:.6g})"
     return ""

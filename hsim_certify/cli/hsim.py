@@ -325,7 +325,8 @@ def build_parser():
                         "'none' runs none)")
     p.add_argument("--tube-boxes", default=None, metavar="B1,B2",
                    help="parameter boxes of the reachable-tube stage (certify steps): nominal_0p5pct (the +-0.5 %% box), "
-                        "table4 (one box); default both; 'none' runs none")
+                        "table4 (Table 4, partitioned, zonotope engine: ~20 min on 2 workers); default both; 'none' "
+                        "runs none")
     p.add_argument("--tube-steps", type=float, nargs="+", default=None, metavar="X_PD",
                    help="steps x_pd [m] of the reachable-tube stage (default the Monte Carlo steps 0.02 0.03 0.04)")
     p.add_argument("--full-tube-rel", type=float, default=None, metavar="R",

@@ -129,16 +129,25 @@ def stage_record(cover_info: dict, s3: dict, s4: dict | None, roa: list[dict], r
     return rows
 
 
-#: Parameter boxes of the tube stage: the +-0.5 % box around nominal (certified) and Table 4 (the root box
-#: only, a count budget of 1: its tube is far too wide, reported with what makes it fail; docs/steps.md).
-#: The third: the box around Table 4's centre with every side 1/4 of Table 4's, proven one box per step by the
-#: zonotope engine (docs/steps.md Sec. 8; the contraction engine's box fails there at 0.12 s).
-STEP_BOXES = (("+-0.5 % box around nominal", "nominal_0p5pct"), ("Table 4 (root box only)", "table4"),
-              ("Table 4 centre, sides 1/4 of Table 4's (zonotope engine)", "table4_quarter"))
-#: Count budget of the tube stage's trees [box solves per step].
-STEP_MAX_BOXES = {"nominal_0p5pct": 8, "table4": 1, "table4_quarter": 1}
-#: The tube engine of each box (StepOptions.engine).
-STEP_ENGINES = {"nominal_0p5pct": "contraction", "table4": "contraction", "table4_quarter": "zonotope"}
+#: Parameter boxes of the tube stage: the +-0.5 % box around nominal (contraction engine, certified) and Table 4,
+#: partitioned with the zonotope engine into terminal sets of the largest f with a common P over each box and, where
+#: the tube misses it, a P shaped for the tube's error (docs/steps.md Sec. 8.1).
+STEP_BOXES = (("+-0.5 % box around nominal", "nominal_0p5pct"),
+              ("Table 4 (zonotope engine, partitioned)", "table4"))
+#: Count budget of the tube stage's trees [box solves per step] (Table 4 used 31 / 127 / 141 in the measured run:
+#: docs/steps.md Sec. 8.1).
+STEP_MAX_BOXES = {"nominal_0p5pct": 8, "table4": 600}
+#: Smallest side of a split box, as a fraction of the root's (StepOptions of certify.steps.run.run_steps).
+STEP_MIN_WIDTH = {"nominal_0p5pct": None, "table4": 1.0 / 16.0}
+
+
+def step_options(key: str):
+    """The StepOptions of a tube-stage box (:data:`STEP_BOXES`)."""
+    from certify.steps import StepOptions
+
+    if key == "table4":
+        return StepOptions(engine="zonotope", pl_frac=(0.9, 0.8, 0.7, 0.6, 0.5, 0.4))
+    return StepOptions()
 
 
 def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None, full_rel=None,
@@ -147,22 +156,22 @@ def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None, 
     ``boxes``: keys of :data:`STEP_BOXES` (default all); ``full_rel``, ``full_split``: the full model's tube box
     and defect grid (default :data:`FULL_TUBE_REL`, :data:`FULL_TUBE_SPLIT`)."""
     from certify.roa.design import relative_box
-    from certify.steps import StepOptions, run_steps
-    from hsim.model.params import centre_box, ranges
+    from certify.steps import run_steps
+    from hsim.model.params import ranges
     from hsim_certify.steps_plot import plot_steps
 
     rows = []
     for label, key in STEP_BOXES:
         if boxes is not None and key not in boxes:
             continue
-        box = {"nominal_0p5pct": lambda: relative_box(0.005), "table4": lambda: ranges("table4"),
-               "table4_quarter": lambda: centre_box(ranges("table4"), 0.25)}[key]()
+        box = {"nominal_0p5pct": lambda: relative_box(0.005), "table4": lambda: ranges("table4")}[key]()
         path = out / "steps" / f"steps_{key}.h5"
         path.parent.mkdir(parents=True, exist_ok=True)
+        opts = step_options(key)
         cert = run_steps(box, list(steps), path, workers=workers, progress=progress, max_boxes=STEP_MAX_BOXES[key],
-                         opts=StepOptions(engine=STEP_ENGINES[key]))
+                         min_width=STEP_MIN_WIDTH[key], opts=opts)
         plots, outside = plot_steps(cert, out / "figures" / "steps" / key, seed=seed) if cert.coverage > 0 else ([], 0)
-        rows.append({"box": label, "engine": STEP_ENGINES[key], "path": str(path), "status": cert.status,
+        rows.append({"box": label, "engine": opts.engine, "path": str(path), "status": cert.status,
                      "coverage": cert.coverage,
                      "steps": cert.step_summary(), "failures": cert.extra.get("failures", []), "plots": plots,
                      "outside": outside,

@@ -13,10 +13,13 @@ Boxes: around the nominal point ``v (1 -+ R)`` for R = 0.5, 1, 2 %, and around T
 Two more measurements (zonotope engine only): ``--cases widen``, the 1/4 box with one side at a time (and beta with
 d together) widened to Table 4's full side, 40 mm: which sides a Table 4 partition must cut; ``--cases spread``,
 the zonotope's hull on the +-0.5 % box at 40 mm against the true spread of the 64 box corners (hsim, rtol 1e-9)
-at 0.05 / 0.1 / 0.2 / 0.3 s.
+at 0.05 / 0.1 / 0.2 / 0.3 s; ``--cases growth``, where the zonotope's width comes from on the 1/2 box (the radius
+carried by the parameter columns and by the boxed remainders, against the corners' true spread); ``--cases
+terminal``, the entry time T on the 1/4 box for terminal fractions f = 0.4 / 0.6 / 0.8 / 0.9.
 
-Usage: ``python -m scripts.reproduce.tube_engines [--cases all|quick|widen|spread] [--pl-frac F] [--out runs/steps/engines]`` ->
-``engines.md`` / ``.json`` (``widen_<F>.md`` / ``spread.md`` for those cases, ``--pl-frac F`` the terminal region; ~5 min for ``all`` on this machine, ~1 min
+Usage: ``python -m scripts.reproduce.tube_engines [--cases all|quick|widen|spread|growth|terminal] [--pl-frac F [F ...]]
+[--out runs/steps/engines]`` -> ``engines.md`` / ``.json`` (``widen_<F>.md`` / ``spread.md`` / ``growth.md`` /
+``terminal.md`` for those cases, ``--pl-frac F`` the terminal region; ~5 min for ``all`` on this machine, ~1 min
 for ``widen``, ~20 s for ``spread``; ``quick``: the 0.5 % box at 40 mm only).
 """
 from __future__ import annotations
@@ -32,6 +35,11 @@ from certify.roa.design import relative_box
 from certify.steps.solve import StepOptions, certify_box
 from hsim.model.controller import qft
 from hsim.model.params import centre_box, nominal, ranges
+
+def _fs(pl_frac) -> str:
+    """The terminal fraction(s) as on the command line."""
+    return " ".join(f"{f:g}" for f in StepOptions(pl_frac=pl_frac).pl_fracs)
+
 
 def table4_centre(frac: float) -> tuple[dict, object]:
     """The box around Table 4's centre with every side ``frac`` of Table 4's, and the base at that centre."""
@@ -66,8 +74,8 @@ def widen(out: Path, pl_frac: float) -> None:
     full = ranges("table4")
     quarter, base = table4_centre(0.25)
     lines = ["# One side at a time at Table 4's full width, the others at 1/4 (`python -m scripts.reproduce.tube_engines "
-             f"--cases widen --pl-frac {pl_frac:g}`)", "", f"{time.strftime('%Y-%m-%d %H:%M')}; zonotope engine, 40 mm, "
-             f"StepOptions defaults but the terminal region |P_L| <= {pl_frac:g} P_s.",
+             f"--cases widen --pl-frac {_fs(pl_frac)}`)", "", f"{time.strftime('%Y-%m-%d %H:%M')}; zonotope engine, 40 mm, "
+             f"StepOptions defaults but the terminal region |P_L| <= f P_s, f = {_fs(pl_frac)}.",
              "", "| full-width sides | result | T [s] | box solve [s] |", "|---|---|---|---|"]
     for sides in (("Ps",), ("beta",), ("m",), ("d",), ("ksp",), ("k",), ("beta", "d")):
         box = dict(quarter, **{k: full[k] for k in sides})
@@ -75,7 +83,7 @@ def widen(out: Path, pl_frac: float) -> None:
         res = r["status"] if r["status"] == "certified" else f"failed: {r['reason']}"
         lines.append(f"| {', '.join(sides)} | {res} | {r['T']:.3g} | {r['seconds']:.1f} |")
         print(lines[-1], flush=True)
-    (out / f"widen_{pl_frac:g}.md").write_text("\n".join(lines) + "\n")
+    (out / f"widen_{_fs(pl_frac).replace(' ', '_')}.md").write_text("\n".join(lines) + "\n")
 
 
 def spread(out: Path, pl_frac: float) -> None:
@@ -102,18 +110,71 @@ def spread(out: Path, pl_frac: float) -> None:
     (out / "spread.md").write_text("\n".join(lines) + "\n")
 
 
+def growth(out: Path, pl_frac) -> None:
+    """Where the zonotope's width comes from (1/2 box of Table 4, 40 mm): the radius of v and P_L carried by the
+    parameter columns (the first-order dependence on theta) and by every other generator (the remainders of all
+    steps so far), against the true spread of the 64 box corners (hsim, rtol 1e-9)."""
+    import itertools
+
+    from certify.steps.zono import _tube
+    from hsim import simulate
+
+    box, base = table4_centre(0.5)
+    snaps = {}
+
+    def keep(k, t, Z):
+        if k % 100 == 0:
+            snaps[round(t, 6)] = (np.abs(Z.G[:8, :6]).sum(axis=1), np.abs(Z.G[:8, 6:]).sum(axis=1))
+        return False
+
+    tube, _ = _tube(box, 0.04, base, qft(), StepOptions(engine="zonotope", t_max=0.6, pl_frac=pl_frac), keep, 1)
+    ts = sorted(snaps)[1:]
+    X = np.array([simulate(base.replace(**{k: box[k][b] for k, b in zip(box, bits)}), 0.04, t_end=max(ts), t_eval=ts,
+                           model="reduced", rtol=1e-9).x for bits in itertools.product((0, 1), repeat=6)])
+    lines = ["# Where the zonotope's width comes from (`python -m scripts.reproduce.tube_engines --cases growth`)", "",
+             f"{time.strftime('%Y-%m-%d %H:%M')}; Table 4 centre, sides 1/2, 40 mm; the tube {tube.status} at "
+             f"{tube.failed_at:.4g} s. Radius of the zonotope in v and P_L from its 6 parameter columns and from all "
+             "other generators (the boxed remainders), against the true half-spread of the 64 corners.", "",
+             "| t [s] | v: true [mm/s] | v: parameter columns | v: other generators | P_L: true [kPa] | "
+             "P_L: parameter columns | P_L: other generators |", "|---|---|---|---|---|---|---|"]
+    for j, t in enumerate(ts):
+        ht = 0.5 * (X[:, j].max(axis=0) - X[:, j].min(axis=0))
+        rp, ro = snaps[t]
+        lines.append(f"| {t:.2f} | {ht[1] * 1e3:.3g} | {rp[1] * 1e3:.3g} | {ro[1] * 1e3:.3g} | {ht[2] / 1e3:.3g} | "
+                     f"{rp[2] / 1e3:.3g} | {ro[2] / 1e3:.3g} |")
+        print(lines[-1], flush=True)
+    (out / "growth.md").write_text("\n".join(lines) + "\n")
+
+
+def terminal(out: Path, pl_frac) -> None:
+    """Entry time T into the terminal set for each terminal fraction f on the 1/4 box of Table 4 (zonotope)."""
+    box, base = table4_centre(0.25)
+    lines = ["# Entry time by terminal fraction (`python -m scripts.reproduce.tube_engines --cases terminal`)", "",
+             f"{time.strftime('%Y-%m-%d %H:%M')}; Table 4 centre, sides 1/4, zonotope engine, terminal region "
+             "x_pd +- 5 mm, |P_L| <= f P_s; T = the first check (every 0.02 s) at which the error zonotope is inside "
+             "the terminal set (parallelotope or box test).", "", "| f | 20 mm: T [s] | 30 mm | 40 mm | box solves [s] |",
+             "|---|---|---|---|---|"]
+    for f in (0.4, 0.6, 0.8, 0.9):
+        rs = [run_one(box, base, x, "zonotope", f) for x in (0.02, 0.03, 0.04)]
+        Ts = " | ".join(f"{r['T']:.2f}" if r["status"] == "certified" else f"failed ({r['reason'][:40]})" for r in rs)
+        lines.append(f"| {f:g} | {Ts} | {sum(r['seconds'] for r in rs):.1f} |")
+        print(lines[-1], flush=True)
+    (out / "terminal.md").write_text("\n".join(lines) + "\n")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", choices=("all", "quick", "widen", "spread"), default="all")
+    ap.add_argument("--cases", choices=("all", "quick", "widen", "spread", "growth", "terminal"), default="all")
     ap.add_argument("--out", default="runs/steps/engines")
-    ap.add_argument("--pl-frac", type=float, default=StepOptions().pl_frac,
-                    help="terminal region |P_L| <= F P_s [-] (default the StepOptions default)")
+    ap.add_argument("--pl-frac", type=float, nargs="+", default=[StepOptions().pl_frac],
+                    help="terminal region |P_L| <= F P_s [-] (default the StepOptions default; several: candidates, "
+                         "StepOptions.pl_frac)")
     a = ap.parse_args(argv)
-    pl_frac = StepOptions(pl_frac=a.pl_frac).pl_frac          # refused by name if outside (0, 1)
+    pl_frac = StepOptions(pl_frac=a.pl_frac).pl_frac          # refused by name if outside (0, 1) or not decreasing
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    if a.cases in ("widen", "spread"):
-        {"widen": widen, "spread": spread}[a.cases](out, pl_frac)
+    if a.cases in ("widen", "spread", "growth", "terminal"):
+        {"widen": widen, "spread": spread, "growth": growth, "terminal": terminal}[a.cases](out, pl_frac)
         return
     rows = []
     for label, box, base, x_pd in cases(a.cases):

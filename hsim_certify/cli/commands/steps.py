@@ -81,15 +81,17 @@ def _cmd(args) -> int:
             label = f"nominal_{args.rel_width:g}"
         try:
             opts = StepOptions(t_max=args.t_max, rate=args.rate, half_width=args.terminal_half_width,
-                               pl_frac=args.terminal_pl_frac, metric=args.metric,
+                               pl_frac=tuple(args.terminal_pl_frac) if len(args.terminal_pl_frac) > 1
+                               else args.terminal_pl_frac[0], metric=args.metric,
                                defect_split=args.defect_split, split_rule=args.split_rule, model=args.model,
-                               cells=parse_cells(args.cells), engine=args.engine, max_gens=args.max_gens)
+                               cells=parse_cells(args.cells), engine=args.engine, max_gens=args.max_gens,
+                               shaped=not args.no_shaped)
         except ValueError as exc:     # name the command-line option, not the field
             msg = str(exc)
             for field, opt in (("t_max", "--t-max"), ("rate", "--rate"), ("half_width", "--terminal-half-width"),
                                ("pl_frac", "--terminal-pl-frac"), ("metric", "--metric"),
                                ("defect_split", "--defect-split"), ("cells", "--cells"), ("engine", "--engine"),
-                               ("max_gens", "--max-gens")):
+                               ("max_gens", "--max-gens"), ("shaped", "--no-shaped")):
                 msg = msg.replace(f"`{field}`", f"`{opt}`")
             raise ValueError(msg) from None
         path = Path(args.out or f"runs/steps/steps_{label}.h5")
@@ -139,9 +141,11 @@ def register(sub) -> None:
     p.add_argument("--rate", type=int, default=d.rate, help=f"tube segments per second [1/s] (default {d.rate})")
     p.add_argument("--terminal-half-width", type=float, default=d.half_width, metavar="X",
                    help=f"terminal region x_pd - X <= x_p <= x_pd + X [m] (default {d.half_width:g})")
-    p.add_argument("--terminal-pl-frac", type=float, default=d.pl_frac, metavar="F",
+    p.add_argument("--terminal-pl-frac", type=float, nargs="+", default=[d.pl_frac], metavar="F",
                    help=f"terminal region |P_L| <= F P_s [-] (default {d.pl_frac:g}; not the validity region's "
-                        "--pl-frac of the LMI commands)")
+                        "--pl-frac of the LMI commands); several, strictly decreasing (e.g. 0.9 0.7 0.5 0.4): each "
+                        "box takes the first with an exactly verified common P (a larger F lets the tube stop "
+                        "earlier; reduced model)")
     p.add_argument("--metric", choices=("corners", "extremes"), default=d.metric,
                    help=f"contraction-metric design: the LMI at every box corner by cutting planes, or at the two "
                         f"extreme corners only (default {d.metric})")
@@ -156,6 +160,9 @@ def register(sub) -> None:
                         "conservative linearization (reduced model; steps of 1/--rate s; docs/steps.md Sec. 8)")
     p.add_argument("--max-gens", type=int, default=d.max_gens, metavar="N",
                    help=f"zonotope engine: generators kept (default {d.max_gens})")
+    p.add_argument("--no-shaped", action="store_true",
+                   help="zonotope engine: do not try a terminal P shaped for the tube's error where the common P's "
+                        "terminal set is missed (default: try it; docs/steps.md Sec. 8)")
     p.add_argument("--split-rule", choices=("defect", "widest"), default=d.split_rule,
                    help="side of a failed box to halve: the parameter with the largest float defect of the tube's "
                         f"family, or the widest relative side (default {d.split_rule})")
