@@ -151,6 +151,8 @@ def test_independent_radau_trajectories_lie_in_the_stored_tube(full_file):
     (_head(12, lambda v: np.nan), "decay rate must be finite"),
     (_head(4, lambda v: 1e3 * v), "`level` must satisfy"),
     (_head(3, lambda v: v - 0.02), "entry time T"),
+    (_head(15, lambda v: np.nan), "names no terminal fraction"),                 # the pl_frac column
+    (_head(15, lambda v: 0.5), "is not one of the recipe's"),
 ])
 def test_tampered_full_files_do_not_verify(full_file, edit, why, tampered):
     cert = tampered(full_file[0], edit)

@@ -70,7 +70,7 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
     if not term.ok:
         rec.update(reason=f"terminal set: {term.reason}", seconds=time.perf_counter() - t_start)
         return rec
-    rec.update(c=float(term.c), sigma_T=float(term.sigma_T), terminal_decay=float(term.alpha))
+    rec.update(c=float(term.c), sigma_T=float(term.sigma_T), terminal_decay=float(term.alpha), pl_frac=opts.pl_frac)
     K = max(1, int(round(opts.t_max * opts.rate)))
     t = np.linspace(0.0, float(opts.t_max), K + 1)
     info = {}
@@ -170,6 +170,9 @@ def check_full_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     counts = opts.cells_of(box)
     C = math.prod(counts)
     why = center_reason(rec, n, np.zeros(n), C)   # at rest P_L = psi = 0 for every theta (certify.tube.full)
+    if why:
+        return why
+    _f, why = _term.record_pl_frac(rec, opts)        # the recipe's one f (the full model takes no candidates)
     if why:
         return why
     decay = float(rec.get("decay", math.nan))
