@@ -133,3 +133,17 @@ def test_verdict_table_names_the_stages_that_did_not_complete():
     assert table[0][1:] == ["**incomplete**", cover["incomplete"]]
     ok = stages.stage_record({"incomplete": ""}, dict(mc, n_failed=0), dict(mc, n_failed=0), roa, {"table4": 0.01})
     assert all(r["status"] == "complete" for r in ok) and report._not_complete({"stages": ok}) == []
+
+
+def test_tube_failures_are_counted_for_a_certified_step_and_listed_for_one_that_is_not():
+    fail = lambda x, i: {"x_pd": x, "reason": f"tube: leaves the model's domain at t = 0.{i} s"}   # noqa: E731
+    row = {"box": "Table 4", "steps": [{"x_pd": 0.02, "certified": True, "boxes": 17},
+                                       {"x_pd": 0.04, "certified": False, "boxes": 0}],
+           "failures": [fail(0.02, i) for i in range(16)] + [fail(0.04, i) for i in range(7)]}
+    lines = report._tube_failures(row)
+    assert lines[0] == ("- Table 4, 20 mm: certified with 17 boxes; 16 larger boxes failed and were split on the way "
+                        "(each reason: the file's `failures`)")
+    listed = [ln for ln in lines if ln.startswith("- Table 4, 40 mm: tube:")]
+    assert len(listed) == report.TUBE_FAILURES_LISTED and lines[-1].endswith("and 2 more failed boxes (the file's `failures`)")
+    assert report._tube_failures({"box": "b", "steps": [{"x_pd": 0.04, "certified": True, "boxes": 1}], "failures": []}) == []
+

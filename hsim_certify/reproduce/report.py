@@ -132,6 +132,29 @@ def _mm(rows) -> str:
     return ", ".join(f"{1e3 * r['x_pd']:g}" for r in rows)
 
 
+#: Failed boxes listed per step of a tube row that is not certified (the rest are counted).
+TUBE_FAILURES_LISTED = 5
+
+
+def _tube_failures(row) -> list[str]:
+    """Lines on a tube-stage row's failed boxes: for a certified step one line (how many boxes were split on the
+    way: a partition's normal work), for a step not certified the first :data:`TUBE_FAILURES_LISTED` reasons."""
+    lines = []
+    for st in row["steps"]:
+        fs = [f for f in row["failures"] if f["x_pd"] == st["x_pd"]]
+        if not fs:
+            continue
+        head = f"- {row['box']}, {1e3 * st['x_pd']:g} mm: "
+        if st["certified"]:
+            lines.append(head + f"certified with {st['boxes']} boxes; {len(fs)} larger boxes failed and were split "
+                                "on the way (each reason: the file's `failures`)")
+            continue
+        lines += [head + f["reason"] for f in fs[:TUBE_FAILURES_LISTED]]
+        if len(fs) > TUBE_FAILURES_LISTED:
+            lines.append(head + f"and {len(fs) - TUBE_FAILURES_LISTED} more failed boxes (the file's `failures`)")
+    return lines
+
+
 def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> None:
     """Write ``<out>/report.md``; ``volfrac(box, of)`` is the volume fraction of a box in another."""
     from hsim.ensemble import METRIC_INDEX, METRICS
@@ -289,12 +312,11 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                   "domain and enters a sublevel set of an exactly verified common P around the target by time T "
                   "(docs/steps.md).", "",
                   md_table([[r["box"], f"{1e3 * st['x_pd']:g}", "yes" if st["certified"] else "**no**",
-                             f"{st['T'][1]:.3g}" if st["T"] else "-", f"`{_rel(r['path'], out)}`"]
+                             str(st["boxes"]), f"{st['T'][1]:.3g}" if st["T"] else "-", f"`{_rel(r['path'], out)}`"]
                             for r in summary["steps_tubes"] for st in r["steps"]],
-                           ["box", "step [mm]", "certified", "T [s]", "file"]), ""]
+                           ["box", "step [mm]", "certified", "certified boxes", "T [s] (largest)", "file"]), ""]
         for r in summary["steps_tubes"]:
-            for f in r["failures"]:
-                lines.append(f"- {r['box']}, {1e3 * f['x_pd']:g} mm: {f['reason']}")
+            lines += _tube_failures(r)
             for pth in r["plots"]:
                 lines.append(f"![tube]({_rel(pth, out)})")
         lines.append("")
