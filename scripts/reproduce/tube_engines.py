@@ -15,7 +15,8 @@ d together) widened to Table 4's full side, 40 mm: which sides a Table 4 partiti
 the zonotope's hull on the +-0.5 % box at 40 mm against the true spread of the 64 box corners (hsim, rtol 1e-9)
 at 0.05 / 0.1 / 0.2 / 0.3 s; ``--cases growth``, where the zonotope's width comes from on the 1/2 box (the radius
 carried by the parameter columns and by the boxed remainders, against the corners' true spread); ``--cases
-terminal``, the entry time T on the 1/4 box for terminal fractions f = 0.4 / 0.6 / 0.8 / 0.9.
+terminal``, the entry time T on the 1/4 box for terminal fractions f = 0.4 / 0.6 / 0.8 / 0.9; ``--cases
+table3-terminal``, which boxes around Table 3's centre have a common terminal P at all.
 
 Usage: ``python -m scripts.reproduce.tube_engines [--cases all|quick|widen|spread|growth|terminal] [--pl-frac F [F ...]]
 [--out runs/steps/engines]`` -> ``engines.md`` / ``.json`` (``widen_<F>.md`` / ``spread.md`` / ``growth.md`` /
@@ -162,9 +163,33 @@ def terminal(out: Path, pl_frac) -> None:
     (out / "terminal.md").write_text("\n".join(lines) + "\n")
 
 
+def table3_terminal(out: Path, pl_frac) -> None:
+    """Does a box around Table 3's centre have a common terminal P (40 mm, f = 0.9 / 0.8 / 0.6 / 0.4 / 0.2)? The
+    whole box, sides 1/2, 1/4, 1/16, and the 1/4 box with one side narrowed to 1/16 (LMIs only, ~1 min)."""
+    from certify.steps.terminal import terminal_set
+
+    full = ranges("table3")
+    opts = StepOptions(pl_frac=(0.9, 0.8, 0.6, 0.4, 0.2))
+    rows = [(f"sides {lab}", centre_box(full, fr)) for lab, fr in (("1", 1.0), ("1/2", 0.5), ("1/4", 0.25),
+                                                                      ("1/16", 1.0 / 16.0))]
+    q = centre_box(full, 0.25)
+    for nm in full:
+        rows.append((f"sides 1/4, {nm} 1/16", dict(q, **{nm: centre_box(full, 1.0 / 16.0)[nm]})))
+    lines = ["# Common terminal P around Table 3's centre (`python -m scripts.reproduce.tube_engines --cases table3-terminal`)",
+             "", f"{time.strftime('%Y-%m-%d %H:%M')}; 40 mm, terminal region x_pd +- 5 mm, |P_L| <= f P_s; the first f of "
+             "0.9 / 0.8 / 0.6 / 0.4 / 0.2 with an exactly verified common P over the box.", "", "| box | f |", "|---|---|"]
+    for label, box in rows:
+        base = nominal().replace(**{k: 0.5 * (a + b) for k, (a, b) in box.items()})
+        f, _, _, _ = terminal_set(box, 0.04, opts, base=base, controller=qft())
+        lines.append(f"| {label} | {'none' if f is None else f'{f:g}'} |")
+        print(lines[-1], flush=True)
+    (out / "table3_terminal.md").write_text("\n".join(lines) + "\n")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", choices=("all", "quick", "widen", "spread", "growth", "terminal"), default="all")
+    ap.add_argument("--cases", choices=("all", "quick", "widen", "spread", "growth", "terminal", "table3-terminal"),
+                    default="all")
     ap.add_argument("--out", default="runs/steps/engines")
     ap.add_argument("--pl-frac", type=float, nargs="+", default=[StepOptions().pl_frac],
                     help="terminal region |P_L| <= F P_s [-] (default the StepOptions default; several: candidates, "
@@ -173,8 +198,9 @@ def main(argv=None):
     pl_frac = StepOptions(pl_frac=a.pl_frac).pl_frac          # refused by name if outside (0, 1) or not decreasing
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    if a.cases in ("widen", "spread", "growth", "terminal"):
-        {"widen": widen, "spread": spread, "growth": growth, "terminal": terminal}[a.cases](out, pl_frac)
+    if a.cases in ("widen", "spread", "growth", "terminal", "table3-terminal"):
+        {"widen": widen, "spread": spread, "growth": growth, "terminal": terminal,
+         "table3-terminal": table3_terminal}[a.cases](out, pl_frac)
         return
     rows = []
     for label, box, base, x_pd in cases(a.cases):
