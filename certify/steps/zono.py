@@ -227,7 +227,8 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
     def stop(k, t, Z):
         ok, ratio = terminal_inclusion(P, c, Z, n, x_pd, base.A, quick=True)
         last["ratio"] = ratio
-        checks.append((k, ratio, Z))
+        if opts.shaped:      # kept only for a shaped P (a zonotope per check, ~90 kB each)
+            checks.append((k, ratio, Z))
         return ok
 
     tube, _ = _tube(box, x_pd, base, controller, opts, stop, max(1, int(round(opts.check_every * opts.rate))),
