@@ -6,7 +6,11 @@ compiles its own Monte Carlo and batch kernels (~20 s from a cold cache), so eve
 controller of another order uses this one.
 
 ``outside_tube(rec, x_pd, seed)``: simulated step responses (hsim's Rodas5P and scipy's Radau, integrators
-independent of the tube's arithmetic) at random theta of a steps record's box, counted outside its tube.
+independent of the tube's arithmetic) at random theta of a steps record's box, counted outside its tube;
+``full_radau_outside(rec, x_pd, thetas)`` the same for the full model (Eq. 52) at given theta, per output time.
+
+``head_edit(col, fn)`` / ``add_edit(name, index, delta)``: edits of a steps file for the ``tampered`` fixture
+(a ``rec_head`` column of record 0 mapped by ``fn``; ``delta`` added to one element of a dataset).
 """
 import numpy as np
 
@@ -47,3 +51,56 @@ def outside_tube(rec: dict, x_pd: float, seed: int, n: int = 3) -> int:
         assert sol.success, sol.message
         bad += tube_contains(t, lo, hi, sol.t, sol.y.T)
     return bad
+
+
+def full_radau_outside(rec: dict, x_pd: float, thetas, n_out: int = 801) -> list:
+    """For each theta (name -> value, SI) a boolean array over ``n_out`` output times on [0, T]: where scipy Radau
+    on Eq. 52 (rtol 1e-10, the QFT controller, nominal base otherwise) lies outside the record's stored boxes
+    (the model's state order, P_1 and P_2)."""
+    from scipy.integrate import solve_ivp
+
+    from hsim.model import closed_loop as cl
+    from hsim.model.controller import qft
+    from hsim.model.params import nominal
+
+    t, lo, hi = rec["t"], rec["lo"], rec["hi"]
+    te = np.linspace(0.0, float(t[-1]), n_out)
+    k = np.clip(np.searchsorted(t, te, side="right") - 1, 0, len(lo) - 1)
+    ctrl, out = qft(), []
+    for theta in thetas:
+        par = nominal().replace(**theta)
+        p = cl.pack(par, ctrl, x_pd)
+
+        def fun(_t, y, p=p):
+            dy = np.empty(9)
+            cl.full_rhs(_t, y, p, dy)
+            return dy
+
+        def jac(_t, y, p=p):
+            J = np.empty((9, 9))
+            cl.full_jac(_t, y, p, J)
+            return J
+
+        sol = solve_ivp(fun, (0.0, float(t[-1])), cl.initial_state("full", par, 3), method="Radau", rtol=1e-10,
+                        atol=[1e-12, 1e-11, 1e-4, 1e-4, 1e-15, 1e-12, 1e-12, 1e-14, 1e-16], jac=jac, t_eval=te)
+        assert sol.success, sol.message
+        out.append(np.any((sol.y.T < lo[k]) | (sol.y.T > hi[k]), axis=1))
+    return out
+
+
+def head_edit(col: int, fn):
+    """A ``tampered`` edit: ``rec_head[0, col]`` replaced by ``fn`` of its value."""
+    def edit(f):
+        h = f["rec_head"][...]
+        h[0, col] = fn(h[0, col])
+        f["rec_head"][...] = h
+    return edit
+
+
+def add_edit(name: str, index, delta: float):
+    """A ``tampered`` edit: ``delta`` added to ``f[name][index]``."""
+    def edit(f):
+        a = f[name][...]
+        a[index] += delta
+        f[name][...] = a
+    return edit

@@ -14,12 +14,13 @@ import sys
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from loops import add_edit, full_radau_outside, head_edit
 
 from certify.roa.design import relative_box
 from certify.steps import StepOptions, run_steps
 from certify.steps import terminal as term
-from certify.steps.full import check_full_record, model_order_boxes
+from certify.steps.full import check_full_record
+from certify.tube.full import model_order_boxes
 from certify.tube import engine as E
 from hsim.model import closed_loop as cl
 from hsim.model.controller import qft
@@ -38,20 +39,7 @@ def full_file(tmp_path_factory):
 
 
 
-def _head(col, fn):
-    def edit(f):
-        h = f["rec_head"][...]
-        h[0, col] = fn(h[0, col])
-        f["rec_head"][...] = h
-    return edit
-
-
-def _add(name, index, delta):
-    def edit(f):
-        a = f[name][...]
-        a[index] += delta
-        f[name][...] = a
-    return edit
+_head, _add = head_edit, add_edit
 
 
 def test_the_full_model_certifies_the_step_and_the_file_reverifies(full_file):
@@ -108,35 +96,15 @@ def test_independent_radau_trajectories_lie_in_the_stored_tube(full_file):
     (the model's state order, P_1 and P_2) at every output time; a P_s 2 % above the box leaves them."""
     _, cert = full_file
     rec = cert.record(0)
-    t, lo, hi, box = rec["t"], rec["lo"], rec["hi"], rec["theta"]
-    te = np.linspace(0.0, float(t[-1]), 951)
-    k = np.clip(np.searchsorted(t, te, side="right") - 1, 0, len(lo) - 1)
+    lo, hi, box = rec["lo"], rec["hi"], rec["theta"]
     rng = np.random.default_rng(20261224)
     thetas = [{n: float(rng.uniform(*box[n])) for n in UNCERTAIN} for _ in range(3)]
     thetas.append({n: box[n][0] for n in UNCERTAIN})
     thetas.append(dict({n: 0.5 * sum(box[n]) for n in UNCERTAIN}, Ps=box["Ps"][1] * 1.02))
-    for i, theta in enumerate(thetas):
-        par = BASE.replace(**theta)
-        p = cl.pack(par, CTRL, X_PD)
-
-        def fun(_t, y, p=p):
-            dy = np.empty(9)
-            cl.full_rhs(_t, y, p, dy)
-            return dy
-
-        def jac(_t, y, p=p):
-            J = np.empty((9, 9))
-            cl.full_jac(_t, y, p, J)
-            return J
-
-        sol = solve_ivp(fun, (0.0, float(t[-1])), cl.initial_state("full", par, 3), method="Radau", rtol=1e-10,
-                        atol=[1e-12, 1e-11, 1e-4, 1e-4, 1e-15, 1e-12, 1e-12, 1e-14, 1e-16], jac=jac, t_eval=te)
-        assert sol.success, sol.message
-        outside = np.any((sol.y.T < lo[k]) | (sol.y.T > hi[k]), axis=1)
-        if i < 4:
-            assert not np.any(outside), (theta, te[outside][:3])
-        else:
-            assert np.any(outside)
+    outside = full_radau_outside(rec, X_PD, thetas, n_out=951)
+    for theta, out in zip(thetas[:4], outside[:4]):
+        assert not np.any(out), theta
+    assert np.any(outside[4])
     assert np.max(hi[-1, 0] - lo[-1, 0]) < 1e-3       # not trivially loose: x_p within 1 mm at T
 
 

@@ -20,7 +20,7 @@ from scipy.linalg import expm
 
 from certify.roa.design import relative_box
 from certify.steps import terminal as term
-from certify.steps.full import model_order_boxes
+from certify.tube.full import model_order_boxes
 from certify.tube import engine as E
 from certify.tube import full as F
 from certify.tube import kernel as kern

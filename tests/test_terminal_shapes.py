@@ -22,8 +22,9 @@ def test_terminal_candidates_are_checked_by_name():
                                                                                        "1..8 candidates")):
         with pytest.raises(ValueError, match=f"`pl_frac`.*{why}"):
             StepOptions(pl_frac=bad)
-    with pytest.raises(ValueError, match="reduced model only"):
+    with pytest.raises(ValueError, match="need the reduced model or the zonotope engine"):
         StepOptions(pl_frac=(0.6, 0.4), model="full")
+    assert StepOptions(pl_frac=(0.6, 0.4), model="full", engine="zonotope").pl_fracs == (0.6, 0.4)
     o = StepOptions(pl_frac=[0.9, 0.4])
     assert o.pl_frac == (0.9, 0.4) and o.pl_fracs == (0.9, 0.4) and o.to_dict()["pl_frac"] == [0.9, 0.4]
     assert StepOptions(**o.to_dict()) == o                       # the recipe round trip
@@ -166,9 +167,13 @@ def test_an_edited_shaped_p_does_not_verify(half_file, edit, why, tampered):
 def test_shaped_applies_to_the_zonotope_engine_only():
     from certify.steps.solve import StepOptions
 
-    with pytest.raises(ValueError, match="`shaped` applies to the zonotope engine only"):
-        StepOptions(shaped=False)
-    with pytest.raises(ValueError, match="`shaped` must be True or False"):
+    with pytest.raises(ValueError, match="`shaped` applies to the zonotope engine with the reduced model only"):
+        StepOptions(shaped=True)
+    with pytest.raises(ValueError, match="`shaped` must be True, False or None"):
         StepOptions(engine="zonotope", shaped=1)
     assert StepOptions(engine="zonotope").to_dict()["shaped"] is True
+    assert StepOptions(shaped=False).shaped is False and StepOptions().shaped is False
+    # a resolved default survives a copy (dataclasses.replace passes every field again)
+    import dataclasses
+    assert dataclasses.replace(StepOptions(), t_max=2.0).shaped is False
     assert "shaped" not in StepOptions().to_dict()                 # contraction recipes are unchanged

@@ -219,8 +219,9 @@ def test_zonotope_options_are_checked_by_name():
         _opts(cells=(1, 1, 1, 1, 2, 1))
     with pytest.raises(ValueError, match="`defect_split` applies"):
         _opts(defect_split=2)
-    with pytest.raises(ValueError, match="reduced model only"):
-        _opts(model="full")
+    with pytest.raises(ValueError, match="`shaped` applies to the zonotope engine with the reduced model only"):
+        _opts(model="full", shaped=True)
+    assert _opts(model="full").shaped is False and _opts().shaped is True     # the default follows the model
     assert "engine" not in _opts().__class__().to_dict()          # contraction recipes are unchanged
     assert _opts(max_gens=400).to_dict()["max_gens"] == 400
 

@@ -235,13 +235,16 @@ class StepsCertificate(ClaimInterface):
         out = {"P": rec["P"].copy(), "c": rec["c"], "T": rec["T"], "theta_box": rec["theta"]}
         if self.model_name == "full":
             from certify.exact.dyadic import floor_float
-            from certify.steps.terminal import full_terminal
+            from certify.steps.terminal import full_terminal, record_pl_frac
 
             if i not in self._full_terminals:
                 opts = self.options
+                f, why = record_pl_frac(rec, opts)
+                if why:                      # a loaded file's records were decided with their f: not reached
+                    raise ValueError(why)
                 self._full_terminals[i] = full_terminal(
                     rec["theta"], rec["x_pd"], base=self.base, controller=self.controller, half_width=opts.half_width,
-                    pl_frac=opts.pl_frac, level=rec["c"], P=rec["P"], decay_rate=rec["decay"])
+                    pl_frac=f, level=rec["c"], P=rec["P"], decay_rate=rec["decay"])
             out.update(alpha=rec["decay"], sigma_T=floor_float(self._full_terminals[i].sigma_T))
         return out
 
@@ -314,7 +317,7 @@ def _check_one(args) -> str:
     from certify.steps.solve import check_record
 
     rec, base, controller, opts = args
-    check = check_full_record if opts.model == "full" else check_record
+    check = check_full_record if opts.model == "full" and opts.engine == "contraction" else check_record
     try:
         return check(rec, base=base, controller=controller, opts=opts)
     except (ValueError, RuntimeError) as exc:

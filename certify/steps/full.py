@@ -21,7 +21,7 @@ from certify.steps.solve import StepOptions, center_reason, node_enclosure, spli
 from certify.tube import engine as _eng
 from certify.tube import full as _full
 
-__all__ = ["certify_full_box", "check_full_record", "node_box2", "model_order_boxes"]
+__all__ = ["certify_full_box", "check_full_record", "node_box2"]
 
 
 def node_box2(x, S, thc, box, r1, r2, sd, d, nb):
@@ -32,18 +32,8 @@ def node_box2(x, S, thc, box, r1, r2, sd, d, nb):
     return _eng._affine_box(x, S, dl, dh, w)
 
 
-def model_order_boxes(lo, hi, p, box: dict, Pr: float):
-    """Segment boxes of the tube's coordinates (K, 9) to outward boxes in the model's state order (K, 9:
-    ``hsim.model.closed_loop.state_names("full")``, P_1 and P_2) for every theta of ``box``: sigma recovered from
-    psi (:func:`certify.tube.full.sigma_interval`), then P_1, P_2 for every P_s of the box."""
-    a, b = np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64)
-    for k in range(a.shape[0]):
-        a[k, -1], b[k, -1] = _full.sigma_interval(lo[k], hi[k], p)
-    return _full.to_full_box(a, b, box["Ps"][0], box["Ps"][1], float(Pr))
-
-
 def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOptions = StepOptions(),
-                     entry_share: float = 0.05, hint=None) -> dict:
+                     entry_share: float = _term.FULL_ENTRY_SHARE, hint=None) -> dict:
     """Try to certify the full-model step ``x_pd`` [m] from rest for every constant theta in ``box`` (name -> (lo, hi),
     SI; a parameter it does not name is fixed at ``base``; validated like ``hsim.model.params.ranges``).
 
@@ -132,7 +122,7 @@ def certify_full_box(box: dict, x_pd: float, *, base, controller, opts: StepOpti
             break
     lo = np.concatenate(los)
     hi = np.concatenate(his)
-    flo, fhi = model_order_boxes(lo, hi, p, box, base.Pr)     # the model's state order (P_1, P_2), outward
+    flo, fhi = _full.model_order_boxes(lo, hi, p, box, base.Pr)     # the model's state order (P_1, P_2), outward
     k_end = lo.shape[0]
     rec.update(r=np.array(rs), lam=np.concatenate(lams), eps=np.concatenate(epss), couplings=np.concatenate(cpls),
                lo=flo, hi=fhi, tube_lo=lo, tube_hi=hi, t=t[:k_end + 1], ratio=ratio,
@@ -172,18 +162,9 @@ def check_full_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     why = center_reason(rec, n, np.zeros(n), C)   # at rest P_L = psi = 0 for every theta (certify.tube.full)
     if why:
         return why
-    _f, why = _term.record_pl_frac(rec, opts)        # the recipe's one f (the full model takes no candidates)
+    why, term = _term.check_full_record_terminal(rec, box, base=base, controller=controller, opts=opts)
     if why:
         return why
-    decay = float(rec.get("decay", math.nan))
-    if not (math.isfinite(decay) and decay > 0.0):
-        return f"the terminal decay rate must be finite and > 0 [1/s], got {decay!r}"
-    term = _term.full_terminal(box, x_pd, base=base, controller=controller, half_width=opts.half_width,
-                               pl_frac=opts.pl_frac, level=float(rec["c"]), P=rec["P"], decay_rate=decay)
-    if not term.ok:
-        return f"terminal set: {term.reason}"
-    if not float(rec["T"]) == float(t[-1]):
-        return f"the record's entry time T = {rec['T']!r} s is not the end of its tube ({float(t[-1])!r} s)"
     thc = np.asarray(rec["thc"], dtype=np.float64)
     # the model's constants at the box's midpoint (as certify_full_box packs them; the kernel takes theta from the box)
     mid = [0.5 * (box[nm][0] + box[nm][1]) for nm in names]
@@ -195,7 +176,7 @@ def check_full_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
                                                          pieces=opts.pieces(box), cells=counts if C > 1 else None)
     if st != 0:
         return f"the tube does not re-verify: {FAIL[st]} on segment {at}"
-    flo, fhi = model_order_boxes(lo, hi, p, box, base.Pr)
+    flo, fhi = _full.model_order_boxes(lo, hi, p, box, base.Pr)
     if flo.shape != rec["lo"].shape or not (np.all(rec["lo"] <= flo) and np.all(rec["hi"] >= fhi)):
         return "the stored tube does not contain the re-verified one (edited or truncated tube)"
     nb = n - 1

@@ -58,7 +58,7 @@ class StepOptions:
         8) are candidates tried in that order: a box's terminal set is the first whose common P verifies exactly
         on that box (a larger f gives a larger terminal set, so the tube may stop earlier, but its sectors are
         wider, so a wide box may have no common P; docs/steps.md Sec. 8). The record stores the f it used.
-        Reduced model only (the full model's terminal set takes one f).
+        Candidates need the reduced model or the zonotope engine (the full model's contraction path takes one f).
     jac_points : int
         Points along the center where the metric LMI imposes contraction.
     metric : str
@@ -89,13 +89,16 @@ class StepOptions:
         7-30 s (docs/steps.md Sec. 2). Both models.
     engine : str
         The tube engine (:data:`ENGINES`): ``"contraction"`` (default; the options above) or ``"zonotope"``
-        (:func:`certify.steps.zono.certify_box_zonotope`: reduced model only; steps of ``1 / rate`` s, halved
-        where needed; ``metric``, ``jac_points``, ``defect_split`` and ``cells`` do not apply and must keep their
-        defaults; docs/steps.md Sec. 8).
+        (:func:`certify.steps.zono.certify_box_zonotope`: both models, the full one in the tube's coordinates of
+        :mod:`certify.tube.full` into the full terminal set; steps of ``1 / rate`` s, halved where needed;
+        ``metric``, ``jac_points``, ``defect_split`` and ``cells`` do not apply and must keep their defaults;
+        docs/steps.md Sec. 8-9).
     max_gens : int
         Generators the zonotope keeps (order reduction beyond; zonotope engine only, >= 20).
-    shaped : bool
-        Zonotope engine only (default True): when the tube does not enter the common P's terminal set, try a
+    shaped : bool or None
+        Zonotope engine and reduced model only (``None``, the default, is True there and False elsewhere; True
+        elsewhere is refused: the full terminal set needs a decay rate, which a shaped P does not have): when the
+        tube does not enter the common P's terminal set, try a
         terminal P shaped for the tube's error at its best check times (:func:`certify.steps.terminal.
         shaped_terminal`: the same region, verified exactly, the inclusion decided exactly; docs/steps.md Sec. 8).
         The record stores whichever P it used, and the check on load does not depend on how it was found.
@@ -114,7 +117,7 @@ class StepOptions:
     cells: tuple = (1, 1, 1, 1, 1, 1)
     engine: str = "contraction"
     max_gens: int = 800
-    shaped: bool = True
+    shaped: bool | None = None
 
     def __post_init__(self):
         cells = self.cells
@@ -133,9 +136,6 @@ class StepOptions:
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"`{name}` must be an integer >= 1, got {v!r}")
         object.__setattr__(self, "pl_frac", _pl_candidates(self.pl_frac))
-        if isinstance(self.pl_frac, tuple) and self.model != "reduced":
-            raise ValueError(f"`pl_frac`: several candidates {list(self.pl_frac)} apply to the reduced model only, "
-                             f"got model {self.model!r}")
         if self.defect_split > 4:
             raise ValueError(f"`defect_split` must be an integer in 1..4 (pieces per side), got {self.defect_split!r}")
         if self.split_rule not in SPLIT_RULES:
@@ -146,21 +146,25 @@ class StepOptions:
             raise ValueError(f"`model` must be one of {MODELS}, got {self.model!r}")
         if self.engine not in ENGINES:
             raise ValueError(f"`engine` must be one of {ENGINES}, got {self.engine!r}")
+        if isinstance(self.pl_frac, tuple) and self.model != "reduced" and self.engine != "zonotope":
+            raise ValueError(f"`pl_frac`: several candidates {list(self.pl_frac)} need the reduced model or the "
+                             f"zonotope engine, got model {self.model!r} with engine {self.engine!r}")
         if isinstance(self.max_gens, bool) or not isinstance(self.max_gens, int) or self.max_gens < 20:
             raise ValueError(f"`max_gens` must be an integer >= 20 (generators), got {self.max_gens!r}")
+        applies = self.engine == "zonotope" and self.model == "reduced"
+        if self.shaped is None:
+            object.__setattr__(self, "shaped", applies)
         if not isinstance(self.shaped, bool):
-            raise ValueError(f"`shaped` must be True or False, got {self.shaped!r}")
-        if self.engine != "zonotope" and not self.shaped:
-            raise ValueError("`shaped` applies to the zonotope engine only: with engine 'contraction' it must keep its "
-                             "default True")
+            raise ValueError(f"`shaped` must be True, False or None (the default), got {self.shaped!r}")
+        if self.shaped and not applies:
+            raise ValueError(f"`shaped` applies to the zonotope engine with the reduced model only, got engine "
+                             f"{self.engine!r} with model {self.model!r}")
         if self.engine == "zonotope":
             d = StepOptions()
             for name in ("metric", "jac_points", "defect_split", "cells"):
                 if getattr(self, name) != getattr(d, name):
                     raise ValueError(f"`{name}` applies to the contraction engine only: with engine 'zonotope' it must "
                                      f"keep its default {getattr(d, name)!r}, got {getattr(self, name)!r}")
-            if self.model != "reduced":
-                raise ValueError(f"`engine` 'zonotope' proves the reduced model only, got model {self.model!r}")
 
     def to_dict(self) -> dict:
         return {"t_max": float(self.t_max), "rate": int(self.rate), "check_every": float(self.check_every),

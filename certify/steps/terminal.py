@@ -29,9 +29,10 @@ from certify.exact.dyadic import ceil_float, floor_float, sqrt_bound
 from certify.model.sector import Region
 
 __all__ = ["terminal_region", "terminal_certificate", "terminal_level", "inclusion", "error_box_inclusion",
-           "check_record_terminal", "terminal_set", "record_pl_frac", "parallelotope_inclusion", "shaped_terminal",
+           "check_record_terminal", "check_full_record_terminal", "terminal_set", "record_pl_frac",
+           "parallelotope_inclusion", "shaped_terminal",
            "DEFAULT_HALF_WIDTH",
-           "full_terminal", "FullTerminal"]
+           "full_terminal", "FullTerminal", "FULL_ENTRY_SHARE"]
 
 #: Half-width X [m] of the terminal region's x_p interval around the target.
 DEFAULT_HALF_WIDTH = 0.005
@@ -344,6 +345,11 @@ def parallelotope_inclusion(P, c: Fraction, T, ylo, yhi, *, quick: bool = False)
     return worst <= c, float(worst / c)
 
 
+#: :func:`full_terminal`'s ``entry_share`` for a step's terminal set (both engines): the largest level whose band
+#: still exceeds the drift bound (the tubes' sigma is narrow: docs/steps.md Sec. 7).
+FULL_ENTRY_SHARE = 0.05
+
+
 # ---- the full model (Eq. 52) -------------------------------------------------------------------------------
 
 #: Reduced error coordinates the full-model bounds use: x_p - x_pd, P_L - k x_pd / A, x_v.
@@ -558,3 +564,24 @@ def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float
            f"at level c = {float(cf):.6g} the drift bound {float(drift):.6g} Pa is not below the band sigma_bar = "
            f"{float(sbar):.6g} Pa")
     return FullTerminal(False, why, c=cf, sigma_bar=max(sbar, Fraction(0)), drift=drift or Fraction(0), **common)
+
+
+def check_full_record_terminal(rec: dict, box: dict, *, base, controller, opts) -> tuple:
+    """``(reason, term)``: a full-model record's terminal set re-derived exactly (:func:`full_terminal`) from its
+    stored P, decay rate and float level on the region of its f (one of the recipe's candidates,
+    :func:`record_pl_frac`); the record's ``T`` must be the end of its tube. ``reason`` is "" when all hold
+    (either engine)."""
+    f, why = record_pl_frac(rec, opts)
+    if why:
+        return why, None
+    decay = float(rec.get("decay", math.nan))
+    if not (math.isfinite(decay) and decay > 0.0):
+        return f"the terminal decay rate must be finite and > 0 [1/s], got {decay!r}", None
+    term = full_terminal(box, float(rec["x_pd"]), base=base, controller=controller, half_width=opts.half_width,
+                         pl_frac=f, level=float(rec["c"]), P=rec["P"], decay_rate=decay)
+    if not term.ok:
+        return f"terminal set: {term.reason}", None
+    if not float(rec["T"]) == float(rec["t"][-1]):
+        return (f"the record's entry time T = {rec['T']!r} s is not the end of its tube ({float(rec['t'][-1])!r} s)",
+                None)
+    return "", term

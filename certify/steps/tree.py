@@ -75,7 +75,7 @@ def step_box(payload: dict, level: int, index: int, theta: dict, threads: int = 
     when it suits it (docs/steps.md Sec. 4)."""
     base, controller, opts = _loop(payload)
     theta = {nm: (float(theta[nm][0]), float(theta[nm][1])) for nm in _NAMES}
-    if opts.model == "full":
+    if opts.model == "full" and opts.engine == "contraction":
         from certify.steps.full import certify_full_box
 
         rec = certify_full_box(theta, payload["x_pd"], base=base, controller=controller, opts=opts, hint=hint)

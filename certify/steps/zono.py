@@ -24,11 +24,14 @@ import time
 
 import numpy as np
 
+from fractions import Fraction
+
 from certify.exact.dyadic import floor_float
 import certify.steps.terminal as _term
 from certify.tube.zonotope import U, Zonotope, mr_mul, reach_zonotope, ub
 
-__all__ = ["certify_box_zonotope", "check_zonotope_record", "error_hull", "error_zonotope", "terminal_inclusion"]
+__all__ = ["certify_box_zonotope", "check_zonotope_record", "error_hull", "error_zonotope", "terminal_inclusion",
+           "full_inclusion"]
 
 #: Row of k in the parameter block (certify.tube.reduced.THETA); the state rows x_eq moves in are the terminal
 #: set's own (x_p, P_L: certify.steps.terminal).
@@ -145,6 +148,31 @@ def terminal_inclusion(P, c, Z: Zonotope, n: int, x_pd: float, A: float, *, quic
     return False, tests[0][0]
 
 
+def full_inclusion(term, Z: Zonotope, n: int, x_pd: float, A: float, p, *, quick: bool = False) -> tuple[bool, float]:
+    """Does every full-model state over the zonotope ``Z`` (rows: the ``n`` states of the tube's coordinates of
+    :mod:`certify.tube.full`, ``psi`` last, then theta) lie in the full terminal set ``term``
+    (:class:`certify.steps.terminal.FullTerminal`, docs/steps.md Sec. 6)? The error part (the first ``n - 1``
+    rows, the reduced model's states, with the theta rows) by :func:`terminal_inclusion` on ``{e^T P e <= c_f}``,
+    sigma = psi + rho(x_p) P_L by :func:`certify.tube.full.sigma_interval` on the zonotope's outward hull against
+    ``[-sigma_T, sigma_T]`` in rationals. Returns (decided exactly, the float ratio ``max(V / c_f, |sigma| /
+    sigma_T)``)."""
+    from certify.tube import full as _full
+
+    if not term.ok:
+        return False, math.inf
+    zl, zh = Z.hull()
+    s_lo, s_hi = _full.sigma_interval(zl[:n], zh[:n], p)
+    if not (math.isfinite(s_lo) and math.isfinite(s_hi)):
+        return False, math.inf
+    s_ok = -term.sigma_T <= Fraction(s_lo) and Fraction(s_hi) <= term.sigma_T
+    s_ratio = max(-s_lo, s_hi) / float(term.sigma_T)
+    if quick and not s_ok:
+        return False, s_ratio
+    rows = np.r_[0:n - 1, n:Z.c.size]
+    ok, ratio = terminal_inclusion(term.P, term.c, Zonotope(Z.c[rows], Z.G[rows]), n - 1, x_pd, A, quick=quick)
+    return bool(ok and s_ok), max(ratio, s_ratio)
+
+
 def _vertices(Z: Zonotope, n: int, x_pd: float, A: float, P=None) -> np.ndarray:
     """The 2^n vertices (float) of the principal-axes parallelotope around the error of ``Z`` (in the metric of
     ``P`` when given: :func:`principal_axes`), the points a shaped terminal P is designed for (the exact test is
@@ -169,19 +197,43 @@ def _pad(lo, hi):
             np.nextafter(hi + _PAD_WIDTH * w + _PAD_VALUE * np.abs(hi), np.inf))
 
 
-def _tube(box: dict, x_pd: float, base, controller, opts, stop, stop_every: int, attribute_every: int = 0):
-    """The zonotope tube of the reduced loop from rest over the box (name -> (lo, hi)), steps of 1 / rate s."""
+def _loop_data(box: dict, x_pd: float, base, controller, model: str):
+    """``(p, x0)``: the packed constants at the box's midpoint and the rest state in the tube's coordinates
+    (the full model's: :mod:`certify.tube.full`, where ``P_L = psi = 0`` at rest for every theta)."""
     from certify.tube.engine import MODELS
     from hsim.model import closed_loop as cl
 
-    names = MODELS["reduced"].theta
-    lo = np.array([box[nm][0] for nm in names])
-    hi = np.array([box[nm][1] for nm in names])
+    names = MODELS[model].theta
     pc = base.replace(**{nm: 0.5 * (box[nm][0] + box[nm][1]) for nm in names})
     p = cl.pack(pc, controller, x_pd)
-    x0 = cl.initial_state("reduced", pc, controller.order)
-    return reach_zonotope(MODELS["reduced"], p, x0, lo, hi, opts.t_max, 1.0 / opts.rate, max_gens=opts.max_gens,
+    x0 = np.zeros(6 + controller.order) if model == "full" else cl.initial_state("reduced", pc, controller.order)
+    return p, x0
+
+
+def _tube(box: dict, x_pd: float, base, controller, opts, stop, stop_every: int, attribute_every: int = 0):
+    """The zonotope tube of ``opts.model``'s loop from rest over the box (name -> (lo, hi)), steps of 1 / rate s."""
+    from certify.tube.engine import MODELS
+
+    names = MODELS[opts.model].theta
+    lo = np.array([box[nm][0] for nm in names])
+    hi = np.array([box[nm][1] for nm in names])
+    p, x0 = _loop_data(box, x_pd, base, controller, opts.model)
+    return reach_zonotope(MODELS[opts.model], p, x0, lo, hi, opts.t_max, 1.0 / opts.rate, max_gens=opts.max_gens,
                           stop=stop, stop_every=stop_every, attribute_every=attribute_every), names
+
+
+def _full_terminal_set(box: dict, x_pd: float, opts, *, base, controller) -> tuple:
+    """``(f, term, reason)``: the full terminal set (:func:`certify.steps.terminal.full_terminal`, the entry share of
+    :data:`certify.steps.terminal.FULL_ENTRY_SHARE`) of the first candidate f of ``opts.pl_fracs`` where it is
+    ``ok``."""
+    tried = []
+    for f in opts.pl_fracs:
+        term = _term.full_terminal(box, x_pd, base=base, controller=controller, half_width=opts.half_width,
+                                   pl_frac=f, entry_share=_term.FULL_ENTRY_SHARE)
+        if term.ok:
+            return f, term, ""
+        tried.append(f"f = {f:g}: {term.reason}")
+    return None, None, "terminal set: " + "; ".join(tried)
 
 
 def _family(tube, box, names):
@@ -199,33 +251,50 @@ _ATTRIBUTE_EVERY = 25
 def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> dict:
     """Try to certify the step ``x_pd`` [m] from rest for every constant theta in ``box`` (name -> (lo, hi), SI)
     with the zonotope engine; ``opts`` a :class:`certify.steps.solve.StepOptions` (``engine="zonotope"``: steps
-    of ``1 / rate`` s, ``max_gens``, ``t_max``, ``check_every``, the terminal region).
+    of ``1 / rate`` s, ``max_gens``, ``t_max``, ``check_every``, the terminal region; ``model`` "reduced" into the
+    common P's set, or "full" in the tube's coordinates of :mod:`certify.tube.full` into the full terminal set
+    ``S_f``, :func:`full_inclusion`).
 
     Returns the record :func:`certify.steps.solve.certify_box` returns (the fields the file stores; ``X``/``S``
-    the zonotope's centres and parameter columns, ``L`` = I, ``d`` = 1, ``F``/``Sd`` zero), plus ``engine``,
-    ``steps``, ``halvings``, ``parts`` (seconds: terminal, tube) and, when certified, ``final`` (the zonotope at
-    ``T``) and ``c_exact``.
+    the zonotope's centres and parameter columns, ``L`` = I, ``d`` = 1, ``F``/``Sd`` zero; for the full model
+    ``lo``/``hi`` in the model's state order (P_1, P_2) and ``tube_lo``/``tube_hi`` in the tube's, ``decay`` and
+    ``sigma_T`` of the terminal set), plus ``engine``, ``steps``, ``halvings``, ``parts`` (seconds: terminal,
+    tube) and, when certified, ``final`` (the zonotope at ``T``) and ``c_exact``.
     """
-    from hsim.model import closed_loop as cl
+    from certify.tube.engine import MODELS, tube_state_names
 
     t0 = time.perf_counter()
-    from certify.tube.engine import MODELS
-    names = MODELS["reduced"].theta
+    full = opts.model == "full"
+    names = MODELS[opts.model].theta
     box = {nm: (float(box[nm][0]), float(box[nm][1])) for nm in names}
     rec = {"status": "failed", "reason": "", "x_pd": float(x_pd), "theta": box, "T": math.nan, "ratio": math.nan,
            "engine": "zonotope"}
-    f, P, c, term = _term.terminal_set(box, x_pd, opts, base=base, controller=controller)
-    if f is None:
-        rec.update(reason=term, seconds=time.perf_counter() - t0)
-        return rec
+    n = (6 if full else 5) + controller.order
+    p, _ = _loop_data(box, x_pd, base, controller, opts.model)
+    if full:
+        f, term, why = _full_terminal_set(box, x_pd, opts, base=base, controller=controller)
+        if f is None:
+            rec.update(reason=why, seconds=time.perf_counter() - t0)
+            return rec
+        P, c = np.array(term.P, dtype=np.float64), term.c
+
+        def inside(Z, quick):
+            return full_inclusion(term, Z, n, x_pd, base.A, p, quick=quick)
+    else:
+        f, P, c, term = _term.terminal_set(box, x_pd, opts, base=base, controller=controller)
+        if f is None:
+            rec.update(reason=term, seconds=time.perf_counter() - t0)
+            return rec
+
+        def inside(Z, quick):
+            return terminal_inclusion(P, c, Z, n, x_pd, base.A, quick=quick)
     rec["pl_frac"] = f
     t1 = time.perf_counter()
-    n = 5 + controller.order
     last = {"ratio": math.nan}
     checks = []      # (steps so far, ratio, zonotope) at every check: where a shaped terminal P may be tried
 
     def stop(k, t, Z):
-        ok, ratio = terminal_inclusion(P, c, Z, n, x_pd, base.A, quick=True)
+        ok, ratio = inside(Z, True)
         last["ratio"] = ratio
         if opts.shaped:      # kept only for a shaped P (a zonotope per check, ~90 kB each)
             checks.append((k, ratio, Z))
@@ -246,12 +315,19 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
             rec.update(ratio=shaped["ratio"], terminal="shaped", terminal_decay=0.0)
     if tube.status == "stopped" or rec["terminal"] == "shaped":
         X, S = _family(tube, box, names)
-        lo, hi = _pad(tube.lo[:K], tube.hi[:K])
+        lo, hi = tube.lo[:K], tube.hi[:K]
+        if full:
+            from certify.tube.full import model_order_boxes
+
+            rec.update(tube_lo=lo, tube_hi=hi, decay=float(term.alpha), sigma_T=float(term.sigma_T))
+            lo, hi = model_order_boxes(lo, hi, p, box, base.Pr)
+        lo, hi = _pad(lo, hi)
         rec.update(status="certified", T=float(tube.t[K]), t=tube.t[:K + 1], lo=lo, hi=hi, P=P, c_exact=c,
-                   c=floor_float(c), final=final, X=X[:K + 1], S=S[:K + 1], F=np.zeros_like(X[:K + 1]),
-                   Sd=np.zeros_like(S[:K + 1]), thc=np.array([0.5 * (box[nm][0] + box[nm][1]) for nm in names]),
+                   c=float(c) if full else floor_float(c), final=final, X=X[:K + 1], S=S[:K + 1],
+                   F=np.zeros_like(X[:K + 1]), Sd=np.zeros_like(S[:K + 1]),
+                   thc=np.array([0.5 * (box[nm][0] + box[nm][1]) for nm in names]),
                    L=np.eye(n), d=np.ones(n), corners=[], seconds=time.perf_counter() - t0)
-        rec.setdefault("terminal_decay", float(term.decay_rate))
+        rec.setdefault("terminal_decay", float(term.alpha if full else term.decay_rate))
         return rec
     # which side to halve: the remainder each parameter's range caused along the tube (a heuristic)
     rec["split_scores"] = {nm: float(v) for nm, v in zip(names, tube.attribution)}
@@ -263,14 +339,15 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
         shaped_note = (f"; shaped terminal P: best max V / c = {best['gamma']:.3g} at t = {float(tube.t[best['k']]):.3g} s"
                        f" ({len(rec['shaped_tries'])} tried)")
     if tube.status == "ok":
-        rec["reason"] = (f"the tube did not enter the terminal set by t_max = {opts.t_max} s (max V / c = "
-                         f"{last['ratio']:.3g}){shaped_note}")
+        what = "max(V / c_f, |sigma| / sigma_T)" if full else "max V / c"
+        rec["reason"] = (f"the tube did not enter the {'full ' if full else ''}terminal set by t_max = {opts.t_max} s "
+                         f"({what} = {last['ratio']:.3g}){shaped_note}")
         return rec
     what = {"domain": "leaves the model's domain", "picard": "no a-priori box at the smallest step",
             "nonfinite": "a non-finite bound"}[tube.status]
     wide = ""
     if len(tube.lo):
-        st = cl.state_names("reduced", controller.order)
+        st = tube_state_names(opts.model, controller.order)
         half = 0.5 * (tube.hi[-1] - tube.lo[-1])
         i = int(np.argmax(half / np.maximum(np.abs(tube.hi[-1]) + np.abs(tube.lo[-1]), 1e-300)))
         wide = (f"; last box: x_p +- {half[0]:.3g} m, P_L +- {half[2]:.3g} Pa, x_v +- {half[3]:.3g} m")
@@ -342,21 +419,30 @@ def _shaped(box, x_pd, f, opts, checks, *, base, controller) -> dict:
 
 
 def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
-    """Decide a stored zonotope record again ("" or the reason): the terminal P exactly
-    (:func:`certify.steps.terminal.check_record_terminal`), the tube re-run by the engine from the recipe to the stored
-    step count (the same step times; the stored boxes must contain the re-run's, and the stored centres and
-    parameter columns must be the re-run's), and the exact terminal inclusion of the re-run's error hull."""
+    """Decide a stored zonotope record again ("" or the reason): the terminal set exactly (the reduced model's P
+    by :func:`certify.steps.terminal.check_record_terminal`; the full model's ``S_f`` re-derived from the stored
+    P, decay rate and level by :func:`certify.steps.terminal.full_terminal`), the tube re-run by the engine from
+    the recipe to the stored step count (the same step times; the stored boxes, in the model's state order, must
+    contain the re-run's converted the same way, and the stored centres and parameter columns must be the
+    re-run's), and the exact terminal inclusion of the re-run's end."""
     from certify.tube.engine import MODELS
 
-    names = MODELS["reduced"].theta
+    full = opts.model == "full"
+    names = MODELS[opts.model].theta
     box = {nm: (float(rec["theta"][nm][0]), float(rec["theta"][nm][1])) for nm in names}
     x_pd = float(rec["x_pd"])
-    why, c = _term.check_record_terminal(rec, box, base=base, controller=controller, opts=opts)
-    if why:
-        return why
     t = np.asarray(rec["t"], dtype=np.float64)
+    n = (6 if full else 5) + controller.order
+    p, _ = _loop_data(box, x_pd, base, controller, opts.model)
+    if full:
+        why, term = _term.check_full_record_terminal(rec, box, base=base, controller=controller, opts=opts)
+        if why:
+            return why
+    else:
+        why, c = _term.check_record_terminal(rec, box, base=base, controller=controller, opts=opts)
+        if why:
+            return why
     K = t.size - 1
-    n = 5 + controller.order
     if K < 1 or rec["lo"].shape != (K, n) or rec["hi"].shape != (K, n):
         return f"the stored tube must have {K} boxes of {n} states, got {rec['lo'].shape} / {rec['hi'].shape}"
     # the fields this engine does not use must hold what it writes (a NaN or an edit there never passes)
@@ -372,7 +458,12 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
         return f"the tube does not re-verify: it stops ({tube.status}) at t = {tube.failed_at:.6g} s, before the stored end"
     if not np.array_equal(tube.t, t):
         return "the stored step times are not the engine's (edited or truncated tube)"
-    if not (np.all(rec["lo"] <= tube.lo) and np.all(rec["hi"] >= tube.hi)):
+    lo, hi = tube.lo, tube.hi
+    if full:
+        from certify.tube.full import model_order_boxes
+
+        lo, hi = model_order_boxes(lo, hi, p, box, base.Pr)
+    if not (np.all(rec["lo"] <= lo) and np.all(rec["hi"] >= hi)):
         return "the stored tube does not contain the re-verified one (edited or truncated tube)"
     X, S = _family(tube, box, names)
     # informative data (no claim rests on them), compared to 1e-9 of each state's largest value: another machine's
@@ -382,6 +473,12 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
     if not (rec["X"].shape == X.shape and rec["S"].shape == S.shape and np.all(np.abs(rec["X"] - X) <= tol_x)
             and np.all(np.abs(rec["S"] - S) <= tol_s)):
         return "the stored centres or parameter columns are not the engine's"
+    if full:
+        ok, ratio = full_inclusion(term, tube.final, n, x_pd, base.A, p)
+        if not ok:
+            return (f"the tube's end is not inside the full terminal set (max(V / c_f, |sigma| / sigma_T) = "
+                    f"{ratio:.6g})")
+        return ""
     ok, ratio = terminal_inclusion(rec["P"], c, tube.final, n, x_pd, base.A)
     if not ok:
         return f"the tube's end is not inside the terminal set (max V / c = {ratio:.6g})"

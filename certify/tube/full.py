@@ -38,7 +38,7 @@ from certify.tube.reduced import JX_MULTIAFFINE, THETA, shared_f, shared_jac
 from hsim.model.closed_loop import IA, IALPHA, IKV, IL, IPLAM, IPR, IV01, IV02, IW
 
 __all__ = ["THETA", "f_box", "jac_box", "domain_ok", "KINK", "JX_MULTIAFFINE", "to_tube", "psi_of", "to_full_box",
-           "sigma_interval"]
+           "sigma_interval", "model_order_boxes"]
 
 #: The state whose sign switches the orifice branch (x_v), as in the reduced model.
 KINK = 3
@@ -411,3 +411,13 @@ def sigma_interval(lo, hi, p):
     sh = np.empty(n)
     _sigma_box(np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64), p, sl, sh)
     return float(sl[-1]), float(sh[-1])
+
+
+def model_order_boxes(lo, hi, p, box: dict, Pr: float):
+    """Segment boxes of the tube's coordinates (K, 9) to outward boxes in the model's state order (K, 9:
+    ``hsim.model.closed_loop.state_names("full")``, P_1 and P_2) for every theta of ``box``: sigma recovered from
+    psi (:func:`certify.tube.full.sigma_interval`), then P_1, P_2 for every P_s of the box."""
+    a, b = np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64)
+    for k in range(a.shape[0]):
+        a[k, -1], b[k, -1] = sigma_interval(lo[k], hi[k], p)
+    return to_full_box(a, b, box["Ps"][0], box["Ps"][1], float(Pr))

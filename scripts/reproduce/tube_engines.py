@@ -16,7 +16,8 @@ the zonotope's hull on the +-0.5 % box at 40 mm against the true spread of the 6
 at 0.05 / 0.1 / 0.2 / 0.3 s; ``--cases growth``, where the zonotope's width comes from on the 1/2 box (the radius
 carried by the parameter columns and by the boxed remainders, against the corners' true spread); ``--cases
 terminal``, the entry time T on the 1/4 box for terminal fractions f = 0.4 / 0.6 / 0.8 / 0.9; ``--cases
-table3-terminal``, which boxes around Table 3's centre have a common terminal P at all.
+table3-terminal``, which boxes around Table 3's centre have a common terminal P at all; ``--cases full``, the
+full model (Eq. 52) with the zonotope engine on the nominal and Table 4 boxes, the three steps (``full.md``).
 
 Usage: ``python -m scripts.reproduce.tube_engines [--cases all|quick|widen|spread|growth|terminal] [--pl-frac F [F ...]]
 [--out runs/steps/engines]`` -> ``engines.md`` / ``.json`` (``widen_<F>.md`` / ``spread.md`` / ``growth.md`` /
@@ -186,9 +187,39 @@ def table3_terminal(out: Path, pl_frac) -> None:
     (out / "table3_terminal.md").write_text("\n".join(lines) + "\n")
 
 
+def full_model(out: Path, pl_frac) -> None:
+    """The full model (Eq. 52) with the zonotope engine (``StepOptions(engine="zonotope", model="full")``, terminal
+    candidates ``pl_frac``): the boxes around the nominal point and Table 4's centre, the three steps."""
+    opts = StepOptions(engine="zonotope", model="full", pl_frac=pl_frac)
+    rows = [(f"nominal +-{r * 100:g} %", relative_box(r), nominal()) for r in (0.005, 0.01, 0.02)]
+    for frac, label in ((0.125, "1/8"), (0.25, "1/4"), (0.5, "1/2")):
+        box, base = table4_centre(frac)
+        rows.append((f"Table 4 centre, sides {label}", box, base))
+    lines = [f"# The full model with the zonotope engine (`python -m scripts.reproduce.tube_engines --cases full "
+             f"--pl-frac {_fs(pl_frac)}`)", "", f"{time.strftime('%Y-%m-%d %H:%M')}; Eq. 52 in the tube's coordinates "
+             "(psi), steps of 1/5000 s, 800 generators, into the full terminal set S_f (docs/steps.md Sec. 6: the "
+             f"first f of {_fs(pl_frac)} with a set, entry share 0.05); one process. A cell: T [s] / f, or why not.",
+             "", "| box | 20 mm | 30 mm | 40 mm | box solves [s] |", "|---|---|---|---|---|"]
+    for label, box, base in rows:
+        cells, secs = [], 0.0
+        for x in (0.02, 0.03, 0.04):
+            t0 = time.perf_counter()
+            rec = certify_box(box, x, base=base, controller=qft(), opts=opts)
+            secs += time.perf_counter() - t0
+            if rec["status"] == "certified":
+                cells.append(f"{rec['T']:.2f} / {rec['pl_frac']:g}")
+            else:
+                why = rec["reason"]
+                cells.append("domain at %.2f s" % rec["fail_time"] if rec.get("fail_time") else why[:60])
+        lines.append(f"| {label} | {' | '.join(cells)} | {secs:.1f} |")
+        print(lines[-1], flush=True)
+    (out / "full.md").write_text("\n".join(lines) + "\n")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", choices=("all", "quick", "widen", "spread", "growth", "terminal", "table3-terminal"),
+    ap.add_argument("--cases", choices=("all", "quick", "widen", "spread", "growth", "terminal", "table3-terminal",
+                                        "full"),
                     default="all")
     ap.add_argument("--out", default="runs/steps/engines")
     ap.add_argument("--pl-frac", type=float, nargs="+", default=[StepOptions().pl_frac],
@@ -198,9 +229,9 @@ def main(argv=None):
     pl_frac = StepOptions(pl_frac=a.pl_frac).pl_frac          # refused by name if outside (0, 1) or not decreasing
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    if a.cases in ("widen", "spread", "growth", "terminal", "table3-terminal"):
+    if a.cases in ("widen", "spread", "growth", "terminal", "table3-terminal", "full"):
         {"widen": widen, "spread": spread, "growth": growth, "terminal": terminal,
-         "table3-terminal": table3_terminal}[a.cases](out, pl_frac)
+         "table3-terminal": table3_terminal, "full": full_model}[a.cases](out, pl_frac)
         return
     rows = []
     for label, box, base, x_pd in cases(a.cases):

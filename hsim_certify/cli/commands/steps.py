@@ -85,7 +85,7 @@ def _cmd(args) -> int:
                                else args.terminal_pl_frac[0], metric=args.metric,
                                defect_split=args.defect_split, split_rule=args.split_rule, model=args.model,
                                cells=parse_cells(args.cells), engine=args.engine, max_gens=args.max_gens,
-                               shaped=not args.no_shaped)
+                               shaped=False if args.no_shaped else None)
         except ValueError as exc:     # name the command-line option, not the field
             msg = str(exc)
             for field, opt in (("t_max", "--t-max"), ("rate", "--rate"), ("half_width", "--terminal-half-width"),
@@ -157,12 +157,13 @@ def register(sub) -> None:
                         "a center of its own, one metric and one radius (e.g. ksp=4,Ps=2; default one cell)")
     p.add_argument("--engine", choices=("contraction", "zonotope"), default=d.engine,
                    help=f"tube engine (default {d.engine}): contraction plus a parameter family, or zonotopes by "
-                        "conservative linearization (reduced model; steps of 1/--rate s; docs/steps.md Sec. 8)")
+                        "conservative linearization (both models; steps of 1/--rate s; docs/steps.md Sec. 8-9)")
     p.add_argument("--max-gens", type=int, default=d.max_gens, metavar="N",
                    help=f"zonotope engine: generators kept (default {d.max_gens})")
     p.add_argument("--no-shaped", action="store_true",
-                   help="zonotope engine: do not try a terminal P shaped for the tube's error where the common P's "
-                        "terminal set is missed (default: try it; docs/steps.md Sec. 8)")
+                   help="zonotope engine, reduced model: do not try a terminal P shaped for the tube's error where the "
+                        "common P's terminal set is missed (default: try it; the full model never does, docs/steps.md "
+                        "Sec. 8)")
     p.add_argument("--split-rule", choices=("defect", "widest"), default=d.split_rule,
                    help="side of a failed box to halve: the parameter with the largest float defect of the tube's "
                         f"family, or the widest relative side (default {d.split_rule})")
