@@ -136,6 +136,84 @@ def test_full_model_trajectories_obey_the_theorem(ft, box):
     assert 0.0 < worst_s <= drift                                # sigma moves, and by less than the bound
 
 
+def _rho(x_p):
+    return (BASE.V02 - BASE.V01 - 2.0 * BASE.A * x_p) / (BASE.V01 + BASE.V02)
+
+
+@pytest.fixture(scope="module")
+def ft_psi(box):
+    return term.full_terminal(box, X_PD, base=BASE, controller=CTRL, band="psi", entry_share=0.05)
+
+
+def test_the_psi_band_allows_a_larger_level_on_both_sides(ft_psi, box):
+    """The psi band (docs/steps.md Sec. 9.1) on the same box, step and P: its level is larger than the sigma band's
+    at the same entry share (measured 32x at 40 mm), and twice that level is refused or leaves less than the share."""
+    sig = term.full_terminal(box, X_PD, base=BASE, controller=CTRL, entry_share=0.05)
+    assert ft_psi.ok and ft_psi.band == "psi" and sig.ok and sig.band == "sigma"
+    assert ft_psi.c >= 8 * sig.c and ft_psi.sigma_T == ft_psi.sigma_bar - ft_psi.drift
+    bigger = term.full_terminal(box, X_PD, base=BASE, controller=CTRL, band="psi", level=2 * ft_psi.c)
+    assert not bigger.ok or bigger.sigma_T < 0.05 * bigger.sigma_bar
+    with pytest.raises(ValueError, match="`band` must be one of"):
+        term.full_terminal(box, X_PD, base=BASE, controller=CTRL, band="P_L")
+
+
+def test_contains_bands_psi_on_both_sides(ft_psi, box):
+    """A full state whose psi is just inside / outside the band: psi = sigma - rho(x_p) P_L, at the box's P_s."""
+    theta = {n: 0.5 * sum(box[n]) for n in UNCERTAIN}
+    pl = theta["k"] * X_PD / BASE.A
+    out = []
+    for rel in (1.0 - 1e-6, 1.0 + 1e-6):
+        psi = float(ft_psi.sigma_T) * rel
+        x = _full_state(dict(theta, Ps=box["Ps"][0]), np.zeros(8), psi + _rho(X_PD) * pl)
+        lo, hi = x.copy(), x.copy()
+        out.append(ft_psi.contains(lo, hi))
+    assert out[0][0] and not out[1][0] and out[1][1] > 1.0
+
+
+def test_full_model_trajectories_obey_the_psi_band_theorem(ft_psi, box):
+    """From the boundary of S_psi (|psi| = 0.999 psi_T, V = 0.999 c): V <= c exp(-2 alpha t), |sigma| <= sigma_bar,
+    |psi(t) - psi(0)| <= drift, x_p -> x_pd (full model, hsim rtol 1e-10, 3 s)."""
+    ft = ft_psi
+    P = np.array(ft.P)
+    Pinv = np.linalg.inv(P)
+    c, alpha, drift = float(ft.c), float(ft.alpha), float(ft.drift)
+    rng = np.random.default_rng(20261225)
+    dirs = []
+    for i in (3, 1, 0, 2):               # x_v and v_p (drive psi), x_p, P_L: the ellipsoid's extreme points
+        d = Pinv[:, i] / math.sqrt(Pinv[i, i])
+        dirs += [d, -d]
+    for _ in range(4):
+        z = rng.standard_normal(8)
+        dirs.append(np.linalg.solve(np.linalg.cholesky(P).T, z / np.linalg.norm(z)))
+    thetas = [{n: box[n][b] for n, b in zip(UNCERTAIN, bits)} for bits in itertools.product((0, 1), repeat=6)][::9]
+    thetas += [{n: rng.uniform(*box[n]) for n in UNCERTAIN} for _ in range(3)]
+    Y0, Pp, cases = [], [], []
+    for j, th in enumerate(thetas):
+        for d in dirs:
+            e = math.sqrt(0.999 * c) * d
+            psi0 = 0.999 * float(ft.sigma_T) * (1 if j % 2 else -1)
+            pl = e[2] + th["k"] * X_PD / BASE.A
+            Y0.append(_full_state(th, e, psi0 + _rho(X_PD + e[0]) * pl))
+            Pp.append(cl.pack(BASE.replace(**th), CTRL, X_PD))
+            cases.append(th)
+    t = np.linspace(0.0, 3.0, 3001)
+    out = solve_batch(cl.full_rhs, cl.full_jac, np.array(Y0), (0.0, 3.0), np.array(Pp), t_eval=t, rtol=1e-10,
+                      atol=1e-14, guard=cl.full_guard, specialize=True)
+    assert np.all(out["status"] == 0) and np.all(out["n_out"] == t.size)
+    worst_v, worst_p = 0.0, 0.0
+    for k, th in enumerate(cases):
+        E, sig = _errors(out["y"][k], th)
+        psi = sig - _rho(out["y"][k][:, 0]) * (out["y"][k][:, 2] - out["y"][k][:, 3])
+        V = np.einsum("ti,ij,tj->t", E, P, E)
+        assert abs(V[0] / c - 0.999) < 1e-9 and abs(abs(psi[0]) / float(ft.sigma_T) - 0.999) < 1e-6
+        worst_v = max(worst_v, float(np.max(V / (c * np.exp(-2.0 * alpha * t)))))
+        worst_p = max(worst_p, float(np.max(np.abs(psi - psi[0]))))
+        assert np.all(np.abs(sig) <= float(ft.sigma_bar))
+        assert abs(E[-1, 0]) < 1e-3 * math.sqrt(c * Pinv[0, 0])
+    assert worst_v <= 1.0 + 1e-6
+    assert 0.0 < worst_p <= drift
+
+
 @pytest.mark.parametrize("kw, msg", [
     ({"base": BASE.replace(alpha=0.9)}, "`base.alpha` must be 1"),
     ({"base": BASE.replace(p_lam=1e5)}, "`base.p_lam` must be 0"),

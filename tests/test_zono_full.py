@@ -46,13 +46,13 @@ def test_the_full_model_certifies_with_the_zonotope_engine_and_reloads(zfull_fil
     (row,) = cert.step_summary()
     assert row["certified"] and row["boxes"] == 1
     rec = cert.record(0)
-    # measured: T = 0.40 s at f = 0.9 (the contraction engine needs the 2x defect grid and enters at 0.68 s)
-    assert rec["pl_frac"] == 0.9 and 0.2 < rec["T"] < 0.6
+    # measured: T = 0.36 s at f = 0.9 (the contraction engine needs the 2x defect grid and enters at 0.68 s)
+    assert rec["pl_frac"] == 0.9 and 0.2 < rec["T"] < 0.5
     t, lo, hi = cert.tube({"k": 30e3}, X_PD)
     assert lo.shape == (t.size - 1, 9) and np.all(lo <= hi)
     assert cert.state_names == list(cl.state_names("full", 3))
     tset = cert.terminal({"k": 30e3}, X_PD)
-    assert tset["alpha"] > 0.0 and tset["sigma_T"] > 0.0 and tset["P"].shape == (8, 8)
+    assert tset["alpha"] > 0.0 and tset["band"] == "psi" and tset["psi_T"] > 0.0 and tset["P"].shape == (8, 8)
     # the end of the tube in the model's order: x_p within 1 mm of the target, P_1 + P_2 near P_s + P_r
     assert abs(0.5 * (lo[-1, 0] + hi[-1, 0]) - X_PD) < 1e-3 and hi[-1, 0] - lo[-1, 0] < 1e-3
 
@@ -67,7 +67,7 @@ def test_the_end_is_inside_the_full_terminal_set_at_its_level_and_not_at_a_quart
     tube, _ = _tube(box, X_PD, BASE, CTRL, OPTS, lambda k, tt, Z: k == K, 1)
     p, _ = _loop_data(box, X_PD, BASE, CTRL, "full")
     kw = dict(base=BASE, controller=CTRL, half_width=OPTS.half_width, pl_frac=rec["pl_frac"], P=rec["P"],
-              decay_rate=rec["decay"])
+              decay_rate=rec["decay"], band="psi")
     at = term.full_terminal(box, X_PD, level=rec["c"], **kw)
     ok, ratio = full_inclusion(at, tube.final, 9, X_PD, BASE.A, p)
     assert ok and ratio < 1.0
@@ -75,14 +75,15 @@ def test_the_end_is_inside_the_full_terminal_set_at_its_level_and_not_at_a_quart
     assert quarter.ok
     ok, ratio = full_inclusion(quarter, tube.final, 9, X_PD, BASE.A, p)
     assert not ok and ratio > 1.0
-    # the sigma test alone: a band below the tube's |sigma| refuses (the error part unchanged)
+    # the band test alone: a psi band below the tube's |psi| refuses (the error part unchanged)
     import dataclasses
-    from certify.tube import full as _full
 
+    assert at.band == "psi"
     zl, zh = tube.final.hull()
-    s_lo, s_hi = _full.sigma_interval(zl[:9], zh[:9], p)
-    narrow = dataclasses.replace(at, sigma_T=Fraction(0.5 * max(-s_lo, s_hi)))
+    narrow = dataclasses.replace(at, sigma_T=Fraction(0.5 * max(-zl[8], zh[8])))
     assert not full_inclusion(narrow, tube.final, 9, X_PD, BASE.A, p)[0]
+    assert full_inclusion(dataclasses.replace(at, sigma_T=Fraction(1.01 * max(-zl[8], zh[8]))), tube.final, 9, X_PD,
+                          BASE.A, p)[0]
 
 
 def test_independent_radau_trajectories_lie_in_the_stored_tube(zfull_file):
@@ -117,7 +118,6 @@ def _relabel(f):
     (_head(4, lambda v: 1e3 * v), "`level` must satisfy"),
     (_head(3, lambda v: v - 0.02), "entry time T"),
     (_head(15, lambda v: np.nan), "names no terminal fraction"),
-    (_head(15, lambda v: 0.6), "drift bound"),     # the other candidate: its band is too narrow at that level
     (_head(15, lambda v: 0.5), "is not one of the recipe's"),
     (_relabel, "not the reduced model's"),
 ])

@@ -228,14 +228,15 @@ class StepsCertificate(ClaimInterface):
 
     def terminal(self, theta, x_pd) -> dict:
         """The terminal set of the box holding theta: P [SI error coordinates], level c, entry time T [s]; for
-        the full model also its decay rate ``alpha`` [1/s] and the band ``sigma_T`` [Pa] on P_1 + P_2 - P_s - P_r
-        (re-derived exactly from the record, rounded down: docs/steps.md Sec. 6)."""
+        the full model also its decay rate ``alpha`` [1/s], the coordinate it bands (``band``: "sigma" = P_1 + P_2 -
+        P_s - P_r for the contraction engine, "psi" = sigma - rho(x_p) P_L for the zonotope engine) and that band,
+        ``sigma_T`` or ``psi_T`` [Pa] (re-derived exactly from the record, rounded down: docs/steps.md Sec. 6, 9.1)."""
         i = self._box_of(theta, x_pd)
         rec = self.record(i)
         out = {"P": rec["P"].copy(), "c": rec["c"], "T": rec["T"], "theta_box": rec["theta"]}
         if self.model_name == "full":
             from certify.exact.dyadic import floor_float
-            from certify.steps.terminal import full_terminal, record_pl_frac
+            from certify.steps.terminal import full_band, full_terminal, record_pl_frac
 
             if i not in self._full_terminals:
                 opts = self.options
@@ -244,8 +245,9 @@ class StepsCertificate(ClaimInterface):
                     raise ValueError(why)
                 self._full_terminals[i] = full_terminal(
                     rec["theta"], rec["x_pd"], base=self.base, controller=self.controller, half_width=opts.half_width,
-                    pl_frac=f, level=rec["c"], P=rec["P"], decay_rate=rec["decay"])
-            out.update(alpha=rec["decay"], sigma_T=floor_float(self._full_terminals[i].sigma_T))
+                    pl_frac=f, level=rec["c"], P=rec["P"], decay_rate=rec["decay"], band=full_band(opts))
+            band = self._full_terminals[i].band      # the entry band on sigma, or on psi (docs/steps.md Sec. 9.1)
+            out.update({"alpha": rec["decay"], "band": band, f"{band}_T": floor_float(self._full_terminals[i].sigma_T)})
         return out
 
     def scope(self) -> dict:

@@ -32,7 +32,7 @@ __all__ = ["terminal_region", "terminal_certificate", "terminal_level", "inclusi
            "check_record_terminal", "check_full_record_terminal", "terminal_set", "record_pl_frac",
            "parallelotope_inclusion", "shaped_terminal",
            "DEFAULT_HALF_WIDTH",
-           "full_terminal", "FullTerminal", "FULL_ENTRY_SHARE"]
+           "full_terminal", "FullTerminal", "FULL_ENTRY_SHARE", "FULL_BANDS", "full_band"]
 
 #: Half-width X [m] of the terminal region's x_p interval around the target.
 DEFAULT_HALF_WIDTH = 0.005
@@ -354,6 +354,10 @@ FULL_ENTRY_SHARE = 0.05
 
 #: Reduced error coordinates the full-model bounds use: x_p - x_pd, P_L - k x_pd / A, x_v.
 _E_XP, _E_PL, _E_XV = 0, 2, 3
+#: ... and v_p (the psi band's drift bound, docs/steps.md Sec. 9.1).
+_E_VP = 1
+#: The coordinates a full terminal set may band (:func:`full_terminal`'s ``band``).
+FULL_BANDS = ("sigma", "psi")
 #: Full-model state indices of the chamber pressures P_1, P_2 (hsim.model.closed_loop.state_names("full")).
 _P1, _P2 = 2, 3
 
@@ -369,6 +373,11 @@ class FullTerminal:
     sigma_bar}`` for all t >= t0 and converges to an equilibrium with ``x_p = x_pd``, ``P_1 - P_2 = k x_pd / A``
     and ``|sigma| <= sigma_bar``. The numbers are exact rationals: ``c`` [-], ``alpha`` [1/s], ``sigma_bar``,
     ``drift`` (the bound on ``|sigma(t) - sigma(t0)|``) and ``sigma_T = sigma_bar - drift`` [Pa].
+
+    ``band = "psi"`` (docs/steps.md Sec. 9.1): the set bands ``psi = sigma - rho(x_p) P_L`` instead,
+    ``S_psi = {x : e(x)^T P e(x) <= c, |psi(x)| <= sigma_T}``, ``drift`` is then the psi drift bound plus the
+    largest ``|rho P_L|`` on the set, and the same conclusions hold (``|sigma| <= sigma_bar`` for all t >= t0).
+    ``sigma_T`` is in both cases the entry band of the banded coordinate [Pa].
     """
 
     ok: bool
@@ -385,12 +394,15 @@ class FullTerminal:
     A: float = math.nan
     Pr: float = math.nan
     info: dict = field(default_factory=dict)
+    band: str = "sigma"
+    V01: float = math.nan
+    V02: float = math.nan
 
     def contains(self, lo, hi) -> tuple[bool, float]:
         """Is every full state in the box ``[lo, hi]`` [SI, full-model order] inside ``S_f`` for every theta of
-        the box? Decided exactly (:func:`inclusion` on the error box, the ``sigma`` interval in rationals).
-        Returns (decided, the float ratio ``max(max V / c, max |sigma| / sigma_T)`` for reporting). A set that is
-        not ``ok`` contains nothing."""
+        the box? Decided exactly (:func:`inclusion` on the error box, the interval of the banded coordinate in
+        rationals: sigma, or psi = sigma - rho(x_p) P_L for ``band = "psi"``). Returns (decided, the float ratio
+        ``max(max V / c, max |band| / sigma_T)`` for reporting). A set that is not ``ok`` contains nothing."""
         lo = [Fraction(float(v)) for v in np.asarray(lo, dtype=np.float64).ravel()]
         hi = [Fraction(float(v)) for v in np.asarray(hi, dtype=np.float64).ravel()]
         n = None if self.P is None else np.asarray(self.P).shape[0] + 1     # the error has one state less
@@ -407,13 +419,19 @@ class FullTerminal:
         pl_hi = ceil_float(hi[_P1] - lo[_P2])
         elo = [float(lo[0]), float(lo[1]), pl_lo] + [float(v) for v in lo[4:]]
         ehi = [float(hi[0]), float(hi[1]), pl_hi] + [float(v) for v in hi[4:]]
+        if self.band == "psi":           # psi = sigma - rho(x_p) P_L, rho decreasing in x_p: exact interval product
+            v01, v02, a = Fraction(float(self.V01)), Fraction(float(self.V02)), Fraction(float(self.A))
+            rho = [(v02 - v01 - 2 * a * x) / (v01 + v02) for x in (hi[0], lo[0])]
+            prods = [r * q for r in rho for q in (lo[_P1] - hi[_P2], hi[_P1] - lo[_P2])]
+            s_lo, s_hi = s_lo - max(prods), s_hi - min(prods)
         return self._decide(elo, ehi, s_lo, s_hi)
 
     def contains_split(self, lo, hi, sigma_lo, sigma_hi, *, quick: bool = False) -> tuple[bool, float]:
         """:meth:`contains` for a box given as the reduced model's states ``[lo, hi]`` (x_p, v_p, P_L, x_v, v_v,
-        x_c; SI) and an interval ``[sigma_lo, sigma_hi]`` [Pa] of sigma = P_1 + P_2 - P_s - P_r (the tube's
-        coordinates, :mod:`certify.tube.full`): no correlation between P_L and sigma is lost. Exact; ``quick``
-        decides a clear miss from one vertex first (:func:`inclusion`: the same decision, a lower ratio)."""
+        x_c; SI) and an interval ``[sigma_lo, sigma_hi]`` [Pa] of the banded coordinate: sigma = P_1 + P_2 - P_s -
+        P_r, or psi for ``band = "psi"`` (the tube's coordinates, :mod:`certify.tube.full`): no correlation between
+        P_L and sigma is lost. Exact; ``quick`` decides a clear miss from one vertex first (:func:`inclusion`: the
+        same decision, a lower ratio)."""
         lo = [float(v) for v in np.asarray(lo, dtype=np.float64).ravel()]
         hi = [float(v) for v in np.asarray(hi, dtype=np.float64).ravel()]
         n = None if self.P is None else np.asarray(self.P).shape[0]
@@ -456,15 +474,26 @@ def _full_constants(box: dict, region: Region, base, x_pd: float) -> dict:
         "d_min": d_min,
         "sqrt_d_max": sqrt_bound((ps_hi * (1 + f) - pr) / 2, True),
         "sqrt_d_min": sqrt_bound(d_min, False) if d_min > 0 else Fraction(0),
+        # the psi band (docs/steps.md Sec. 9.1): V_T = V_1 + V_2, rho = (V_02 - V_01 - 2 A x_p) / V_T affine in x_p
+        "vt": V01 + V02,
+        "rho_max": max(abs((V02 - V01 - 2 * A * x) / (V01 + V02)) for x in (x_lo, x_hi)),
     }
 
 
-def _full_budget(cf: Fraction, inv: dict, k: dict, alpha: Fraction) -> tuple[Fraction, Fraction | None]:
-    """``(sigma_bar, drift)`` for the level ``cf`` (drift None if the band is empty)."""
-    ext = {i: sqrt_bound(cf * inv[i], True) for i in (_E_XP, _E_PL, _E_XV)}   # max |e_i| on {V <= cf}
+def _full_budget(cf: Fraction, inv: dict, k: dict, alpha: Fraction, band: str = "sigma") -> tuple[Fraction, Fraction | None]:
+    """``(sigma_bar, drift)`` for the level ``cf`` (drift None if the band is empty); ``band`` "sigma" (docs/steps.md
+    Sec. 6) or "psi" (Sec. 9.1: the psi drift bound plus the largest |rho P_L| on the set)."""
+    ext = {i: sqrt_bound(cf * inv[i], True) for i in inv}                # max |e_i| on {V <= cf}
     sbar = k["f"] * k["ps_lo"] - k["pl_eq"] - ext[_E_PL]
     if sbar <= 0:
         return sbar, None
+    if band == "psi":
+        # psi' = -a sigma + (2 A / V_T) P_L v_p, 0 <= a <= ka |x_v|, sigma = psi + rho P_L: |psi| grows at most by
+        # ka |x_v| |rho P_L| + (2 A / V_T) |P_L| |v_p|, each factor of e decaying like exp(-alpha (t - t0))
+        pl_max = k["pl_eq"] + ext[_E_PL]
+        ka = 2 * k["beta_hi"] * k["kvw"] / (k["vt"] * 2 * k["sqrt_d_min"])
+        d_psi = pl_max * (ka * k["rho_max"] * ext[_E_XV] + 2 * k["A"] / k["vt"] * ext[_E_VP]) / alpha
+        return sbar, d_psi + k["rho_max"] * pl_max
     # psi = sigma + beta (ln V1 V2 - its entry value): psi' = b - a sigma with |b| <= kb |x_v|, 0 <= a <= ka |x_v|
     log_span = k["beta_hi"] * k["A"] * k["dinv"] * 2 * ext[_E_XP]        # max |beta ln(V1 V2)| change
     int_xv = ext[_E_XV] / alpha                                          # >= integral of |x_v| after entry
@@ -475,7 +504,7 @@ def _full_budget(cf: Fraction, inv: dict, k: dict, alpha: Fraction) -> tuple[Fra
 
 def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float = DEFAULT_HALF_WIDTH,
                   pl_frac: float = 2.0 / 3.0, level=None, entry_share: float = 0.5, P=None,
-                  decay_rate=None) -> FullTerminal:
+                  decay_rate=None, band: str = "sigma") -> FullTerminal:
     """The terminal set of the full model (Eq. 52) around the step ``x_pd`` [m] for every theta in ``box``.
 
     The reduced terminal certificate (:func:`terminal_certificate` on :func:`terminal_region`; or the given
@@ -485,7 +514,10 @@ def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float
     leaves at least ``entry_share`` of the band for entering (``sigma_T >= entry_share sigma_bar``). Every
     quantity of the theorem (docs/steps.md Sec. 6) is then evaluated in exact rationals (square roots bounded
     outward); the result is ``ok`` only if ``sigma_T > 0``. Needs the double-rod actuator (``alpha = 1``) with
-    the turbulent orifice law (``p_lam = 0``), as the T-S model does (docs/montecarlo.md).
+    the turbulent orifice law (``p_lam = 0``), as the T-S model does (docs/montecarlo.md). ``band``
+    (:data:`FULL_BANDS`): "sigma" bands ``sigma = P_1 + P_2 - P_s - P_r`` (the theorem of docs/steps.md Sec. 6,
+    the default), "psi" bands ``psi = sigma - rho(x_p) P_L`` (the theorem of Sec. 9.1, a smaller drift bound: the
+    zonotope engine's set).
     """
     from certify.exact.checks import verify_cqlf
     from certify.exact.linalg import pd_and_inv_diag
@@ -498,6 +530,8 @@ def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float
     if float(base.p_lam) != 0.0:
         raise ValueError(f"`base.p_lam` must be 0 [Pa] (the turbulent orifice law of the T-S model) for the "
                          f"full-model terminal set, got {base.p_lam!r}")
+    if band not in FULL_BANDS:
+        raise ValueError(f"`band` must be one of {FULL_BANDS}, got {band!r}")
     share = float(entry_share)
     if not 0.0 <= share < 1.0:
         raise ValueError(f"`entry_share` must satisfy 0 <= entry_share < 1 [-], got {entry_share!r}")
@@ -510,7 +544,8 @@ def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float
             raise ValueError(f"`level` must satisfy 0 < level <= the reduced set's exact level [-], got {level!r}")
     box = {n: (float(v[0]), float(v[1])) for n, v in dict(box).items()}
     region = terminal_region(x_pd, half_width, pl_frac)
-    head = {"x_pd": float(x_pd), "box": box, "A": float(base.A), "Pr": float(base.Pr)}
+    head = {"x_pd": float(x_pd), "box": box, "A": float(base.A), "Pr": float(base.Pr), "band": band,
+            "V01": float(base.V01), "V02": float(base.V02)}
     model = _vertex_model(box, region, base=base, controller=controller)
     if (P is None) != (decay_rate is None):
         raise ValueError("`P` and `decay_rate` must be given together (a terminal P and its decay rate [1/s]) or not "
@@ -536,7 +571,7 @@ def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float
         return FullTerminal(False, f"the decay rate {a_f!r} 1/s of the terminal P is not verified exactly (the drift "
                                    f"bound needs alpha > 0)", P=P, c_reduced=c_red, **head)
     alpha = Fraction(a_f)
-    pd, inv = pd_and_inv_diag([[Fraction(float(v)) for v in row] for row in P], (_E_XP, _E_PL, _E_XV))
+    pd, inv = pd_and_inv_diag([[Fraction(float(v)) for v in row] for row in P], (_E_XP, _E_VP, _E_PL, _E_XV))
     if not pd:  # pragma: no cover - verify_cqlf proved P > 0
         raise RuntimeError("internal: a verified P is not positive definite")
     k = _full_constants(box, region, base, x_pd)
@@ -554,7 +589,7 @@ def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float
         levels = [Fraction(v) for v in levels if v > 0]
     first = None
     for cf in levels:
-        sbar, drift = _full_budget(cf, inv, k, alpha)
+        sbar, drift = _full_budget(cf, inv, k, alpha, band)
         first = first or (cf, sbar, drift)
         if drift is not None and sbar - drift > 0 and (level is not None or sbar - drift >= Fraction(share) * sbar):
             return FullTerminal(True, "", c=cf, sigma_bar=sbar, drift=drift, sigma_T=sbar - drift, **common)
@@ -564,6 +599,13 @@ def full_terminal(box: dict, x_pd: float, *, base, controller, half_width: float
            f"at level c = {float(cf):.6g} the drift bound {float(drift):.6g} Pa is not below the band sigma_bar = "
            f"{float(sbar):.6g} Pa")
     return FullTerminal(False, why, c=cf, sigma_bar=max(sbar, Fraction(0)), drift=drift or Fraction(0), **common)
+
+
+def full_band(opts) -> str:
+    """The coordinate a step certificate's full terminal set bands (:data:`FULL_BANDS`), by its engine
+    (:class:`certify.steps.solve.StepOptions`): the zonotope engine's tube carries psi as a row, so its set bands psi
+    (docs/steps.md Sec. 9.1); the contraction engine's stays on sigma (Sec. 6), as its files were written."""
+    return "psi" if opts.engine == "zonotope" else "sigma"
 
 
 def check_full_record_terminal(rec: dict, box: dict, *, base, controller, opts) -> tuple:
@@ -578,7 +620,7 @@ def check_full_record_terminal(rec: dict, box: dict, *, base, controller, opts) 
     if not (math.isfinite(decay) and decay > 0.0):
         return f"the terminal decay rate must be finite and > 0 [1/s], got {decay!r}", None
     term = full_terminal(box, float(rec["x_pd"]), base=base, controller=controller, half_width=opts.half_width,
-                         pl_frac=f, level=float(rec["c"]), P=rec["P"], decay_rate=decay)
+                         pl_frac=f, level=float(rec["c"]), P=rec["P"], decay_rate=decay, band=full_band(opts))
     if not term.ok:
         return f"terminal set: {term.reason}", None
     if not float(rec["T"]) == float(rec["t"][-1]):

@@ -151,17 +151,20 @@ def terminal_inclusion(P, c, Z: Zonotope, n: int, x_pd: float, A: float, *, quic
 def full_inclusion(term, Z: Zonotope, n: int, x_pd: float, A: float, p, *, quick: bool = False) -> tuple[bool, float]:
     """Does every full-model state over the zonotope ``Z`` (rows: the ``n`` states of the tube's coordinates of
     :mod:`certify.tube.full`, ``psi`` last, then theta) lie in the full terminal set ``term``
-    (:class:`certify.steps.terminal.FullTerminal`, docs/steps.md Sec. 6)? The error part (the first ``n - 1``
-    rows, the reduced model's states, with the theta rows) by :func:`terminal_inclusion` on ``{e^T P e <= c_f}``,
-    sigma = psi + rho(x_p) P_L by :func:`certify.tube.full.sigma_interval` on the zonotope's outward hull against
-    ``[-sigma_T, sigma_T]`` in rationals. Returns (decided exactly, the float ratio ``max(V / c_f, |sigma| /
-    sigma_T)``)."""
+    (:class:`certify.steps.terminal.FullTerminal`, docs/steps.md Sec. 6, 9.1)? The error part (the first ``n - 1``
+    rows, the reduced model's states, with the theta rows) by :func:`terminal_inclusion` on ``{e^T P e <= c_f}``;
+    the banded coordinate on the zonotope's outward hull against ``[-sigma_T, sigma_T]`` in rationals: psi (its own
+    row) for ``term.band == "psi"``, sigma = psi + rho(x_p) P_L (:func:`certify.tube.full.sigma_interval`) for
+    "sigma". Returns (decided exactly, the float ratio ``max(V / c_f, |band| / sigma_T)``)."""
     from certify.tube import full as _full
 
     if not term.ok:
         return False, math.inf
     zl, zh = Z.hull()
-    s_lo, s_hi = _full.sigma_interval(zl[:n], zh[:n], p)
+    if term.band == "psi":
+        s_lo, s_hi = float(zl[n - 1]), float(zh[n - 1])
+    else:
+        s_lo, s_hi = _full.sigma_interval(zl[:n], zh[:n], p)
     if not (math.isfinite(s_lo) and math.isfinite(s_hi)):
         return False, math.inf
     s_ok = -term.sigma_T <= Fraction(s_lo) and Fraction(s_hi) <= term.sigma_T
@@ -229,7 +232,7 @@ def _full_terminal_set(box: dict, x_pd: float, opts, *, base, controller) -> tup
     tried = []
     for f in opts.pl_fracs:
         term = _term.full_terminal(box, x_pd, base=base, controller=controller, half_width=opts.half_width,
-                                   pl_frac=f, entry_share=_term.FULL_ENTRY_SHARE)
+                                   pl_frac=f, entry_share=_term.FULL_ENTRY_SHARE, band=_term.full_band(opts))
         if term.ok:
             return f, term, ""
         tried.append(f"f = {f:g}: {term.reason}")
@@ -258,7 +261,7 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
     Returns the record :func:`certify.steps.solve.certify_box` returns (the fields the file stores; ``X``/``S``
     the zonotope's centres and parameter columns, ``L`` = I, ``d`` = 1, ``F``/``Sd`` zero; for the full model
     ``lo``/``hi`` in the model's state order (P_1, P_2) and ``tube_lo``/``tube_hi`` in the tube's, ``decay`` and
-    ``sigma_T`` of the terminal set), plus ``engine``, ``steps``, ``halvings``, ``parts`` (seconds: terminal,
+    the entry ``band`` ("psi") and its ``band_T`` [Pa] of the terminal set), plus ``engine``, ``steps``, ``halvings``, ``parts`` (seconds: terminal,
     tube) and, when certified, ``final`` (the zonotope at ``T``) and ``c_exact``.
     """
     from certify.tube.engine import MODELS, tube_state_names
@@ -319,7 +322,7 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
         if full:
             from certify.tube.full import model_order_boxes
 
-            rec.update(tube_lo=lo, tube_hi=hi, decay=float(term.alpha), sigma_T=float(term.sigma_T))
+            rec.update(tube_lo=lo, tube_hi=hi, decay=float(term.alpha), band=term.band, band_T=float(term.sigma_T))
             lo, hi = model_order_boxes(lo, hi, p, box, base.Pr)
         lo, hi = _pad(lo, hi)
         rec.update(status="certified", T=float(tube.t[K]), t=tube.t[:K + 1], lo=lo, hi=hi, P=P, c_exact=c,
@@ -339,7 +342,7 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
         shaped_note = (f"; shaped terminal P: best max V / c = {best['gamma']:.3g} at t = {float(tube.t[best['k']]):.3g} s"
                        f" ({len(rec['shaped_tries'])} tried)")
     if tube.status == "ok":
-        what = "max(V / c_f, |sigma| / sigma_T)" if full else "max V / c"
+        what = "max(V / c_f, |psi| / psi_T)" if full else "max V / c"
         rec["reason"] = (f"the tube did not enter the {'full ' if full else ''}terminal set by t_max = {opts.t_max} s "
                          f"({what} = {last['ratio']:.3g}){shaped_note}")
         return rec
@@ -476,7 +479,7 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
     if full:
         ok, ratio = full_inclusion(term, tube.final, n, x_pd, base.A, p)
         if not ok:
-            return (f"the tube's end is not inside the full terminal set (max(V / c_f, |sigma| / sigma_T) = "
+            return (f"the tube's end is not inside the full terminal set (max(V / c_f, |psi| / psi_T) = "
                     f"{ratio:.6g})")
         return ""
     ok, ratio = terminal_inclusion(rec["P"], c, tube.final, n, x_pd, base.A)
