@@ -177,3 +177,24 @@ def test_shaped_applies_to_the_zonotope_engine_only():
     import dataclasses
     assert dataclasses.replace(StepOptions(), t_max=2.0).shaped is False
     assert "shaped" not in StepOptions().to_dict()                 # contraction recipes are unchanged
+
+
+def test_an_equilibrium_outside_every_candidate_region_is_named():
+    """k = 55 kN/m, 40 mm: P_L at the target is k x_pd / A = 3.5 MPa, above f P_s for f = 0.15 and 0.1 (P_s = 16.2
+    MPa): no candidate's region holds the equilibrium; one f keeps the short reason, several name each f."""
+    from certify.roa.design import relative_box
+    from certify.steps.solve import StepOptions
+    from certify.steps.terminal import terminal_set
+    from hsim.model.controller import qft
+    from hsim.model.params import nominal
+
+    base = nominal().replace(k=55e3)
+    assert 55e3 * 0.04 / base.A > 0.15 * base.Ps
+    box = relative_box(0.005, base)
+    one = terminal_set(box, 0.04, StepOptions(pl_frac=0.1), base=base, controller=qft())
+    assert one[0] is None and one[3] == "terminal set: the equilibrium leaves the terminal region"
+    two = terminal_set(box, 0.04, StepOptions(pl_frac=(0.15, 0.1)), base=base, controller=qft())
+    assert two[0] is None and two[3].count("the equilibrium leaves the terminal region") == 2
+    assert "f = 0.15: " in two[3] and "f = 0.1: " in two[3]
+    ok = terminal_set(box, 0.04, StepOptions(pl_frac=(0.9, 0.1)), base=base, controller=qft())   # the other side
+    assert ok[0] == 0.9 and ok[2] > 0

@@ -68,23 +68,24 @@ def terminal_set(box: dict, x_pd: float, opts, *, base, controller) -> tuple:
     ``opts.pl_fracs`` (:class:`certify.steps.solve.StepOptions`) whose region has an exactly verified common P
     over the box and a positive exact level c; ``(None, None, None, reason)`` when none has (the reason names
     every f tried)."""
-    tried = []
+    tried = []           # (f, why) of every candidate that gave no set
+    leaves = "the equilibrium leaves the terminal region"
     for f in opts.pl_fracs:
         region = terminal_region(x_pd, opts.half_width, f)
         term = terminal_certificate(box, region, base=base, controller=controller)
         if term.status != "certified":
-            tried.append(f"f = {f:g}: {term.status}")
+            tried.append((f, term.status))
             continue
         P = np.array(term.P, dtype=np.float64)
         c = terminal_level(P, region, box, base.A, x_pd)
         if c <= 0:
-            tried.append(f"f = {f:g}: the equilibrium leaves the terminal region")
+            tried.append((f, leaves))
             continue
         return f, P, c, term
-    if len(tried) == 1 and "leaves" in tried[0]:
-        return None, None, None, "terminal set: the equilibrium leaves the terminal region"
+    if len(tried) == 1 and tried[0][1] == leaves:       # one f: the reason as it always read
+        return None, None, None, f"terminal set: {leaves}"
     return None, None, None, ("terminal set: no exactly verified common P on the region around the target ("
-                              + "; ".join(tried) + ")")
+                              + "; ".join(f"f = {f:g}: {why}" for f, why in tried) + ")")
 
 
 #: Strictness margins of the vertex LMIs of :func:`shaped_terminal` (scaled coordinates), tried in turn.

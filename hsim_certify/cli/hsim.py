@@ -143,7 +143,7 @@ def cmd_reproduce(args):
             roa_cover[name] = step
     from hsim_certify.reproduce import reproduce
     from hsim_certify.reproduce.stages import STEP_BOXES
-    keys = [k for _, k in STEP_BOXES]
+    keys = [sb.key for sb in STEP_BOXES]
     tube_boxes = None
     if args.tube_boxes is not None:
         tube_boxes = [b for b in args.tube_boxes.split(",") if b and b != "none"]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -129,25 +130,38 @@ def stage_record(cover_info: dict, s3: dict, s4: dict | None, roa: list[dict], r
     return rows
 
 
+@dataclass(frozen=True)
+class StepBox:
+    """One parameter box of the tube stage: its report ``label``, the ``key`` of its file and figures, the count
+    budget ``max_boxes`` of its trees [box solves per step], the smallest split side ``min_width`` (a fraction of the
+    root's; ``certify.steps.run.run_steps``), and its tube ``engine`` and terminal fractions ``pl_frac``."""
+
+    label: str
+    key: str
+    max_boxes: int
+    min_width: float | None = None
+    engine: str = "contraction"
+    pl_frac: float | tuple | None = None
+
+    def box(self) -> dict:
+        from certify.roa.design import relative_box
+        from hsim.model.params import ranges
+
+        return relative_box(0.005) if self.key == "nominal_0p5pct" else ranges(self.key)
+
+    def options(self):
+        from certify.steps import StepOptions
+
+        return StepOptions(engine=self.engine, **({} if self.pl_frac is None else {"pl_frac": self.pl_frac}))
+
+
 #: Parameter boxes of the tube stage: the +-0.5 % box around nominal (contraction engine, certified) and Table 4,
 #: partitioned with the zonotope engine into terminal sets of the largest f with a common P over each box and, where
-#: the tube misses it, a P shaped for the tube's error (docs/steps.md Sec. 8.1).
-STEP_BOXES = (("+-0.5 % box around nominal", "nominal_0p5pct"),
-              ("Table 4 (zonotope engine, partitioned)", "table4"))
-#: Count budget of the tube stage's trees [box solves per step] (Table 4 used 31 / 127 / 141 in the measured run:
-#: docs/steps.md Sec. 8.1).
-STEP_MAX_BOXES = {"nominal_0p5pct": 8, "table4": 600}
-#: Smallest side of a split box, as a fraction of the root's (StepOptions of certify.steps.run.run_steps).
-STEP_MIN_WIDTH = {"nominal_0p5pct": None, "table4": 1.0 / 16.0}
-
-
-def step_options(key: str):
-    """The StepOptions of a tube-stage box (:data:`STEP_BOXES`)."""
-    from certify.steps import StepOptions
-
-    if key == "table4":
-        return StepOptions(engine="zonotope", pl_frac=(0.9, 0.8, 0.7, 0.6, 0.5, 0.4))
-    return StepOptions()
+#: the tube misses it, a P shaped for the tube's error (docs/steps.md Sec. 8.1; Table 4 used 31 / 127 / 141 box
+#: solves in the measured run).
+STEP_BOXES = (StepBox("+-0.5 % box around nominal", "nominal_0p5pct", 8),
+              StepBox("Table 4 (zonotope engine, partitioned)", "table4", 600, 1.0 / 16.0, "zonotope",
+                      (0.9, 0.8, 0.7, 0.6, 0.5, 0.4)))
 
 
 def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None, full_rel=None,
@@ -155,23 +169,22 @@ def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None, 
     """The Fig. 2 steps proven by reachable tubes into a terminal set (``certify steps``, docs/steps.md);
     ``boxes``: keys of :data:`STEP_BOXES` (default all); ``full_rel``, ``full_split``: the full model's tube box
     and defect grid (default :data:`FULL_TUBE_REL`, :data:`FULL_TUBE_SPLIT`)."""
-    from certify.roa.design import relative_box
     from certify.steps import run_steps
-    from hsim.model.params import ranges
     from hsim_certify.steps_plot import plot_steps
 
     rows = []
-    for label, key in STEP_BOXES:
+    for sb in STEP_BOXES:
+        key = sb.key
         if boxes is not None and key not in boxes:
             continue
-        box = {"nominal_0p5pct": lambda: relative_box(0.005), "table4": lambda: ranges("table4")}[key]()
+        box = sb.box()
         path = out / "steps" / f"steps_{key}.h5"
         path.parent.mkdir(parents=True, exist_ok=True)
-        opts = step_options(key)
-        cert = run_steps(box, list(steps), path, workers=workers, progress=progress, max_boxes=STEP_MAX_BOXES[key],
-                         min_width=STEP_MIN_WIDTH[key], opts=opts)
+        opts = sb.options()
+        cert = run_steps(box, list(steps), path, workers=workers, progress=progress, max_boxes=sb.max_boxes,
+                         min_width=sb.min_width, opts=opts)
         plots, outside = plot_steps(cert, out / "figures" / "steps" / key, seed=seed) if cert.coverage > 0 else ([], 0)
-        rows.append({"box": label, "engine": opts.engine, "path": str(path), "status": cert.status,
+        rows.append({"box": sb.label, "engine": opts.engine, "path": str(path), "status": cert.status,
                      "coverage": cert.coverage,
                      "steps": cert.step_summary(), "failures": cert.extra.get("failures", []), "plots": plots,
                      "outside": outside,
