@@ -46,12 +46,20 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     ftb = tubes["full_tubes"]
     assert ftb["rel"] == 0.0025 and ftb["defect_split"] == 1 and [x["x_pd"] for x in ftb["rows"]] == [0.04]
     assert all(x["certified"] and x["boxes"] == 1 and 0.0 < x["T"] <= 1.0 and x["reason"] == "" for x in ftb["rows"])
-    assert all(0.0 < x["sigma_T"] and 0.0 < x["c"] and 0.0 < x["alpha"] for x in ftb["rows"])
+    assert all(x["band"] == "sigma" and 0.0 < x["band_T"] and 0.0 < x["c"] and 0.0 < x["alpha"] for x in ftb["rows"])
     assert ftb["outside"] == 0 and len(ftb["plots"]) == 1                 # full-model trajectories inside the tubes
     # the stage's file is a full-model steps certificate that re-verifies from the file alone
     fcert = certify.load(ftb["path"])
     assert ftb["status"] == fcert.status == "certified" and fcert.model_name == "full" and fcert.coverage == 1.0
     assert (out / "figures" / "steps" / "full" / "full_step_40mm.png").stat().st_size > 1000
+    # ... and with the zonotope engine on the 1/4 box of Table 4 into the psi-banded set (docs/steps.md Sec. 9)
+    ztb = tubes["full_tubes_zonotope"]
+    assert ztb["engine"] == "zonotope" and [x["x_pd"] for x in ztb["rows"]] == [0.04]
+    assert all(x["certified"] and x["boxes"] == 1 and 0.0 < x["T"] <= 1.0 and x["band"] == "psi" and x["band_T"] > 0
+               for x in ztb["rows"])
+    assert ztb["outside"] == 0 and len(ztb["plots"]) == 1
+    zcert = certify.load(ztb["path"])
+    assert zcert.status == "certified" and zcert.options.engine == "zonotope" and zcert.model_name == "full"
     # every stage is recorded, and every one completed
     assert len(summary["stages"]) == 5 + len(summary["roa"])
     assert all(s["status"] == "complete" and s["why"] == "" for s in summary["stages"])
@@ -70,7 +78,9 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     for heading in ("## How to read this report", "## Verdict", "## Audit of the paper", "## Certificates",
                     "## Coverage of Table 3", "## Monte Carlo over Table 3", "## Region of attraction",
                     "## The Fig. 2 steps proven by reachable tubes", "### The full model's terminal set",
-                    "### The full model's steps proven by tubes (+-0.25 % box around nominal)",
+                    "### The full model's steps proven by tubes (+-0.25 % box around nominal, contraction engine)",
+                    "### The full model's steps proven by tubes (the box around Table 4's centre with sides 0.25 of "
+                    "Table 4's, zonotope engine)",
                     "## Figures"):
         assert heading in report_md
     for f in ("fig2.png", "fig2.pdf", "lyapunov.png", "metrics.png", "samples.png", "roa_nominal.png"):

@@ -216,13 +216,14 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                                                      else f["reason"] or "no simulated step entered")
                     for f in r["full_terminal"])]
          for r in summary.get("steps_tubes", []) if r.get("full_terminal")]
-      + [[f"Fig. 2 steps ({_mm(r['full_tubes']['rows'])} mm) of the **full model** (Eq. 52) proven by rigorous tubes into its terminal set "
-          f"(constant parameters), {r['full_tubes']['box']}",
-          "yes" if all(x["certified"] for x in r["full_tubes"]["rows"]) else "**no**",
+      + [[f"Fig. 2 steps ({_mm(r[key]['rows'])} mm) of the **full model** (Eq. 52) proven by rigorous tubes into its terminal set "
+          f"(constant parameters, {r[key].get('engine', 'contraction')} engine), {r[key]['box']}",
+          "yes" if all(x["certified"] for x in r[key]["rows"]) else "**no**",
           "; ".join(f"{1e3 * x['x_pd']:g} mm: " + (f"certified, T = {x['T']:.3g} s" if x["certified"]
                                                      else f"not certified ({x['reason']})")
-                    for x in r["full_tubes"]["rows"]) + " (docs/steps.md Sec. 7)"]
-         for r in summary.get("steps_tubes", []) if r.get("full_tubes")]
+                    for x in r[key]["rows"])
+          + (" (docs/steps.md Sec. 9)" if key == "full_tubes_zonotope" else " (docs/steps.md Sec. 7)")]
+         for r in summary.get("steps_tubes", []) for key in ("full_tubes", "full_tubes_zonotope") if r.get(key)]
       + not_complete, ["claim", "result", "detail"]), ""]
     if "stages" in summary:
         lines += [(f"{len(not_complete)} of {len(summary['stages'])} stages did not complete (the `stage:` rows "
@@ -347,32 +348,10 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
                                ["step [mm]", "set proven", "c_f / c", "alpha [1/s]", "sigma_T [MPa]",
                                 "drift bound [MPa]", "entry time [s]", "never entered", "max V ratio after entry",
                                 "max sigma drift after entry [kPa]", "max abs sigma [kPa]", "contradictions"]), ""]
-            ftb = r.get("full_tubes")
-            if ftb:
-                lines += [f"### The full model's steps proven by tubes ({ftb['box']})", "",
-                          "A rigorous tube of the full model from rest, for every constant parameter of the box, in the "
-                          "coordinates (x_p, v_p, P_L, x_v, v_v, x_c, psi = sigma - rho(x_p) P_L): the first eight "
-                          "states contract in a metric, psi is a second block that only has to stay bounded (a "
-                          "two-block comparison system, docs/steps.md Sec. 7); the step is certified at the first check "
-                          "time T at which the tube's box lies in S_f (decided exactly). `certify steps --model full` "
-                          f"(defect grid {ftb.get('defect_split', 1)}) wrote the file "
-                          f"`{_rel(ftb['path'], out)}` (status `{ftb['status']}`), re-verified when it was loaded: "
-                          "the terminal set re-derived exactly from the stored P, decay rate and level, every tube "
-                          "re-run by the rigorous loop (`certify steps FILE` does it again).", "",
-                          md_table([[f"{1e3 * x['x_pd']:g}", "yes" if x["certified"] else f"**no** ({x['reason']})",
-                                     f"{x['T']:.3g}" if x["certified"] else "-",
-                                     f"{x['c']:.3g}" if x.get("c") is not None else "-",
-                                     f"{x['alpha']:.3g}" if x.get("alpha") is not None else "-",
-                                     f"{x['sigma_T'] / 1e6:.3g}" if x.get("sigma_T") is not None else "-",
-                                     f"{x['boxes']} of {x['records']}", f"{x['seconds']:.0f}"] for x in ftb["rows"]],
-                                   ["step [mm]", "certified", "T [s]", "c_f", "alpha [1/s]", "sigma_T [MPa]",
-                                    "certified boxes of tree nodes", "box solves [s]"]), ""]
-                if ftb.get("plots"):
-                    lines += [f"Each certified step's tube against 8 full-model trajectories at random parameters of the "
-                              f"box (seed {summary.get('seed', '-')}; an observation, not part of the proof): samples "
-                              f"outside the tube: {ftb.get('outside', 0)}"
-                              + (" -- **A CONTRADICTION: a bug or a finding**" if ftb.get("outside") else "") + ".",
-                              ""] + [f"![full-model tube]({_rel(pth, out)})" for pth in ftb["plots"]] + [""]
+            for key in ("full_tubes", "full_tubes_zonotope"):
+                ftb = r.get(key)
+                if ftb:
+                    lines += _full_tube_section(ftb, summary, out)
     lines += ["## Figures", ""]
     for f in summary["figures"]:
         if f.endswith(".png"):
@@ -384,3 +363,41 @@ def write_report(out, summary, findings, certs, cover_info, res, volfrac) -> Non
 def write_summary(out, summary) -> None:
     """Write ``<out>/summary.json``."""
     (Path(out) / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+
+
+def _full_tube_section(ftb: dict, summary: dict, out) -> list[str]:
+    """The report's section of one full-model steps file (contraction engine, docs/steps.md Sec. 7, or zonotope
+    engine, Sec. 9): how the tube is built, the file, the per-step table and the figures."""
+    if ftb.get("engine") == "zonotope":
+        how = ("A zonotope tube of the full model by conservative linearization (outward-rounded, the parameters as "
+               "states) from rest, for every constant parameter of the box, in the coordinates (x_p, v_p, P_L, x_v, "
+               "v_v, x_c, psi = sigma - rho(x_p) P_L), into the terminal set S_psi = {V <= c_f, |psi| <= psi_T} "
+               "(docs/steps.md Sec. 9.1: a band on psi, whose drift bound is smaller than sigma's); the step is "
+               "certified at the first check time T at which the zonotope lies in S_psi (decided exactly). "
+               "`certify steps --model full --engine zonotope`")
+    else:
+        how = ("A rigorous tube of the full model from rest, for every constant parameter of the box, in the "
+               "coordinates (x_p, v_p, P_L, x_v, v_v, x_c, psi = sigma - rho(x_p) P_L): the first eight states "
+               "contract in a metric, psi is a second block that only has to stay bounded (a two-block comparison "
+               "system, docs/steps.md Sec. 7); the step is certified at the first check time T at which the tube's "
+               f"box lies in S_f (decided exactly). `certify steps --model full` (defect grid "
+               f"{ftb.get('defect_split', 1)})")
+    lines = [f"### The full model's steps proven by tubes ({ftb['box']}, {ftb.get('engine', 'contraction')} engine)",
+             "", how + f" wrote the file `{_rel(ftb['path'], out)}` (status `{ftb['status']}`), re-verified when it "
+             "was loaded: the terminal set re-derived exactly from the stored P, decay rate and level, every tube re-run "
+             "(`certify steps FILE` does it again).", "",
+             md_table([[f"{1e3 * x['x_pd']:g}", "yes" if x["certified"] else f"**no** ({x['reason']})",
+                        f"{x['T']:.3g}" if x["certified"] else "-",
+                        f"{x['c']:.3g}" if x.get("c") is not None else "-",
+                        f"{x['alpha']:.3g}" if x.get("alpha") is not None else "-",
+                        f"{x['band']} {x['band_T'] / 1e6:.3g}" if x.get("band_T") is not None else "-",
+                        f"{x['boxes']} of {x['records']}", f"{x['seconds']:.0f}"] for x in ftb["rows"]],
+                      ["step [mm]", "certified", "T [s]", "c_f", "alpha [1/s]", "entry band [MPa]",
+                       "certified boxes of tree nodes", "box solves [s]"]), ""]
+    if ftb.get("plots"):
+        lines += [f"Each certified step's tube against 8 full-model trajectories at random parameters of the "
+                  f"box (seed {summary.get('seed', '-')}; an observation, not part of the proof): samples "
+                  f"outside the tube: {ftb.get('outside', 0)}"
+                  + (" -- **A CONTRADICTION: a bug or a finding**" if ftb.get("outside") else "") + ".",
+                  ""] + [f"![full-model tube]({_rel(pth, out)})" for pth in ftb["plots"]] + [""]
+    return lines

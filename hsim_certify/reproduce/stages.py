@@ -194,6 +194,8 @@ def step_certificates(out: Path, *, steps, workers, progress, seed, boxes=None, 
             rows[-1]["full_tubes"] = full_tube_certificates(
                 out, steps, FULL_TUBE_REL if full_rel is None else full_rel,
                 FULL_TUBE_SPLIT if full_split is None else full_split, workers=workers, progress=progress, seed=seed)
+            rows[-1]["full_tubes_zonotope"] = full_zonotope_certificates(out, steps, workers=workers,
+                                                                         progress=progress, seed=seed)
     return rows
 
 
@@ -223,6 +225,14 @@ def full_tube_certificates(out: Path, steps, rel: float = FULL_TUBE_REL, defect_
     cert = run_steps(box, list(steps), path, opts=StepOptions(model="full", defect_split=int(defect_split)),
                      workers=workers, progress=progress, max_boxes=FULL_TUBE_MAX_BOXES)
     plots, outside = plot_steps(cert, out / "figures" / "steps" / "full", seed=seed) if cert.coverage > 0 else ([], 0)
+    return {"box": f"+-{100 * rel:g} % box around nominal", "rel": rel, "defect_split": int(defect_split),
+            "engine": "contraction", "path": str(path), "status": cert.status, "rows": _full_rows(cert),
+            "plots": plots, "outside": outside}
+
+
+def _full_rows(cert) -> list[dict]:
+    """Per step of a full-model steps file: certified, boxes, T, the box solves' time and, for a certified box, its
+    terminal set's level c, decay rate alpha and entry band (``band``: "sigma" or "psi", ``band_T`` [Pa])."""
     rows = []
     for st in cert.step_summary():
         s = st["x_pd"]
@@ -233,10 +243,36 @@ def full_tube_certificates(out: Path, steps, rel: float = FULL_TUBE_REL, defect_
                "reason": "; ".join(f["reason"] for f in cert.extra.get("failures", []) if f["x_pd"] == s)}
         if good:
             term = cert.terminal({n: 0.5 * sum(v) for n, v in cert.record(good[0])["theta"].items()}, s)
-            row.update(c=term["c"], sigma_T=term["sigma_T"], alpha=term["alpha"])
+            row.update(c=term["c"], band=term["band"], band_T=term[f"{term['band']}_T"], alpha=term["alpha"])
         rows.append(row)
-    return {"box": f"+-{100 * rel:g} % box around nominal", "rel": rel, "defect_split": int(defect_split),
-            "path": str(path), "status": cert.status, "rows": rows, "plots": plots, "outside": outside}
+    return rows
+
+
+#: The full model with the zonotope engine in the main job (docs/steps.md Sec. 9): the box around Table 4's centre
+#: with every side 1/4 of Table 4's, its terminal fractions and count budget [box solves per step].
+FULL_ZONO_FRAC, FULL_ZONO_PL_FRAC, FULL_ZONO_MAX_BOXES = 0.25, (0.9, 0.8, 0.6, 0.4), 4
+
+
+def full_zonotope_certificates(out: Path, steps, *, workers: int = 0, progress: bool = False, seed: int = 1) -> dict:
+    """The full model's Fig. 2 steps with the zonotope engine into the psi-banded terminal set (``certify steps
+    --model full --engine zonotope``; docs/steps.md Sec. 9) on the box around Table 4's centre with sides
+    :data:`FULL_ZONO_FRAC` of Table 4's, written to ``<out>/steps/steps_full_zonotope_table4_quarter.h5``
+    (re-verified on load) with one figure per certified step (``seed``; samples outside the tube: ``outside``)."""
+    from certify.steps import StepOptions, run_steps
+    from hsim.model.params import centre_box, nominal, ranges
+    from hsim_certify.steps_plot import plot_steps
+
+    box = centre_box(ranges("table4"), FULL_ZONO_FRAC)
+    base = nominal().replace(**{k: 0.5 * (a + b) for k, (a, b) in box.items()})
+    path = out / "steps" / "steps_full_zonotope_table4_quarter.h5"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cert = run_steps(box, list(steps), path, base=base, workers=workers, progress=progress,
+                     opts=StepOptions(model="full", engine="zonotope", pl_frac=FULL_ZONO_PL_FRAC),
+                     max_boxes=FULL_ZONO_MAX_BOXES)
+    plots, outside = (plot_steps(cert, out / "figures" / "steps" / "full_zonotope", seed=seed) if cert.coverage > 0
+                      else ([], 0))
+    return {"box": f"the box around Table 4's centre with sides {FULL_ZONO_FRAC:g} of Table 4's", "engine": "zonotope",
+            "path": str(path), "status": cert.status, "rows": _full_rows(cert), "plots": plots, "outside": outside}
 
 
 #: Random parameters (besides the 64 corners) of the full-model evidence for the full terminal set, and its horizon [s].
