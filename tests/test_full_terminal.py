@@ -51,6 +51,40 @@ def _errors(Y, theta):
     return E, Y[:, 2] + Y[:, 3] - theta["Ps"] - BASE.Pr
 
 
+def _from_boundary(ft, box, axes, n_dirs, n_thetas, seed, sigma0):
+    """Full-model runs (hsim, rtol 1e-10, 3 s, 3001 outputs) from the boundary of ``ft``'s set: ``e^T P e = 0.999 c``
+    along the extreme points of the ellipsoid in the error coordinates ``axes`` (both signs) and ``n_dirs`` random
+    directions, at 8 of the box's corners and ``n_thetas`` random parameters (``seed``); the band coordinate is
+    +-0.999 of the entry band (alternating sign per parameter) and ``sigma0(theta, e, band value)`` the start's
+    sigma. Returns (the parameters per run, solve_batch's output, the output times)."""
+    P = np.array(ft.P)
+    Pinv = np.linalg.inv(P)
+    c = float(ft.c)
+    rng = np.random.default_rng(seed)
+    dirs = []
+    for i in axes:
+        d = Pinv[:, i] / math.sqrt(Pinv[i, i])
+        dirs += [d, -d]
+    for _ in range(n_dirs):
+        z = rng.standard_normal(8)
+        dirs.append(np.linalg.solve(np.linalg.cholesky(P).T, z / np.linalg.norm(z)))
+    thetas = [{n: box[n][b] for n, b in zip(UNCERTAIN, bits)} for bits in itertools.product((0, 1), repeat=6)][::9]
+    thetas += [{n: rng.uniform(*box[n]) for n in UNCERTAIN} for _ in range(n_thetas)]
+    Y0, Pp, cases = [], [], []
+    for j, th in enumerate(thetas):
+        for d in dirs:
+            e = math.sqrt(0.999 * c) * d                         # on the boundary: e^T P e = 0.999 c
+            b0 = 0.999 * float(ft.sigma_T) * (1 if j % 2 else -1)
+            Y0.append(_full_state(th, e, sigma0(th, e, b0)))
+            Pp.append(cl.pack(BASE.replace(**th), CTRL, X_PD))
+            cases.append(th)
+    t = np.linspace(0.0, 3.0, 3001)
+    out = solve_batch(cl.full_rhs, cl.full_jac, np.array(Y0), (0.0, 3.0), np.array(Pp), t_eval=t, rtol=1e-10,
+                      atol=1e-14, guard=cl.full_guard, specialize=True)
+    assert np.all(out["status"] == 0) and np.all(out["n_out"] == t.size)
+    return cases, out, t
+
+
 def test_the_nominal_box_gets_an_exactly_verified_full_terminal_set(ft, box):
     assert ft.ok, ft.reason
     assert 0 < ft.c <= ft.c_reduced and ft.alpha > 0
@@ -101,28 +135,8 @@ def test_full_model_trajectories_obey_the_theorem(ft, box):
     P = np.array(ft.P)
     Pinv = np.linalg.inv(P)
     c, alpha, drift = float(ft.c), float(ft.alpha), float(ft.drift)
-    rng = np.random.default_rng(20261223)
-    dirs = []
-    for i in (3, 0, 2):                  # x_v (drives sigma), x_p, P_L: the ellipsoid's extreme points
-        d = Pinv[:, i] / math.sqrt(Pinv[i, i])
-        dirs += [d, -d]
-    for _ in range(6):
-        z = rng.standard_normal(8)
-        dirs.append(np.linalg.solve(np.linalg.cholesky(P).T, z / np.linalg.norm(z)))
-    thetas = [{n: box[n][b] for n, b in zip(UNCERTAIN, bits)} for bits in itertools.product((0, 1), repeat=6)][::9]
-    thetas += [{n: rng.uniform(*box[n]) for n in UNCERTAIN} for _ in range(4)]
-    Y0, Pp, cases = [], [], []
-    for j, th in enumerate(thetas):
-        for d in dirs:
-            e = math.sqrt(0.999 * c) * d                         # on the boundary: e^T P e = 0.999 c
-            s0 = 0.999 * float(ft.sigma_T) * (1 if j % 2 else -1)
-            Y0.append(_full_state(th, e, s0))
-            Pp.append(cl.pack(BASE.replace(**th), CTRL, X_PD))
-            cases.append(th)
-    t = np.linspace(0.0, 3.0, 3001)
-    out = solve_batch(cl.full_rhs, cl.full_jac, np.array(Y0), (0.0, 3.0), np.array(Pp), t_eval=t, rtol=1e-10,
-                      atol=1e-14, guard=cl.full_guard, specialize=True)
-    assert np.all(out["status"] == 0) and np.all(out["n_out"] == t.size)
+    # x_v (drives sigma), x_p, P_L: the ellipsoid's extreme points; sigma(0) = +-0.999 sigma_T
+    cases, out, t = _from_boundary(ft, box, (3, 0, 2), 6, 4, 20261223, lambda th, e, s0: s0)
     worst_v, worst_s = 0.0, 0.0
     for k, th in enumerate(cases):
         E, sig = _errors(out["y"][k], th)
@@ -177,29 +191,9 @@ def test_full_model_trajectories_obey_the_psi_band_theorem(ft_psi, box):
     P = np.array(ft.P)
     Pinv = np.linalg.inv(P)
     c, alpha, drift = float(ft.c), float(ft.alpha), float(ft.drift)
-    rng = np.random.default_rng(20261225)
-    dirs = []
-    for i in (3, 1, 0, 2):               # x_v and v_p (drive psi), x_p, P_L: the ellipsoid's extreme points
-        d = Pinv[:, i] / math.sqrt(Pinv[i, i])
-        dirs += [d, -d]
-    for _ in range(4):
-        z = rng.standard_normal(8)
-        dirs.append(np.linalg.solve(np.linalg.cholesky(P).T, z / np.linalg.norm(z)))
-    thetas = [{n: box[n][b] for n, b in zip(UNCERTAIN, bits)} for bits in itertools.product((0, 1), repeat=6)][::9]
-    thetas += [{n: rng.uniform(*box[n]) for n in UNCERTAIN} for _ in range(3)]
-    Y0, Pp, cases = [], [], []
-    for j, th in enumerate(thetas):
-        for d in dirs:
-            e = math.sqrt(0.999 * c) * d
-            psi0 = 0.999 * float(ft.sigma_T) * (1 if j % 2 else -1)
-            pl = e[2] + th["k"] * X_PD / BASE.A
-            Y0.append(_full_state(th, e, psi0 + _rho(X_PD + e[0]) * pl))
-            Pp.append(cl.pack(BASE.replace(**th), CTRL, X_PD))
-            cases.append(th)
-    t = np.linspace(0.0, 3.0, 3001)
-    out = solve_batch(cl.full_rhs, cl.full_jac, np.array(Y0), (0.0, 3.0), np.array(Pp), t_eval=t, rtol=1e-10,
-                      atol=1e-14, guard=cl.full_guard, specialize=True)
-    assert np.all(out["status"] == 0) and np.all(out["n_out"] == t.size)
+    # x_v and v_p (drive psi), x_p, P_L; psi(0) = +-0.999 psi_T, so sigma(0) = psi(0) + rho(x_p) P_L
+    cases, out, t = _from_boundary(ft, box, (3, 1, 0, 2), 4, 3, 20261225,
+                                   lambda th, e, p0: p0 + _rho(X_PD + e[0]) * (e[2] + th["k"] * X_PD / BASE.A))
     worst_v, worst_p = 0.0, 0.0
     for k, th in enumerate(cases):
         E, sig = _errors(out["y"][k], th)

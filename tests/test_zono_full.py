@@ -108,6 +108,16 @@ def _relabel(f):
     f.attrs["recipe"] = json.dumps(r)
 
 
+def _relabel_engine(f):
+    """The recipe's engine switched to contraction: the records are then decided by the two-block tube's check."""
+    r = json.loads(f.attrs["recipe"])
+    r["options"]["engine"] = "contraction"
+    for k in ("max_gens", "shaped"):
+        r["options"].pop(k, None)
+    r["options"]["pl_frac"] = 0.9
+    f.attrs["recipe"] = json.dumps(r)
+
+
 @pytest.mark.parametrize("edit, why", [
     (_add("seg_hi", (5, 3), -1e3), "contain the re-verified"),                      # P_2 of a segment
     (_add("seg_lo", (-1, 0), 1e-6), "contain the re-verified"),
@@ -120,6 +130,7 @@ def _relabel(f):
     (_head(15, lambda v: np.nan), "names no terminal fraction"),
     (_head(15, lambda v: 0.5), "is not one of the recipe's"),
     (_relabel, "not the reduced model's"),
+    (_relabel_engine, "re-verification failed"),
 ])
 def test_tampered_full_zonotope_files_do_not_verify(zfull_file, edit, why, tampered):
     cert = tampered(zfull_file[0], edit)

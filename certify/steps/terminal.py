@@ -32,7 +32,8 @@ __all__ = ["terminal_region", "terminal_certificate", "terminal_level", "inclusi
            "check_record_terminal", "check_full_record_terminal", "terminal_set", "record_pl_frac",
            "parallelotope_inclusion", "shaped_terminal",
            "DEFAULT_HALF_WIDTH",
-           "full_terminal", "FullTerminal", "FULL_ENTRY_SHARE", "FULL_BANDS", "full_band"]
+           "full_terminal", "FullTerminal", "FULL_ENTRY_SHARE", "FULL_BANDS", "full_band",
+           "full_terminal_set"]
 
 #: Half-width X [m] of the terminal region's x_p interval around the target.
 DEFAULT_HALF_WIDTH = 0.005
@@ -607,6 +608,20 @@ def full_band(opts) -> str:
     (:class:`certify.steps.solve.StepOptions`): the zonotope engine's tube carries psi as a row, so its set bands psi
     (docs/steps.md Sec. 9.1); the contraction engine's stays on sigma (Sec. 6), as its files were written."""
     return "psi" if opts.engine == "zonotope" else "sigma"
+
+
+def full_terminal_set(box: dict, x_pd: float, opts, *, base, controller) -> tuple:
+    """``(f, term, reason)``: the full terminal set (:func:`full_terminal`, the entry share
+    :data:`FULL_ENTRY_SHARE`, the band :func:`full_band` of ``opts``) of the first candidate f of ``opts.pl_fracs``
+    where it is ``ok`` (the full model's :func:`terminal_set`); ``(None, None, reason)`` naming every f tried."""
+    tried = []
+    for f in opts.pl_fracs:
+        term = full_terminal(box, x_pd, base=base, controller=controller, half_width=opts.half_width, pl_frac=f,
+                             entry_share=FULL_ENTRY_SHARE, band=full_band(opts))
+        if term.ok:
+            return f, term, ""
+        tried.append(f"f = {f:g}: {term.reason}")
+    return None, None, "terminal set: " + "; ".join(tried)
 
 
 def check_full_record_terminal(rec: dict, box: dict, *, base, controller, opts) -> tuple:

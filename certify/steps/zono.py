@@ -21,10 +21,9 @@ from __future__ import annotations
 
 import math
 import time
+from fractions import Fraction
 
 import numpy as np
-
-from fractions import Fraction
 
 from certify.exact.dyadic import floor_float
 import certify.steps.terminal as _term
@@ -176,6 +175,15 @@ def full_inclusion(term, Z: Zonotope, n: int, x_pd: float, A: float, p, *, quick
     return bool(ok and s_ok), max(ratio, s_ratio)
 
 
+def _inclusion(term, P, c, n: int, x_pd: float, A: float, p):
+    """``inside(Z, quick) -> (decided, ratio)``: the exact terminal inclusion of a zonotope for the set a record
+    uses, :func:`full_inclusion` for a full terminal set ``term`` (:class:`certify.steps.terminal.FullTerminal`),
+    else :func:`terminal_inclusion` on ``{e^T P e <= c}`` (the reduced model)."""
+    if isinstance(term, _term.FullTerminal):
+        return lambda Z, quick: full_inclusion(term, Z, n, x_pd, A, p, quick=quick)
+    return lambda Z, quick: terminal_inclusion(P, c, Z, n, x_pd, A, quick=quick)
+
+
 def _vertices(Z: Zonotope, n: int, x_pd: float, A: float, P=None) -> np.ndarray:
     """The 2^n vertices (float) of the principal-axes parallelotope around the error of ``Z`` (in the metric of
     ``P`` when given: :func:`principal_axes`), the points a shaped terminal P is designed for (the exact test is
@@ -225,20 +233,6 @@ def _tube(box: dict, x_pd: float, base, controller, opts, stop, stop_every: int,
                           stop=stop, stop_every=stop_every, attribute_every=attribute_every), names
 
 
-def _full_terminal_set(box: dict, x_pd: float, opts, *, base, controller) -> tuple:
-    """``(f, term, reason)``: the full terminal set (:func:`certify.steps.terminal.full_terminal`, the entry share of
-    :data:`certify.steps.terminal.FULL_ENTRY_SHARE`) of the first candidate f of ``opts.pl_fracs`` where it is
-    ``ok``."""
-    tried = []
-    for f in opts.pl_fracs:
-        term = _term.full_terminal(box, x_pd, base=base, controller=controller, half_width=opts.half_width,
-                                   pl_frac=f, entry_share=_term.FULL_ENTRY_SHARE, band=_term.full_band(opts))
-        if term.ok:
-            return f, term, ""
-        tried.append(f"f = {f:g}: {term.reason}")
-    return None, None, "terminal set: " + "; ".join(tried)
-
-
 def _family(tube, box, names):
     """The stored family of a record: the zonotope's centres X (K+1, n) and its parameter columns per unit of
     theta S (K+1, n, 6); F and Sd are zero (the contraction engine's derivatives, unused here)."""
@@ -260,9 +254,9 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
 
     Returns the record :func:`certify.steps.solve.certify_box` returns (the fields the file stores; ``X``/``S``
     the zonotope's centres and parameter columns, ``L`` = I, ``d`` = 1, ``F``/``Sd`` zero; for the full model
-    ``lo``/``hi`` in the model's state order (P_1, P_2) and ``tube_lo``/``tube_hi`` in the tube's, ``decay`` and
-    the entry ``band`` ("psi") and its ``band_T`` [Pa] of the terminal set), plus ``engine``, ``steps``, ``halvings``, ``parts`` (seconds: terminal,
-    tube) and, when certified, ``final`` (the zonotope at ``T``) and ``c_exact``.
+    ``lo``/``hi`` in the model's state order (P_1, P_2), ``tube_lo``/``tube_hi`` in the tube's and ``decay`` the
+    terminal set's decay rate), plus ``engine``, ``steps``, ``halvings``, ``parts`` (seconds: terminal, tube) and,
+    when certified, ``final`` (the zonotope at ``T``) and ``c_exact``.
     """
     from certify.tube.engine import MODELS, tube_state_names
 
@@ -272,25 +266,18 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
     box = {nm: (float(box[nm][0]), float(box[nm][1])) for nm in names}
     rec = {"status": "failed", "reason": "", "x_pd": float(x_pd), "theta": box, "T": math.nan, "ratio": math.nan,
            "engine": "zonotope"}
-    n = (6 if full else 5) + controller.order
-    p, _ = _loop_data(box, x_pd, base, controller, opts.model)
+    p, x0 = _loop_data(box, x_pd, base, controller, opts.model)
+    n = x0.size
     if full:
-        f, term, why = _full_terminal_set(box, x_pd, opts, base=base, controller=controller)
-        if f is None:
-            rec.update(reason=why, seconds=time.perf_counter() - t0)
-            return rec
-        P, c = np.array(term.P, dtype=np.float64), term.c
-
-        def inside(Z, quick):
-            return full_inclusion(term, Z, n, x_pd, base.A, p, quick=quick)
+        f, term, why = _term.full_terminal_set(box, x_pd, opts, base=base, controller=controller)
+        P, c = (None, None) if f is None else (np.array(term.P, dtype=np.float64), term.c)
     else:
         f, P, c, term = _term.terminal_set(box, x_pd, opts, base=base, controller=controller)
-        if f is None:
-            rec.update(reason=term, seconds=time.perf_counter() - t0)
-            return rec
-
-        def inside(Z, quick):
-            return terminal_inclusion(P, c, Z, n, x_pd, base.A, quick=quick)
+        why = term                       # the reason when no candidate has a set
+    if f is None:
+        rec.update(reason=why, seconds=time.perf_counter() - t0)
+        return rec
+    inside = _inclusion(term, P, c, n, x_pd, base.A, p)
     rec["pl_frac"] = f
     t1 = time.perf_counter()
     last = {"ratio": math.nan}
@@ -322,7 +309,7 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
         if full:
             from certify.tube.full import model_order_boxes
 
-            rec.update(tube_lo=lo, tube_hi=hi, decay=float(term.alpha), band=term.band, band_T=float(term.sigma_T))
+            rec.update(tube_lo=lo, tube_hi=hi, decay=float(term.alpha))
             lo, hi = model_order_boxes(lo, hi, p, box, base.Pr)
         lo, hi = _pad(lo, hi)
         rec.update(status="certified", T=float(tube.t[K]), t=tube.t[:K + 1], lo=lo, hi=hi, P=P, c_exact=c,
@@ -435,16 +422,16 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
     box = {nm: (float(rec["theta"][nm][0]), float(rec["theta"][nm][1])) for nm in names}
     x_pd = float(rec["x_pd"])
     t = np.asarray(rec["t"], dtype=np.float64)
-    n = (6 if full else 5) + controller.order
-    p, _ = _loop_data(box, x_pd, base, controller, opts.model)
+    p, x0 = _loop_data(box, x_pd, base, controller, opts.model)
+    n = x0.size
     if full:
         why, term = _term.check_full_record_terminal(rec, box, base=base, controller=controller, opts=opts)
-        if why:
-            return why
+        c = None if term is None else term.c
     else:
         why, c = _term.check_record_terminal(rec, box, base=base, controller=controller, opts=opts)
-        if why:
-            return why
+        term = None                      # the reduced model's set is the record's P at the exact level c
+    if why:
+        return why
     K = t.size - 1
     if K < 1 or rec["lo"].shape != (K, n) or rec["hi"].shape != (K, n):
         return f"the stored tube must have {K} boxes of {n} states, got {rec['lo'].shape} / {rec['hi'].shape}"
@@ -476,13 +463,8 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
     if not (rec["X"].shape == X.shape and rec["S"].shape == S.shape and np.all(np.abs(rec["X"] - X) <= tol_x)
             and np.all(np.abs(rec["S"] - S) <= tol_s)):
         return "the stored centres or parameter columns are not the engine's"
-    if full:
-        ok, ratio = full_inclusion(term, tube.final, n, x_pd, base.A, p)
-        if not ok:
-            return (f"the tube's end is not inside the full terminal set (max(V / c_f, |psi| / psi_T) = "
-                    f"{ratio:.6g})")
-        return ""
-    ok, ratio = terminal_inclusion(rec["P"], c, tube.final, n, x_pd, base.A)
+    ok, ratio = _inclusion(term, rec["P"], c, n, x_pd, base.A, p)(tube.final, False)
     if not ok:
-        return f"the tube's end is not inside the terminal set (max V / c = {ratio:.6g})"
+        what = "full terminal set (max(V / c_f, |psi| / psi_T)" if full else "terminal set (max V / c"
+        return f"the tube's end is not inside the {what} = {ratio:.6g})"
     return ""
