@@ -164,7 +164,7 @@ class StepsCertificate(ClaimInterface):
                 "pl_frac": float(h[15]) if h.size > 15 else math.nan,
                 "corners": [j for j in range(6) if int(h[8]) >> j & 1] if np.isfinite(h[8]) else [],
                 "theta": {n: (float(self.rec_theta[i, j, 0]), float(self.rec_theta[i, j, 1])) for j, n in enumerate(_NAMES)},
-                "thc": self.rec_thc[i], "L": self.rec_L[i], "d": self.rec_d[i], "P": self.rec_P[i],
+                "thc": self.rec_thc[i], "L": self.rec_L[i], "d": self.rec_d[i], **_terminal_fields(self.rec_P[i]),
                 "t": self.node_t[o:o + k], **nodes,
                 "lo": self.seg_lo[so:so + k - 1], "hi": self.seg_hi[so:so + k - 1]}
 
@@ -230,10 +230,19 @@ class StepsCertificate(ClaimInterface):
         """The terminal set of the box holding theta: P [SI error coordinates], level c, entry time T [s]; for
         the full model also its decay rate ``alpha`` [1/s], the coordinate it bands (``band``: "sigma" = P_1 + P_2 -
         P_s - P_r for the contraction engine, "psi" = sigma - rho(x_p) P_L for the zonotope engine) and that band,
-        ``sigma_T`` or ``psi_T`` [Pa] (re-derived exactly from the record, rounded down: docs/steps.md Sec. 6, 9.1)."""
+        ``sigma_T`` or ``psi_T`` [Pa] (re-derived exactly from the record, rounded down: docs/steps.md Sec. 6, 9.1).
+        With a parameter-dependent terminal P (``options.terminal`` "pdlf") ``P`` is ``P(phi(theta))`` (float, the
+        set at this theta), with ``P0`` and ``Pk`` (phi coordinate -> matrix) the exactly verified form."""
         i = self._box_of(theta, x_pd)
         rec = self.record(i)
         out = {"P": rec["P"].copy(), "c": rec["c"], "T": rec["T"], "theta_box": rec["theta"]}
+        if "P0" in rec:                  # a parameter-dependent P (options.terminal "pdlf"): P at this theta
+            from certify.model import coords as _coords
+
+            th = self.point(theta)
+            out["P"] = rec["P0"] + sum(_coords.phi_value(c, th[_coords.THETA_OF[c]], self.base.Pr) * M
+                                       for c, M in rec["Pk"].items())
+            out.update(P0=rec["P0"].copy(), Pk={c: M.copy() for c, M in rec["Pk"].items()})
         if self.model_name == "full":
             from certify.exact.dyadic import floor_float
             from certify.steps.terminal import full_band, full_terminal, record_pl_frac
@@ -263,6 +272,25 @@ class StepsCertificate(ClaimInterface):
                           "equilibrium (exactly verified terminal common P)"),
                 "parameters": "constant", "model": "reduced (Eq. 11), turbulent orifice law",
                 "steps": self.steps, "status": self.status}
+
+
+#: Matrices per record of ``rec_P`` in a file with a parameter-dependent terminal P (``options.terminal`` "pdlf"):
+#: P0, then Pk and Mk of every phi coordinate (certify.model.coords.ORDER).
+def _pdlf_width() -> int:
+    from certify.model.coords import ORDER
+
+    return 1 + 2 * len(ORDER)
+
+
+def _terminal_fields(P) -> dict:
+    """A record's terminal matrices: ``{"P": P}`` (a common P, e x e), or for a P(phi) (``(1 + 12) x e x e``:
+    P0, Pk, Mk in phi order) ``P`` = P0 and ``P0``, ``Pk``, ``Mk`` (dicts coordinate -> e x e)."""
+    if P.ndim == 2:
+        return {"P": P}
+    from certify.model.coords import ORDER
+
+    m = len(ORDER)
+    return {"P": P[0], "P0": P[0], "Pk": dict(zip(ORDER, P[1:1 + m])), "Mk": dict(zip(ORDER, P[1 + m:1 + 2 * m]))}
 
 
 def _state_names(model: str, controller) -> list:
@@ -372,7 +400,7 @@ def _verify(cert: StepsCertificate, workers: int = 1):
     C = math.prod(opts.cells_of(cert.box))      # cells of a piecewise family: one center each (StepOptions.cells)
     lead = (C,) if C > 1 else ()
     shapes = {"rec_head": (R, len(_HEAD)), "rec_theta": (R, 6, 2), "rec_thc": (R,) + lead + (6,), "rec_L": (R, n, n),
-              "rec_d": (R, n), "rec_P": (R, ne, ne)}
+              "rec_d": (R, n), "rec_P": (R, _pdlf_width(), ne, ne) if opts.terminal == "pdlf" else (R, ne, ne)}
     for name, shp in shapes.items():
         if getattr(cert, name).shape != shp:
             return result(False, f"dataset `{name}` has shape {getattr(cert, name).shape}, expected {shp}")
@@ -426,6 +454,7 @@ def _describe(cert: StepsCertificate) -> dict:
     """Self-description (:attr:`certify.certificate.Kind.describe`): state and parameter units, the tube's
     formula, and the axes, columns and units of every dataset (docs/file-format.md)."""
     from certify.describe import _loop_units
+    from certify.model.coords import ORDER
     from hsim.model.params import UNITS
 
     names = list(cert.state_names)
@@ -458,7 +487,11 @@ def _describe(cert: StepsCertificate) -> dict:
         "rec_thc": {"axes": ["record", *cell, "parameter (columns)"], "columns": list(_NAMES), "units": th_units},
         "rec_L": {"axes": ["record", "row: scaled state x_i / d_i", "column: scaled state"]},
         "rec_d": {"axes": ["record", "state (columns)"], **center},
-        "rec_P": {"axes": ["record", "row: error state", "column: error state (V = e^T P e dimensionless)"]},
+        "rec_P": ({"axes": ["record", "matrix: P0, then Pk and Mk per phi coordinate (columns)", "row: error state",
+                            "column: error state (V = e^T P(phi) e dimensionless, P(phi) = P0 + sum_j phi_j Pk[j])"],
+                   "columns": ["P0", *(f"Pk:{c}" for c in ORDER), *(f"Mk:{c}" for c in ORDER)], "columns_axis": 1}
+                  if cert.rec_P.ndim == 4 else
+                  {"axes": ["record", "row: error state", "column: error state (V = e^T P e dimensionless)"]}),
         "node_t": {"axes": ["node"], "unit": "s"},
         "node_X": {"axes": ["node", *cell, "state (columns)"], **center},
         "node_F": {"axes": ["node", *cell, "state (columns)"], "columns": tnames, "units": [f"({u})/s" for u in tunits]},
@@ -488,6 +521,10 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
     full = opts.model == "full"
     C = math.prod(opts.cells_of(ranges))     # cells of a piecewise family (StepOptions.cells): one center each
     lead = (C,) if C > 1 else ()
+    from certify.model.coords import ORDER
+
+    pdlf = opts.terminal == "pdlf"
+    pshape = (_pdlf_width(), ne, ne) if pdlf else (ne, ne)
     heads, th, thc, Ls, ds, Ps = [], [], [], [], [], []
     nodes = {k: [] for k in ("t", "X", "F", "S", "Sd")}
     lo, hi = [], []
@@ -510,7 +547,12 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
         has_metric = ok or (st == "split" and "L" in rec)
         Ls.append(rec["L"] if has_metric else np.full((n, n), np.nan))
         ds.append(rec["d"] if has_metric else np.full(n, np.nan))
-        Ps.append(rec["P"] if ok else np.full((ne, ne), np.nan))
+        if pdlf:
+            Ps.append(np.stack([rec["P0"], *(rec["Pk"].get(c, np.zeros((ne, ne))) for c in ORDER),
+                                *(rec["Mk"].get(c, np.zeros((ne, ne))) for c in ORDER)]) if ok
+                      else np.full(pshape, np.nan))
+        else:
+            Ps.append(rec["P"] if ok else np.full(pshape, np.nan))
         if ok:
             for key in nodes:
                 v = np.asarray(rec[key], dtype=np.float64)
@@ -537,7 +579,7 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
     return StepsCertificate(
         rec_head=np.array(heads, dtype=np.float64).reshape(-1, len(_HEAD)), rec_theta=np.array(th).reshape(-1, 6, 2),
         rec_thc=np.array(thc).reshape((-1,) + lead + (6,)), rec_L=np.array(Ls).reshape(-1, n, n),
-        rec_d=np.array(ds).reshape(-1, n), rec_P=np.array(Ps).reshape(-1, ne, ne), node_t=cat(nodes["t"], (0,)),
+        rec_d=np.array(ds).reshape(-1, n), rec_P=np.array(Ps).reshape((-1,) + pshape), node_t=cat(nodes["t"], (0,)),
         node_X=cat(nodes["X"], (0,) + lead + (n,)), node_F=cat(nodes["F"], (0,) + lead + (n,)),
         node_S=cat(nodes["S"], (0,) + lead + (n, 6)), node_Sd=cat(nodes["Sd"], (0,) + lead + (n, 6)),
         seg_lo=cat(lo, (0, n)), seg_hi=cat(hi, (0, n)), status="certified" if any_ok else "partial",

@@ -28,6 +28,8 @@ SPLIT_RULES = ("defect", "widest")
 #: Tube engines (:attr:`StepOptions.engine`): contraction plus a parameter family (:mod:`certify.tube.kernel`) and
 #: zonotopes by conservative linearization (:mod:`certify.tube.zonotope`, :mod:`certify.steps.zono`).
 ENGINES = ("contraction", "zonotope")
+#: Terminal sets (:attr:`StepOptions.terminal`).
+TERMINALS = ("common", "pdlf")
 #: Models a step certificate proves (:attr:`StepOptions.model`): the reduced P_L model (Eq. 11) and the full
 #: two-chamber model (Eq. 52).
 MODELS = ("reduced", "full")
@@ -102,6 +104,13 @@ class StepOptions:
         terminal P shaped for the tube's error at its best check times (:func:`certify.steps.terminal.
         shaped_terminal`: the same region, verified exactly, the inclusion decided exactly; docs/steps.md Sec. 8).
         The record stores whichever P it used, and the check on load does not depend on how it was found.
+        With ``terminal="pdlf"`` it resolves to False (a shaped P(theta) is not built).
+    terminal : str
+        The terminal set (:data:`TERMINALS`): ``"common"`` (default) a sublevel set of one exactly verified common P
+        over the box; ``"pdlf"`` (zonotope engine, reduced model) of a parameter-dependent ``P(phi) = P0 + sum phi_j
+        P_j`` (:mod:`certify.pdlf`, verified exactly on the terminal region over the box's phi enclosure; the
+        inclusion decided at every corner of that enclosure; docs/steps.md Sec. 10). A common P exists only on
+        small boxes (Table 3: sides 1/16), a P(phi) on all of Table 3.
     """
 
     t_max: float = 1.0
@@ -118,6 +127,7 @@ class StepOptions:
     engine: str = "contraction"
     max_gens: int = 800
     shaped: bool | None = None
+    terminal: str = "common"
 
     def __post_init__(self):
         cells = self.cells
@@ -151,14 +161,19 @@ class StepOptions:
                              f"zonotope engine, got model {self.model!r} with engine {self.engine!r}")
         if isinstance(self.max_gens, bool) or not isinstance(self.max_gens, int) or self.max_gens < 20:
             raise ValueError(f"`max_gens` must be an integer >= 20 (generators), got {self.max_gens!r}")
-        applies = self.engine == "zonotope" and self.model == "reduced"
+        if self.terminal not in TERMINALS:
+            raise ValueError(f"`terminal` must be one of {TERMINALS}, got {self.terminal!r}")
+        if self.terminal == "pdlf" and not (self.engine == "zonotope" and self.model == "reduced"):
+            raise ValueError(f"`terminal` 'pdlf' (a parameter-dependent terminal P) needs the zonotope engine with the "
+                             f"reduced model, got engine {self.engine!r} with model {self.model!r}")
+        applies = self.engine == "zonotope" and self.model == "reduced" and self.terminal == "common"
         if self.shaped is None:
             object.__setattr__(self, "shaped", applies)
         if not isinstance(self.shaped, bool):
             raise ValueError(f"`shaped` must be True, False or None (the default), got {self.shaped!r}")
         if self.shaped and not applies:
-            raise ValueError(f"`shaped` applies to the zonotope engine with the reduced model only, got engine "
-                             f"{self.engine!r} with model {self.model!r}")
+            raise ValueError(f"`shaped` applies to the zonotope engine with the reduced model only (and the common "
+                             f"terminal P), got engine {self.engine!r} with model {self.model!r}, terminal {self.terminal!r}")
         if self.engine == "zonotope":
             d = StepOptions()
             for name in ("metric", "jac_points", "defect_split", "cells"):
@@ -174,7 +189,8 @@ class StepOptions:
                 "metric": str(self.metric), "defect_split": int(self.defect_split), "split_rule": str(self.split_rule),
                 "model": str(self.model), **({"cells": list(self.cells)} if self.cells != (1,) * 6 else {}),
                 **({"engine": str(self.engine), "max_gens": int(self.max_gens), "shaped": bool(self.shaped)}
-                   if self.engine != "contraction" else {})}
+                   if self.engine != "contraction" else {}),
+                **({"terminal": str(self.terminal)} if self.terminal != "common" else {})}
 
     @property
     def pl_fracs(self) -> tuple:

@@ -30,6 +30,7 @@ import certify.steps.terminal as _term
 from certify.tube.zonotope import U, Zonotope, mr_mul, reach_zonotope, ub
 
 __all__ = ["certify_box_zonotope", "check_zonotope_record", "error_hull", "error_zonotope", "terminal_inclusion",
+           "pdlf_inclusion",
            "full_inclusion"]
 
 #: Row of k in the parameter block (certify.tube.reduced.THETA); the state rows x_eq moves in are the terminal
@@ -120,15 +121,15 @@ def terminal_inclusion(P, c, Z: Zonotope, n: int, x_pd: float, A: float, *, quic
     (:func:`certify.steps.terminal.error_box_inclusion`). Returns (decided, the smallest float ratio)."""
     import itertools
 
-    P = np.asarray(P, dtype=np.float64)
+    Pa = _term.exact_pair(P)[0]       # P floats or exact rows (a corner of a P(phi)); the floats order the tests
     bits = np.array(list(itertools.product((0, 1), repeat=n)), dtype=bool)
 
     def fratio(E):
-        v = np.einsum("ki,ij,kj->k", E, P, E)
+        v = np.einsum("ki,ij,kj->k", E, Pa, E)
         return float(np.max(v) / float(c)) if float(c) > 0.0 and np.all(np.isfinite(v)) else math.inf
 
     tests = []       # (float ratio, exact decision): decided in the order of the float ratio
-    for T in _parallelotopes(P, Z, n, x_pd, A):
+    for T in _parallelotopes(Pa, Z, n, x_pd, A):
         ylo, yhi = error_parallelotope(Z, n, x_pd, A, T)
         try:
             r = fratio(np.linalg.solve(T, np.where(bits, yhi, ylo).T).T)
@@ -181,7 +182,27 @@ def _inclusion(term, P, c, n: int, x_pd: float, A: float, p):
     else :func:`terminal_inclusion` on ``{e^T P e <= c}`` (the reduced model)."""
     if isinstance(term, _term.FullTerminal):
         return lambda Z, quick: full_inclusion(term, Z, n, x_pd, A, p, quick=quick)
+    if isinstance(term, _term.PdlfTerminal):
+        return lambda Z, quick: pdlf_inclusion(term, Z, n, x_pd, A, quick=quick)
     return lambda Z, quick: terminal_inclusion(P, c, Z, n, x_pd, A, quick=quick)
+
+
+def pdlf_inclusion(term, Z: Zonotope, n: int, x_pd: float, A: float, *, quick: bool = False) -> tuple[bool, float]:
+    """Does every ``e = x - x_eq(theta)`` over the zonotope ``Z`` lie in ``{e^T P(phi(theta)) e <= c}`` for the
+    theta it belongs to (``term`` a :class:`certify.steps.terminal.PdlfTerminal`)? Sufficient, decided exactly: the
+    error set is enclosed without its theta (:func:`terminal_inclusion`'s enclosures) and tested against P at every
+    corner of the phi enclosure (for a fixed e the form is affine in phi: its maximum over the box is at a corner).
+    The corners are tried in the order of their float ratios; ``quick`` stops at the first that fails. Returns
+    (decided exactly, the largest ratio found)."""
+    if term.c <= 0:
+        return False, math.inf
+    worst = 0.0
+    for M in term.corners:
+        ok, ratio = terminal_inclusion(M, term.c, Z, n, x_pd, A, quick=quick)
+        worst = max(worst, ratio)
+        if not ok:
+            return False, worst
+    return True, worst
 
 
 def _vertices(Z: Zonotope, n: int, x_pd: float, A: float, P=None) -> np.ndarray:
@@ -271,6 +292,9 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
     if full:
         f, term, why = _term.full_terminal_set(box, x_pd, opts, base=base, controller=controller)
         P, c = (None, None) if f is None else (np.array(term.P, dtype=np.float64), term.c)
+    elif opts.terminal == "pdlf":
+        f, term, why = _term.pdlf_terminal_set(box, x_pd, opts, base=base, controller=controller)
+        P, c = (None, None) if f is None else (term.P0, term.c)
     else:
         f, P, c, term = _term.terminal_set(box, x_pd, opts, base=base, controller=controller)
         why = term                       # the reason when no candidate has a set
@@ -294,7 +318,7 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
                     _ATTRIBUTE_EVERY)
     t2 = time.perf_counter()
     rec.update(steps=len(tube.t) - 1, halvings=tube.halvings, ratio=last["ratio"], seconds=t2 - t0,
-               parts={"terminal": t1 - t0, "tube": t2 - t1}, terminal="common")
+               parts={"terminal": t1 - t0, "tube": t2 - t1}, terminal=opts.terminal)
     K, final = len(tube.t) - 1, tube.final
     if tube.status != "stopped" and opts.shaped:
         shaped = _shaped(box, x_pd, f, opts, checks, base=base, controller=controller)
@@ -318,6 +342,8 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
                    thc=np.array([0.5 * (box[nm][0] + box[nm][1]) for nm in names]),
                    L=np.eye(n), d=np.ones(n), corners=[], seconds=time.perf_counter() - t0)
         rec.setdefault("terminal_decay", float(term.alpha if full else term.decay_rate))
+        if opts.terminal == "pdlf":
+            rec.update(P0=term.P0, Pk=term.Pk, Mk=term.Mk)
         return rec
     # which side to halve: the remainder each parameter's range caused along the tube (a heuristic)
     rec["split_scores"] = {nm: float(v) for nm, v in zip(names, tube.attribution)}
@@ -426,6 +452,9 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
     n = x0.size
     if full:
         why, term = _term.check_full_record_terminal(rec, box, base=base, controller=controller, opts=opts)
+        c = None if term is None else term.c
+    elif opts.terminal == "pdlf":
+        why, term = _term.check_pdlf_record_terminal(rec, box, base=base, controller=controller, opts=opts)
         c = None if term is None else term.c
     else:
         why, c = _term.check_record_terminal(rec, box, base=base, controller=controller, opts=opts)

@@ -85,13 +85,13 @@ def _cmd(args) -> int:
                                else args.terminal_pl_frac[0], metric=args.metric,
                                defect_split=args.defect_split, split_rule=args.split_rule, model=args.model,
                                cells=parse_cells(args.cells), engine=args.engine, max_gens=args.max_gens,
-                               shaped=False if args.no_shaped else None)
+                               shaped=False if args.no_shaped else None, terminal=args.terminal)
         except ValueError as exc:     # name the command-line option, not the field
             msg = str(exc)
             for field, opt in (("t_max", "--t-max"), ("rate", "--rate"), ("half_width", "--terminal-half-width"),
                                ("pl_frac", "--terminal-pl-frac"), ("metric", "--metric"),
                                ("defect_split", "--defect-split"), ("cells", "--cells"), ("engine", "--engine"),
-                               ("max_gens", "--max-gens"), ("shaped", "--no-shaped")):
+                               ("max_gens", "--max-gens"), ("shaped", "--no-shaped"), ("terminal", "--terminal")):
                 msg = msg.replace(f"`{field}`", f"`{opt}`")
             raise ValueError(msg) from None
         path = Path(args.out or f"runs/steps/steps_{label}.h5")
@@ -164,6 +164,10 @@ def register(sub) -> None:
                    help="zonotope engine, reduced model: do not try a terminal P shaped for the tube's error where the "
                         "common P's terminal set is missed (default: try it; the full model never does, docs/steps.md "
                         "Sec. 8)")
+    p.add_argument("--terminal", choices=("common", "pdlf"), default=d.terminal,
+                   help=f"terminal set (default {d.terminal}): a sublevel set of one common P over the box, or of a "
+                        "parameter-dependent P(theta) (zonotope engine, reduced model; exists on all of Table 3, "
+                        "docs/steps.md Sec. 10)")
     p.add_argument("--split-rule", choices=("defect", "widest"), default=d.split_rule,
                    help="side of a failed box to halve: the parameter with the largest float defect of the tube's "
                         f"family, or the widest relative side (default {d.split_rule})")
