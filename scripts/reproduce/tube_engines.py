@@ -16,7 +16,8 @@ the zonotope's hull on the +-0.5 % box at 40 mm against the true spread of the 6
 at 0.05 / 0.1 / 0.2 / 0.3 s; ``--cases growth``, where the zonotope's width comes from on the 1/2 box (the radius
 carried by the parameter columns and by the boxed remainders, against the corners' true spread); ``--cases
 terminal``, the entry time T on the 1/4 box for terminal fractions f = 0.4 / 0.6 / 0.8 / 0.9; ``--cases
-table3-terminal``, which boxes around Table 3's centre have a common terminal P at all; ``--cases full``, the
+table3-terminal``, which boxes around Table 3's centre have a common terminal P at all; ``--cases table3-pdlf``,
+those boxes into a parameter-dependent terminal P(theta) (docs/steps.md Sec. 10); ``--cases full``, the
 full model (Eq. 52) with the zonotope engine on the nominal and Table 4 boxes, the three steps (``full.md``).
 
 Usage: ``python -m scripts.reproduce.tube_engines [--cases all|quick|widen|spread|growth|terminal] [--pl-frac F [F ...]]
@@ -216,10 +217,56 @@ def full_model(out: Path, pl_frac) -> None:
     (out / "full.md").write_text("\n".join(lines) + "\n")
 
 
+def table3_pdlf(out: Path, pl_frac) -> None:
+    """Boxes around Table 3's centre (sides 1 .. 1/16, and narrower in beta than in the rest) with the zonotope engine
+    into the parameter-dependent terminal set (``StepOptions(terminal="pdlf")``, docs/steps.md Sec. 10), the three steps:
+    whether a common P exists on the region (the first candidate f), whether P(phi) does, and the step's verdict
+    (``table3_pdlf.md``, ~8 min)."""
+    from certify.steps.terminal import pdlf_terminal_set, terminal_set
+
+    full = ranges("table3")
+    rows = [(f"sides {lab}", centre_box(full, fr)) for lab, fr in (("1", 1.0), ("1/2", 0.5), ("1/4", 0.25),
+                                                                      ("1/8", 0.125), ("1/16", 0.0625))]
+    side = lambda fr, nm: centre_box(full, fr)[nm]     # noqa: E731
+    rows.append(("sides 1/8, beta 1/64", dict(centre_box(full, 0.125), beta=side(1.0 / 64.0, "beta"))))
+    rows.append(("sides 1/4, beta 1/64", dict(centre_box(full, 0.25), beta=side(1.0 / 64.0, "beta"))))
+    rows.append(("sides 1/8, beta 1/32", dict(centre_box(full, 0.125), beta=side(1.0 / 32.0, "beta"))))
+    for nm in ("d", "Ps", "m", "ksp", "k"):   # which sides besides beta a partition must cut: one of them whole
+        rows.append((f"sides 1/8, beta 1/32, {nm} whole", dict(centre_box(full, 0.125), beta=side(1.0 / 32.0, "beta"),
+                                                               **{nm: full[nm]})))
+    common = StepOptions(engine="zonotope", pl_frac=pl_frac)
+    opts = StepOptions(engine="zonotope", terminal="pdlf", pl_frac=pl_frac)
+    lines = [f"# Table 3's centre boxes into a P(theta) terminal set (`python -m scripts.reproduce.tube_engines --cases "
+             f"table3-pdlf --pl-frac {_fs(pl_frac)}`)", "",
+             f"{time.strftime('%Y-%m-%d %H:%M')}; zonotope engine (steps of 1/5000 s, 800 generators, 1 s horizon), "
+             f"terminal region x_pd +- 5 mm, |P_L| <= f P_s, the first f of {_fs(pl_frac)} with a set; one process. "
+             "A step cell: T [s] / f, or where the tube fails.", "",
+             "| box | common P at 40 mm | P(phi) at 40 mm [s] | 20 mm | 30 mm | 40 mm |", "|---|---|---|---|---|---|"]
+    for label, box in rows:
+        base = nominal().replace(**{k: 0.5 * (a + b) for k, (a, b) in box.items()})
+        f, _, _, _ = terminal_set(box, 0.04, common, base=base, controller=qft())
+        t0 = time.perf_counter()
+        fp, _, _ = pdlf_terminal_set(box, 0.04, opts, base=base, controller=qft())
+        tp = time.perf_counter() - t0
+        cells = []
+        for x in (0.02, 0.03, 0.04):
+            rec = certify_box(box, x, base=base, controller=qft(), opts=opts)
+            if rec["status"] == "certified":
+                cells.append(f"{rec['T']:.2f} / {rec['pl_frac']:g}")
+            elif rec.get("fail_time"):
+                cells.append(f"domain at {rec['fail_time']:.2f} s ({rec.get('fail_state', '?')})")
+            else:
+                cells.append(rec["reason"][:70])
+        lines.append(f"| {label} | {'none' if f is None else f'f = {f:g}'} | "
+                     f"{'none' if fp is None else f'f = {fp:g} ({tp:.1f})'} | {' | '.join(cells)} |")
+        print(lines[-1], flush=True)
+    (out / "table3_pdlf.md").write_text("\n".join(lines) + "\n")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", choices=("all", "quick", "widen", "spread", "growth", "terminal", "table3-terminal",
-                                        "full"),
+                                        "table3-pdlf", "full"),
                     default="all")
     ap.add_argument("--out", default="runs/steps/engines")
     ap.add_argument("--pl-frac", type=float, nargs="+", default=[StepOptions().pl_frac],
@@ -229,9 +276,9 @@ def main(argv=None):
     pl_frac = StepOptions(pl_frac=a.pl_frac).pl_frac          # refused by name if outside (0, 1) or not decreasing
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    if a.cases in ("widen", "spread", "growth", "terminal", "table3-terminal", "full"):
+    if a.cases in ("widen", "spread", "growth", "terminal", "table3-terminal", "table3-pdlf", "full"):
         {"widen": widen, "spread": spread, "growth": growth, "terminal": terminal,
-         "table3-terminal": table3_terminal, "full": full_model}[a.cases](out, pl_frac)
+         "table3-terminal": table3_terminal, "table3-pdlf": table3_pdlf, "full": full_model}[a.cases](out, pl_frac)
         return
     rows = []
     for label, box, base, x_pd in cases(a.cases):
