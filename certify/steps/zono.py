@@ -242,14 +242,15 @@ def _loop_data(box: dict, x_pd: float, base, controller, model: str):
     return p, x0
 
 
-def _tube(box: dict, x_pd: float, base, controller, opts, stop, stop_every: int, attribute_every: int = 0):
-    """The zonotope tube of ``opts.model``'s loop from rest over the box (name -> (lo, hi)), steps of 1 / rate s."""
+def _tube(box: dict, x_pd: float, base, controller, opts, stop, stop_every: int, attribute_every: int = 0, loop=None):
+    """The zonotope tube of ``opts.model``'s loop from rest over the box (name -> (lo, hi)), steps of 1 / rate s;
+    ``loop`` the box's ``(p, x0)`` of :func:`_loop_data` when the caller has them."""
     from certify.tube.engine import MODELS
 
     names = MODELS[opts.model].theta
     lo = np.array([box[nm][0] for nm in names])
     hi = np.array([box[nm][1] for nm in names])
-    p, x0 = _loop_data(box, x_pd, base, controller, opts.model)
+    p, x0 = _loop_data(box, x_pd, base, controller, opts.model) if loop is None else loop
     return reach_zonotope(MODELS[opts.model], p, x0, lo, hi, opts.t_max, 1.0 / opts.rate, max_gens=opts.max_gens,
                           stop=stop, stop_every=stop_every, attribute_every=attribute_every), names
 
@@ -315,7 +316,7 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
         return ok
 
     tube, _ = _tube(box, x_pd, base, controller, opts, stop, max(1, int(round(opts.check_every * opts.rate))),
-                    _ATTRIBUTE_EVERY)
+                    _ATTRIBUTE_EVERY, loop=(p, x0))
     t2 = time.perf_counter()
     rec.update(steps=len(tube.t) - 1, halvings=tube.halvings, ratio=last["ratio"], seconds=t2 - t0,
                parts={"terminal": t1 - t0, "tube": t2 - t1}, terminal=opts.terminal)
@@ -472,7 +473,7 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
     bad = [k for k, ok in unused.items() if not ok]
     if bad:
         return f"{', '.join(bad)} of a zonotope record must be what the engine writes (zero, I, 1, the box's midpoint)"
-    tube, _ = _tube(box, x_pd, base, controller, opts, lambda k, tt, Z: k == K, 1)
+    tube, _ = _tube(box, x_pd, base, controller, opts, lambda k, tt, Z: k == K, 1, loop=(p, x0))
     if tube.status != "stopped":
         return f"the tube does not re-verify: it stops ({tube.status}) at t = {tube.failed_at:.6g} s, before the stored end"
     if not np.array_equal(tube.t, t):
