@@ -156,6 +156,7 @@ def test_the_file_certifies_reloads_and_holds_radau(pdlf_file):
     th = {k: 0.5 * (a + b) for k, (a, b) in box.items()}
     term = again.terminal(th, X_PD)
     assert term["c"] == rec["c"] and not np.array_equal(term["P"], rec["P0"]) and set(term["Pk"]) == set(rec["Pk"])
+    assert "parameter-dependent P(theta)" in again.scope()["claim"]
 
 
 def _recipe_terminal(f, value):

@@ -267,9 +267,11 @@ class StepsCertificate(ClaimInterface):
                               "P and a band on P_1 + P_2)"),
                     "parameters": "constant", "model": "full (Eq. 52), double rod, turbulent orifice law",
                     "steps": self.steps, "status": self.status}
+        terminal = ("set: a sublevel set of a parameter-dependent P(theta)" if self.options.terminal == "pdlf"
+                    else "common P")
         return {"claim": ("for every constant theta in each certified box, the reduced-model (Eq. 11) step "
                           "response from rest stays in the stored tube until T and then converges to its "
-                          "equilibrium (exactly verified terminal common P)"),
+                          f"equilibrium (exactly verified terminal {terminal})"),
                 "parameters": "constant", "model": "reduced (Eq. 11), turbulent orifice law",
                 "steps": self.steps, "status": self.status}
 

@@ -191,8 +191,8 @@ def pdlf_inclusion(term, Z: Zonotope, n: int, x_pd: float, A: float, *, quick: b
     """Does every ``e = x - x_eq(theta)`` over the zonotope ``Z`` lie in ``{e^T P(phi(theta)) e <= c}`` for the
     theta it belongs to (``term`` a :class:`certify.steps.terminal.PdlfTerminal`)? Sufficient, decided exactly: the
     error set is enclosed without its theta (:func:`terminal_inclusion`'s enclosures) and tested against P at every
-    corner of the phi enclosure (for a fixed e the form is affine in phi: its maximum over the box is at a corner).
-    The corners are tried in the order of their float ratios; ``quick`` stops at the first that fails. Returns
+    corner of the phi enclosure (P(phi(theta)) is a convex combination of the corner matrices, so ``e^T P e`` is at
+    most the largest corner's). The corners are decided in turn and the first that fails ends the test. Returns
     (decided exactly, the largest ratio found)."""
     if term.c <= 0:
         return False, math.inf
