@@ -58,15 +58,13 @@ def test_options_name_the_terminal_set_and_refuse_what_it_cannot_do():
 
     assert StepOptions().terminal == "common" and "terminal" not in StepOptions().to_dict()
     o = _opts()
-    assert o.shaped is False and o.to_dict()["terminal"] == "pdlf" and StepOptions(**o.to_dict()) == o
+    assert o.shaped is True and o.to_dict()["terminal"] == "pdlf" and StepOptions(**o.to_dict()) == o
     with pytest.raises(ValueError, match="`terminal` must be one of"):
         StepOptions(terminal="pdfl")
     with pytest.raises(ValueError, match="`terminal` 'pdlf'.*zonotope engine"):
         StepOptions(terminal="pdlf")                                  # the contraction engine
     with pytest.raises(ValueError, match="`terminal` 'pdlf'.*model 'full'"):
         StepOptions(terminal="pdlf", engine="zonotope", model="full")
-    with pytest.raises(ValueError, match="`shaped`.*terminal 'pdlf'"):
-        _opts(shaped=True)
 
 
 def test_a_p_of_theta_exists_where_no_common_p_does():
@@ -194,3 +192,19 @@ def test_a_nan_in_the_p_of_theta_never_certifies(pdlf_file, tampered):
         a[0, 3, 1, 2] = np.nan
         f["rec_P"][...] = a
     assert tampered(pdlf_file[0], nan_at).status != "certified"
+
+
+def test_a_shaped_p_of_theta_certifies_where_the_first_one_is_missed():
+    """Table 4's centre, sides 1/2, 40 mm (measured): the tube never enters the P(phi) of the feasibility LMI (best
+    max V / c 1.43, it leaves the domain at 0.31 s); a P(phi) shaped for the error at 0.22 s holds it, and the record
+    re-verifies. Both sides: without shaping the box fails."""
+    from certify.steps.solve import certify_box, check_record
+
+    box = centre_box(ranges("table4"), 0.5)
+    base = nominal().replace(**{k: 0.5 * (a + b) for k, (a, b) in box.items()})
+    plain = certify_box(box, X_PD, base=base, controller=CTRL, opts=_opts(t_max=0.35, shaped=False))
+    assert plain["status"] == "failed" and plain["ratio"] > 1.0
+    rec = certify_box(box, X_PD, base=base, controller=CTRL, opts=_opts(t_max=0.35))
+    assert rec["status"] == "certified" and rec["terminal"] == "pdlf-shaped" and 0.15 < rec["T"] < 0.3
+    assert rec["ratio"] <= 1.0 and any(r["included"] for r in rec["shaped_tries"])
+    assert check_record(rec, base=base, controller=CTRL, opts=_opts(t_max=0.35)) == ""

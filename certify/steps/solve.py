@@ -104,7 +104,7 @@ class StepOptions:
         terminal P shaped for the tube's error at its best check times (:func:`certify.steps.terminal.
         shaped_terminal`: the same region, verified exactly, the inclusion decided exactly; docs/steps.md Sec. 8).
         The record stores whichever P it used, and the check on load does not depend on how it was found.
-        With ``terminal="pdlf"`` it resolves to False (a shaped P(theta) is not built).
+        With ``terminal="pdlf"`` the shaped set is a P(phi) (:func:`certify.steps.terminal.shaped_pdlf_terminal`).
     terminal : str
         The terminal set (:data:`TERMINALS`): ``"common"`` (default) a sublevel set of one exactly verified common P
         over the box; ``"pdlf"`` (zonotope engine, reduced model) of a parameter-dependent ``P(phi) = P0 + sum phi_j
@@ -166,14 +166,13 @@ class StepOptions:
         if self.terminal == "pdlf" and not (self.engine == "zonotope" and self.model == "reduced"):
             raise ValueError(f"`terminal` 'pdlf' (a parameter-dependent terminal P) needs the zonotope engine with the "
                              f"reduced model, got engine {self.engine!r} with model {self.model!r}")
-        applies = self.engine == "zonotope" and self.model == "reduced" and self.terminal == "common"
+        applies = self.engine == "zonotope" and self.model == "reduced"
         if self.shaped is None:
             object.__setattr__(self, "shaped", applies)
         if not isinstance(self.shaped, bool):
             raise ValueError(f"`shaped` must be True, False or None (the default), got {self.shaped!r}")
         if self.shaped and not applies:
-            raise ValueError(f"`shaped` applies to the zonotope engine with the reduced model only (and the common "
-                             f"terminal P), got engine {self.engine!r} with model {self.model!r}, terminal {self.terminal!r}")
+            raise ValueError(f"`shaped` applies to the zonotope engine with the reduced model only, got engine {self.engine!r} with model {self.model!r}, terminal {self.terminal!r}")
         if self.engine == "zonotope":
             d = StepOptions()
             for name in ("metric", "jac_points", "defect_split", "cells"):

@@ -34,7 +34,7 @@ __all__ = ["terminal_region", "terminal_certificate", "terminal_level", "inclusi
            "DEFAULT_HALF_WIDTH",
            "full_terminal", "FullTerminal", "FULL_ENTRY_SHARE", "FULL_BANDS", "full_band",
            "full_terminal_set", "PdlfTerminal", "pdlf_terminal_set", "check_pdlf_record_terminal",
-           "pdlf_corners", "pdlf_poly_model", "exact_pair"]
+           "pdlf_corners", "pdlf_poly_model", "exact_pair", "shaped_pdlf_terminal"]
 
 #: Half-width X [m] of the terminal region's x_p interval around the target.
 DEFAULT_HALF_WIDTH = 0.005
@@ -172,6 +172,63 @@ def pdlf_terminal_set(box: dict, x_pd: float, opts, *, base, controller) -> tupl
                                pdlf_corners(r.P0, Pk, box, base.Pr), float(r.decay_rate)), ""
     return None, None, ("terminal set: no exactly verified P(phi) on the region around the target ("
                         + "; ".join(f"f = {f:g}: {why}" for f, why in tried) + ")")
+
+
+def _region_faces(region: Region, box: dict, A: float, x_pd: float) -> tuple:
+    """The terminal region's four faces in error coordinates as ``(c, b)`` (c an (8,) unit normal, b [m or Pa] the
+    smallest offset over the box: P_s at its minimum, both ends of kappa = k / A; :func:`certify.bounds.faces`)."""
+    from certify.bounds import faces
+
+    Af, s = Fraction(float(A)), Fraction(float(x_pd))
+    kaps = [Fraction(float(box["k"][j])) / Af for j in (0, 1)]
+    out = {}
+    for kap in kaps:
+        for face, i, b0, b1 in faces(region, Fraction(float(box["Ps"][0])), kap):
+            b = b0 + b1 * s
+            out[face] = (i, min(b, out[face][1]) if face in out else b)
+    res = []
+    for face, (i, b) in out.items():
+        c = np.zeros(8)
+        c[i] = 1.0 if face in ("x_p <= hi", "P_L <= f P_s") else -1.0
+        res.append((c, floor_float(b)))     # a proposal's target: the exact level is pdlf_box_bound's
+    return tuple(res)
+
+
+def shaped_pdlf_terminal(box: dict, x_pd: float, pl_frac: float, half_width: float, points, *, base,
+                         controller) -> dict:
+    """A P(phi) shaped for one error set: the PDLF of :func:`pdlf_terminal_set`'s region with the region-of-attraction
+    target of :class:`certify.pdlf.RoaTarget` (``{V <= 1}`` inside the region's faces at every corner, ``points``
+    (m x 8 errors, e.g. a parallelotope's vertices around the tube's error) with ``e^T P e <= gamma``, gamma
+    minimized), verified exactly, its level exact. A proposal for :func:`certify.steps.zono.pdlf_inclusion`, which
+    decides. Returns ``{"P": PdlfTerminal or None, "c", "gamma", "reason"}``."""
+    from certify.model.coords import phi_box
+    from certify.pdlf import RoaTarget, solve_pdlf
+
+    out = {"P": None, "c": None, "gamma": math.inf, "reason": ""}
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 8 or not np.all(np.isfinite(pts)):
+        out["reason"] = "the error set's points are not finite 8-vectors"
+        return out
+    region = terminal_region(x_pd, half_width, pl_frac)
+    fc = _region_faces(region, box, base.A, x_pd)
+    if not all(b > 0.0 for _, b in fc):
+        out["reason"] = "the equilibrium leaves the terminal region"
+        return out
+    model = pdlf_poly_model(box, region, base=base, controller=controller)
+    r = solve_pdlf(model, phi_box(box, base.Pr), roa=RoaTarget(faces=fc, e0=tuple(pts)))
+    out["gamma"] = float(r.gamma) if math.isfinite(r.gamma) else math.inf
+    if not r.certified:
+        out["reason"] = f"{r.status}: {r.reason}" if r.reason else r.status
+        return out
+    c = _pdlf_level(r.P0, r.Pk, box, region, base, x_pd)
+    if c <= 0:
+        out["reason"] = "level 0"
+        return out
+    Pk = {k: np.asarray(v, dtype=np.float64) for k, v in r.Pk.items()}
+    Mk = {k: np.asarray(v, dtype=np.float64) for k, v in r.Mk.items()}
+    out.update(P=PdlfTerminal(float(pl_frac), np.asarray(r.P0, dtype=np.float64), Pk, Mk, c,
+                              pdlf_corners(r.P0, Pk, box, base.Pr), float(r.decay_rate)), c=c)
+    return out
 
 
 def check_pdlf_record_terminal(rec: dict, box: dict, *, base, controller, opts) -> tuple:

@@ -327,8 +327,11 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
         rec["shaped_tries"] = shaped["tries"]
         if shaped["P"] is not None:
             K, final, P, c = shaped["k"], shaped["Z"], shaped["P"], shaped["c"]
-            rec.update(ratio=shaped["ratio"], terminal="shaped", terminal_decay=0.0)
-    if tube.status == "stopped" or rec["terminal"] == "shaped":
+            if opts.terminal == "pdlf":             # the record stores the shaped P(phi)
+                term, P = P, P.P0
+            rec.update(ratio=shaped["ratio"], terminal="shaped" if opts.terminal == "common" else "pdlf-shaped",
+                       terminal_decay=0.0)
+    if tube.status == "stopped" or rec["terminal"] in ("shaped", "pdlf-shaped"):
         X, S = _family(tube, box, names)
         lo, hi = tube.lo[:K], tube.hi[:K]
         if full:
@@ -384,10 +387,19 @@ _SHAPED_MAX_RATIO = 10.0
 def _shaped(box, x_pd, f, opts, checks, *, base, controller) -> dict:
     """A terminal P shaped for the tube's error at one of its check times (:func:`certify.steps.terminal.
     shaped_terminal`, two rounds: the parallelotope on the error's principal axes, then on its axes in the first
-    P's metric), decided exactly by :func:`terminal_inclusion`. The check times: the one where the common P came
+    P's metric), decided exactly by :func:`terminal_inclusion`; with ``opts.terminal == "pdlf"`` a P(phi) shaped
+    the same way (:func:`certify.steps.terminal.shaped_pdlf_terminal`, decided by :func:`pdlf_inclusion`; ``P`` is
+    then its :class:`certify.steps.terminal.PdlfTerminal`). The check times: the one where the first set came
     closest, then earlier ones while the shaped P improves, then the one after. Returns ``{"P", "c", "k", "Z",
     "ratio", "tries"}`` (``P`` None if none holds)."""
     n = 5 + controller.order
+    if opts.terminal == "pdlf":       # a P(phi) shaped the same way (its metric: the mean of its corner matrices)
+        design = _term.shaped_pdlf_terminal
+        metric = lambda T: np.mean([_term.exact_pair(M)[0] for M in T.corners], axis=0)  # noqa: E731
+        include = lambda T, c, Z: pdlf_inclusion(T, Z, n, x_pd, base.A)  # noqa: E731
+    else:
+        design, metric = _term.shaped_terminal, lambda P: P
+        include = lambda P, c, Z: terminal_inclusion(P, c, Z, n, x_pd, base.A)  # noqa: E731
     out = {"P": None, "c": None, "k": None, "Z": None, "ratio": math.nan, "tries": []}
     good = [i for i, (_, r, _) in enumerate(checks) if math.isfinite(r)]
     if not good or min(checks[i][1] for i in good) > _SHAPED_MAX_RATIO:
@@ -401,15 +413,15 @@ def _shaped(box, x_pd, f, opts, checks, *, base, controller) -> dict:
         k, _, Z = checks[i]
         P = None
         for _round in range(2):     # the principal axes in the metric of the first round's P
-            sh = _term.shaped_terminal(box, x_pd, f, opts.half_width, _vertices(Z, n, x_pd, base.A, P), base=base,
-                                       controller=controller)
+            sh = design(box, x_pd, f, opts.half_width, _vertices(Z, n, x_pd, base.A, P), base=base,
+                        controller=controller)
             if sh["P"] is None:
                 break
-            P = sh["P"]
+            P = metric(sh["P"])
             row = {"k": int(k), "gamma": sh["gamma"], "reason": sh["reason"], "included": False}
             out["tries"].append(row)
             if sh["gamma"] <= 1.0 + 1e-6:
-                ok, ratio = terminal_inclusion(sh["P"], sh["c"], Z, n, x_pd, base.A)
+                ok, ratio = include(sh["P"], sh["c"], Z)
                 row["included"] = bool(ok)
                 if ok:
                     out.update(P=sh["P"], c=sh["c"], k=int(k), Z=Z, ratio=ratio)

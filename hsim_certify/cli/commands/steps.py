@@ -161,9 +161,9 @@ def register(sub) -> None:
     p.add_argument("--max-gens", type=int, default=d.max_gens, metavar="N",
                    help=f"zonotope engine: generators kept (default {d.max_gens})")
     p.add_argument("--no-shaped", action="store_true",
-                   help="zonotope engine, reduced model: do not try a terminal P shaped for the tube's error where the "
-                        "common P's terminal set is missed (default: try it; the full model never does, docs/steps.md "
-                        "Sec. 8)")
+                   help="zonotope engine, reduced model: do not try a terminal P (or P(theta), --terminal pdlf) shaped "
+                        "for the tube's error where the first terminal set is missed (default: try it; the full model "
+                        "never does, docs/steps.md Sec. 8, 10)")
     p.add_argument("--terminal", choices=("common", "pdlf"), default=d.terminal,
                    help=f"terminal set (default {d.terminal}): a sublevel set of one common P over the box, or of a "
                         "parameter-dependent P(theta) (zonotope engine, reduced model; exists on all of Table 3, "
