@@ -235,11 +235,12 @@ def table3_pdlf(out: Path, pl_frac) -> None:
         rows.append((f"sides 1/8, beta 1/32, {nm} whole", dict(centre_box(full, 0.125), beta=side(1.0 / 32.0, "beta"),
                                                                **{nm: full[nm]})))
     common = StepOptions(engine="zonotope", pl_frac=pl_frac)
-    opts = StepOptions(engine="zonotope", terminal="pdlf", pl_frac=pl_frac)
+    opts = StepOptions(engine="zonotope", terminal="pdlf", pl_frac=pl_frac, shaped=False)
     lines = [f"# Table 3's centre boxes into a P(theta) terminal set (`python -m scripts.reproduce.tube_engines --cases "
              f"table3-pdlf --pl-frac {_fs(pl_frac)}`)", "",
              f"{time.strftime('%Y-%m-%d %H:%M')}; zonotope engine (steps of 1/5000 s, 800 generators, 1 s horizon), "
-             f"terminal region x_pd +- 5 mm, |P_L| <= f P_s, the first f of {_fs(pl_frac)} with a set; one process. "
+             f"terminal region x_pd +- 5 mm, |P_L| <= f P_s, the first f of {_fs(pl_frac)} with a set (the feasibility "
+             "P(phi), not shaped); one process. "
              "A step cell: T [s] / f, or where the tube fails.", "",
              "| box | common P at 40 mm | P(phi) at 40 mm [s] | 20 mm | 30 mm | 40 mm |", "|---|---|---|---|---|---|"]
     for label, box in rows:
