@@ -82,7 +82,7 @@ from certify.exact.linalg import pd_and_inv_diag, pd_and_inv_diag_int, quad
 from certify.model import coords as _coords
 from certify.model.sector import Region
 
-__all__ = ["Condition", "BoxBound", "faces", "cqlf_box_bound", "pdlf_box_bound", "quadratic_step_bound",
+__all__ = ["Condition", "BoxBound", "faces", "face_offsets", "cqlf_box_bound", "pdlf_box_bound", "quadratic_step_bound",
            "STATE_XP", "STATE_PL"]
 
 #: Indices of x_p and P_L in the reduced / T-S state ``[x_p, v_p, P_L, x_v, v_v, x_c...]``.
@@ -173,6 +173,18 @@ def faces(region: Region, Ps_lo: Fraction, kappa: Fraction) -> list:
     fps = Fraction(region.pl_frac) * Ps_lo
     return [("x_p <= hi", STATE_XP, hi, Fraction(-1)), ("x_p >= lo", STATE_XP, -lo, Fraction(1)),
             ("P_L <= f P_s", STATE_PL, fps, -kappa), ("P_L >= -f P_s", STATE_PL, fps, kappa)]
+
+
+def face_offsets(region: Region, Ps_lo: Fraction, kappas, x_pd) -> dict:
+    """``face -> (state index, b)``: each face of :func:`faces` with its smallest exact offset ``b = b0 + b1 x_pd``
+    over the ``kappas`` [Pa/m] (e.g. both ends of a box's ``k / A``), at the supply pressure ``Ps_lo`` [Pa]."""
+    s = Fraction(x_pd)
+    out = {}
+    for kap in kappas:
+        for face, i, b0, b1 in faces(region, Ps_lo, Fraction(kap)):
+            b = b0 + b1 * s
+            out[face] = (i, min(b, out[face][1]) if face in out else b)
+    return out
 
 
 @dataclass

@@ -69,7 +69,8 @@ def test_options_name_the_terminal_set_and_refuse_what_it_cannot_do():
 
 def test_a_p_of_theta_exists_where_no_common_p_does():
     """Table 3's centre, sides 1/4, 40 mm, f = 0.9: the common P's LMI has no exactly verified solution, P(phi) has."""
-    from certify.steps.terminal import pdlf_terminal_set, terminal_set
+    from certify.steps.terminal import terminal_set
+    from certify.steps.terminal_pdlf import pdlf_terminal_set
 
     box, base = _box(0.25)
     f, P, _, why = terminal_set(box, X_PD, _opts(terminal="common"), base=base, controller=CTRL)
@@ -80,7 +81,7 @@ def test_a_p_of_theta_exists_where_no_common_p_does():
 
 
 def test_the_step_certifies_into_p_of_theta_and_decides_exactly_at_its_level(rec):
-    from certify.steps.terminal import PdlfTerminal, pdlf_corners
+    from certify.steps.terminal_pdlf import PdlfTerminal, pdlf_corners
     from certify.steps.zono import pdlf_inclusion
 
     box, base = _box()

@@ -388,3 +388,15 @@ def test_the_error_parallelotope_holds_the_zonotope_and_decides_at_the_level(nom
     assert terminal_inclusion(rec["P"], lower, Z, 8, 0.04, A)[0] is False
 
 
+
+
+def test_a_common_p_file_relabelled_to_a_p_of_theta_does_not_verify(zono_file, tampered):
+    """The recipe's terminal set changed to 'pdlf': the stored 8 x 8 common P is not a P(phi) (rec_P's shape)."""
+    import json
+
+    def relabel(f):
+        r = json.loads(f.attrs["recipe"])
+        r["options"]["terminal"] = "pdlf"
+        f.attrs["recipe"] = json.dumps(r)
+    cert = tampered(zono_file[0], relabel)
+    assert cert.status == "unverified" and "rec_P" in cert.reason, cert.reason

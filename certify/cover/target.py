@@ -29,9 +29,8 @@ def _roa_faces(theta_box: Mapping, cfg: CoverConfig, model, S: float):
     A = model.base.A
     kaps = sorted({float(theta_box["k"][0]) / A, float(theta_box["k"][1]) / A})
     off = {_bounds.STATE_XP: math.inf, _bounds.STATE_PL: math.inf}
-    for kk in kaps:
-        for _, i, b0, b1 in _bounds.faces(cfg.region(), Fraction(float(theta_box["Ps"][0])), Fraction(kk)):
-            off[i] = min(off[i], float(b0 + b1 * Fraction(S)))
+    for i, b in _bounds.face_offsets(cfg.region(), Fraction(float(theta_box["Ps"][0])), kaps, S).values():
+        off[i] = min(off[i], float(b))      # rounding is monotone: the float of the exact minimum
     return off[_bounds.STATE_XP], off[_bounds.STATE_PL], kaps
 
 

@@ -104,7 +104,7 @@ class StepOptions:
         terminal P shaped for the tube's error at its best check times (:func:`certify.steps.terminal.
         shaped_terminal`: the same region, verified exactly, the inclusion decided exactly; docs/steps.md Sec. 8).
         The record stores whichever P it used, and the check on load does not depend on how it was found.
-        With ``terminal="pdlf"`` the shaped set is a P(phi) (:func:`certify.steps.terminal.shaped_pdlf_terminal`).
+        With ``terminal="pdlf"`` the shaped set is a P(phi) (:func:`certify.steps.terminal_pdlf.shaped_pdlf_terminal`).
     terminal : str
         The terminal set (:data:`TERMINALS`): ``"common"`` (default) a sublevel set of one exactly verified common P
         over the box; ``"pdlf"`` (zonotope engine, reduced model) of a parameter-dependent ``P(phi) = P0 + sum phi_j

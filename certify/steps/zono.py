@@ -27,6 +27,7 @@ import numpy as np
 
 from certify.exact.dyadic import floor_float
 import certify.steps.terminal as _term
+import certify.steps.terminal_pdlf as _tpd
 from certify.tube.zonotope import U, Zonotope, mr_mul, reach_zonotope, ub
 
 __all__ = ["certify_box_zonotope", "check_zonotope_record", "error_hull", "error_zonotope", "terminal_inclusion",
@@ -182,14 +183,14 @@ def _inclusion(term, P, c, n: int, x_pd: float, A: float, p):
     else :func:`terminal_inclusion` on ``{e^T P e <= c}`` (the reduced model)."""
     if isinstance(term, _term.FullTerminal):
         return lambda Z, quick: full_inclusion(term, Z, n, x_pd, A, p, quick=quick)
-    if isinstance(term, _term.PdlfTerminal):
+    if isinstance(term, _tpd.PdlfTerminal):
         return lambda Z, quick: pdlf_inclusion(term, Z, n, x_pd, A, quick=quick)
     return lambda Z, quick: terminal_inclusion(P, c, Z, n, x_pd, A, quick=quick)
 
 
 def pdlf_inclusion(term, Z: Zonotope, n: int, x_pd: float, A: float, *, quick: bool = False) -> tuple[bool, float]:
     """Does every ``e = x - x_eq(theta)`` over the zonotope ``Z`` lie in ``{e^T P(phi(theta)) e <= c}`` for the
-    theta it belongs to (``term`` a :class:`certify.steps.terminal.PdlfTerminal`)? Sufficient, decided exactly: the
+    theta it belongs to (``term`` a :class:`certify.steps.terminal_pdlf.PdlfTerminal`)? Sufficient, decided exactly: the
     error set is enclosed without its theta (:func:`terminal_inclusion`'s enclosures) and tested against P at every
     corner of the phi enclosure (P(phi(theta)) is a convex combination of the corner matrices, so ``e^T P e`` is at
     most the largest corner's). The corners are decided in turn and the first that fails ends the test. Returns
@@ -294,7 +295,7 @@ def certify_box_zonotope(box: dict, x_pd: float, *, base, controller, opts) -> d
         f, term, why = _term.full_terminal_set(box, x_pd, opts, base=base, controller=controller)
         P, c = (None, None) if f is None else (np.array(term.P, dtype=np.float64), term.c)
     elif opts.terminal == "pdlf":
-        f, term, why = _term.pdlf_terminal_set(box, x_pd, opts, base=base, controller=controller)
+        f, term, why = _tpd.pdlf_terminal_set(box, x_pd, opts, base=base, controller=controller)
         P, c = (None, None) if f is None else (term.P0, term.c)
     else:
         f, P, c, term = _term.terminal_set(box, x_pd, opts, base=base, controller=controller)
@@ -388,13 +389,13 @@ def _shaped(box, x_pd, f, opts, checks, *, base, controller) -> dict:
     """A terminal P shaped for the tube's error at one of its check times (:func:`certify.steps.terminal.
     shaped_terminal`, two rounds: the parallelotope on the error's principal axes, then on its axes in the first
     P's metric), decided exactly by :func:`terminal_inclusion`; with ``opts.terminal == "pdlf"`` a P(phi) shaped
-    the same way (:func:`certify.steps.terminal.shaped_pdlf_terminal`, decided by :func:`pdlf_inclusion`; ``P`` is
-    then its :class:`certify.steps.terminal.PdlfTerminal`). The check times: the one where the first set came
+    the same way (:func:`certify.steps.terminal_pdlf.shaped_pdlf_terminal`, decided by :func:`pdlf_inclusion`; ``P`` is
+    then its :class:`certify.steps.terminal_pdlf.PdlfTerminal`). The check times: the one where the first set came
     closest, then earlier ones while the shaped P improves, then the one after. Returns ``{"P", "c", "k", "Z",
     "ratio", "tries"}`` (``P`` None if none holds)."""
     n = 5 + controller.order
     if opts.terminal == "pdlf":       # a P(phi) shaped the same way (its metric: the mean of its corner matrices)
-        design = _term.shaped_pdlf_terminal
+        design = _tpd.shaped_pdlf_terminal
         metric = lambda T: np.mean([_term.exact_pair(M)[0] for M in T.corners], axis=0)  # noqa: E731
         include = lambda T, c, Z: pdlf_inclusion(T, Z, n, x_pd, base.A)  # noqa: E731
     else:
@@ -467,7 +468,7 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
         why, term = _term.check_full_record_terminal(rec, box, base=base, controller=controller, opts=opts)
         c = None if term is None else term.c
     elif opts.terminal == "pdlf":
-        why, term = _term.check_pdlf_record_terminal(rec, box, base=base, controller=controller, opts=opts)
+        why, term = _tpd.check_pdlf_record_terminal(rec, box, base=base, controller=controller, opts=opts)
         c = None if term is None else term.c
     else:
         why, c = _term.check_record_terminal(rec, box, base=base, controller=controller, opts=opts)

@@ -222,7 +222,8 @@ def table3_pdlf(out: Path, pl_frac) -> None:
     into the parameter-dependent terminal set (``StepOptions(terminal="pdlf")``, docs/steps.md Sec. 10), the three steps:
     whether a common P exists on the region (the first candidate f), whether P(phi) does, and the step's verdict
     (``table3_pdlf.md``, ~8 min)."""
-    from certify.steps.terminal import pdlf_terminal_set, terminal_set
+    from certify.steps.terminal import terminal_set
+    from certify.steps.terminal_pdlf import pdlf_terminal_set
 
     full = ranges("table3")
     rows = [(f"sides {lab}", centre_box(full, fr)) for lab, fr in (("1", 1.0), ("1/2", 0.5), ("1/4", 0.25),
