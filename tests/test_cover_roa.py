@@ -296,3 +296,72 @@ def test_the_cli_offers_every_split_rule():
     from hsim_certify.cli.commands import cover as cli_cover
 
     assert cli_cover.RULES == cover.RULES
+
+
+# -- the validity region decides what a quadratic certificate can prove (docs/roa.md Sec. 5) ---------------------
+# Table 4's worst frozen corner (runs/roa/frozen_bound.md, `python -m scripts.reproduce.roa_frozen_bound`): in the
+# paper's region (|x_p| <= 0.05 m, |P_L| <= 2/3 P_s) the optimum of its ROA SDP for 12 mm is gamma = 1.165 > 1 (no
+# centred quadratic V proves 12 mm there; numerical) and its ROA-designed P proves 11.17 mm exactly; in the region
+# |x_p| <= 0.03 m, |P_L| <= 0.5 P_s the same SDP has gamma < 1 and the design proves 12.5 mm exactly.
+T4_WORST = {"Ps": 13.8e6, "beta": 710e6, "m": 11.4, "d": 200.0, "ksp": 3.07e-5, "k": 36e3}
+
+
+@pytest.mark.parametrize("xp, pl_frac, proves_12mm", [((-0.05, 0.05), 2.0 / 3.0, False), ((-0.03, 0.03), 0.5, True)])
+def test_the_region_decides_whether_12mm_is_provable_at_table4s_worst_corner(xp, pl_frac, proves_12mm):
+    import dataclasses
+
+    from certify.cover.config import _model_of
+    from certify.cover.target import roa_target
+    from certify.model import coords
+    from certify.roa import design_roa
+
+    box = {n: (v, v) for n, v in T4_WORST.items()}
+    cfg = cover.CoverConfig.make(box, roa_step=0.012, xp=xp, pl_frac=pl_frac)
+    model = _model_of(cfg)
+    tg = dataclasses.replace(roa_target(box, cfg, model), reg=0.0)
+    r = pdlf.solve_pdlf(model, coords.phi_box(box, model.base.Pr, model.coords), p_coords=(), verify=False, roa=tg,
+                        eps=1e-7, solver_opts=cfg.solver_opts(1))
+    # Clarabel ends this thin-box SDP "optimal_inaccurate" (its gamma agrees with the 1e-5-margin solve to 0.5 %):
+    # this side is numerical evidence, the exact design below is the proof
+    assert r.solver_status in ("optimal", "optimal_inaccurate")
+    assert (r.gamma < 0.95) if proves_12mm else (r.gamma > 1.1), r.gamma
+    d = design_roa(box, region=cfg.region())
+    assert d.certified and (d.max_step >= 0.012) == proves_12mm, d.max_step
+    assert 0.0111 < d.max_step < 0.0126
+
+
+@pytest.mark.parametrize("name, step, region", [("table4_roa12", 0.012, ((-0.03, 0.03), 0.5)),
+                                                ("table3_roa7", 0.007, ((-0.03, 0.03), 0.5))])
+def test_checked_in_roa_run_configurations_name_the_smaller_region(name, step, region):
+    from pathlib import Path
+
+    from certify.cover.config import config_from_toml
+    from certify.model.sector import Region
+
+    kw = config_from_toml(Path(__file__).parent.parent / "runs" / "cover" / f"{name}.toml")
+    run = {k: kw.pop(k) for k in ("out", "workers", "max_boxes")}
+    cfg = cover.CoverConfig.make(kw.pop("ranges"), **kw)
+    assert cfg.roa_step == step and cfg.region() == Region(*region) and cfg.rule == "roa"
+    assert run == {"out": f"runs/cover/{name}.h5", "workers": 2, "max_boxes": 64}
+    # the same step in the paper's region is refused by nothing but proves nothing (the worst corner's bound is
+    # below it, docs/roa.md Sec. 5): the file must name its own region
+    assert cover.CoverConfig.make(cfg.ranges, roa_step=step).region() == Region()
+
+
+def _cover_tomls():
+    from pathlib import Path
+
+    return sorted((Path(__file__).parent.parent / "runs" / "cover").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", _cover_tomls(), ids=lambda p: p.name)
+def test_every_checked_in_cover_configuration_loads(path):
+    # table4_common.toml did not (the nominal beta and m lie outside Table 4's ranges) until its [params] moved
+    # the base point into the box
+    from certify.cover.config import config_from_toml
+
+    kw = config_from_toml(path)
+    for k in ("out", "workers", "time_budget", "max_boxes", "plot"):
+        kw.pop(k, None)
+    cfg = cover.CoverConfig.make(kw.pop("ranges"), **kw)
+    assert set(cfg.ranges) == {"Ps", "beta", "m", "d", "ksp", "k"}

@@ -407,6 +407,10 @@ def test_simulate_has_the_same_upper_tolerance_bound(rtol, capsys):
     (["--time-budget", "-1"], "`--time-budget` must be a positive finite time [s], or none (no budget), got '-1'"),
     (["--cover-budget", "nan"], "use --time-budget"),                # the old name: a note, then the same rule
     (["--roa-cover", "table5=0.01"], "--roa-cover takes RANGES=STEP"),
+    (["--roa-cover", "table4=0.012:0.01:0.5"], "X > STEP [m] and 0 < F < 1 [-]; or 'none'; got 'table4=0.012:0.01:0.5'"),
+    (["--roa-cover", "table4=0.012:0.03:1.5"], "got 'table4=0.012:0.03:1.5'"),
+    (["--roa-cover", "table4=0.012:0.03"], "got 'table4=0.012:0.03'"),
+    (["--roa-cover", "table4=0.012:0.03:nan"], "got 'table4=0.012:0.03:nan'"),
     (["--full-tube-rel", "0"], "--full-tube-rel must be a relative half-width with 0 < R < 1 [-], got 0.0"),
     (["--full-tube-rel", "nan"], "--full-tube-rel must be a relative half-width with 0 < R < 1 [-], got nan"),
     (["--full-tube-defect-split", "5"], "--full-tube-defect-split must be an integer in 1..4"),

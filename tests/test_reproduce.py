@@ -10,7 +10,7 @@ from hsim_certify.reproduce import report, stages
 def test_reproduce_end_to_end(tmp_path, capsys):
     out = tmp_path / "paper"
     rc = main(["reproduce", "--out-dir", str(out), "--n", "30", "--seed", "1", "--no-progress", "--json",
-               "--roa-cover", "table3=0.005", "--tube-boxes", "nominal_0p5pct", "--tube-steps", "0.04",
+               "--roa-cover", "table3=0.005:0.03:0.5", "--tube-boxes", "nominal_0p5pct", "--tube-steps", "0.04",
                "--full-tube-rel", "0.0025", "--full-tube-defect-split", "1"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
@@ -28,8 +28,13 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     # the paper-preset certificate covers no physical state
     assert summary["mc_table4_paper_cert"]["verdicts"]["left-region"] == summary["mc_table4_paper_cert"]["n_trajectories"]
     # the ROA-targeted Table 3 coverage proves its design step exactly; the Fig. 2 steps are not proven
+    # (in the region of its own that --roa-cover's :X:F names, recorded in the file it re-verifies)
     row = next(r for r in summary["roa"] if r["certificate"].startswith("Table 3 coverage, P(theta) designed"))
     assert row["proof"] and row["max_step_m"] >= 0.005 and not any(row["fig2_steps"].values())
+    assert "region |x_p| <= 0.03 m, |P_L| <= 0.5 P_s" in row["certificate"]
+    assert row["file"].endswith("table3_roa_x30_f50.h5") and row["bound_m"] == 0.015       # X/2 of that region
+    rcert = certify.load(row["file"])
+    assert rcert.status == "certified" and rcert.config.region() == certify.Region((-0.03, 0.03), 0.5)
     # the 40 mm step (--tube-steps: the suite's time; `make run` proves all three) is proven by reachable tubes on
     # the +-0.5 % box (and only that box was run)
     (tubes,) = summary["steps_tubes"]

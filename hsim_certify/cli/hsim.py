@@ -121,26 +121,36 @@ def _check_reproduce_args(args):
         raise ValueError(f"`--out-dir` {args.out_dir!r} exists and is not a directory")
 
 
+def _roa_cover(item: str):
+    """``RANGES=STEP`` or ``RANGES=STEP:X:F`` (``--roa-cover``) -> :class:`hsim_certify.reproduce.RoaCover`; X [m] the
+    half-stroke of the validity region (|x_p| <= X), F its load-pressure fraction (|P_L| <= F P_s)."""
+    from hsim_certify.reproduce import RoaCover
+
+    name, sep, val = item.partition("=")
+    parts = val.split(":")
+    try:
+        nums = [float(v) for v in parts]
+    except ValueError:
+        nums = []
+    ok = (sep and name in ("table3", "table4") and len(nums) in (1, 3) and all(map(math.isfinite, nums))
+          and nums[0] > 0.0)
+    if ok and len(nums) == 3:
+        ok = nums[1] > nums[0] and 0.0 < nums[2] < 1.0
+    if not ok:
+        raise ValueError(f"--roa-cover takes RANGES=STEP or RANGES=STEP:X:F with RANGES table3 or table4, STEP a "
+                         f"finite step > 0 [m] and, for a validity region |x_p| <= X, |P_L| <= F P_s of its own, "
+                         f"X > STEP [m] and 0 < F < 1 [-]; or 'none'; got {item!r}")
+    if len(nums) == 1:
+        return RoaCover(name, nums[0])
+    return RoaCover(name, nums[0], (-nums[1], nums[1]), nums[2])
+
+
 def cmd_reproduce(args):
     _check_reproduce_args(args)
     args.interrupt_message = (f"the main job did not finish ({args.out_dir}); run the same command again (the "
                               "coverage runs resume, the other stages are recomputed)")
     log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
-    roa_cover = None
-    if args.roa_cover is not None:
-        roa_cover = {}
-        for item in args.roa_cover:
-            if item == "none":
-                continue
-            name, sep, val = item.partition("=")
-            try:
-                step = float(val)
-            except ValueError:
-                step = math.nan
-            if not sep or name not in ("table3", "table4") or not (math.isfinite(step) and step > 0.0):
-                raise ValueError(f"--roa-cover takes RANGES=STEP with RANGES table3 or table4 and STEP a finite "
-                                 f"step > 0 [m], or 'none'; got {item!r}")
-            roa_cover[name] = step
+    roa_cover = None if args.roa_cover is None else [_roa_cover(item) for item in args.roa_cover if item != "none"]
     from hsim_certify.reproduce import reproduce
     from hsim_certify.reproduce.stages import STEP_BOXES
     keys = [sb.key for sb in STEP_BOXES]
@@ -319,10 +329,11 @@ def build_parser():
                    help="count budget of each coverage stage [box solves] (default 64; the stages need 1-6)")
     common.add_time_budget(p, "each coverage stage")
     p.add_argument("--cover-budget", dest="time_budget", action=common.Deprecated, new="--time-budget")
-    p.add_argument("--roa-cover", action="append", default=None, metavar="RANGES=STEP",
+    p.add_argument("--roa-cover", action="append", default=None, metavar="RANGES=STEP[:X:F]",
                    help="ROA-targeted coverage to run: RANGES table3 or table4, STEP the step x_pd [m] it must "
-                        "prove, e.g. table4=0.0105 (repeatable; default table4=0.011 and table3=0.006; "
-                        "'none' runs none)")
+                        "prove, in the paper's validity region or, with :X:F, in |x_p| <= X [m], |P_L| <= F P_s; "
+                        "e.g. table4=0.0105 or table4=0.012:0.03:0.5 (repeatable; default table4=0.011, "
+                        "table3=0.006, table4=0.012:0.03:0.5 and table3=0.007:0.03:0.5; 'none' runs none)")
     p.add_argument("--tube-boxes", default=None, metavar="B1,B2",
                    help="parameter boxes of the reachable-tube stage (certify steps): nominal_0p5pct (the +-0.5 %% box), "
                         "table4 (Table 4, partitioned, zonotope engine: ~20 min on 2 workers); default both; 'none' "

@@ -14,6 +14,6 @@ The stages that compute are in :mod:`~hsim_certify.reproduce.stages`, the report
 :mod:`~hsim_certify.reproduce.report`. Every number in the report comes from this run;
 the seed and versions are recorded.
 """
-from hsim_certify.reproduce.stages import MAX_BOXES, ROA_COVER_STEPS, reproduce
+from hsim_certify.reproduce.stages import MAX_BOXES, ROA_COVERS, RoaCover, reproduce
 
-__all__ = ["reproduce", "MAX_BOXES", "ROA_COVER_STEPS"]
+__all__ = ["reproduce", "MAX_BOXES", "ROA_COVERS", "RoaCover"]

@@ -15,16 +15,62 @@ import numpy as np
 from hsim.io import code_version
 from hsim_certify.reproduce.report import fmt, write_report, write_summary
 
-__all__ = ["reproduce", "MAX_BOXES", "ROA_COVER_STEPS"]
+__all__ = ["reproduce", "MAX_BOXES", "ROA_COVERS", "RoaCover"]
 
 #: Count budget of every coverage stage of the main job [box solves]. The stages need 1 (Table 3),
-#: 9 (Table 4 at 11 mm) and 6 (Table 3 at 6 mm) boxes (docs/roa.md Sec. 8); the budget only guards
+#: 17 and 11 (Table 4 at 11 mm, Table 3 at 6 mm) and, in the smaller region of :data:`ROA_COVERS`, 5 and 11
+#: (Table 4 at 12 mm, Table 3 at 7 mm) box solves (docs/roa.md Sec. 8); the budget only guards
 #: against a configuration that partitions without end. A count, not a time: the main job gives the
 #: same answer on a slow or loaded machine.
 MAX_BOXES = 64
-#: Design steps [m] of the ROA-targeted coverages of the main job (docs/roa.md Sec. 8: the largest
-#: steps measured to be certified by a few boxes, so that the stage stays within about 3 minutes).
-ROA_COVER_STEPS = {"table4": 0.011, "table3": 0.006}
+
+
+@dataclass(frozen=True)
+class RoaCover:
+    """One ROA-targeted coverage of the main job (``certify cover --roa-step``): the box ``ranges`` (``"table3"`` or
+    ``"table4"``), the step ``step`` [m] every box must prove from rest, and the validity region: ``xp`` [m] (the
+    x_p interval) and ``pl_frac`` [-] (``|P_L| <= pl_frac P_s``); None takes the paper's (Sec. 3.3:
+    ``|x_p| <= 0.05 m``, 2/3)."""
+
+    ranges: str
+    step: float
+    xp: tuple | None = None
+    pl_frac: float | None = None
+
+    @property
+    def region_config(self) -> dict:
+        """The :class:`certify.cover.CoverConfig` fields of the region (empty: the paper's)."""
+        return {k: v for k, v in (("xp", self.xp), ("pl_frac", self.pl_frac)) if v is not None}
+
+    @property
+    def key(self) -> str:
+        """File stem: ``<ranges>_roa`` in the paper's region, else with the region, e.g. ``table4_roa_x30_f50``."""
+        if not self.region_config:
+            return f"{self.ranges}_roa"
+        lo, hi = self.xp if self.xp is not None else (-0.05, 0.05)
+        f = self.pl_frac if self.pl_frac is not None else 2.0 / 3.0
+        xs = f"{1e3 * hi:g}" if lo == -hi else f"{1e3 * lo:g}_{1e3 * hi:g}"
+        return f"{self.ranges}_roa_x{xs}_f{100 * f:g}".replace(".", "p").replace("-", "m")
+
+    @property
+    def label(self) -> str:
+        """The report's name of the coverage."""
+        where = ""
+        if self.region_config:
+            lo, hi = self.xp if self.xp is not None else (-0.05, 0.05)
+            f = self.pl_frac if self.pl_frac is not None else 2.0 / 3.0
+            xs = f"|x_p| <= {hi:g} m" if lo == -hi else f"{lo:g} <= x_p <= {hi:g} m"
+            where = f", region {xs}, |P_L| <= {f:g} P_s"
+        return (f"{self.ranges.replace('table', 'Table ')} coverage, P(theta) designed for {1e3 * self.step:g} mm"
+                f"{where} (docs/roa.md Sec. 8)")
+
+
+#: The ROA-targeted coverages of the main job (docs/roa.md Sec. 8): in the paper's region the largest steps measured
+#: to be certified by a few boxes (the frozen-corner bounds there are 11.17 / 6.65 mm), and in the smaller region
+#: |x_p| <= 0.03 m, |P_L| <= 0.5 P_s issue 14's 12 mm (Table 4) and 7 mm (Table 3), above those bounds (docs/roa.md
+#: Sec. 5: the region sweep of the worst corners). About 4 minutes together on 2 workers.
+ROA_COVERS = (RoaCover("table4", 0.011), RoaCover("table3", 0.006),
+              RoaCover("table4", 0.012, (-0.03, 0.03), 0.5), RoaCover("table3", 0.007, (-0.03, 0.03), 0.5))
 
 
 def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_BOXES, time_budget=None,
@@ -36,8 +82,8 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     the ROA figure), ``workers`` Dask workers of the coverage stages. ``max_boxes``: count budget
     of each coverage stage (box solves, :data:`MAX_BOXES`). ``time_budget``: optional time budget
     of each coverage stage [s] (default None: none); a stage it stops is reported as "incomplete:
-    stopped by its time budget; rerun to resume". ``roa_cover``: mapping range-set name -> design
-    step [m] of the ROA-targeted coverages (default :data:`ROA_COVER_STEPS`; ``{}`` runs none).
+    stopped by its time budget; rerun to resume". ``roa_cover``: the ROA-targeted coverages, a sequence
+    of :class:`RoaCover` (default :data:`ROA_COVERS`; ``()`` runs none).
     ``tube_boxes``: keys of :data:`STEP_BOXES` for the reachable-tube stage (default all; ``[]`` none).
     ``full_tube_rel``, ``full_tube_split``: relative half-width of the box of the full model's tubes and their
     defect grid (default :data:`FULL_TUBE_REL`, :data:`FULL_TUBE_SPLIT`). ``tube_steps``: the steps x_pd [m] the
@@ -79,7 +125,7 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     timings["mc_table4_paper"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    roa_cover = ROA_COVER_STEPS if roa_cover is None else roa_cover
+    roa_cover = ROA_COVERS if roa_cover is None else tuple(roa_cover)
     roa, roa_fig = region_of_attraction(out, certs, cover_info, log, steps=cfg.steps, workers=workers,
                                         progress=progress, roa_cover=roa_cover, max_boxes=max_boxes,
                                         time_budget=time_budget, seed=seed)
@@ -436,16 +482,15 @@ def region_of_attraction(out, certs, cover_info, log, *, steps, workers=2, progr
     dpath = out / "cert" / "roa_nominal_designed.h5"
     certify.save(design.certificate, dpath)
     items.append(("nominal point, P designed for the largest step (Boyd et al. 1994, Sec. 5.2)", dpath, ""))
-    for rs, step in (roa_cover or {}).items():
-        path = out / "cover" / f"{rs}_roa.h5"
-        info = reproduce_roa_coverage(path, rs, step, workers=workers, time_budget=time_budget, max_boxes=max_boxes,
-                                      progress=progress)
+    for rc in roa_cover or ():
+        path = out / "cover" / f"{rc.key}.h5"
+        info = reproduce_roa_coverage(path, rc.ranges, rc.step, workers=workers, time_budget=time_budget,
+                                      max_boxes=max_boxes, progress=progress, **rc.region_config)
         why = "" if info["certified"] else f" - why not: {info['incomplete'] or '; '.join(info['reasons'])}"
-        log(f"[reproduce] ROA-targeted coverage of {rs} for {1e3 * step:g} mm: {info['status']}, step certified: "
+        log(f"[reproduce] ROA-targeted {rc.label}: {info['status']}, step certified: "
             f"{info['certified']} ({info['boxes']} boxes, {info['lmi_solves']} LMI solves, {info['seconds']:.1f} s)"
             f"{why}")
-        items.append((f"{rs.replace('table', 'Table ')} coverage, P(theta) designed for {1e3 * step:g} mm "
-                      "(docs/roa.md Sec. 8)", path, info["incomplete"]))
+        items.append((rc.label, path, info["incomplete"]))
     fig = {}
     for name, path, incomplete in items:
         a = analyze(path)

@@ -20,7 +20,8 @@ Table 3 (common P, plain multi-convexity, slack, P coordinates); with ``--rules 
 full coverage with those required decay rates for both split rules.
 
 With ``--roa table4:0.012,table3:0.007`` the ROA-targeted coverage (``CoverConfig(roa_step=S)``,
-docs/roa.md Sec. 8) of each box and step under the time budget ``--roa-budget`` for each variant
+docs/roa.md Sec. 8) of each box and step (``RANGES:STEP:X:F``: in the validity region ``|x_p| <= X`` [m],
+``|P_L| <= F P_s`` instead of the paper's) under the time budget ``--roa-budget`` for each variant
 of ``--roa-variants`` (``peer``: rule ``roa``, Clarabel defaults, level-by-level scheduling - the
 code before the change; ``eager``: the same with eager scheduling; ``tol``: + ``solver_tol = 1e-5``;
 ``resolve``: + rule ``resolve``; ``resolve4``: rule ``resolve`` with ``solver_tol = 1e-4``; ``half``, ``half4``: rule ``resolve-half`` with
@@ -180,11 +181,14 @@ ROA_VARIANTS = {
 }
 
 
-def _roa_one(ranges, step, variant, budget, workers, out):
-    """One ROA-targeted coverage run; the row of the table."""
+def _roa_one(ranges, step, variant, budget, workers, out, region=None):
+    """One ROA-targeted coverage run; the row of the table. ``region``: (X, F) of ``|x_p| <= X`` [m],
+    ``|P_L| <= F P_s`` (None: the paper's)."""
     from certify import cover
 
     kw, eager = ROA_VARIANTS[variant]
+    if region is not None:
+        kw = {**kw, "xp": (-region[0], region[0]), "pl_frac": region[1]}
     cfg = cover.CoverConfig.make(ranges, roa_step=step, **kw)
     load0 = os.getloadavg()[0]
     t = time.perf_counter()
@@ -194,7 +198,8 @@ def _roa_one(ranges, step, variant, budget, workers, out):
     done = [nd for nd in cert.nodes if nd.status in ("certified", "split", "undecided")]
     tot = {k: sum(float(nd.info.get(k, 0.0)) for nd in done)
            for k in ("solve_seconds", "verify_seconds", "wall_seconds")}
-    return {"ranges": ranges, "step": step, "variant": variant, "workers": workers, "budget_seconds": budget,
+    return {"ranges": ranges, "step": step, "variant": variant, "region": cfg.region().to_dict(), "workers": workers,
+            "budget_seconds": budget,
             "wall_seconds": wall, "coverage": cert.coverage, "complete": res.complete, "counts": cert.counts,
             "lmi_solves": cert.counts["lmi_solves"], "sum_solve_seconds": tot["solve_seconds"],
             "sum_verify_seconds": tot["verify_seconds"],
@@ -209,8 +214,12 @@ def roa_runs(specs, variants, budget, workers, parallel):
     rows = []
     tmp = Path(tempfile.mkdtemp(prefix="bench_roa_"))
     for spec in specs:
-        ranges, step = spec.split(":")
-        jobs = [(ranges, float(step), v, budget, workers, tmp / f"{ranges}_{step}_{v}.h5") for v in variants]
+        ranges, step, *reg = spec.split(":")
+        if len(reg) not in (0, 2):
+            raise SystemExit(f"--roa takes RANGES:STEP or RANGES:STEP:X:F, got {spec!r}")
+        region = (float(reg[0]), float(reg[1])) if reg else None
+        jobs = [(ranges, float(step), v, budget, workers, tmp / f"{ranges}_{step}_{v}_{'_'.join(reg)}.h5", region)
+                for v in variants]
         if parallel:
             with ProcessPoolExecutor(len(jobs)) as ex:
                 got = list(ex.map(_roa_one, *zip(*jobs)))
@@ -278,10 +287,13 @@ def write(rows, machine, out_dir, relax=None, rules=None, roa=None, name=None) -
         data["split_rules"] = rules
     if roa:
         md += ["", "## ROA-targeted coverage under a time budget (docs/roa.md Sec. 8)", "",
-               md_table(["box", "step [mm]", "variant", "workers", "budget [s]", "coverage [%]", "LMI solves",
+               md_table(["box", "step [mm]", "region", "variant", "workers", "budget [s]", "wall [s]", "coverage [%]",
+                         "LMI solves",
                          "certified / pending", "sum solve [s]", "sum exact checks [s]", "sum other (split) [s]",
                          "load start / end"],
-                        [[r["ranges"], 1e3 * r["step"], r["variant"], r["workers"], r["budget_seconds"],
+                        [[r["ranges"], 1e3 * r["step"],
+                          f"|x_p| <= {r['region']['xp'][1]:g} m, |P_L| <= {r['region']['pl_frac']:.3g} P_s",
+                          r["variant"], r["workers"], r["budget_seconds"], r["wall_seconds"],
                           100 * r["coverage"], r["lmi_solves"],
                           f"{r['counts']['certified']} / {r['counts']['pending']}",
                           r["sum_solve_seconds"], r["sum_verify_seconds"], r["sum_other_seconds"],
@@ -303,7 +315,8 @@ def main(argv=None):
     ap.add_argument("--rules", default="", help="comma-separated required decay rates for the split-rule comparison")
     ap.add_argument("--rule-workers", type=int, default=2)
     ap.add_argument("--roa", default="",
-                    help="comma-separated RANGES:STEP of ROA-targeted coverages, e.g. table4:0.012")
+                    help="comma-separated RANGES:STEP or RANGES:STEP:X:F of ROA-targeted coverages (X, F: the region "
+                         "|x_p| <= X [m], |P_L| <= F P_s), e.g. table4:0.012 or table4:0.012:0.03:0.5")
     ap.add_argument("--roa-variants", default="peer,tol,resolve", help=f"among {sorted(ROA_VARIANTS)}")
     ap.add_argument("--roa-budget", type=float, default=600.0, help="time budget per ROA run [s]")
     ap.add_argument("--roa-workers", type=int, default=2)

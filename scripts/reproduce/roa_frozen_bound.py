@@ -18,7 +18,7 @@ the region the coverage uses (the paper's, unless given):
 Usage::
 
     .venv/bin/python -m scripts.reproduce.roa_frozen_bound [--ranges table3 table4] [--step table3:0.007
-        --step table4:0.012] [--out runs/roa]
+        --step table4:0.012] [--xp X] [--pl-frac F] [--out runs/roa] [--name frozen_bound]
 
 -> ``frozen_bound.md`` / ``.json`` (~5 min for both tables on one core).
 """
@@ -44,10 +44,12 @@ warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 PROBE_EPS = 1e-7
 
 
-def corner_rows(spec: str, steps) -> dict:
-    cfg = cover.CoverConfig.make(spec)
+def corner_rows(spec: str, steps, region=None) -> dict:
+    """Every corner of ``spec``; ``region``: CoverConfig fields ``xp``, ``pl_frac`` (empty: the paper's)."""
+    region = region or {}
+    cfg = cover.CoverConfig.make(spec, **region)
     model = _model_of(cfg)
-    cfgs = {s: cover.CoverConfig.make(spec, roa_step=s) for s in steps}
+    cfgs = {s: cover.CoverConfig.make(spec, roa_step=s, **region) for s in steps}
     R = cfg.ranges
     names = sorted(R)
     rows = []
@@ -64,16 +66,17 @@ def corner_rows(spec: str, steps) -> dict:
             gam[str(s)] = {"gamma": r.gamma, "solver_status": r.solver_status}
         rows.append({"theta": theta, "max_step_m": d.max_step, "certified": bool(d.certified), "probe": gam})
     rows.sort(key=lambda r: r["max_step_m"])
-    return {"ranges": spec, "region": cfg.region().to_dict(), "corners": rows, "roots": root_rows(spec, steps)}
+    return {"ranges": spec, "region": cfg.region().to_dict(), "corners": rows,
+            "roots": root_rows(spec, steps, region)}
 
 
-def root_rows(spec: str, steps) -> list:
+def root_rows(spec: str, steps, region=None) -> list:
     """The whole box as one box (the coverage's root) at each step: the solver gamma of the box LMI with the
     worst-case P_L offsets and with each P corner's own (``RoaTarget`` slopes; docs/roa.md Sec. 3, 8), Clarabel
     at ``solver_tol = 1e-4`` as the ``half4`` bench variant."""
     out = []
     for s in steps:
-        c = cover.CoverConfig.make(spec, roa_step=s, solver_tol=1e-4)
+        c = cover.CoverConfig.make(spec, roa_step=s, solver_tol=1e-4, **(region or {}))
         model = _model_of(c)
         phi = _coords.phi_box(c.ranges, model.base.Pr, model.coords)
         per = roa_target(c.ranges, c, model)
@@ -131,17 +134,27 @@ def main(argv=None):
     ap.add_argument("--ranges", nargs="+", default=["table3", "table4"])
     ap.add_argument("--step", action="append", default=None, metavar="RANGES:S",
                     help="probe step [m] for one box, e.g. table3:0.007 (repeatable; default table3:0.007, table4:0.012)")
+    ap.add_argument("--xp", type=float, default=None, metavar="X",
+                    help="validity region |x_p| <= X [m] (default the paper's 0.05)")
+    ap.add_argument("--pl-frac", type=float, default=None, metavar="F",
+                    help="validity region |P_L| <= F P_s [-] (default the paper's 2/3)")
     ap.add_argument("--out", default="runs/roa")
+    ap.add_argument("--name", default="frozen_bound", help="output file stem (default frozen_bound)")
     a = ap.parse_args(argv)
     probes = _parse_steps(a.step or ["table3:0.007", "table4:0.012"], ap)
+    region = {}
+    if a.xp is not None:
+        region["xp"] = (-a.xp, a.xp)
+    if a.pl_frac is not None:
+        region["pl_frac"] = a.pl_frac
     t0 = time.perf_counter()
-    results = {spec: corner_rows(spec, probes.get(spec, [])) for spec in a.ranges}
+    results = {spec: corner_rows(spec, probes.get(spec, []), region) for spec in a.ranges}
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "frozen_bound.json").write_text(json.dumps({"results": results, "seconds": time.perf_counter() - t0},
+    (out / f"{a.name}.json").write_text(json.dumps({"results": results, "seconds": time.perf_counter() - t0},
                                                       indent=1, default=float))
     md = render(results)
-    (out / "frozen_bound.md").write_text(md)
+    (out / f"{a.name}.md").write_text(md)
     print(md)
 
 
