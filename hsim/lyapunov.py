@@ -211,17 +211,24 @@ def lyapunov_point(x, p, model, P, e, xabs, edot, mag, dx):
     ``P`` must be symmetric (:func:`hsim.ensemble.certificates.kernel_arrays` makes it so): one product
     ``P e`` gives both ``V = e^T (P e)`` and ``Vdot = 2 edot^T (P e)`` (= 2 e^T P edot).
     On return e, xabs, edot hold what :func:`vdot_tolerance` and :func:`v_tolerance`
-    need (with ``row_magnitudes(x, p, model, mag)``) to bound the rounding of Vdot and V.
+    need (with ``row_magnitudes(x, p, model, mag)``) to bound the rounding of Vdot and V; ``mag`` is scratch
+    here (it holds ``P e``; ``row_magnitudes`` fills it).
     """
     error_state(x, p, model, e, xabs)
     _edot(x, p, model, dx, edot)
     n = e.size
+    # P e column by column: each (P e)_i is summed in j order as a row dot product would be (the same bits),
+    # but the n sums advance together instead of one dependent chain after another
+    Pe = mag
+    for i in range(n):
+        Pe[i] = 0.0
+    for j in range(n):
+        ej = e[j]
+        for i in range(n):
+            Pe[i] += P[i, j] * ej
     V = 0.0
     Vd = 0.0
     for i in range(n):
-        Pe = 0.0
-        for j in range(n):
-            Pe += P[i, j] * e[j]
-        V += e[i] * Pe
-        Vd += edot[i] * Pe
+        V += e[i] * Pe[i]
+        Vd += edot[i] * Pe[i]
     return V, 2.0 * Vd

@@ -229,12 +229,14 @@ def _integrate_impl(rhs, jac, guard, n, y0, t0, t1, t_eval, p, rtol, atol, h0, h
             return GUARD_STOP, tnew, ie
         nstep += 1
         if ie < ne and t_eval[ie] <= tnew:
+            # K[r] = sum_j H_rj U_j, each entry summed in j order; the loop over i innermost (independent entries)
             for r in range(3):
                 for i in range(n):
-                    acc = 0.0
-                    for j in range(_S):
-                        acc += H_[r * _S + j] * U[j, i]
-                    K[r, i] = acc
+                    K[r, i] = 0.0
+                for j in range(_S):
+                    hj = H_[r * _S + j]
+                    for i in range(n):
+                        K[r, i] += hj * U[j, i]
             while ie < ne and t_eval[ie] <= tnew:
                 th = (t_eval[ie] - t) / h
                 th1 = 1.0 - th
