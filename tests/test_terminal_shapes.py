@@ -77,6 +77,30 @@ def test_parallelotope_inclusion_both_sides_of_the_level(n, seed):
     assert parallelotope_inclusion(P, c, singular, np.zeros(n), np.zeros(n))[0] is False
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_integer_vertex_form_is_the_fraction_form(seed):
+    """The inclusion tests evaluate y^T Q y at the box vertices in integers on a common scale
+    (terminal._VertexForm): the same rationals as a direct evaluation in Fractions, at every vertex, for a Q with
+    general rational entries and bounds given as floats or Fractions (an indefinite Q included)."""
+    import itertools
+
+    from certify.steps.terminal import _VertexForm
+
+    rng = np.random.default_rng(seed)
+    n = 4
+    Q = [[Fraction(int(rng.integers(-50, 50)), int(rng.integers(1, 40))) for _ in range(n)] for _ in range(n)]
+    lo = [float(v) for v in rng.normal(size=n)]
+    hi = [Fraction(v) + Fraction(int(rng.integers(1, 9)), int(rng.integers(1, 7))) for v in lo]
+    form = _VertexForm(Q, lo, hi)
+    for bits in itertools.product((0, 1), repeat=n):
+        y = [hi[i] if b else Fraction(lo[i]) for i, b in enumerate(bits)]
+        direct = sum((y[i] * Q[i][j] * y[j] for i in range(n) for j in range(n)), Fraction(0))
+        v = form.value(bits)
+        assert form.fraction(v) == direct
+        for c in (direct, direct + Fraction(1, 10**30), direct - Fraction(1, 10**30)):
+            assert form.exceeds(v, c) == (direct > c)
+
+
 # ---- a terminal P shaped for the tube's error (StepOptions.shaped) -------------------------------------------
 
 def _half_box():

@@ -242,18 +242,45 @@ def exact_pair(P) -> tuple:
     return Pa, [[Fraction(float(v)) for v in row] for row in Pa]
 
 
-def _quad(Pf, e) -> Fraction:
-    """Exact e^T P e (Fractions)."""
-    v = Fraction(0)
-    for i in range(len(e)):
-        if e[i] == 0:
-            continue
-        row = Pf[i]
-        acc = Fraction(0)
-        for j in range(len(e)):
-            acc += row[j] * e[j]
-        v += e[i] * acc
-    return v
+class _VertexForm:
+    """Exact ``y^T Q y`` at the vertices of a box ``lo <= y <= hi`` in integer arithmetic (the same values as in
+    Fractions, without a gcd per operation): ``Q = N / D`` and ``y = Y / M`` with integer ``N``, ``Y`` and the
+    least common denominators ``D``, ``M``, so ``y^T Q y = (Y^T N Y) / scale``, ``scale = D M^2``. A vertex is
+    given by its bits (1: ``hi``); values are compared as integers on the common scale."""
+
+    def __init__(self, Q, lo, hi):
+        D = 1
+        for row in Q:
+            for v in row:
+                D = math.lcm(D, v.denominator)
+        self.N = [[v.numerator * (D // v.denominator) for v in row] for row in Q]
+        lo = [Fraction(v) for v in lo]
+        hi = [Fraction(v) for v in hi]
+        M = 1
+        for v in lo + hi:
+            M = math.lcm(M, v.denominator)
+        self.lo = [v.numerator * (M // v.denominator) for v in lo]
+        self.hi = [v.numerator * (M // v.denominator) for v in hi]
+        self.scale = D * M * M
+
+    def value(self, bits) -> int:
+        """``Y^T N Y`` at the vertex ``bits`` (``y^T Q y`` times :attr:`scale`)."""
+        y = [h if b else lo for b, lo, h in zip(bits, self.lo, self.hi)]
+        s = 0
+        for yi, row in zip(y, self.N):
+            if yi:
+                acc = 0
+                for a, yj in zip(row, y):
+                    acc += a * yj
+                s += yi * acc
+        return s
+
+    def exceeds(self, s: int, c: Fraction) -> bool:
+        """Is the value ``s / scale`` above ``c``?"""
+        return s * c.denominator > c.numerator * self.scale
+
+    def fraction(self, s: int) -> Fraction:
+        return Fraction(s, self.scale)
 
 
 def inclusion(P, c: Fraction, lo, hi, x_pd: float, box: dict, A: float, *, quick: bool = False) -> tuple[bool, float]:
@@ -282,20 +309,17 @@ def error_box_inclusion(P, c: Fraction, elo, ehi, *, quick: bool = False) -> tup
     if c <= 0:
         return False, float("inf")
     vertices = list(itertools.product((0, 1), repeat=n))
+    form = _VertexForm(Pf, elo, ehi)
     if quick:
         bits = np.array(vertices, dtype=bool)
         E = np.where(bits, np.array([float(v) for v in ehi]), np.array([float(v) for v in elo]))
         vf = np.einsum("ki,ij,kj->k", E, Pa, E)
         k = int(np.argmax(np.where(np.isfinite(vf), vf, np.inf)))
-        v = _quad(Pf, [ehi[i] if b else elo[i] for i, b in enumerate(vertices[k])])
-        if v > c:
-            return False, float(v / c)
-    worst = Fraction(0)
-    for bits in vertices:
-        v = _quad(Pf, [ehi[i] if b else elo[i] for i, b in enumerate(bits)])
-        if v > worst:
-            worst = v
-    return worst <= c, float(worst / c)
+        v = form.value(vertices[k])
+        if form.exceeds(v, c):
+            return False, float(form.fraction(v) / c)
+    worst = max(0, max(form.value(bits) for bits in vertices))
+    return not form.exceeds(worst, c), float(form.fraction(worst) / c)
 
 
 def _exact_inverse(Tf: list) -> list | None:
@@ -351,15 +375,16 @@ def parallelotope_inclusion(P, c: Fraction, T, ylo, yhi, *, quick: bool = False)
     # e^T P e = y^T Q y with Q = T^-T P T^-1, exact
     PTi = [[sum((Pf[i][k] * Ti[k][j] for k in range(n) if Ti[k][j]), Fraction(0)) for j in range(n)] for i in range(n)]
     Q = [[sum((Ti[k][i] * PTi[k][j] for k in range(n) if Ti[k][i]), Fraction(0)) for j in range(n)] for i in range(n)]
-    worst = Fraction(0)
+    form = _VertexForm(Q, [float(v) for v in ylo], [float(v) for v in yhi])
+    worst = 0
     order = np.argsort(-vf) if np.isfinite(ratio) else range(len(Y))
     for idx in order:
-        v = _quad(Q, [Fraction(float(x)) for x in Y[idx]])
+        v = form.value(bits[idx])
         if v > worst:
             worst = v
-            if worst > c:
+            if form.exceeds(worst, c):
                 break
-    return worst <= c, float(worst / c)
+    return not form.exceeds(worst, c), float(form.fraction(worst) / c)
 
 
 #: :func:`full_terminal`'s ``entry_share`` for a step's terminal set (both engines): the largest level whose band
