@@ -411,6 +411,7 @@ def test_simulate_has_the_same_upper_tolerance_bound(rtol, capsys):
     (["--roa-cover", "table4=0.012:0.03:1.5"], "got 'table4=0.012:0.03:1.5'"),
     (["--roa-cover", "table4=0.012:0.03"], "got 'table4=0.012:0.03'"),
     (["--roa-cover", "table4=0.012:0.03:nan"], "got 'table4=0.012:0.03:nan'"),
+    (["--roa-cover", "table4=0.011", "--roa-cover", "table4=0.0105"], "are the same box in the same region"),
     (["--full-tube-rel", "0"], "--full-tube-rel must be a relative half-width with 0 < R < 1 [-], got 0.0"),
     (["--full-tube-rel", "nan"], "--full-tube-rel must be a relative half-width with 0 < R < 1 [-], got nan"),
     (["--full-tube-defect-split", "5"], "--full-tube-defect-split must be an integer in 1..4"),

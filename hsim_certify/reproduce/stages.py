@@ -15,7 +15,7 @@ import numpy as np
 from hsim.io import code_version
 from hsim_certify.reproduce.report import fmt, write_report, write_summary
 
-__all__ = ["reproduce", "MAX_BOXES", "ROA_COVERS", "RoaCover"]
+__all__ = ["reproduce", "MAX_BOXES", "ROA_COVERS", "RoaCover", "check_roa_covers"]
 
 #: Count budget of every coverage stage of the main job [box solves]. The stages need 1 (Table 3),
 #: 17 and 11 (Table 4 at 11 mm, Table 3 at 6 mm) and, in the smaller region of :data:`ROA_COVERS`, 5 and 11
@@ -73,6 +73,20 @@ ROA_COVERS = (RoaCover("table4", 0.011), RoaCover("table3", 0.006),
               RoaCover("table4", 0.012, (-0.03, 0.03), 0.5), RoaCover("table3", 0.007, (-0.03, 0.03), 0.5))
 
 
+def check_roa_covers(covers, what: str = "`roa_cover`") -> tuple:
+    """``covers`` (:class:`RoaCover`) as a tuple, each box and region at most once (they share a file), else
+    ``ValueError`` naming both."""
+    seen = {}
+    for rc in covers:
+        if not isinstance(rc, RoaCover):
+            raise ValueError(f"{what}: every entry must be a RoaCover(ranges, step, xp, pl_frac), got {rc!r}")
+        if rc.key in seen:
+            raise ValueError(f"{what}: {seen[rc.key]!r} and {rc!r} are the same box in the same region (one file, "
+                             f"{rc.key}.h5); give each box and region one step")
+        seen[rc.key] = rc
+    return tuple(covers)
+
+
 def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_BOXES, time_budget=None,
               fresh=False, progress=True, log=print, roa_cover=None, tube_boxes=None,
               full_tube_rel=None, full_tube_split=None, tube_steps=None) -> dict:
@@ -125,7 +139,7 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     timings["mc_table4_paper"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    roa_cover = ROA_COVERS if roa_cover is None else tuple(roa_cover)
+    roa_cover = ROA_COVERS if roa_cover is None else check_roa_covers(tuple(roa_cover))
     roa, roa_fig = region_of_attraction(out, certs, cover_info, log, steps=cfg.steps, workers=workers,
                                         progress=progress, roa_cover=roa_cover, max_boxes=max_boxes,
                                         time_budget=time_budget, seed=seed)
