@@ -9,9 +9,12 @@ controller of another order uses this one.
 independent of the tube's arithmetic) at random theta of a steps record's box, counted outside its tube;
 ``full_radau_outside(rec, x_pd, thetas)`` the same for the full model (Eq. 52) at given theta, per output time.
 
-``head_edit(col, fn)`` / ``add_edit(name, index, delta)``: edits of a steps file for the ``tampered`` fixture
-(a ``rec_head`` column of record 0 mapped by ``fn``; ``delta`` added to one element of a dataset).
+``head_edit(col, fn)`` / ``add_edit(name, index, delta)`` / ``options_edit(**options)``: edits of a steps file for
+the ``tampered`` fixture (a ``rec_head`` column of record 0 mapped by ``fn``; ``delta`` added to one element of a
+dataset; options of the recipe set, or removed with :data:`DROP`).
 """
+import json
+
 import numpy as np
 
 from hsim.model.controller import QFT_DEN, QFT_NUM
@@ -103,4 +106,22 @@ def add_edit(name: str, index, delta: float):
         a = f[name][...]
         a[index] += delta
         f[name][...] = a
+    return edit
+
+
+#: :func:`options_edit`'s value that removes an option from the recipe.
+DROP = object()
+
+
+def options_edit(**options):
+    """A ``tampered`` edit: the recipe's ``options`` (a steps file's JSON ``recipe`` attribute) set to ``options``,
+    an option given :data:`DROP` removed."""
+    def edit(f):
+        r = json.loads(f.attrs["recipe"])
+        for k, v in options.items():
+            if v is DROP:
+                r["options"].pop(k, None)
+            else:
+                r["options"][k] = v
+        f.attrs["recipe"] = json.dumps(r)
     return edit

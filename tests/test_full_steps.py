@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 import pytest
-from loops import add_edit, full_radau_outside, head_edit
+from loops import add_edit, full_radau_outside, head_edit, options_edit
 
 from certify.roa.design import relative_box
 from certify.steps import StepOptions, run_steps
@@ -131,12 +131,7 @@ def test_tampered_full_files_do_not_verify(full_file, edit, why, tampered):
 
 
 def test_a_full_file_relabelled_as_the_reduced_model_does_not_verify(full_file, tampered):
-    def relabel(f):
-        r = json.loads(f.attrs["recipe"])
-        r["options"]["model"] = "reduced"
-        f.attrs["recipe"] = json.dumps(r)
-
-    cert = tampered(full_file[0], relabel)
+    cert = tampered(full_file[0], options_edit(model="reduced"))
     assert cert.status == "unverified" and "not the reduced model's" in cert.reason
 
 

@@ -14,6 +14,7 @@ import json
 import h5py
 import numpy as np
 import pytest
+from loops import DROP, options_edit
 
 import certify
 from certify.roa.design import relative_box
@@ -59,17 +60,6 @@ def test_the_cells_tube_contains_independent_trajectories(cells_file):
     assert outside_tube(certify.load(cells_file[0]).record(0), X_PD, seed=11) == 0
 
 
-def _recipe_cells(value):
-    def edit(f):
-        r = json.loads(f.attrs["recipe"])
-        if value is None:
-            r["options"].pop("cells")
-        else:
-            r["options"]["cells"] = value
-        f.attrs["recipe"] = json.dumps(r)
-    return edit
-
-
 def _thc(f):
     v = f["rec_thc"][...]
     v[0, 1, 4] = v[0, 0, 4]         # cell 1 expanded around cell 0's point
@@ -80,9 +70,9 @@ def _thc(f):
     (lambda f: f["node_X"].__setitem__((40, 1, 0), f["node_X"][40, 1, 0] + 1e-4), "contain the re-verified"),
     (lambda f: f["seg_hi"].__setitem__((5, 2), f["seg_hi"][5, 2] - 1.0), "contain the re-verified"),
     (_thc, "re-verif"),
-    (_recipe_cells(None), "has shape"),                  # the recipe says one center, the file stores two
-    (_recipe_cells([1, 1, 1, 1, 4, 1]), "has shape"),
-    (_recipe_cells([1, 1, 1, 2, 1, 1]), "re-verif"),    # two cells, but along d: not the stored centers
+    (options_edit(cells=DROP), "has shape"),                  # the recipe says one center, the file stores two
+    (options_edit(cells=[1, 1, 1, 1, 4, 1]), "has shape"),
+    (options_edit(cells=[1, 1, 1, 2, 1, 1]), "re-verif"),    # two cells, but along d: not the stored centers
 ])
 def test_tampered_cells_files_do_not_verify(cells_file, edit, why, tampered):
     cert = tampered(cells_file[0], edit)

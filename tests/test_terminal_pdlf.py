@@ -15,6 +15,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+from loops import options_edit
 
 from hsim.model import closed_loop as cl
 from hsim.model.controller import qft
@@ -158,14 +159,6 @@ def test_the_file_certifies_reloads_and_holds_radau(pdlf_file):
     assert "parameter-dependent P(theta)" in again.scope()["claim"]
 
 
-def _recipe_terminal(f, value):
-    import json
-
-    r = json.loads(f.attrs["recipe"])
-    r["options"]["terminal"] = value
-    f.attrs["recipe"] = json.dumps(r)
-
-
 def _scale(index, factor):
     def edit(f):
         a = f["rec_P"][...]
@@ -179,7 +172,7 @@ def _scale(index, factor):
     (_scale((0, 0), 1.001), "terminal P(phi)"),                        # P0
     (_scale((0, 8), 0.0), "terminal P(phi)"),                          # Mk[beta] zeroed: a slack of the proof
     (lambda f: f["rec_head"].__setitem__((0, 4), f["rec_head"][0, 4] * 1.5), "level c"),
-    (lambda f: _recipe_terminal(f, "common"), "rec_P"),                 # relabelled: the matrices do not fit
+    (options_edit(terminal="common"), "rec_P"),                 # relabelled: the matrices do not fit
 ])
 def test_tampered_pdlf_files_do_not_verify(pdlf_file, edit, why, tampered):
     cert = tampered(pdlf_file[0], edit)

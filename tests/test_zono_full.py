@@ -14,7 +14,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from loops import add_edit, full_radau_outside, head_edit
+from loops import DROP, add_edit, full_radau_outside, head_edit, options_edit
 
 from certify.roa.design import relative_box
 from certify.steps import StepOptions, run_steps
@@ -102,22 +102,6 @@ def test_independent_radau_trajectories_lie_in_the_stored_tube(zfull_file):
     assert np.any(outside[4])
 
 
-def _relabel(f):
-    r = json.loads(f.attrs["recipe"])
-    r["options"]["model"] = "reduced"
-    f.attrs["recipe"] = json.dumps(r)
-
-
-def _relabel_engine(f):
-    """The recipe's engine switched to contraction: the records are then decided by the two-block tube's check."""
-    r = json.loads(f.attrs["recipe"])
-    r["options"]["engine"] = "contraction"
-    for k in ("max_gens", "shaped"):
-        r["options"].pop(k, None)
-    r["options"]["pl_frac"] = 0.9
-    f.attrs["recipe"] = json.dumps(r)
-
-
 @pytest.mark.parametrize("edit, why", [
     (_add("seg_hi", (5, 3), -1e3), "contain the re-verified"),                      # P_2 of a segment
     (_add("seg_lo", (-1, 0), 1e-6), "contain the re-verified"),
@@ -129,8 +113,9 @@ def _relabel_engine(f):
     (_head(3, lambda v: v - 0.02), "entry time T"),
     (_head(15, lambda v: np.nan), "names no terminal fraction"),
     (_head(15, lambda v: 0.5), "is not one of the recipe's"),
-    (_relabel, "not the reduced model's"),
-    (_relabel_engine, "re-verification failed"),
+    (options_edit(model="reduced"), "not the reduced model's"),
+    # the engine switched to contraction: the records are then decided by the two-block tube's check
+    (options_edit(engine="contraction", max_gens=DROP, shaped=DROP, pl_frac=0.9), "re-verification failed"),
 ])
 def test_tampered_full_zonotope_files_do_not_verify(zfull_file, edit, why, tampered):
     cert = tampered(zfull_file[0], edit)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.linalg
+from loops import DROP, options_edit
 
 from certify.tube import testmodels as tmod
 from certify.tube.zonotope import Zonotope, expm_enclosure, mr_mul, reach_zonotope
@@ -253,23 +254,6 @@ def test_zonotope_steps_file_certifies_and_reloads(zono_file):
     assert outside_tube(again.record(0), 0.04, seed=3, n=2) == 0
 
 
-def _recipe_engine(f, value):
-    import json
-
-    r = json.loads(f.attrs["recipe"])
-    r["options"]["engine"] = value
-    r["options"].pop("max_gens")
-    f.attrs["recipe"] = json.dumps(r)
-
-
-def _recipe_max_gens(f, value):
-    import json
-
-    r = json.loads(f.attrs["recipe"])
-    r["options"]["max_gens"] = value
-    f.attrs["recipe"] = json.dumps(r)
-
-
 @pytest.mark.parametrize("edit, why", [
     (lambda f: f["seg_hi"].__setitem__((5, 2), f["seg_hi"][5, 2] - 1.0), "contain the re-verified"),
     (lambda f: f["seg_lo"].__setitem__((-1, 0), f["seg_lo"][-1, 0] + 1e-6), "contain the re-verified"),
@@ -277,8 +261,8 @@ def _recipe_max_gens(f, value):
     (lambda f: f["node_X"].__setitem__((40, 0), f["node_X"][40, 0] + 1e-4), "centres"),
     (lambda f: f["rec_P"].__setitem__((0, 0, 0), 1e-30), "terminal P"),
     (lambda f: f["rec_theta"].__setitem__((0, 5, 1), 31e3), "not inside"),
-    (lambda f: _recipe_max_gens(f, 40), "does not re-verify"),      # 40 generators: the tube fails early
-    (lambda f: _recipe_engine(f, "contraction"), ""),                # relabelled: decided as a contraction record
+    (options_edit(max_gens=40), "does not re-verify"),      # 40 generators: the tube fails early
+    (options_edit(engine="contraction", max_gens=DROP), ""),                # relabelled: decided as a contraction record
 ])
 def test_tampered_zonotope_files_do_not_verify(zono_file, edit, why, tampered):
     cert = tampered(zono_file[0], edit)
@@ -349,20 +333,12 @@ def test_a_file_written_before_the_pl_frac_column_loads_with_the_recipes_f(zono_
     assert cert.status == "unverified" and "names no terminal fraction" in cert.reason
 
 
-def _recipe_pl(f, value):
-    import json
-
-    r = json.loads(f.attrs["recipe"])
-    r["options"]["pl_frac"] = value
-    f.attrs["recipe"] = json.dumps(r)
-
-
 @pytest.mark.parametrize("edit, why", [
     (lambda f: _set_pl(f, 0.4), "terminal"),                         # the other candidate: P or c do not match
     (lambda f: _set_pl(f, 0.5), "is not one of the recipe's"),
     (lambda f: _set_pl(f, float("nan")), "names no terminal fraction"),
-    (lambda f: _recipe_pl(f, [0.8, 0.4]), "is not one of the recipe's"),
-    (lambda f: _recipe_pl(f, 0.4), "is not one of the recipe's"),
+    (options_edit(pl_frac=[0.8, 0.4]), "is not one of the recipe's"),
+    (options_edit(pl_frac=0.4), "is not one of the recipe's"),
 ])
 def test_an_edited_terminal_fraction_does_not_verify(zono_file_f9, edit, why, tampered):
     cert = tampered(zono_file_f9[0], edit)
@@ -392,11 +368,5 @@ def test_the_error_parallelotope_holds_the_zonotope_and_decides_at_the_level(nom
 
 def test_a_common_p_file_relabelled_to_a_p_of_theta_does_not_verify(zono_file, tampered):
     """The recipe's terminal set changed to 'pdlf': the stored 8 x 8 common P is not a P(phi) (rec_P's shape)."""
-    import json
-
-    def relabel(f):
-        r = json.loads(f.attrs["recipe"])
-        r["options"]["terminal"] = "pdlf"
-        f.attrs["recipe"] = json.dumps(r)
-    cert = tampered(zono_file[0], relabel)
+    cert = tampered(zono_file[0], options_edit(terminal="pdlf"))
     assert cert.status == "unverified" and "rec_P" in cert.reason, cert.reason

@@ -151,10 +151,6 @@ def cmd_reproduce(args):
                               "coverage runs resume, the other stages are recomputed)")
     log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
     roa_cover = None if args.roa_cover is None else [_roa_cover(item) for item in args.roa_cover if item != "none"]
-    if roa_cover:
-        from hsim_certify.reproduce.stages import check_roa_covers
-
-        check_roa_covers(roa_cover, "--roa-cover")
     from hsim_certify.reproduce import reproduce
     from hsim_certify.reproduce.stages import STEP_BOXES
     keys = [sb.key for sb in STEP_BOXES]

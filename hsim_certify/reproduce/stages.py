@@ -42,27 +42,43 @@ class RoaCover:
         """The :class:`certify.cover.CoverConfig` fields of the region (empty: the paper's)."""
         return {k: v for k, v in (("xp", self.xp), ("pl_frac", self.pl_frac)) if v is not None}
 
+    def region(self):
+        """The validity region (:class:`certify.model.sector.Region`), the paper's where a field is None."""
+        from certify.model.sector import Region
+
+        paper = Region()
+        return Region(paper.xp if self.xp is None else self.xp,
+                      paper.pl_frac if self.pl_frac is None else self.pl_frac)
+
+    def _where(self):
+        """``(x_p part, f)`` of the region's name, or None in the paper's region."""
+        if not self.region_config:
+            return None
+        r = self.region()
+        (lo, hi), f = r.xp, r.pl_frac
+        return (hi, None) if lo == -hi else (lo, hi), f
+
     @property
     def key(self) -> str:
         """File stem: ``<ranges>_roa`` in the paper's region, else with the region, e.g. ``table4_roa_x30_f50``."""
-        if not self.region_config:
+        where = self._where()
+        if where is None:
             return f"{self.ranges}_roa"
-        lo, hi = self.xp if self.xp is not None else (-0.05, 0.05)
-        f = self.pl_frac if self.pl_frac is not None else 2.0 / 3.0
-        xs = f"{1e3 * hi:g}" if lo == -hi else f"{1e3 * lo:g}_{1e3 * hi:g}"
+        (a, b), f = where
+        xs = f"{1e3 * a:g}" if b is None else f"{1e3 * a:g}_{1e3 * b:g}"
         return f"{self.ranges}_roa_x{xs}_f{100 * f:g}".replace(".", "p").replace("-", "m")
 
     @property
     def label(self) -> str:
         """The report's name of the coverage."""
-        where = ""
-        if self.region_config:
-            lo, hi = self.xp if self.xp is not None else (-0.05, 0.05)
-            f = self.pl_frac if self.pl_frac is not None else 2.0 / 3.0
-            xs = f"|x_p| <= {hi:g} m" if lo == -hi else f"{lo:g} <= x_p <= {hi:g} m"
-            where = f", region {xs}, |P_L| <= {f:g} P_s"
+        where = self._where()
+        text = ""
+        if where is not None:
+            (a, b), f = where
+            xs = f"|x_p| <= {a:g} m" if b is None else f"{a:g} <= x_p <= {b:g} m"
+            text = f", region {xs}, |P_L| <= {f:g} P_s"
         return (f"{self.ranges.replace('table', 'Table ')} coverage, P(theta) designed for {1e3 * self.step:g} mm"
-                f"{where} (docs/roa.md Sec. 8)")
+                f"{text} (docs/roa.md Sec. 8)")
 
 
 #: The ROA-targeted coverages of the main job (docs/roa.md Sec. 8): in the paper's region the largest steps measured
@@ -105,6 +121,7 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     """
     from hsim.model.params import range_box_volume_fraction
 
+    roa_cover = ROA_COVERS if roa_cover is None else check_roa_covers(roa_cover)     # before anything runs
     out = Path(out_dir)
     if fresh and out.exists():
         shutil.rmtree(out)
@@ -139,7 +156,6 @@ def reproduce(out_dir="runs/paper", *, n=2000, seed=1, workers=2, max_boxes=MAX_
     timings["mc_table4_paper"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    roa_cover = ROA_COVERS if roa_cover is None else check_roa_covers(tuple(roa_cover))
     roa, roa_fig = region_of_attraction(out, certs, cover_info, log, steps=cfg.steps, workers=workers,
                                         progress=progress, roa_cover=roa_cover, max_boxes=max_boxes,
                                         time_budget=time_budget, seed=seed)
