@@ -365,3 +365,27 @@ def test_every_checked_in_cover_configuration_loads(path):
         kw.pop(k, None)
     cfg = cover.CoverConfig.make(kw.pop("ranges"), **kw)
     assert set(cfg.ranges) == {"Ps", "beta", "m", "d", "ksp", "k"}
+
+
+@pytest.fixture(scope="module")
+def small_region_file(tmp_path_factory):
+    """Table 3 at 5 mm in |x_p| <= 0.03 m, |P_L| <= 0.5 P_s: one box (the main job's form, RANGES=STEP:X:F)."""
+    out = tmp_path_factory.mktemp("roa_region") / "t3.h5"
+    info = reproduce_roa_coverage(out, "table3", 0.005, workers=0, xp=(-0.03, 0.03), pl_frac=0.5)
+    assert info["certified"] and info["boxes"] == 1
+    return out
+
+
+@pytest.mark.parametrize("field, value, why", [
+    ("pl_frac", 0.9, "sector interval"),                 # a wider region: the stored sectors no longer bound it
+    ("xp", [-0.006, 0.006], "is not certified by the exact ROA box bound"),   # a narrower one: the step leaves it
+])
+def test_an_edited_region_does_not_verify(small_region_file, tampered, field, value, why):
+    def edit(f):
+        r = json.loads(f.attrs["recipe"])
+        r["config"][field] = value
+        f.attrs["recipe"] = json.dumps(r)
+
+    assert certify.load(small_region_file).status == "certified"
+    cert = tampered(small_region_file, edit)
+    assert cert.status == "unverified" and why in cert.reason, cert.reason

@@ -215,9 +215,14 @@ def roa_runs(specs, variants, budget, workers, parallel):
     tmp = Path(tempfile.mkdtemp(prefix="bench_roa_"))
     for spec in specs:
         ranges, step, *reg = spec.split(":")
-        if len(reg) not in (0, 2):
-            raise SystemExit(f"--roa takes RANGES:STEP or RANGES:STEP:X:F, got {spec!r}")
-        region = (float(reg[0]), float(reg[1])) if reg else None
+        try:
+            vals = [float(v) for v in reg]
+        except ValueError:
+            vals = []
+        if len(reg) not in (0, 2) or len(vals) != len(reg) or (vals and not (vals[0] > 0.0 and 0.0 < vals[1] < 1.0)):
+            raise SystemExit(f"--roa takes RANGES:STEP or RANGES:STEP:X:F with X > 0 [m] (|x_p| <= X) and 0 < F < 1 "
+                             f"[-] (|P_L| <= F P_s), got {spec!r}")
+        region = tuple(vals) if reg else None
         jobs = [(ranges, float(step), v, budget, workers, tmp / f"{ranges}_{step}_{v}_{'_'.join(reg)}.h5", region)
                 for v in variants]
         if parallel:

@@ -28,6 +28,7 @@ import argparse
 import dataclasses
 import itertools
 import json
+import math
 import time
 import warnings
 from pathlib import Path
@@ -142,6 +143,10 @@ def main(argv=None):
     ap.add_argument("--name", default="frozen_bound", help="output file stem (default frozen_bound)")
     a = ap.parse_args(argv)
     probes = _parse_steps(a.step or ["table3:0.007", "table4:0.012"], ap)
+    if a.xp is not None and not (math.isfinite(a.xp) and a.xp > 0.0):
+        ap.error(f"--xp must be a half-stroke X > 0 [m] (the region |x_p| <= X), got {a.xp!r}")
+    if a.pl_frac is not None and not 0.0 < a.pl_frac < 1.0:
+        ap.error(f"--pl-frac must satisfy 0 < F < 1 [-] (the region |P_L| <= F P_s), got {a.pl_frac!r}")
     region = {}
     if a.xp is not None:
         region["xp"] = (-a.xp, a.xp)
