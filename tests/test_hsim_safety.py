@@ -543,7 +543,10 @@ def blocking(*a, **k):
     r = orig(*a, **k)
     if eval(cond, {"a": a, "mod": mod}):
         open(marker, "w").close()
-        time.sleep(600)            # until the test's SIGINT
+        # until the test's SIGINT, in short sleeps: a SIGINT that lands after the interpreter's last signal
+        # check but before one long sleep's system call starts would not interrupt it (600 s)
+        for _ in range(6000):
+            time.sleep(0.1)
     return r
 setattr(mod, func, blocking)
 sys.argv = [cli] + sys.argv[6:]
