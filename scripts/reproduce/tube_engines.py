@@ -18,7 +18,9 @@ carried by the parameter columns and by the boxed remainders, against the corner
 terminal``, the entry time T on the 1/4 box for terminal fractions f = 0.4 / 0.6 / 0.8 / 0.9; ``--cases
 table3-terminal``, which boxes around Table 3's centre have a common terminal P at all; ``--cases table3-pdlf``,
 those boxes into a parameter-dependent terminal P(theta) (docs/steps.md Sec. 10); ``--cases full``, the
-full model (Eq. 52) with the zonotope engine on the nominal and Table 4 boxes, the three steps (``full.md``).
+full model (Eq. 52) with the zonotope engine on the nominal and Table 4 boxes, the three steps (``full.md``);
+``--cases remainder``, what makes the tube pump (``remainder.md``; a measurement with the remainder patched, not a
+proof: :func:`remainder`).
 
 Usage: ``python -m scripts.reproduce.tube_engines [--cases all|quick|widen|spread|growth|terminal] [--pl-frac F [F ...]]
 [--out runs/steps/engines]`` -> ``engines.md`` / ``.json`` (``widen_<F>.md`` / ``spread.md`` / ``growth.md`` /
@@ -265,10 +267,89 @@ def table3_pdlf(out: Path, pl_frac) -> None:
     (out / "table3_pdlf.md").write_text("\n".join(lines) + "\n")
 
 
+def remainder(out: Path, pl_frac) -> None:
+    """What pumps the tube (a measurement, **not a proof**): the zonotope engine on boxes around Table 3's and
+    Table 4's centres at 40 mm with its linearization remainder computed three ways, the engine's functions
+    patched for this run only and restored after it.
+
+    ``sound``: as shipped; ``theta-thin``: the remainder over the a-priori box with theta thin at the centre
+    (the state curvature alone: every term that couples theta with the state left out, so the tube may miss
+    true states; an upper limit of any method that keeps the theta dependence exactly); ``pz-theta``:
+    ``theta-thin`` plus the remainder of the whole theta box against the spread of the other generators only
+    (the spread of the parameter columns left out), which is what a polynomial zonotope in theta alone (theta
+    monomials kept, the boxed remainders still independent of theta) would still box. Against the true spread of
+    the 64 corners (hsim, rtol 1e-9)."""
+    import itertools
+
+    import certify.tube.zonotope as zm
+    from certify.steps.zono import _tube
+    from hsim import simulate
+
+    sound_rem, sound_red = zm._remainder, zm._reduce
+    last = {"G": None}
+
+    def reduce_and_keep(G, q, max_gens):
+        last["G"] = sound_red(G, q, max_gens)
+        return last["G"]
+
+    def thin(tm, p, n, q, Bl, Bh, zs, *rest):
+        Bl2, Bh2 = Bl.copy(), Bh.copy()
+        Bl2[n:] = Bh2[n:] = zs[n:]
+        return sound_rem(tm, p, n, q, Bl2, Bh2, zs, *rest)
+
+    def pz_theta(tm, p, n, q, Bl, Bh, zs, *rest):
+        l1, h1 = thin(tm, p, n, q, Bl, Bh, zs, *rest)
+        G = last["G"]
+        others = np.zeros(n) if G is None else np.abs(G[:n, q:]).sum(axis=1)
+        motion = np.maximum(0.5 * (Bh[:n] - Bl[:n]) - (0.0 if G is None else np.abs(G[:n]).sum(axis=1)), 0.0)
+        Bl2, Bh2 = Bl.copy(), Bh.copy()
+        Bl2[:n], Bh2[:n] = zs[:n] - others - motion, zs[:n] + others + motion
+        l2, h2 = sound_rem(tm, p, n, q, Bl2, Bh2, zs, *rest)
+        mid = 0.5 * (l2 + h2)
+        return l1 + l2 - mid, h1 + h2 - mid
+
+    variants = {"sound": sound_rem, "theta-thin": thin, "pz-theta": pz_theta}
+    ts, t_max = (0.05, 0.1, 0.2, 0.3, 0.6), 0.6
+    lines = ["# What pumps the zonotope tube (`python -m scripts.reproduce.tube_engines --cases remainder`)", "",
+             f"{time.strftime('%Y-%m-%d %H:%M')}; 40 mm, zonotope engine (800 generators, steps of 1/5000 s), "
+             f"{t_max} s; **not a proof**: `theta-thin` and `pz-theta` leave terms out of the remainder (the "
+             "script's `remainder` docstring). x_p half-width [um] of the tube's step box at t against the true "
+             "half-spread of the 64 corners (hsim, rtol 1e-9).", "",
+             "| box | remainder | tube | " + " | ".join(f"x_p at {t:g} s: tube / true" for t in ts) + " |",
+             "|---|---|---|" + "---|" * len(ts)]
+    try:
+        for name, frac, label in (("table3", 0.25, "Table 3 centre, sides 1/4"),
+                                  ("table3", 0.5, "Table 3 centre, sides 1/2"),
+                                  ("table4", 0.5, "Table 4 centre, sides 1/2"), ("table4", 1.0, "Table 4")):
+            box = centre_box(ranges(name), frac)
+            base = nominal().replace(**{k: 0.5 * (a + b) for k, (a, b) in box.items()})
+            X = np.array([simulate(base.replace(**{k: box[k][b] for k, b in zip(box, bits)}), 0.04, t_end=t_max,
+                                   t_eval=ts, model="reduced", rtol=1e-9).x
+                          for bits in itertools.product((0, 1), repeat=6)])
+            true = 0.5 * (X[:, :, 0].max(axis=0) - X[:, :, 0].min(axis=0))
+            for var, rem in variants.items():
+                zm._remainder, zm._reduce, last["G"] = rem, reduce_and_keep, None
+                tube, _ = _tube(box, 0.04, base, qft(), StepOptions(engine="zonotope", t_max=t_max), None, 1)
+                zm._remainder, zm._reduce = sound_rem, sound_red
+                res = "reaches 0.6 s" if tube.status == "ok" else f"{tube.status} at {tube.failed_at:.3g} s"
+                cells = []
+                for j, t in enumerate(ts):
+                    if t > tube.t[-1] + 1e-12:
+                        cells.append(f"- / {true[j] * 1e6:.3g}")
+                        continue
+                    k = min(int(np.searchsorted(tube.t, t, side="right")) - 1, len(tube.lo) - 1)
+                    cells.append(f"{0.5 * (tube.hi[k][0] - tube.lo[k][0]) * 1e6:.3g} / {true[j] * 1e6:.3g}")
+                lines.append(f"| {label} | {var} | {res} | " + " | ".join(cells) + " |")
+                print(lines[-1], flush=True)
+    finally:
+        zm._remainder, zm._reduce = sound_rem, sound_red
+    (out / "remainder.md").write_text("\n".join(lines) + "\n")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", choices=("all", "quick", "widen", "spread", "growth", "terminal", "table3-terminal",
-                                        "table3-pdlf", "full"),
+                                        "table3-pdlf", "full", "remainder"),
                     default="all")
     ap.add_argument("--out", default="runs/steps/engines")
     ap.add_argument("--pl-frac", type=float, nargs="+", default=[StepOptions().pl_frac],
@@ -278,9 +359,11 @@ def main(argv=None):
     pl_frac = StepOptions(pl_frac=a.pl_frac).pl_frac          # refused by name if outside (0, 1) or not decreasing
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    if a.cases in ("widen", "spread", "growth", "terminal", "table3-terminal", "table3-pdlf", "full"):
-        {"widen": widen, "spread": spread, "growth": growth, "terminal": terminal,
-         "table3-terminal": table3_terminal, "table3-pdlf": table3_pdlf, "full": full_model}[a.cases](out, pl_frac)
+    single = {"widen": widen, "spread": spread, "growth": growth, "terminal": terminal,
+              "table3-terminal": table3_terminal, "table3-pdlf": table3_pdlf, "full": full_model,
+              "remainder": remainder}
+    if a.cases in single:
+        single[a.cases](out, pl_frac)
         return
     rows = []
     for label, box, base, x_pd in cases(a.cases):
