@@ -517,6 +517,8 @@ def read_file(path, kinds) -> Certificate:
             cert.verification = ver
             # a partial claim is never upgraded; a "certified" claim whose scope is incomplete is partial
             cert.status = "certified" if claimed == "certified" and ver.complete is True else "partial"
+            if cert.status == "certified":
+                cert.reason = ""        # the file's prose is not verified: a certified result has no reason
         else:
             cert.status = "unverified"
             cert.reason = f"file claims {claimed!r} but exact re-verification failed: {why}"

@@ -115,13 +115,18 @@ DROP = object()
 
 def options_edit(**options):
     """A ``tampered`` edit: the recipe's ``options`` (a steps file's JSON ``recipe`` attribute) set to ``options``,
-    an option given :data:`DROP` removed."""
+    an option given :data:`DROP` removed; the ``sector`` attribute's copy of the terminal region edited alike
+    (as a careful forger would: the records' own checks must catch the edit)."""
     def edit(f):
         r = json.loads(f.attrs["recipe"])
+        sec = json.loads(f.attrs["sector"])
         for k, v in options.items():
             if v is DROP:
                 r["options"].pop(k, None)
             else:
                 r["options"][k] = v
+                if k in ("pl_frac", "half_width") and "terminal" in sec:
+                    sec["terminal"][k] = v
         f.attrs["recipe"] = json.dumps(r)
+        f.attrs["sector"] = json.dumps(sec)
     return edit

@@ -203,25 +203,50 @@ def test_tampered_file_fails_load(small_run, tmp_path):
         with pytest.raises(ValueError, match=rf"`{name}` must (hold integers|be finite)"):
             tampered(nan_at)
 
-    # a certified box whose stored decay rate is NaN is decided (and reported) at rate 0: Vdot < 0 only
+    # a certified box whose stored decay rate is NaN is decided (and reported) at rate 0: Vdot < 0 only; the
+    # file's own decay rate (the smallest box rate it claims) then no longer holds, so the file does not verify
     def nan_decay(f):
         a = f["box_decay"][...]
         a[k] = np.nan
         f["box_decay"][...] = a
 
     c = tampered(nan_decay)
-    assert c.status == cert.status and c.nodes[k].status == "certified" and c.nodes[k].decay_rate == 0.0
-    assert cert.nodes[k].decay_rate > 0.0                   # the untouched file keeps its verified rate
+    assert c.nodes[k].status == "certified" and c.nodes[k].decay_rate == 0.0
+    assert c.status == "unverified" and "is not the smallest verified box rate 0.0" in c.reason
+    assert cert.nodes[k].decay_rate > 0.0 and cert.decay_rate > 0.0      # the untouched file keeps its verified rate
+
+    # the root attributes a loaded object carries but no box decides are what the writer derives (issue 10:
+    # a forged decay rate, preset or region must not come back from a certified load); the prose is not echoed
+    def attr(name, value):
+        return lambda f: f.attrs.__setitem__(name, value)
+
+    def sector_field(key, value):
+        def edit(f):
+            s = json.loads(f.attrs["sector"])
+            s[key] = value
+            f.attrs["sector"] = json.dumps(s)
+        return edit
+
+    for edit, why in ((attr("decay_rate", 5.0), "decay_rate"), (attr("eps", 0.5), "`eps`"),
+                      (attr("preset", "paper"), "`preset`"), (attr("model", "qft"), "`model`"),
+                      (sector_field("region", {"xp": [-0.2, 0.2], "pl_frac": 0.9}), "sector field `region`"),
+                      (sector_field("pl_frac", 0.9), "sector field `pl_frac`")):
+        c = tampered(edit)
+        assert c.status == "unverified" and why in c.reason, c.reason
+    c = tampered(attr("reason", "P replaced by hand"))
+    assert c.status == cert.status == "certified" and c.reason == ""
+    assert c.decay_rate == cert.decay_rate == min(nd.decay_rate for nd in cert.nodes if nd.status == "certified")
 
 
 def test_a_nan_in_a_claim_never_certifies(small_run, tmp_path):
     """Every float dataset of a coverage file, NaN in the first element of a certified box (and of model_terms):
     the file never loads `certified`, or it is refused, except in what no claim rests on (solver statistics
-    and timings, the refutation witness of a box that is not refuted) and the decay rate (decided at 0)."""
+    and timings, the refutation witness of a box that is not refuted). A NaN box decay rate is decided at 0,
+    which the file's own decay rate then contradicts."""
     out, _ = small_run
     cert = certify.load(out)
     k = next(i for i, nd in enumerate(cert.nodes) if nd.status == "certified")
-    allowed = {"box_info", "box_witness", "box_decay"}
+    allowed = {"box_info", "box_witness"}
     with h5py.File(out) as f:
         names = [n for n in f if isinstance(f[n], h5py.Dataset) and np.issubdtype(f[n].dtype, np.floating)]
     assert {"box_P0", "box_Pk", "box_Mk", "box_phi", "box_theta", "model_terms"} <= set(names)
@@ -238,10 +263,10 @@ def test_a_nan_in_a_claim_never_certifies(small_run, tmp_path):
             continue
         if name in allowed:
             assert c.status == cert.status and c.nodes[k].status == "certified", name
+        elif name == "box_decay":
+            assert c.status != "certified" and c.nodes[k].decay_rate == 0.0
         else:
             assert c.status != "certified" and c.nodes[k].status != "certified", name
-        if name == "box_decay":
-            assert c.nodes[k].decay_rate == 0.0
 
 
 def test_refuted_boxes_have_exact_witnesses(client, tmp_path):
@@ -283,6 +308,16 @@ def test_time_budget_leaves_pending_and_resume_completes(small_run, client, tmp_
     assert not c1.extra["complete"]
     with pytest.raises(ValueError, match="different configuration"):
         cover.run_cover(_small_cfg(rule="widest"), out, client=client, progress=False)
+    # the config_key attribute is a label: a file whose stored recipe is another configuration's is not resumed
+    # into this run even when the label names this run
+    other = tmp_path / "relabelled.h5"
+    shutil.copy(out, other)
+    with h5py.File(other, "r+") as f:
+        r = json.loads(f.attrs["recipe"])
+        r["config"]["rule"] = "widest"
+        f.attrs["recipe"] = json.dumps(r)
+    with pytest.raises(ValueError, match="its stored configuration"):
+        cover.run_cover(_small_cfg(), other, client=client, progress=False)
     r2 = cover.run_cover(_small_cfg(), out, client=client, progress=False)
     assert r2.complete and r2.coverage == 1.0
     assert _tree(certify.load(out)) == _tree(certify.load(out_ref))

@@ -385,6 +385,9 @@ def test_an_edited_region_does_not_verify(small_region_file, tampered, field, va
         r = json.loads(f.attrs["recipe"])
         r["config"][field] = value
         f.attrs["recipe"] = json.dumps(r)
+        s = json.loads(f.attrs["sector"])            # its copy in `sector` edited alike, as a careful forger would
+        s[field] = s["region"][field] = value
+        f.attrs["sector"] = json.dumps(s)
 
     assert certify.load(small_region_file).status == "certified"
     cert = tampered(small_region_file, edit)

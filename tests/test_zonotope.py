@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.linalg
-from loops import DROP, options_edit
+from loops import DROP, head_edit, options_edit
 
 from certify.tube import testmodels as tmod
 from certify.tube.zonotope import Zonotope, expm_enclosure, mr_mul, reach_zonotope
@@ -269,6 +269,53 @@ def test_tampered_zonotope_files_do_not_verify(zono_file, edit, why, tampered):
     assert cert.status == "unverified" and why in cert.reason, cert.reason
     assert cert.coverage == 0.0
 
+
+
+def _set_attr(name, value):
+    return lambda f: f.attrs.__setitem__(name, value)
+
+
+def _json_attr(name, fn):
+    def edit(f):
+        import json
+        d = json.loads(f.attrs[name])
+        fn(d)
+        f.attrs[name] = json.dumps(d)
+    return edit
+
+
+#: rec_head columns (certify.steps.file._HEAD)
+_CORNERS, _LEVEL, _SECONDS, _DECAY, _METRIC_RATE, _METRIC_INH = 8, 9, 7, 12, 13, 14
+
+
+@pytest.mark.parametrize("edit, why", [
+    # root attributes a loaded object carries that no record decides: what pack writes for the recipe
+    (_set_attr("model", "qft"), "model / preset"),
+    (_set_attr("preset", "paper"), "model / preset"),
+    (_set_attr("decay_rate", 5.0), "`decay_rate` of a steps file must be NaN"),
+    (_set_attr("eps", 0.1), "`eps` of a steps file must be NaN"),
+    (_json_attr("sector", lambda d: d["terminal"].__setitem__("pl_frac", 0.9)), "not the recipe's terminal region"),
+    (_json_attr("sector", lambda d: d["terminal"].__setitem__("half_width", 0.01)), "not the recipe's terminal"),
+    (_json_attr("extra", lambda d: d.__setitem__("steps", [0.04, 0.05])), "`extra` names the steps"),
+    (_json_attr("recipe", lambda d: d.__setitem__("builder", "cover")), "builder"),
+    # rec_head columns this engine does not use (the contraction metric's, the full model's decay rate)
+    (head_edit(_CORNERS, lambda v: 3.0), "corner_mask of a zonotope record"),
+    (head_edit(_METRIC_RATE, lambda v: -5.0), "metric_rate of a zonotope record"),
+    (head_edit(_METRIC_INH, lambda v: 1.0), "metric_inherited of a zonotope record"),
+    (head_edit(_DECAY, lambda v: 1.0), "decay of a zonotope record"),
+])
+def test_attributes_no_record_decides_are_bound_too(zono_file, edit, why, tampered):
+    cert = tampered(zono_file[0], edit)
+    assert cert.status == "unverified" and why in cert.reason, cert.reason
+
+
+def test_bookkeeping_edits_keep_the_claim_and_the_prose_is_not_echoed(zono_file, tampered):
+    """The other side: the box time and the tree position are bookkeeping (the coverage is the certified boxes'
+    exact volume, overlaps refused), and a certified load has no reason, whatever the file's says."""
+    for edit in (head_edit(_SECONDS, lambda v: v + 100.0), head_edit(_LEVEL, lambda v: 3.0)):
+        assert tampered(zono_file[0], edit).status == "certified"
+    cert = tampered(zono_file[0], _set_attr("reason", "the tube was edited by hand"))
+    assert cert.status == "certified" and cert.reason == ""
 
 def test_a_nan_in_a_zonotope_record_never_certifies(zono_file, tampered):
     """The middle element of every per-record float dataset set to NaN, the unused ones included (node_F,

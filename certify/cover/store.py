@@ -121,6 +121,10 @@ def _read_nodes(path, cfg: CoverConfig) -> list:
         raise ConfigMismatch(f"{path} was written for a different configuration (config_key {key[:12]}... != "
                          f"{cfg.key()[:12]}...); use --restart to overwrite it or choose another --out")
     cert = load_cover(path)
+    if cert.config.key() != cfg.key():        # the attribute above is a label: the stored recipe decides
+        raise ConfigMismatch(f"{path}: its stored configuration (recipe) is not this run's (key "
+                             f"{cert.config.key()[:12]}... != {cfg.key()[:12]}...), although its config_key "
+                             "attribute names this run's; use --restart to overwrite it or choose another --out")
     out = []
     for nd in cert.nodes:
         rec = {"level": nd.id[0], "index": nd.id[1], "theta": nd.bounds, "status": nd.status}

@@ -8,6 +8,7 @@ exact volume fraction (docs/trust.md).
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 from fractions import Fraction
@@ -63,6 +64,16 @@ def _verify_cover(cert: CoverCertificate):
         if stored is None or not (float(stored[0]) <= sb.lo[k] and float(stored[1]) >= sb.hi[k]):
             return result(False, f"stored sector interval of `{s}` {stored} does not contain the recomputed "
                                  f"[{sb.lo[k]!r}, {sb.hi[k]!r}]")
+    # the attributes a loaded object carries but the boxes do not decide: what the writer derives from the config
+    derived = {"model": "qft-pdlf", "preset": cert.config.preset, "eps": float(cert.config.eps)}
+    for name, want in derived.items():
+        if getattr(cert, name) != want:
+            return result(False, f"attribute `{name}` is {getattr(cert, name)!r}, the configuration's {want!r}")
+    sd = sb.to_dict()
+    for key in sorted(set(sd) - set(model.svars)):
+        if json.loads(json.dumps(cert.sector.get(key))) != json.loads(json.dumps(sd[key])):
+            return result(False, f"stored sector field `{key}` {cert.sector.get(key)!r} differs from the recomputed "
+                                 f"{sd[key]!r}")
     root = cert.ranges
     if {k: tuple(v) for k, v in cert.config.ranges.items()} != root:
         return result(False, "stored `ranges` differ from the configuration's ranges")
@@ -145,6 +156,12 @@ def _verify_cover(cert: CoverCertificate):
         return result(False, "; ".join(fails[:3]) + (f" (+{len(fails) - 3} more)" if len(fails) > 3 else ""))
     if not cert_boxes:
         return result(False, "no box is certified")
+    # the file's decay rate: the smallest rate the exact checks decided (a stored NaN box rate was decided as 0)
+    rate = min(b.decay_rate for b in cert_boxes)
+    stored = cert.decay_rate
+    if not (stored == rate or (isinstance(stored, float) and math.isnan(stored) and rate == 0.0)):
+        return result(False, f"attribute `decay_rate` {stored!r} 1/s is not the smallest verified box rate {rate!r} 1/s")
+    cert.decay_rate = float(rate)
     complete = exact_cov == 1
     if not complete:
         c = {st: sum(1 for b in cert.boxes if b.status == st)

@@ -46,6 +46,7 @@ fraction. ``certified`` needs every step covered completely; otherwise ``partial
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -61,6 +62,8 @@ from certify.pdlf.verify import PDLFVerification
 __all__ = ["StepsCertificate", "STEPS", "KIND", "pack", "load", "save", "verifying_kind"]
 
 KIND = "steps"
+#: The `model` attribute every steps file carries (the QFT loop; which model's tube: ``recipe["options"]["model"]``).
+KIND_MODEL = "qft-steps"
 _NAMES = ("Ps", "beta", "m", "d", "ksp", "k")
 _HEAD = ("step", "x_pd", "status", "T", "c", "offset", "count", "seconds", "corner_mask", "level", "index", "split_dim",
          "decay", "metric_rate", "metric_inherited", "pl_frac")
@@ -102,7 +105,7 @@ class StepsCertificate(ClaimInterface):
     kind: str = KIND
     status: str = "unverified"
     state_names: list = field(default_factory=list)
-    model: str = "qft-steps"
+    model: str = KIND_MODEL
     ranges: dict = field(default_factory=dict)
     sector: dict = field(default_factory=dict)
     preset: str = "physical"
@@ -370,6 +373,29 @@ def _check_all(recs: list, base, controller, opts, workers: int) -> list:
         return list(ex.map(_check_one, args))
 
 
+def _fixed_attrs_reason(cert: StepsCertificate, opts, steps) -> str:
+    """Why the root attributes that a steps file does not decide by its records differ from what :func:`pack`
+    writes for its recipe ("" if none does): the recipe's ``builder``, ``model``, ``preset``, the LMI fields of the other kinds
+    (``decay_rate``, ``eps``, ``min_eig_P``, ``max_vertex_eig``: NaN, the terminal sets' own are per record),
+    ``sector`` (the recipe's terminal region) and ``extra["steps"]`` (the recipe's steps). A loaded object
+    carries these fields, so an edited one must not load as certified."""
+    if cert.recipe.get("builder") != "steps":
+        return f"the recipe's builder is {cert.recipe.get('builder')!r}, a steps file's is 'steps'"
+    if cert.model != KIND_MODEL or cert.preset != "physical":
+        return (f"the file's model / preset are {cert.model!r} / {cert.preset!r}; a steps file's are "
+                f"{KIND_MODEL!r} / 'physical'")
+    for name in ("decay_rate", "eps", "min_eig_P", "max_vertex_eig"):
+        v = getattr(cert, name)
+        if not (isinstance(v, float) and math.isnan(v)):
+            return f"attribute `{name}` of a steps file must be NaN (its terminal sets are per record), got {v!r}"
+    sector = {"terminal": {"half_width": opts.half_width, "pl_frac": opts.to_dict()["pl_frac"]}}
+    if json.loads(json.dumps(cert.sector)) != json.loads(json.dumps(sector)):
+        return f"attribute `sector` {cert.sector!r} is not the recipe's terminal region {sector!r}"
+    if "steps" in cert.extra and [float(x) for x in cert.extra["steps"]] != list(steps):
+        return f"`extra` names the steps {cert.extra['steps']!r}, the recipe {list(steps)!r}"
+    return ""
+
+
 def _verify(cert: StepsCertificate, workers: int = 1):
     t0 = time.perf_counter()
 
@@ -381,6 +407,9 @@ def _verify(cert: StepsCertificate, workers: int = 1):
         base, controller, opts, steps = cert.base, cert.controller, cert.options, cert.steps
     except (KeyError, TypeError, ValueError) as exc:
         return result(False, f"the recipe does not describe the loop: {exc}")
+    why = _fixed_attrs_reason(cert, opts, steps)
+    if why:
+        return result(False, why)
     R = len(cert.rec_head)
     n = len(cert.state_names)
     if cert.rec_head.ndim == 2:

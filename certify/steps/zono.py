@@ -482,10 +482,17 @@ def check_zonotope_record(rec: dict, *, base, controller, opts) -> str:
     mid = np.array([0.5 * (box[nm][0] + box[nm][1]) for nm in names])
     unused = {"node_F": np.all(rec["F"] == 0.0), "node_Sd": np.all(rec["Sd"] == 0.0),
               "rec_L": np.array_equal(rec["L"], np.eye(n)), "rec_d": np.array_equal(rec["d"], np.ones(n)),
-              "rec_thc": np.array_equal(rec["thc"], mid)}
+              "rec_thc": np.array_equal(rec["thc"], mid),
+              # rec_head: the contraction metric's columns, and the decay rate where the terminal set has none
+              # (a record the engine hands over in memory has none of these keys)
+              "corner_mask": rec.get("corners", []) == [],
+              "metric_rate": math.isnan(rec.get("metric_rate", math.nan)),
+              "metric_inherited": rec.get("metric_inherited") is None,
+              "decay": full or math.isnan(rec.get("decay", math.nan))}
     bad = [k for k, ok in unused.items() if not ok]
     if bad:
-        return f"{', '.join(bad)} of a zonotope record must be what the engine writes (zero, I, 1, the box's midpoint)"
+        return (f"{', '.join(bad)} of a zonotope record must be what the engine writes (zero, I, 1, the box's "
+                "midpoint; in rec_head no corners, NaN)")
     tube, _ = _tube(box, x_pd, base, controller, opts, lambda k, tt, Z: k == K, 1, loop=(p, x0))
     if tube.status != "stopped":
         return f"the tube does not re-verify: it stops ({tube.status}) at t = {tube.failed_at:.6g} s, before the stored end"
