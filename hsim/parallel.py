@@ -88,6 +88,7 @@ def local_client(workers: int | None = None, *, scheduler: str | None = None, cl
             try:
                 _cancel_all(client)
                 _wait_idle(client, close_timeout)
+                _quiet_teardown(client)
             finally:
                 client.close(timeout=close_timeout)
     finally:
@@ -108,6 +109,22 @@ def dask_setup(worker) -> None:
     import threading
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _quiet_worker_logs() -> None:
+    """In a worker process: drop ``distributed`` log records below CRITICAL from now on."""
+    for name in ("distributed", "distributed.worker", "distributed.core", "distributed.comm", "distributed.nanny"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+def _quiet_teardown(client) -> None:
+    """Before our cluster closes (its work done or cancelled): a worker whose heartbeat meets the closing
+    scheduler logs a connection traceback at ERROR (seen once in a main-job run, 2026-12-25); that is the
+    shutdown, not a failure, so the workers' ``distributed`` logs are raised to CRITICAL first."""
+    try:
+        client.run(_quiet_worker_logs)
+    except Exception:      # a worker already gone: it logs nothing more
+        pass
 
 
 def _cancel_all(client) -> None:
