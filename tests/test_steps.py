@@ -93,6 +93,8 @@ def test_simulated_trajectories_lie_in_the_tube(steps_file):
     (lambda f: _set_head(f, 9, np.nan), "non-finite"),
     (lambda f: _set_head(f, 11, 2.0), "a certified node has split_dim"),
     (lambda f: _set_head(f, 2, 99.0), "unknown node status"),
+    # the decay column is the full model's; a reduced record carries NaN there (a loaded record shows it)
+    (lambda f: _set_head(f, 12, 1.0), "decay of a reduced-model record must be NaN"),
 ])
 def test_tampered_files_do_not_verify(steps_file, edit, why, tampered):
     path, _ = steps_file

@@ -509,6 +509,8 @@ def check_record(rec: dict, *, base, controller, opts: StepOptions) -> str:
     why, c = _term.check_record_terminal(rec, box, base=base, controller=controller, opts=opts)
     if why:
         return why
+    if not math.isnan(rec.get("decay", math.nan)):     # the reduced model's terminal set has no decay rate
+        return f"decay of a reduced-model record must be NaN (what the engine writes), got {rec['decay']!r}"
     L = np.asarray(rec["L"], dtype=np.float64)
     if not np.array_equal(L, np.tril(L)):
         return "the metric factor L must be lower triangular"
