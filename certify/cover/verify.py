@@ -8,13 +8,13 @@ exact volume fraction (docs/trust.md).
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from fractions import Fraction
 
 import numpy as np
 
+from hsim.io import plain
 from hsim.model.params import UNCERTAIN as _NAMES
 
 from certify import pdlf as _pdlf
@@ -71,7 +71,7 @@ def _verify_cover(cert: CoverCertificate):
             return result(False, f"attribute `{name}` is {getattr(cert, name)!r}, the configuration's {want!r}")
     sd = sb.to_dict()
     for key in sorted(set(sd) - set(model.svars)):
-        if json.loads(json.dumps(cert.sector.get(key))) != json.loads(json.dumps(sd[key])):
+        if plain(cert.sector.get(key)) != plain(sd[key]):
             return result(False, f"stored sector field `{key}` {cert.sector.get(key)!r} differs from the recomputed "
                                  f"{sd[key]!r}")
     root = cert.ranges

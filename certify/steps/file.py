@@ -46,7 +46,6 @@ fraction. ``certified`` needs every step covered completely; otherwise ``partial
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -373,6 +372,11 @@ def _check_all(recs: list, base, controller, opts, workers: int) -> list:
         return list(ex.map(_check_one, args))
 
 
+def _terminal_sector(opts) -> dict:
+    """The ``sector`` attribute of a steps file: its recipe's terminal region (half-width [m], P_L fraction(s) [-])."""
+    return {"terminal": {"half_width": opts.half_width, "pl_frac": opts.to_dict()["pl_frac"]}}
+
+
 def _fixed_attrs_reason(cert: StepsCertificate, opts, steps) -> str:
     """Why the root attributes that a steps file does not decide by its records differ from what :func:`pack`
     writes for its recipe ("" if none does): the recipe's ``builder``, ``model``, ``preset``, the LMI fields of the other kinds
@@ -388,8 +392,10 @@ def _fixed_attrs_reason(cert: StepsCertificate, opts, steps) -> str:
         v = getattr(cert, name)
         if not (isinstance(v, float) and math.isnan(v)):
             return f"attribute `{name}` of a steps file must be NaN (its terminal sets are per record), got {v!r}"
-    sector = {"terminal": {"half_width": opts.half_width, "pl_frac": opts.to_dict()["pl_frac"]}}
-    if json.loads(json.dumps(cert.sector)) != json.loads(json.dumps(sector)):
+    from hsim.io import plain
+
+    sector = _terminal_sector(opts)
+    if plain(cert.sector) != plain(sector):
         return f"attribute `sector` {cert.sector!r} is not the recipe's terminal region {sector!r}"
     if "steps" in cert.extra and [float(x) for x in cert.extra["steps"]] != list(steps):
         return f"`extra` names the steps {cert.extra['steps']!r}, the recipe {list(steps)!r}"
@@ -615,7 +621,7 @@ def pack(records: list, *, steps, ranges, base, controller, opts, state_names, m
         node_S=cat(nodes["S"], (0,) + lead + (n, 6)), node_Sd=cat(nodes["Sd"], (0,) + lead + (n, 6)),
         seg_lo=cat(lo, (0, n)), seg_hi=cat(hi, (0, n)), status="certified" if any_ok else "partial",
         state_names=list(state_names), ranges={k: [float(v[0]), float(v[1])] for k, v in ranges.items()},
-        sector={"terminal": {"half_width": opts.half_width, "pl_frac": opts.to_dict()["pl_frac"]}},
+        sector=_terminal_sector(opts),
         version=package_version(), reason="" if any_ok else "no record certified (coverage 0)", extra=plain(extra), recipe=plain(recipe))
 
 
