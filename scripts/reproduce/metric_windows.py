@@ -14,7 +14,8 @@ states). This probe measures, per box (reduced model, the step ``--x-pd``, float
 
 Usage: ``.venv/bin/python -m scripts.reproduce.metric_windows [--boxes 0.02,t4/8] [--x-pd 0.04]
 [--edges 0 0.03 0.2 1] [--out runs/steps]`` -> ``metric_windows.md`` / ``metric_windows.json`` (~1 min a box).
-A box is ``REL`` (every side +-REL around the nominal point) or ``t4/G`` (Table 4's sides / G, centred).
+A box is ``REL`` (every side +-REL around the nominal point), ``t4/G`` or ``t3/G`` (Table 4's or Table 3's sides
+/ G, centred). A box with no contracting metric over 0..1 s (the design infeasible at rate 0) shows ``none`` and only its windows.
 """
 from __future__ import annotations
 
@@ -34,11 +35,11 @@ JAC_POINTS = 100
 
 
 def parse_box(spec: str) -> dict:
-    if spec.startswith("t4/"):
+    if spec.startswith(("t3/", "t4/")):
         G = float(spec[3:])
         if not G >= 1.0:
             raise SystemExit(f"box {spec!r}: G must be >= 1")
-        return centred_subbox(ranges("table4"), G)
+        return centred_subbox(ranges("table3" if spec[1] == "3" else "table4"), G)
     rel = float(spec)
     if not 0.0 < rel < 0.5:
         raise SystemExit(f"box {spec!r}: REL must lie in (0, 0.5)")
@@ -52,15 +53,13 @@ def probe(box: dict, x_pd: float, edges) -> dict:
     Js, at, ext = E.corner_jacobians("reduced", X, p, box, JAC_POINTS)
     tn = t[at]
     M1, lam1, worst1, _ = E.design_metric_cut(Js, d, np.flatnonzero(ext))
-    if M1 is None:
-        return {"one_metric_rate": math.nan, "windows": [], "gain": math.nan}
-    rows, log_gain, Lprev = [], 0.0, None
+    rows, log_gain, Lprev = [], 0.0 if M1 is not None else math.nan, None
     for a, b in zip(edges[:-1], edges[1:]):
         sel = (tn >= a) & ((tn < b) if b < edges[-1] else (tn <= b))
         Jw = Js[sel]
         start = np.flatnonzero(ext[sel])
         Mw, lw, ww, _ = E.design_metric_cut(Jw, d, start if start.size else np.arange(min(4, len(Jw))))
-        mu1 = float(E.float_measures(Jw, d, M1).max())
+        mu1 = float(E.float_measures(Jw, d, M1).max()) if M1 is not None else math.nan
         if Mw is None:
             rows.append({"window": [a, b], "one_metric_worst": mu1, "window_worst": math.nan, "kappa": math.nan})
             log_gain = math.nan
@@ -76,7 +75,7 @@ def probe(box: dict, x_pd: float, edges) -> dict:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--boxes", default="0.02,t4/8", help="comma-separated boxes: REL or t4/G")
+    ap.add_argument("--boxes", default="0.02,t4/8", help="comma-separated boxes: REL, t4/G or t3/G")
     ap.add_argument("--x-pd", type=float, default=0.04, help="step [m]")
     ap.add_argument("--edges", type=float, nargs="+", default=[0.0, 0.03, 0.2, 1.0],
                     help="window edges [s], increasing, from 0 to 1")
@@ -94,7 +93,8 @@ def main(argv=None):
              "|---|---|---|---|---|---|"]
     for spec, r in res.items():
         for w in r["windows"]:
-            lines.append(f"| {spec} | {r['one_metric_rate']:.2f} | {w['window'][0]:g}-{w['window'][1]:g} | "
+            one = "none (infeasible at rate 0)" if not math.isfinite(r["one_metric_rate"]) else f"{r['one_metric_rate']:.2f}"
+            lines.append(f"| {spec} | {one} | {w['window'][0]:g}-{w['window'][1]:g} | "
                          f"{w['one_metric_worst']:.2f} | {w['window_worst']:.2f} | {w['kappa']:.2f} |")
     lines += ["", "| box | radius growth factor over 0..1 s, windows / one metric |", "|---|---|"]
     lines += [f"| {spec} | {r['gain']:.3g} |" for spec, r in res.items()]
