@@ -279,7 +279,7 @@ def test_a_file_written_before_the_decay_or_metric_columns_still_verifies(steps_
     assert wrong.status == "unverified" and "describes itself wrongly" in wrong.reason
 
 
-def test_a_failing_box_is_split_with_the_cover_tree_and_resumes(tmp_path):
+def test_a_failing_box_is_split_with_the_cover_tree_and_resumes(tmp_path, tampered):
     """+-1 % around nominal: the root's tube fails at 40 mm (measured: it leaves the domain at 0.3 s), so the
     tree splits it; under a count budget of one box the children stay pending and the file is partial with
     coverage 0; the same command resumes without solving the root again."""
@@ -289,6 +289,9 @@ def test_a_failing_box_is_split_with_the_cover_tree_and_resumes(tmp_path):
     cert = run_steps(relative_box(0.01), [0.04], path, progress=False, max_boxes=1)
     assert cert.status == "partial" and cert.coverage == 0.0          # nothing certified yet (a consistent file)
     assert cert.step_summary()[0]["certified"] is False and "no record certified" in cert.reason
+    # the reason of a partial load is the verifier's, not the file's prose (a forged one is not echoed)
+    forged = tampered(path, lambda f: f.attrs.__setitem__("reason", "certified by hand, one box pending"))
+    assert forged.status == "partial" and forged.reason == cert.reason and "by hand" not in forged.reason
     nodes = [cert.record(i) for i in range(len(cert.rec_head))]
     root = next(r for r in nodes if (r["level"], r["index"]) == (0, 0))
     assert root["status"] == "split" and root["split_dim"] == 4             # k_sp: the largest defect score
