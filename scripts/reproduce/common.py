@@ -1,9 +1,12 @@
-"""Shared pieces of the reproduction scripts: the widened box around nominal, and writing ``.md`` / ``.json``."""
+"""Shared pieces of the reproduction scripts: the widened box around nominal, the corners' true spread against a
+tube's widths, and writing ``.md`` / ``.json``."""
 from __future__ import annotations
 
 import json
 import math
 from pathlib import Path
+
+import numpy as np
 
 from hsim.model.params import UNCERTAIN, nominal
 
@@ -33,6 +36,33 @@ def widened_box(spec: str, base_rel: float = BASE_REL) -> tuple[dict, dict]:
 def centred_subbox(box: dict, G: float) -> dict:
     """The box around ``box``'s centre with every side 1/G of ``box``'s (name -> (lo, hi), SI)."""
     return {k: (0.5 * (lo + hi) - 0.5 * (hi - lo) / G, 0.5 * (lo + hi) + 0.5 * (hi - lo) / G) for k, (lo, hi) in box.items()}
+
+
+def corner_spread(box: dict, base, x_pd: float, ts, *, state: int = 0, model: str = "reduced") -> np.ndarray:
+    """Half of max - min of state ``state`` over the 64 corners of ``box`` (name -> (lo, hi), SI) at the times
+    ``ts`` [s]: the step ``x_pd`` [m] from rest simulated by hsim at rtol 1e-9 (SI units of the state)."""
+    import itertools
+
+    from hsim import simulate
+
+    X = np.array([simulate(base.replace(**{k: box[k][b] for k, b in zip(box, bits)}), x_pd, t_end=max(ts), t_eval=ts,
+                           model=model, rtol=1e-9).x[:, state]
+                  for bits in itertools.product((0, 1), repeat=len(box))])
+    return 0.5 * (X.max(axis=0) - X.min(axis=0))
+
+
+def width_cells(t, lo, hi, ts, true, *, state: int = 0, scale: float = 1e6) -> list:
+    """Markdown cells ``"tube / true"`` at the times ``ts``: the half-width of state ``state`` of the tube's step box
+    holding each time (``t`` the K+1 step boundaries, ``lo``/``hi`` (K, n)) and the true half-spread, both times
+    ``scale`` (default: m -> um); ``"- / true"`` past the tube's end."""
+    cells = []
+    for j, tj in enumerate(ts):
+        if not len(lo) or tj > t[-1] + 1e-12:
+            cells.append(f"- / {true[j] * scale:.3g}")
+            continue
+        k = min(int(np.searchsorted(t, tj, side="right")) - 1, len(lo) - 1)
+        cells.append(f"{0.5 * (hi[k][state] - lo[k][state]) * scale:.3g} / {true[j] * scale:.3g}")
+    return cells
 
 
 def write_outputs(out, name: str, data, md: str) -> None:

@@ -40,6 +40,7 @@ from certify.roa.design import relative_box
 from certify.steps.solve import StepOptions, certify_box
 from hsim.model.controller import qft
 from hsim.model.params import centre_box, nominal, ranges
+from scripts.reproduce.common import corner_spread, width_cells
 
 def _fs(pl_frac) -> str:
     """The terminal fraction(s) as on the command line."""
@@ -279,11 +280,8 @@ def remainder(out: Path, pl_frac) -> None:
     (the spread of the parameter columns left out), which is what a polynomial zonotope in theta alone (theta
     monomials kept, the boxed remainders still independent of theta) would still box. Against the true spread of
     the 64 corners (hsim, rtol 1e-9)."""
-    import itertools
-
     import certify.tube.zonotope as zm
     from certify.steps.zono import _tube
-    from hsim import simulate
 
     sound_rem, sound_red = zm._remainder, zm._reduce
     last = {"G": None}
@@ -323,22 +321,13 @@ def remainder(out: Path, pl_frac) -> None:
                                   ("table4", 0.5, "Table 4 centre, sides 1/2"), ("table4", 1.0, "Table 4")):
             box = centre_box(ranges(name), frac)
             base = nominal().replace(**{k: 0.5 * (a + b) for k, (a, b) in box.items()})
-            X = np.array([simulate(base.replace(**{k: box[k][b] for k, b in zip(box, bits)}), 0.04, t_end=t_max,
-                                   t_eval=ts, model="reduced", rtol=1e-9).x
-                          for bits in itertools.product((0, 1), repeat=6)])
-            true = 0.5 * (X[:, :, 0].max(axis=0) - X[:, :, 0].min(axis=0))
+            true = corner_spread(box, base, 0.04, ts)
             for var, rem in variants.items():
                 zm._remainder, zm._reduce, last["G"] = rem, reduce_and_keep, None
                 tube, _ = _tube(box, 0.04, base, qft(), StepOptions(engine="zonotope", t_max=t_max), None, 1)
                 zm._remainder, zm._reduce = sound_rem, sound_red
                 res = "reaches 0.6 s" if tube.status == "ok" else f"{tube.status} at {tube.failed_at:.3g} s"
-                cells = []
-                for j, t in enumerate(ts):
-                    if t > tube.t[-1] + 1e-12:
-                        cells.append(f"- / {true[j] * 1e6:.3g}")
-                        continue
-                    k = min(int(np.searchsorted(tube.t, t, side="right")) - 1, len(tube.lo) - 1)
-                    cells.append(f"{0.5 * (tube.hi[k][0] - tube.lo[k][0]) * 1e6:.3g} / {true[j] * 1e6:.3g}")
+                cells = width_cells(tube.t, tube.lo, tube.hi, ts, true)
                 lines.append(f"| {label} | {var} | {res} | " + " | ".join(cells) + " |")
                 print(lines[-1], flush=True)
     finally:

@@ -57,9 +57,9 @@ from numba import njit
 import certify.tube.zonotope as zm
 from certify.steps.zono import _loop_data
 from certify.tube.engine import MODELS
-from hsim import simulate
 from hsim.model.controller import qft
 from hsim.model.params import centre_box, nominal, ranges
+from scripts.reproduce.common import corner_spread, width_cells
 
 
 @njit(cache=True)
@@ -319,7 +319,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     ts = tuple(t for t in (0.05, 0.1, 0.2, 0.3, 0.6, 1.0) if t <= a.t_max + 1e-12)
     tm = MODELS["reduced"]
-    lines = ["# First-order theta generators, measured (`python -m scripts.reproduce.tube_theta_linear`)", "",
+    lines = ["# Theta-dependent generators, measured (`python -m scripts.reproduce.tube_theta_linear`)", "",
              f"{time.strftime('%Y-%m-%d %H:%M')}; 40 mm, reduced model, steps of 1/{a.rate:g} s, {a.max_gens} "
              f"generators, {a.t_max} s; **not a proof** (the module docstring: the theta part of the remainder is "
              "sampled, no outward rounding). x_p half-width [um] of the tube's step box at t against the true "
@@ -334,21 +334,12 @@ def main(argv=None):
         tl = np.array([box[k][0] for k in names])
         th = np.array([box[k][1] for k in names])
         p, x0 = _loop_data(box, 0.04, base, qft(), "reduced")
-        X = np.array([simulate(base.replace(**{k: box[k][bit] for k, bit in zip(box, bits)}), 0.04, t_end=a.t_max,
-                               t_eval=ts, model="reduced", rtol=1e-9).x
-                      for bits in itertools.product((0, 1), repeat=6)])
-        true = 0.5 * (X[:, :, 0].max(axis=0) - X[:, :, 0].min(axis=0))
+        true = corner_spread(box, base, 0.04, ts)
         label = f"{'Table 3' if name == 'table3' else 'Table 4'}" + ("" if float(frac) == 1 else f" centre, sides {frac}")
         for r2, order in itertools.product(a.r2, a.order):
             res = reach_theta_linear(tm, p, x0, tl, th, a.t_max, 1.0 / a.rate, r2=r2, max_gens=a.max_gens, order=order)
             verdict = "reaches the end" if res["status"] == "ok" else f"{res['status']} at {res['failed_at']:.3g} s"
-            cells = []
-            for j, t in enumerate(ts):
-                if t > res["t"][-1] + 1e-12 or not len(res["lo"]):
-                    cells.append(f"- / {true[j] * 1e6:.3g}")
-                    continue
-                k = min(int(np.searchsorted(res["t"], t, side="right")) - 1, len(res["lo"]) - 1)
-                cells.append(f"{0.5 * (res['hi'][k][0] - res['lo'][k][0]) * 1e6:.3g} / {true[j] * 1e6:.3g}")
+            cells = width_cells(res["t"], res["lo"], res["hi"], ts, true)
             lines.append(f"| {label} | {r2}, order {order} | {verdict} | " + " | ".join(cells) + f" | {res['seconds']:.0f} |")
             print(lines[-1], flush=True)
     (out / "theta_linear.md").write_text("\n".join(lines) + "\n")
