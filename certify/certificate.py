@@ -314,8 +314,13 @@ def _verify_cqlf(cert: Certificate) -> Verification:
     _, radius, why = check(cert)
     if why:
         return _failed(why)
-    rate = cert.decay_rate if math.isfinite(cert.decay_rate) else 0.0
-    return verify_cqlf(cert.P, cert.vertices, decay_rate=max(rate, 0.0), symmetrize=False, radius=radius)
+    # what every writer of a claim stores (certify.lmi.solve_cqlf, certify.roa.design_roa): a NaN or negative rate
+    # would weaken what the Monte Carlo's V check holds trajectories to, and a margin is a positive number
+    for name, value, rule in (("decay_rate", cert.decay_rate, "finite and >= 0 [1/s]"),
+                              ("eps", cert.eps, "finite and > 0")):
+        if not (math.isfinite(value) and (value > 0.0 or (name == "decay_rate" and value == 0.0))):
+            return _failed(f"attribute `{name}` must be {rule} for a claim, got {value!r}")
+    return verify_cqlf(cert.P, cert.vertices, decay_rate=cert.decay_rate, symmetrize=False, radius=radius)
 
 
 def _describe_cqlf(cert: Certificate) -> dict:

@@ -69,6 +69,12 @@ EDITS = {
     "controller changed": lambda f: _set_json(f, "recipe", lambda r: r["controller"].update(C=[0.0, 1.0, 1.0])),
     "base changed": lambda f: _set_json(f, "recipe", lambda r: r["base"].update(A=700e-6)),
     "recipe deleted": lambda f: f.attrs.__delitem__("recipe"),
+    # a claim's rate and margin are what every writer stores: finite, the rate >= 0 and the margin > 0 (a NaN or
+    # negative rate would weaken what the Monte Carlo's V check holds trajectories to)
+    "decay rate NaN": lambda f: f.attrs.__setitem__("decay_rate", float("nan")),
+    "decay rate negative": lambda f: f.attrs.__setitem__("decay_rate", -3.0),
+    "margin NaN": lambda f: f.attrs.__setitem__("eps", float("nan")),
+    "margin negative": lambda f: f.attrs.__setitem__("eps", -1e-6),
 }
 
 
@@ -78,6 +84,16 @@ def test_edited_attributes_load_as_unverified(table4, tmp_path, edit):
     c = load(p)
     assert c.status == "unverified" and not c.certified, edit
     assert c.reason.startswith("file claims 'certified' but exact re-verification failed: "), c.reason
+
+
+def test_the_other_side_of_the_rate_and_margin_rules(table4, tmp_path):
+    """A rate of 0 is a claim (V decreases, no rate) and still certified; a positive margin other than the solver's
+    is provenance, not a claim (the exact margins are recomputed): still certified, with the recomputed margins."""
+    zero = load(_edited(table4, tmp_path, lambda f: f.attrs.__setitem__("decay_rate", 0.0), "zero.h5"))
+    assert zero.status == "certified" and zero.decay_rate == 0.0
+    eps = load(_edited(table4, tmp_path, lambda f: f.attrs.__setitem__("eps", 1e-3), "eps.h5"))
+    orig = load(table4)
+    assert eps.status == "certified" and eps.min_eig_P == orig.min_eig_P and eps.max_vertex_eig == orig.max_vertex_eig
 
 
 def test_a_parameter_the_model_does_not_use_changes_the_named_loop_not_the_proof(table4, tmp_path):
