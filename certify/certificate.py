@@ -316,10 +316,10 @@ def _verify_cqlf(cert: Certificate) -> Verification:
         return _failed(why)
     # what every writer of a claim stores (certify.lmi.solve_cqlf, certify.roa.design_roa): a NaN or negative rate
     # would weaken what the Monte Carlo's V check holds trajectories to, and a margin is a positive number
-    for name, value, rule in (("decay_rate", cert.decay_rate, "finite and >= 0 [1/s]"),
-                              ("eps", cert.eps, "finite and > 0")):
-        if not (math.isfinite(value) and (value > 0.0 or (name == "decay_rate" and value == 0.0))):
-            return _failed(f"attribute `{name}` must be {rule} for a claim, got {value!r}")
+    if not (math.isfinite(cert.decay_rate) and cert.decay_rate >= 0.0):
+        return _failed(f"attribute `decay_rate` must be finite and >= 0 [1/s] for a claim, got {cert.decay_rate!r}")
+    if not (math.isfinite(cert.eps) and cert.eps > 0.0):
+        return _failed(f"attribute `eps` must be finite and > 0 for a claim, got {cert.eps!r}")
     return verify_cqlf(cert.P, cert.vertices, decay_rate=cert.decay_rate, symmetrize=False, radius=radius)
 
 

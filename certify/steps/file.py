@@ -486,10 +486,10 @@ def _verify(cert: StepsCertificate, workers: int = 1):
     complete = any(cert._verified) and all(v == 1.0 for v in cov.values())
     if not complete:
         # the file's reason is its writer's prose: a partial load states what the exact checks found instead
-        per = ", ".join(f"{float(s) * 1e3:g} mm: {c:.6g}" for s, c in cov.items())
-        cert.reason = ("partial: " + ("no record certified (coverage 0)" if not any(cert._verified) else
-                                      f"the exactly verified boxes cover a volume fraction of the ranges of {per}")
-                       + "; the claim holds for theta in the certified boxes only")
+        found = ("no record certified (coverage 0)" if not any(cert._verified) else
+                 "the exactly verified boxes cover a volume fraction of the ranges of "
+                 + ", ".join(f"{float(s) * 1e3:g} mm: {c:.6g}" for s, c in cov.items()))
+        cert.reason = f"partial: {found}; the claim holds for theta in the certified boxes only"
     return result(True, "", complete=complete)
 
 

@@ -51,6 +51,12 @@ def corner_spread(box: dict, base, x_pd: float, ts, *, state: int = 0, model: st
     return 0.5 * (X.max(axis=0) - X.min(axis=0))
 
 
+def width_header(second: str, ts, extra=()) -> list:
+    """The two header lines of a table ``| box | <second> | tube | x_p at t s: tube / true ... | <extra> |``."""
+    cols = ["box", second, "tube"] + [f"x_p at {t:g} s: tube / true" for t in ts] + list(extra)
+    return ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+
+
 def width_cells(t, lo, hi, ts, true, *, state: int = 0, scale: float = 1e6) -> list:
     """Markdown cells ``"tube / true"`` at the times ``ts``: the half-width of state ``state`` of the tube's step box
     holding each time (``t`` the K+1 step boundaries, ``lo``/``hi`` (K, n)) and the true half-spread, both times

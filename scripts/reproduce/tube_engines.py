@@ -40,7 +40,7 @@ from certify.roa.design import relative_box
 from certify.steps.solve import StepOptions, certify_box
 from hsim.model.controller import qft
 from hsim.model.params import centre_box, nominal, ranges
-from scripts.reproduce.common import corner_spread, width_cells
+from scripts.reproduce.common import corner_spread, width_cells, width_header
 
 def _fs(pl_frac) -> str:
     """The terminal fraction(s) as on the command line."""
@@ -313,8 +313,7 @@ def remainder(out: Path, pl_frac) -> None:
              f"{t_max} s; **not a proof**: `theta-thin` and `pz-theta` leave terms out of the remainder (the "
              "script's `remainder` docstring). x_p half-width [um] of the tube's step box at t against the true "
              "half-spread of the 64 corners (hsim, rtol 1e-9).", "",
-             "| box | remainder | tube | " + " | ".join(f"x_p at {t:g} s: tube / true" for t in ts) + " |",
-             "|---|---|---|" + "---|" * len(ts)]
+             *width_header("remainder", ts)]
     try:
         for name, frac, label in (("table3", 0.25, "Table 3 centre, sides 1/4"),
                                   ("table3", 0.5, "Table 3 centre, sides 1/2"),

@@ -59,11 +59,11 @@ from certify.steps.zono import _loop_data
 from certify.tube.engine import MODELS
 from hsim.model.controller import qft
 from hsim.model.params import centre_box, nominal, ranges
-from scripts.reproduce.common import corner_spread, width_cells
+from scripts.reproduce.common import corner_spread, width_cells, width_header
 
 
 @njit(cache=True)
-def _sampled_rest(f_box, p, Bl, Bh, xs, thc, r, f_c, b, Aj, n, q, Qf, pairs):
+def _sampled_rest(f_box, p, Bl, Bh, xs, thc, r, b, Aj, n, q, Qf, pairs):
     """Over the corners of the x box [Bl, Bh] and of alpha: min / max of f(x, theta) - f(x, theta_c) - sum_j
     alpha_j (b_j + A_j (x - x_s)) (the theta part of the remainder)."""
     lo = np.full(n, np.inf)
@@ -127,11 +127,11 @@ def _r2_sample(M0, Ms, h, E0, Es):
     return worst
 
 
-def _phi_abs(Mabs, h):
-    """int_0^h exp(Mabs s) ds (floating point)."""
-    N = Mabs.shape[0]
+def _phi(M, h):
+    """int_0^h exp(M s) ds (floating point; Van Loan's block exponential)."""
+    N = M.shape[0]
     big = np.zeros((2 * N, 2 * N))
-    big[:N, :N] = Mabs * h
+    big[:N, :N] = M * h
     big[:N, N:] = np.eye(N) * h
     return scipy.linalg.expm(big)[:N, N:]
 
@@ -140,6 +140,13 @@ def reach_theta_linear(tm, p, x0, tl, th, t_end, h, *, r2="bound", max_gens=400,
     """The tube of the module docstring from ``x0`` over [0, t_end] [s], steps of h [s] (halved where the
     a-priori box does not close). Returns ``dict(t, lo, hi, status, failed_at, seconds)``."""
     t0 = time.perf_counter()
+    tl, th, x0 = (np.asarray(v, dtype=np.float64) for v in (tl, th, x0))
+    if not (tl.shape == th.shape and np.all(np.isfinite(tl)) and np.all(np.isfinite(th)) and np.all(tl <= th)):
+        raise ValueError(f"theta box: lo and hi must be finite, of one shape, lo <= hi; got {tl} .. {th}")
+    if not (np.all(np.isfinite(x0)) and math.isfinite(h) and h > 0.0 and math.isfinite(t_end) and t_end > 0.0):
+        raise ValueError(f"x0 must be finite and h, t_end finite and > 0 [s]; got x0 = {x0}, h = {h!r}, t_end = {t_end!r}")
+    if order not in (1, 2, 3) or r2 not in ("bound", "sample"):
+        raise ValueError(f"`order` must be 1, 2 or 3 and `r2` 'bound' or 'sample'; got {order!r}, {r2!r}")
     n, q = x0.size, tl.size
     thc = 0.5 * (tl + th)
     r = 0.5 * (th - tl)
@@ -205,7 +212,7 @@ def reach_theta_linear(tm, p, x0, tl, th, t_end, h, *, r2="bound", max_gens=400,
         Bt_l, Bt_h = Bl.copy(), Bh.copy()
         Bt_l[n:] = Bt_h[n:] = thc
         Ll, Lh = zm._remainder(tm, p, n, q, Bt_l, Bt_h, zs, Aaug, fl, fh, f0, Jl, Jh, Tl, Th)
-        sl, sh = _sampled_rest(tm.f_box, p, Bl[:n].copy(), Bh[:n].copy(), xs, thc, r, f0, b, Aj, n, q,
+        sl, sh = _sampled_rest(tm.f_box, p, Bl[:n].copy(), Bh[:n].copy(), xs, thc, r, b, Aj, n, q,
                                 Qf, np.array(pairs, dtype=np.int64).reshape(-1, 2))
         if diag is not None:
             diag.setdefault("curv", []).append(0.5 * (Lh - Ll))
@@ -238,7 +245,7 @@ def reach_theta_linear(tm, p, x0, tl, th, t_end, h, *, r2="bound", max_gens=400,
         H_new = np.stack([E0x @ H[j] + Es[j][:n, :n] @ G for j in range(q)])
         aa = np.zeros(n)
         cub = np.zeros(n)
-        Phi0x = _phi_abs(A0, hk) if order >= 2 else None   # int_0^h exp(A0 s) ds (the x block; float)
+        Phi0x = _phi(A0, hk) if order >= 2 else None   # int_0^h exp(A0 s) ds (the x block; float)
         K_new = (E0x @ K.T).T + (Qf @ Phi0x.T if order >= 2 else 0.0)
         for j in range(q):
             EjG = Es[j] @ Gtt                                   # alpha_j alpha_k terms of the flow
@@ -260,7 +267,7 @@ def reach_theta_linear(tm, p, x0, tl, th, t_end, h, *, r2="bound", max_gens=400,
                                for i, (a_, b_) in enumerate(pairs)])
         r2b = (R2 @ size)[:n]
         Mabs = np.abs(M0) + sum(np.abs(Mj) for Mj in Ms)
-        lb = _phi_abs(Mabs, hk)[:n, :n] @ Lr
+        lb = _phi(Mabs, hk)[:n, :n] @ Lr
         box = aa + cub + r2b + lb
         if diag is not None:
             for key, v in (("flow_aa", aa), ("cubic", cub), ("R2", r2b), ("L", lb)):
@@ -315,6 +322,22 @@ def main(argv=None):
                     help="1: first-order theta generators; 2: plus the alpha_j alpha_k monomials; 3: plus alpha_j alpha_k e_i")
     ap.add_argument("--out", default="runs/steps/engines")
     a = ap.parse_args(argv)
+    for name, v in (("--t-max", a.t_max), ("--rate", a.rate)):
+        if not (math.isfinite(v) and v > 0.0):
+            ap.error(f"{name} must be finite and > 0, got {v!r}")
+    if a.max_gens < 20:
+        ap.error(f"--max-gens must be >= 20 (the state size plus room to reduce), got {a.max_gens!r}")
+    boxes = []
+    for spec in a.boxes.split(","):
+        name, sep, frac = spec.partition(":")
+        try:
+            f = float(frac)
+        except ValueError:
+            f = math.nan
+        if not sep or name not in ("table3", "table4") or not 0.0 < f <= 1.0:
+            ap.error(f"--boxes entry {spec!r} must be NAME:FRAC with NAME table3 or table4 and 0 < FRAC <= 1 "
+                     "(the box around the table's centre with every side FRAC of the table's)")
+        boxes.append((name, f, frac))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     ts = tuple(t for t in (0.05, 0.1, 0.2, 0.3, 0.6, 1.0) if t <= a.t_max + 1e-12)
@@ -324,18 +347,16 @@ def main(argv=None):
              f"generators, {a.t_max} s; **not a proof** (the module docstring: the theta part of the remainder is "
              "sampled, no outward rounding). x_p half-width [um] of the tube's step box at t against the true "
              "half-spread of the 64 corners (hsim, rtol 1e-9).", "",
-             "| box | R_2 | tube | " + " | ".join(f"x_p at {t:g} s: tube / true" for t in ts) + " | seconds |",
-             "|---|---|---|" + "---|" * len(ts) + "---|"]
-    for spec in a.boxes.split(","):
-        name, frac = spec.split(":")
-        box = centre_box(ranges(name), float(frac))
+             *width_header("R_2, order", ts, ["seconds"])]
+    for name, f, frac in boxes:
+        box = centre_box(ranges(name), f)
         base = nominal().replace(**{k: 0.5 * (lo + hi) for k, (lo, hi) in box.items()})
         names = tm.theta
         tl = np.array([box[k][0] for k in names])
         th = np.array([box[k][1] for k in names])
         p, x0 = _loop_data(box, 0.04, base, qft(), "reduced")
         true = corner_spread(box, base, 0.04, ts)
-        label = f"{'Table 3' if name == 'table3' else 'Table 4'}" + ("" if float(frac) == 1 else f" centre, sides {frac}")
+        label = f"{'Table 3' if name == 'table3' else 'Table 4'}" + ("" if f == 1 else f" centre, sides {frac}")
         for r2, order in itertools.product(a.r2, a.order):
             res = reach_theta_linear(tm, p, x0, tl, th, a.t_max, 1.0 / a.rate, r2=r2, max_gens=a.max_gens, order=order)
             verdict = "reaches the end" if res["status"] == "ok" else f"{res['status']} at {res['failed_at']:.3g} s"
